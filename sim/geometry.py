@@ -1,0 +1,229 @@
+"""Exact ray and distance queries against the world's primitives (numba, no Python objects).
+
+Shared by the depth camera (``ray_hit``) and the collision check (``signed_distance``), so what the
+agent sees is what it hits. Rays are ``origin + t * direction`` with an unnormalised direction; the
+returned ``t`` is in units of that direction (for a camera ray whose forward component is 1, ``t``
+is the planar depth). Primitive layout: ``sim.world`` docstring.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID
+
+INF = np.inf
+_JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
+
+
+@nb.njit(**_JIT)
+def _slab(o: float, d: float, lo: float, hi: float, t0: float, t1: float):
+    """Clip the interval [t0, t1] to where o + t d lies in [lo, hi]."""
+    if d == 0.0:
+        if o < lo or o > hi:
+            return 1.0, 0.0
+        return t0, t1
+    ta = (lo - o) / d
+    tb = (hi - o) / d
+    if ta > tb:
+        ta, tb = tb, ta
+    return max(t0, ta), min(t1, tb)
+
+
+@nb.njit(**_JIT)
+def ray_hit(kind: int, p: np.ndarray, ox: float, oy: float, oz: float, dx: float, dy: float, dz: float,
+            widen_per_m: float) -> float:
+    """First ``t >= 0`` where the ray enters primitive ``p`` (0 if it starts inside), ``inf`` if never.
+
+    ``widen_per_m``: cables (capsules) are widened to ``max(r, widen_per_m * distance)`` so that a
+    cable thinner than a pixel still shows as a continuous line (as a camera's pixel footprint
+    would); ``distance`` is the range of the ray's closest approach to the cable's axis.
+    """
+    if kind == BOX:
+        t0, t1 = _slab(ox, dx, p[0], p[3], -INF, INF)
+        t0, t1 = _slab(oy, dy, p[1], p[4], t0, t1)
+        t0, t1 = _slab(oz, dz, p[2], p[5], t0, t1)
+        if t0 > t1 or t1 < 0.0:
+            return INF
+        return max(t0, 0.0)
+    if kind == CYLINDER:
+        qx = ox - p[0]
+        qy = oy - p[1]
+        a = dx * dx + dy * dy
+        c = qx * qx + qy * qy - p[2] * p[2]
+        if a < 1e-18:
+            if c > 0.0:
+                return INF
+            t0, t1 = -INF, INF
+        else:
+            b = qx * dx + qy * dy
+            h = b * b - a * c
+            if h < 0.0:
+                return INF
+            sh = math.sqrt(h)
+            t0 = (-b - sh) / a
+            t1 = (-b + sh) / a
+        t0, t1 = _slab(oz, dz, p[3], p[4], t0, t1)
+        if t0 > t1 or t1 < 0.0:
+            return INF
+        return max(t0, 0.0)
+    if kind == ELLIPSOID:
+        qx = (ox - p[0]) / p[3]
+        qy = (oy - p[1]) / p[4]
+        qz = (oz - p[2]) / p[5]
+        ex = dx / p[3]
+        ey = dy / p[4]
+        ez = dz / p[5]
+        a = ex * ex + ey * ey + ez * ez
+        b = qx * ex + qy * ey + qz * ez
+        c = qx * qx + qy * qy + qz * qz - 1.0
+        h = b * b - a * c
+        if h < 0.0:
+            return INF
+        sh = math.sqrt(h)
+        t1 = (-b + sh) / a
+        if t1 < 0.0:
+            return INF
+        return max((-b - sh) / a, 0.0)
+    # CAPSULE: segment A-B with radius r, widened with distance.
+    ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+    ux = dx / ln
+    uy = dy / ln
+    uz = dz / ln
+    bax = p[3] - p[0]
+    bay = p[4] - p[1]
+    baz = p[5] - p[2]
+    oax = ox - p[0]
+    oay = oy - p[1]
+    oaz = oz - p[2]
+    baba = bax * bax + bay * bay + baz * baz
+    bard = bax * ux + bay * uy + baz * uz
+    baoa = bax * oax + bay * oay + baz * oaz
+    rdoa = ux * oax + uy * oay + uz * oaz
+    oaoa = oax * oax + oay * oay + oaz * oaz
+    a = baba - bard * bard
+    # range of the closest approach between the ray and the cable's axis (line-line)
+    if a > 1e-12 * baba:
+        s_closest = (bard * baoa - baba * rdoa) / a
+    else:
+        s_closest = -rdoa
+    r = max(p[6], widen_per_m * max(s_closest, 0.0))
+    if a > 1e-12 * baba:
+        b = baba * rdoa - baoa * bard
+        c = baba * oaoa - baoa * baoa - r * r * baba
+        h = b * b - a * c
+        if h < 0.0:
+            return INF
+        s = (-b - math.sqrt(h)) / a
+        y = baoa + s * bard
+        if 0.0 < y < baba:
+            if s >= 0.0:
+                return s / ln
+            if (-b + math.sqrt(h)) / a >= 0.0:
+                return 0.0
+            return INF
+        # the hit lies beyond an end of the segment: test that end's sphere
+        if y <= 0.0:
+            cx, cy, cz = oax, oay, oaz
+        else:
+            cx, cy, cz = ox - p[3], oy - p[4], oz - p[5]
+    else:
+        # ray parallel to the axis: only the nearer end sphere can be hit first
+        if rdoa < 0.0:
+            cx, cy, cz = oax, oay, oaz
+        else:
+            cx, cy, cz = ox - p[3], oy - p[4], oz - p[5]
+    b = ux * cx + uy * cy + uz * cz
+    c = cx * cx + cy * cy + cz * cz - r * r
+    h = b * b - c
+    if h < 0.0:
+        return INF
+    sh = math.sqrt(h)
+    if -b + sh < 0.0:
+        return INF
+    return max(-b - sh, 0.0) / ln
+
+
+@nb.njit(**_JIT)
+def signed_distance(kind: int, p: np.ndarray, x: float, y: float, z: float) -> float:
+    """Distance from point (x, y, z) to the primitive's surface, negative inside (metres).
+
+    Exact for boxes, cylinders and capsules; for ellipsoids a first-order estimate that is exact on
+    the surface and for spheres (good to a few centimetres within a metre of a tree canopy).
+    """
+    if kind == BOX:
+        qx = max(p[0] - x, x - p[3])
+        qy = max(p[1] - y, y - p[4])
+        qz = max(p[2] - z, z - p[5])
+        outside = math.sqrt(max(qx, 0.0) ** 2 + max(qy, 0.0) ** 2 + max(qz, 0.0) ** 2)
+        return outside + min(max(qx, max(qy, qz)), 0.0)
+    if kind == CYLINDER:
+        qr = math.hypot(x - p[0], y - p[1]) - p[2]
+        qz = max(p[3] - z, z - p[4])
+        return math.hypot(max(qr, 0.0), max(qz, 0.0)) + min(max(qr, qz), 0.0)
+    if kind == ELLIPSOID:
+        ex = (x - p[0]) / p[3]
+        ey = (y - p[1]) / p[4]
+        ez = (z - p[2]) / p[5]
+        k0 = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if k0 == 0.0:
+            return -min(p[3], min(p[4], p[5]))
+        fx = ex / p[3]
+        fy = ey / p[4]
+        fz = ez / p[5]
+        k1 = math.sqrt(fx * fx + fy * fy + fz * fz)
+        return k0 * (k0 - 1.0) / k1
+    bax = p[3] - p[0]
+    bay = p[4] - p[1]
+    baz = p[5] - p[2]
+    pax = x - p[0]
+    pay = y - p[1]
+    paz = z - p[2]
+    h = (pax * bax + pay * bay + paz * baz) / (bax * bax + bay * bay + baz * baz)
+    h = min(max(h, 0.0), 1.0)
+    return math.sqrt((pax - h * bax) ** 2 + (pay - h * bay) ** 2 + (paz - h * baz) ** 2) - p[6]
+
+
+@nb.njit(**_JIT)
+def aabb_distance(box: np.ndarray, x: float, y: float, z: float) -> float:
+    """Euclidean distance from a point to an AABB row (x_min, y_min, z_min, x_max, y_max, z_max); 0 inside."""
+    qx = max(box[0] - x, 0.0, x - box[3])
+    qy = max(box[1] - y, 0.0, y - box[4])
+    qz = max(box[2] - z, 0.0, z - box[5])
+    return math.sqrt(qx * qx + qy * qy + qz * qz)
+
+
+@nb.njit(**_JIT)
+def nearest_obstacle(kind: np.ndarray, params: np.ndarray, x: float, y: float, z: float) -> tuple[float, int]:
+    """(signed distance, index) of the nearest primitive to a point; the ground (z = 0) is index -1."""
+    best = -z
+    idx = -1
+    for i in range(kind.shape[0]):
+        d = signed_distance(kind[i], params[i], x, y, z)
+        if d < best:
+            best = d
+            idx = i
+    return best, idx
+
+
+@nb.njit(**_JIT)
+def segment_clearance(kind: np.ndarray, params: np.ndarray, a: np.ndarray, b: np.ndarray, step_m: float) -> tuple[float, int]:
+    """Smallest signed distance to any primitive (not the ground) along segment a->b, sampled every
+    ``step_m`` metres; returns (distance, index of that primitive)."""
+    n = max(int(math.ceil(math.sqrt(((b - a) ** 2).sum()) / step_m)), 1)
+    best = INF
+    idx = -1
+    for k in range(n + 1):
+        s = k / n
+        x = a[0] + s * (b[0] - a[0])
+        y = a[1] + s * (b[1] - a[1])
+        z = a[2] + s * (b[2] - a[2])
+        for i in range(kind.shape[0]):
+            d = signed_distance(kind[i], params[i], x, y, z)
+            if d < best:
+                best = d
+                idx = i
+    return best, idx

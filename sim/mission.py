@@ -1,0 +1,180 @@
+"""Missions: where to fly, inside which fence, in which world. Loaded strictly from YAML.
+
+Frames: local NED in metres with the origin at the take-off point on the ground (x north, y east,
+z down); YAML uses ``north_m`` / ``east_m`` and altitudes above the ground (``alt_m``, up positive).
+Angles in YAML are degrees (``yaw_deg``: 0 = north, positive clockwise).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sim.config import ConfigError, load_yaml
+
+BUILTIN_WORLDS_DIR = Path(__file__).resolve().parent / "worlds"
+
+
+class MissionError(ConfigError):
+    """A mission file is unreadable or invalid; the message names the file, the field and what was expected."""
+
+
+@dataclass(frozen=True)
+class Home:
+    """Global position of the local origin (the take-off point), for MAVLink's global frames."""
+
+    lat_deg: float = 41.2757
+    """Latitude, degrees north (WGS-84)."""
+    lon_deg: float = 1.9871
+    """Longitude, degrees east (WGS-84)."""
+    alt_m: float = 0.0
+    """Altitude of the ground at home above mean sea level, metres."""
+
+    def validate(self) -> None:
+        if not -90.0 <= self.lat_deg <= 90.0:
+            raise ConfigError("lat_deg", f"must be within [-90, 90] (got {self.lat_deg})")
+        if not -180.0 <= self.lon_deg <= 180.0:
+            raise ConfigError("lon_deg", f"must be within [-180, 180] (got {self.lon_deg})")
+
+
+@dataclass(frozen=True)
+class Start:
+    """Where episodes start: hovering at the cruise altitude above this point."""
+
+    north_m: float = 0.0
+    east_m: float = 0.0
+    yaw_deg: float = 0.0
+    """Initial heading, degrees, 0 = north, clockwise positive."""
+
+
+@dataclass(frozen=True)
+class Destination:
+    """The delivery point on the ground (in front of a house)."""
+
+    north_m: float
+    east_m: float
+
+
+@dataclass(frozen=True)
+class Geofence:
+    """The inclusion box. Leaving it ends an episode as a failure; the autopilot also enforces it."""
+
+    north_min_m: float = -10.0
+    north_max_m: float = 150.0
+    east_min_m: float = -60.0
+    east_max_m: float = 10.0
+    alt_min_m: float = 1.0
+    """Lowest allowed altitude above the ground, metres."""
+    alt_max_m: float = 12.0
+    """Highest allowed altitude above the ground, metres."""
+
+    def validate(self) -> None:
+        for lo, hi in (("north_min_m", "north_max_m"), ("east_min_m", "east_max_m"), ("alt_min_m", "alt_max_m")):
+            if not getattr(self, hi) > getattr(self, lo):
+                raise ConfigError(hi, f"must be > {lo} (got {getattr(self, hi)} <= {getattr(self, lo)})")
+        if self.alt_min_m < 0.0:
+            raise ConfigError("alt_min_m", f"must be >= 0 (got {self.alt_min_m})")
+
+    def contains(self, north_m: float, east_m: float, alt_m: float | None = None) -> bool:
+        inside = self.north_min_m <= north_m <= self.north_max_m and self.east_min_m <= east_m <= self.east_max_m
+        return inside and (alt_m is None or self.alt_min_m <= alt_m <= self.alt_max_m)
+
+
+@dataclass(frozen=True)
+class Wind:
+    """Steady wind, metres per second, NED (the direction the air moves to)."""
+
+    north_mps: float = 0.0
+    east_mps: float = 0.0
+    down_mps: float = 0.0
+
+
+@dataclass(frozen=True)
+class Noise:
+    """The simulator's small, seeded randomness, so that test episodes differ (as AirSim's did)."""
+
+    start_pos_m: float = 0.5
+    """Start position jitter: uniform in [-v, v] on north and east, metres."""
+    start_yaw_deg: float = 3.0
+    """Start heading jitter: uniform in [-v, v], degrees."""
+    accel_mps2: float = 0.3
+    """Velocity-tracking noise: white acceleration noise per physics sub-step, std dev, m/s^2."""
+    depth_frac: float = 0.01
+    """Depth noise: multiplicative Gaussian, std dev as a fraction of the depth."""
+
+    def validate(self) -> None:
+        for f in dataclasses.fields(self):
+            if getattr(self, f.name) < 0.0:
+                raise ConfigError(f.name, f"must be >= 0 (got {getattr(self, f.name)})")
+
+
+@dataclass(frozen=True)
+class Mission:
+    """One delivery task: a world, a start, a destination and the rules of the episode."""
+
+    name: str
+    """Short name used in logs and plots (D1, D2, ...)."""
+    destination: Destination
+    world: str = "neighborhood"
+    """A built-in world name (``neighborhood``), ``procedural:SEED`` for a generated one, or a path to
+    a world YAML file (relative to the mission file)."""
+    home: Home = field(default_factory=Home)
+    start: Start = field(default_factory=Start)
+    goal_radius_m: float = 3.0
+    """Success when the horizontal distance to the destination is at most this, metres."""
+    cruise_alt_m: float = 5.0
+    """Flight altitude of the horizontal action set and the start altitude of every episode, metres."""
+    geofence: Geofence = field(default_factory=Geofence)
+    time_limit_steps: int = 120
+    """Episodes are truncated (not terminated) after this many agent steps."""
+    step_s: float = 1.0
+    """Duration of one agent step, seconds of flight."""
+    depth_max_m: float = 20.0
+    """Depth camera clip range, metres."""
+    wind: Wind = field(default_factory=Wind)
+    noise: Noise = field(default_factory=Noise)
+
+    def validate(self) -> None:
+        fence = self.geofence
+        if not fence.contains(self.destination.north_m, self.destination.east_m):
+            raise ConfigError(
+                "destination",
+                f"must lie inside the geofence box north [{fence.north_min_m}, {fence.north_max_m}], "
+                f"east [{fence.east_min_m}, {fence.east_max_m}] (got north {self.destination.north_m}, "
+                f"east {self.destination.east_m})",
+            )
+        if not fence.contains(self.start.north_m, self.start.east_m):
+            raise ConfigError("start", "must lie inside the geofence box")
+        if not fence.alt_min_m < self.cruise_alt_m < fence.alt_max_m:
+            raise ConfigError(
+                "cruise_alt_m",
+                f"must be strictly inside the fence altitudes ({fence.alt_min_m}, {fence.alt_max_m}) "
+                f"(got {self.cruise_alt_m})",
+            )
+        if not self.goal_radius_m > 0.0:
+            raise ConfigError("goal_radius_m", f"must be > 0 (got {self.goal_radius_m})")
+        if self.time_limit_steps < 1:
+            raise ConfigError("time_limit_steps", f"must be >= 1 (got {self.time_limit_steps})")
+        if not 0.02 <= self.step_s <= 10.0:
+            raise ConfigError("step_s", f"must be within [0.02, 10] seconds (got {self.step_s})")
+        if not self.depth_max_m > 0.0:
+            raise ConfigError("depth_max_m", f"must be > 0 (got {self.depth_max_m})")
+        if not self.world:
+            raise ConfigError("world", "must name a world")
+        start_to_goal = math.hypot(
+            self.destination.north_m - self.start.north_m, self.destination.east_m - self.start.east_m
+        )
+        if start_to_goal <= self.goal_radius_m:
+            raise ConfigError("destination", f"must be farther than goal_radius_m from the start (got {start_to_goal:.2f} m)")
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Load and validate a mission YAML file. Raises ``MissionError`` naming the file and the field."""
+    mission = load_yaml(Mission, path, error=MissionError)
+    world = mission.world
+    if world.endswith((".yaml", ".yml")) and not Path(world).is_absolute():
+        world = str(Path(path).parent / world)
+        mission = dataclasses.replace(mission, world=world)
+    return mission

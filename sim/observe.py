@@ -1,0 +1,82 @@
+"""States of the paper (Table 1) from depth and vehicle state, as pure array functions.
+
+``cnn``   image (1, 30, 100): rows 0-19 the depth band / max range; rows 20-29 zero but for a 10x10
+          block of ones centred on the column of the goal's relative bearing (clamped to the edge
+          when the goal is out of view).
+``jnn2d`` the same image and 9 scalars: px, py, dx, dy, dt, dxmin, dxmax, dymin, dymax.
+``jnn3d`` image (1, 20, 100), the depth band only, and 10 scalars: dx, dy, dz, dt, dxmin, dxmax,
+          dymin, dymax, dzmin, dzmax.
+
+Definitions: px, py the position (north, east). dx, dy the goal's offset in the heading frame
+(forward, right) -- the frame the actions are in; dz the goal's offset down (the goal sits at the
+cruise altitude above the destination); dt the distance to the goal (horizontal for jnn2d, 3D for
+jnn3d). dxmin = x - north_min, dxmax = north_max - x, dymin = y - east_min, dymax = east_max - y,
+dzmin = alt - alt_min, dzmax = alt_max - alt (distances to the fence faces, positive inside).
+Scaling: horizontal lengths / ``XY_SCALE_M`` (100 m), vertical lengths / ``Z_SCALE_M`` (10 m), so the
+values of the paper's missions lie roughly in [-1.5, 1.5].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+STATES = ("cnn", "jnn2d", "jnn3d")
+XY_SCALE_M = 100.0
+Z_SCALE_M = 10.0
+GOAL_BLOCK_PX = 10
+SCALAR_BOUND = 10.0
+"""Scalars are clipped to [-SCALAR_BOUND, SCALAR_BOUND] (only reached far outside a fence)."""
+SCALAR_NAMES = {
+    "jnn2d": ("px", "py", "dx", "dy", "dt", "dxmin", "dxmax", "dymin", "dymax"),
+    "jnn3d": ("dx", "dy", "dz", "dt", "dxmin", "dxmax", "dymin", "dymax", "dzmin", "dzmax"),
+}
+
+
+def image_shape(state: str, band_rows: int = 20, width: int = 100) -> tuple[int, int]:
+    return (band_rows + GOAL_BLOCK_PX, width) if state in ("cnn", "jnn2d") else (band_rows, width)
+
+
+def relative_bearing(pos_ned: np.ndarray, yaw_rad: np.ndarray, goal_ne: np.ndarray) -> np.ndarray:
+    """Bearing of the goal relative to the heading, (N,) radians in [-pi, pi), positive to the right."""
+    b = np.arctan2(goal_ne[:, 1] - pos_ned[:, 1], goal_ne[:, 0] - pos_ned[:, 0]) - yaw_rad
+    return (b + np.pi) % (2 * np.pi) - np.pi
+
+
+def build_image(state: str, depth_m: np.ndarray, max_range_m: float, goal_column: np.ndarray,
+                out: np.ndarray) -> np.ndarray:
+    """Write the image of ``state`` into ``out`` (N, C, H, W) at channel -1 (the newest frame).
+
+    depth_m: (N, band_rows, W) metres; goal_column: (N,) float column of the goal bearing.
+    """
+    n, rows, width = depth_m.shape
+    img = out[:, -1]
+    np.multiply(depth_m, 1.0 / max_range_m, out=img[:, :rows])
+    if state in ("cnn", "jnn2d"):
+        img[:, rows:] = 0.0
+        left = np.clip(np.rint(goal_column - GOAL_BLOCK_PX / 2).astype(np.int64), 0, width - GOAL_BLOCK_PX)
+        cols = left[:, None] + np.arange(GOAL_BLOCK_PX)[None, :]  # [N, 10]
+        img[np.arange(n)[:, None], rows:, cols] = 1.0  # broadcasting: rows x 10 columns per env
+    return out
+
+
+def build_scalars(state: str, pos_ned: np.ndarray, yaw_rad: np.ndarray, goal_ned: np.ndarray, fence) -> np.ndarray:
+    """Scalars of ``state`` (N, 9 or 10) float32; ``goal_ned`` (N, 3); ``fence`` a ``Geofence``."""
+    off = goal_ned - pos_ned
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    fwd = c * off[:, 0] + s * off[:, 1]
+    right = -s * off[:, 0] + c * off[:, 1]
+    x, y, alt = pos_ned[:, 0], pos_ned[:, 1], -pos_ned[:, 2]
+    fences = [x - fence.north_min_m, fence.north_max_m - x, y - fence.east_min_m, fence.east_max_m - y]
+    if state == "jnn2d":
+        cols = [x, y, fwd, right, np.hypot(off[:, 0], off[:, 1])] + fences
+        out = np.stack(cols, axis=1) / XY_SCALE_M
+    elif state == "jnn3d":
+        xy = np.stack([fwd, right], axis=1) / XY_SCALE_M
+        dz = off[:, 2:3] / Z_SCALE_M
+        dt = np.linalg.norm(off, axis=1, keepdims=True) / XY_SCALE_M
+        f_xy = np.stack(fences, axis=1) / XY_SCALE_M
+        f_z = np.stack([alt - fence.alt_min_m, fence.alt_max_m - alt], axis=1) / Z_SCALE_M
+        out = np.concatenate([xy, dz, dt, f_xy, f_z], axis=1)
+    else:
+        raise ValueError(f"state {state!r} has no scalars")
+    return np.clip(out, -SCALAR_BOUND, SCALAR_BOUND).astype(np.float32)

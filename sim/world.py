@@ -1,0 +1,316 @@
+"""The world: analytic primitives in arrays that the ray caster and the collision check share.
+
+A world file (YAML) lists objects a user recognises -- houses, trees, poles, cables, cars, garden
+fences -- in north/east metres with altitudes above the ground (up positive). ``compile_world`` turns
+them into four primitive kinds held in one array, in local NED (z down):
+
+====================  ===========================================================
+kind                  ``params`` row (float64, metres, NED)
+====================  ===========================================================
+``BOX`` (0)           x_min, y_min, z_min, x_max, y_max, z_max, 0  (axis-aligned)
+``CYLINDER`` (1)      x, y, radius, z_min, z_max, 0, 0             (vertical axis)
+``ELLIPSOID`` (2)     x, y, z, radius_x, radius_y, radius_z, 0     (axis-aligned)
+``CAPSULE`` (3)       ax, ay, az, bx, by, bz, radius               (cables)
+====================  ===========================================================
+
+The ground is the plane z = 0 and is not a primitive.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from sim.config import ConfigError, load_yaml, to_dict
+
+BOX, CYLINDER, ELLIPSOID, CAPSULE = 0, 1, 2, 3
+KIND_NAMES = ("box", "cylinder", "ellipsoid", "capsule")
+
+LABELS = ("house", "roof", "trunk", "canopy", "pole", "cable", "car", "fence")
+LABEL_ID = {name: i for i, name in enumerate(LABELS)}
+
+BUILTIN_DIR = Path(__file__).resolve().parent / "worlds"
+
+
+class WorldError(ConfigError):
+    """A world file is unreadable or invalid."""
+
+
+# ---------------------------------------------------------------------------------------------
+# The world file's objects (north/east metres, altitudes above ground, up positive)
+# ---------------------------------------------------------------------------------------------
+
+
+def _positive(obj, *names: str) -> None:
+    for name in names:
+        if not getattr(obj, name) > 0.0:
+            raise ConfigError(name, f"must be > 0 (got {getattr(obj, name)})")
+
+
+@dataclass(frozen=True)
+class House:
+    """A house: a box body and an optional roof block inset 1 m on each side."""
+
+    north_m: float
+    """Centre of the footprint."""
+    east_m: float
+    length_m: float
+    """Extent along north."""
+    width_m: float
+    """Extent along east."""
+    height_m: float
+    """Height of the walls."""
+    roof_m: float = 0.0
+    """Height of the roof block on top of the walls (0: flat roof)."""
+
+    def validate(self) -> None:
+        _positive(self, "length_m", "width_m", "height_m")
+        if self.roof_m < 0.0:
+            raise ConfigError("roof_m", f"must be >= 0 (got {self.roof_m})")
+
+
+@dataclass(frozen=True)
+class Tree:
+    """A tree: a vertical cylinder trunk and an ellipsoid canopy."""
+
+    north_m: float
+    east_m: float
+    trunk_radius_m: float = 0.25
+    trunk_height_m: float = 3.0
+    canopy_radius_m: float = 2.5
+    """Horizontal radius of the canopy."""
+    canopy_bottom_m: float = 2.0
+    canopy_top_m: float = 7.0
+
+    def validate(self) -> None:
+        _positive(self, "trunk_radius_m", "trunk_height_m", "canopy_radius_m")
+        if not self.canopy_top_m > self.canopy_bottom_m:
+            raise ConfigError("canopy_top_m", f"must be > canopy_bottom_m (got {self.canopy_top_m})")
+
+
+@dataclass(frozen=True)
+class Pole:
+    """An electric pole: a thin vertical cylinder from the ground."""
+
+    north_m: float
+    east_m: float
+    height_m: float = 9.0
+    radius_m: float = 0.15
+
+    def validate(self) -> None:
+        _positive(self, "height_m", "radius_m")
+
+
+@dataclass(frozen=True)
+class Cable:
+    """A straight cable between two points given as [north_m, east_m, alt_m]."""
+
+    from_m: tuple[float, float, float]
+    to_m: tuple[float, float, float]
+    radius_m: float = 0.01
+
+    def validate(self) -> None:
+        _positive(self, "radius_m")
+        if self.from_m == self.to_m:
+            raise ConfigError("to_m", "must differ from from_m")
+
+
+@dataclass(frozen=True)
+class Car:
+    """A parked car, a box, its length along ``heading``."""
+
+    north_m: float
+    east_m: float
+    heading: Literal["north", "east"] = "north"
+    length_m: float = 4.5
+    width_m: float = 1.8
+    height_m: float = 1.5
+
+    def validate(self) -> None:
+        _positive(self, "length_m", "width_m", "height_m")
+
+
+@dataclass(frozen=True)
+class GardenFence:
+    """A garden fence: a thin wall from [north_m, east_m] to [north_m, east_m], axis-aligned."""
+
+    from_m: tuple[float, float]
+    to_m: tuple[float, float]
+    height_m: float = 1.2
+    thickness_m: float = 0.1
+
+    def validate(self) -> None:
+        _positive(self, "height_m", "thickness_m")
+        if (self.from_m[0] != self.to_m[0]) == (self.from_m[1] != self.to_m[1]):
+            raise ConfigError("to_m", f"a fence must run along north or along east (got {self.from_m} -> {self.to_m})")
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """A world file: its objects, by kind."""
+
+    name: str
+    houses: tuple[House, ...] = ()
+    trees: tuple[Tree, ...] = ()
+    poles: tuple[Pole, ...] = ()
+    cables: tuple[Cable, ...] = ()
+    cars: tuple[Car, ...] = ()
+    fences: tuple[GardenFence, ...] = ()
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled primitives
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class World:
+    """Primitives in arrays, local NED metres. ``P`` primitives.
+
+    Attributes:
+      name: the world's name.
+      kind: (P,) int64, one of BOX, CYLINDER, ELLIPSOID, CAPSULE.
+      params: (P, 7) float64, per-kind parameters (module docstring).
+      aabb: (P, 6) float64, axis-aligned bounds x_min, y_min, z_min, x_max, y_max, z_max.
+      label: (P,) int64, index into ``LABELS`` (what the primitive belongs to).
+      spec: the object-level description it was compiled from.
+    """
+
+    name: str
+    kind: np.ndarray
+    params: np.ndarray
+    aabb: np.ndarray
+    label: np.ndarray
+    spec: WorldSpec
+
+    @property
+    def size(self) -> int:
+        return int(self.kind.shape[0])
+
+
+def _box_ned(n0: float, e0: float, a0: float, n1: float, e1: float, a1: float) -> list[float]:
+    return [min(n0, n1), min(e0, e1), -max(a0, a1), max(n0, n1), max(e0, e1), -min(a0, a1), 0.0]
+
+
+def compile_world(spec: WorldSpec) -> World:
+    """Turn objects into primitive arrays (pure)."""
+    kind: list[int] = []
+    params: list[list[float]] = []
+    label: list[int] = []
+
+    def add(k: int, p: list[float], lab: str) -> None:
+        kind.append(k)
+        params.append(p)
+        label.append(LABEL_ID[lab])
+
+    for h in spec.houses:
+        hl, hw = h.length_m / 2, h.width_m / 2
+        add(BOX, _box_ned(h.north_m - hl, h.east_m - hw, 0.0, h.north_m + hl, h.east_m + hw, h.height_m), "house")
+        if h.roof_m > 0.0:
+            rl, rw = max(hl - 1.0, 0.5), max(hw - 1.0, 0.5)
+            add(BOX, _box_ned(h.north_m - rl, h.east_m - rw, h.height_m, h.north_m + rl, h.east_m + rw,
+                              h.height_m + h.roof_m), "roof")
+    for t in spec.trees:
+        add(CYLINDER, [t.north_m, t.east_m, t.trunk_radius_m, -t.trunk_height_m, 0.0, 0.0, 0.0], "trunk")
+        half = (t.canopy_top_m - t.canopy_bottom_m) / 2
+        add(ELLIPSOID, [t.north_m, t.east_m, -(t.canopy_bottom_m + half), t.canopy_radius_m, t.canopy_radius_m,
+                        half, 0.0], "canopy")
+    for p in spec.poles:
+        add(CYLINDER, [p.north_m, p.east_m, p.radius_m, -p.height_m, 0.0, 0.0, 0.0], "pole")
+    for c in spec.cables:
+        (an, ae, aa), (bn, be, ba) = c.from_m, c.to_m
+        add(CAPSULE, [an, ae, -aa, bn, be, -ba, c.radius_m], "cable")
+    for car in spec.cars:
+        hl = car.length_m / 2 if car.heading == "north" else car.width_m / 2
+        hw = car.width_m / 2 if car.heading == "north" else car.length_m / 2
+        add(BOX, _box_ned(car.north_m - hl, car.east_m - hw, 0.0, car.north_m + hl, car.east_m + hw, car.height_m), "car")
+    for f in spec.fences:
+        (n0, e0), (n1, e1) = f.from_m, f.to_m
+        t = f.thickness_m / 2
+        if n0 == n1:
+            add(BOX, _box_ned(n0 - t, e0, 0.0, n0 + t, e1, f.height_m), "fence")
+        else:
+            add(BOX, _box_ned(n0, e0 - t, 0.0, n1, e0 + t, f.height_m), "fence")
+
+    kind_a = np.asarray(kind, dtype=np.int64).reshape(-1)
+    params_a = np.asarray(params, dtype=np.float64).reshape(-1, 7)
+    return World(spec.name, kind_a, params_a, primitive_aabb(kind_a, params_a),
+                 np.asarray(label, dtype=np.int64).reshape(-1), spec)
+
+
+def primitive_aabb(kind: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """Axis-aligned bounds of primitives: kind (P,), params (P, 7) -> (P, 6) float64, NED."""
+    if params.ndim != 2 or params.shape[1] != 7 or kind.shape != params.shape[:1]:
+        raise ValueError(f"expected kind (P,) and params (P, 7), got {kind.shape} and {params.shape}")
+    p = params
+    out = np.empty((kind.shape[0], 6))
+    box = kind == BOX
+    out[box] = p[box, :6]
+    cyl = kind == CYLINDER
+    r = p[cyl, 2]
+    out[cyl] = np.stack([p[cyl, 0] - r, p[cyl, 1] - r, p[cyl, 3], p[cyl, 0] + r, p[cyl, 1] + r, p[cyl, 4]], 1)
+    ell = kind == ELLIPSOID
+    out[ell] = np.concatenate([p[ell, 0:3] - p[ell, 3:6], p[ell, 0:3] + p[ell, 3:6]], 1)
+    cap = kind == CAPSULE
+    r = p[cap, 6:7]
+    out[cap] = np.concatenate([np.minimum(p[cap, 0:3], p[cap, 3:6]) - r, np.maximum(p[cap, 0:3], p[cap, 3:6]) + r], 1)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Loading
+# ---------------------------------------------------------------------------------------------
+
+
+def load_world_spec(path: str | Path) -> WorldSpec:
+    """Read a world YAML file strictly. Raises ``WorldError`` naming the file and the field."""
+    return load_yaml(WorldSpec, path, error=WorldError)
+
+
+def load_world(ref: str, keep_clear_ne_m: tuple[tuple[float, float], ...] = ()) -> World:
+    """Resolve a mission's ``world`` entry: a built-in name, ``procedural:SEED`` or a file path.
+
+    ``keep_clear_ne_m`` (north, east) points are kept free of objects in procedural worlds
+    (start and destination); they are ignored for files, which are taken as written.
+    """
+    if ref.startswith("procedural:"):
+        from sim.worldgen import generate_neighborhood
+
+        try:
+            seed = int(ref.split(":", 1)[1])
+        except ValueError:
+            raise WorldError("world", f"expected procedural:<integer seed>, got {ref!r}") from None
+        return compile_world(generate_neighborhood(seed, keep_clear_ne_m=keep_clear_ne_m))
+    path = Path(ref)
+    if not ref.endswith((".yaml", ".yml")):
+        path = BUILTIN_DIR / f"{ref}.yaml"
+        if not path.exists():
+            names = sorted(p.stem for p in BUILTIN_DIR.glob("*.yaml"))
+            raise WorldError("world", f"unknown built-in world {ref!r} (expected one of {names}, "
+                                      "procedural:SEED or a path to a .yaml file)")
+    return compile_world(load_world_spec(path))
+
+
+def dump_world_spec(spec: WorldSpec) -> str:
+    """World spec -> YAML text, one object per line (flow style)."""
+    lines = [f"name: {spec.name}"]
+    for key in ("houses", "trees", "poles", "cables", "cars", "fences"):
+        items = getattr(spec, key)
+        if not items:
+            continue
+        lines.append(f"{key}:")
+        for item in items:
+            fields = ", ".join(f"{k}: {_fmt(v)}" for k, v in to_dict(item).items())
+            lines.append(f"  - {{{fields}}}")
+    return "\n".join(lines) + "\n"
+
+
+def _fmt(v) -> str:
+    if isinstance(v, list):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    if isinstance(v, float):
+        return f"{round(v, 3):g}" if abs(v) < 1e6 else repr(v)
+    return str(v)

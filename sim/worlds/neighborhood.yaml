@@ -1,0 +1,117 @@
+# The built-in neighbourhood (north/east metres from the take-off point, altitudes above the ground).
+# Edit freely: `python -m sim.show` draws it and the tests check the layout rules of SPEC.
+name: neighborhood
+houses:
+  - {north_m: 13.463, east_m: 7.34, length_m: 9.769, width_m: 8.681, height_m: 5.82, roof_m: 2.5}
+  - {north_m: 30.553, east_m: 7.652, length_m: 9.826, width_m: 9.304, height_m: 6.02, roof_m: 2}
+  - {north_m: 49.638, east_m: 7.386, length_m: 11.062, width_m: 8.773, height_m: 6.03, roof_m: 2}
+  - {north_m: 69.664, east_m: 7.966, length_m: 11.398, width_m: 9.931, height_m: 6.02, roof_m: 1.5}
+  - {north_m: 89.069, east_m: 7.262, length_m: 10.494, width_m: 8.525, height_m: 5.78, roof_m: 2.5}
+  - {north_m: 107.25, east_m: 7.3, length_m: 9.322, width_m: 8.601, height_m: 2.79, roof_m: 0}
+  - {north_m: 15.696, east_m: -21.057, length_m: 10.394, width_m: 8.114, height_m: 5.99, roof_m: 0}
+  - {north_m: 33.024, east_m: -21.998, length_m: 10.475, width_m: 9.997, height_m: 5.9, roof_m: 1.5}
+  - {north_m: 49.766, east_m: -21.643, length_m: 10.247, width_m: 9.286, height_m: 5.71, roof_m: 1.5}
+  - {north_m: 67.359, east_m: -21.804, length_m: 9.209, width_m: 9.609, height_m: 5.81, roof_m: 0}
+  - {north_m: 84.979, east_m: -21.721, length_m: 8.649, width_m: 9.441, height_m: 6.17, roof_m: 2}
+  - {north_m: 101.343, east_m: -21.468, length_m: 8.923, width_m: 8.936, height_m: 5.85, roof_m: 0}
+  - {north_m: 13.404, east_m: -36.307, length_m: 8.713, width_m: 9.386, height_m: 5.8, roof_m: 2}
+  - {north_m: 31.713, east_m: -36.831, length_m: 11.503, width_m: 8.338, height_m: 8.76, roof_m: 2.5}
+  - {north_m: 48.123, east_m: -36.752, length_m: 8.65, width_m: 8.496, height_m: 5.8, roof_m: 2.5}
+  - {north_m: 64.156, east_m: -36.946, length_m: 10.827, width_m: 8.109, height_m: 2.89, roof_m: 1.5}
+  - {north_m: 82.298, east_m: -36.619, length_m: 11.526, width_m: 8.763, height_m: 5.93, roof_m: 2.5}
+  - {north_m: 99.165, east_m: -36.948, length_m: 8.949, width_m: 8.104, height_m: 5.74, roof_m: 2}
+  - {north_m: 115.089, east_m: -36.028, length_m: 10.318, width_m: 9.944, height_m: 6.05, roof_m: 2}
+  - {north_m: 13.69, east_m: -56.559, length_m: 8.328, width_m: 9.119, height_m: 2.86, roof_m: 2.5}
+  - {north_m: 31.57, east_m: -56.022, length_m: 10.076, width_m: 8.044, height_m: 3.07, roof_m: 1.5}
+  - {north_m: 49.64, east_m: -56.971, length_m: 11.442, width_m: 9.941, height_m: 6.16, roof_m: 0}
+  - {north_m: 67.407, east_m: -56.325, length_m: 11.841, width_m: 8.651, height_m: 5.96, roof_m: 2.5}
+  - {north_m: 87.057, east_m: -56.015, length_m: 11.671, width_m: 8.029, height_m: 6.22, roof_m: 1.5}
+  - {north_m: 104.625, east_m: -56.538, length_m: 9.563, width_m: 9.076, height_m: 5.85, roof_m: 1.5}
+  - {north_m: 156.397, east_m: 7.114, length_m: 11.919, width_m: 8.227, height_m: 8.81, roof_m: 1.5}
+  - {north_m: 156.381, east_m: -21.284, length_m: 11.002, width_m: 8.568, height_m: 8.94, roof_m: 1.5}
+  - {north_m: 154.446, east_m: -36.991, length_m: 11.28, width_m: 8.017, height_m: 3.14, roof_m: 1.5}
+trees:
+  - {north_m: 70.05, east_m: -14.31, trunk_radius_m: 0.27, trunk_height_m: 2.71, canopy_radius_m: 2.85, canopy_bottom_m: 2.21, canopy_top_m: 6.94}
+  - {north_m: 64.52, east_m: -15.18, trunk_radius_m: 0.23, trunk_height_m: 3.34, canopy_radius_m: 2.49, canopy_bottom_m: 2.84, canopy_top_m: 7.8}
+  - {north_m: 46.56, east_m: -14.95, trunk_radius_m: 0.25, trunk_height_m: 2.6, canopy_radius_m: 1.26, canopy_bottom_m: 2.1, canopy_top_m: 6.15}
+  - {north_m: 118.65, east_m: -13.21, trunk_radius_m: 0.15, trunk_height_m: 2.22, canopy_radius_m: 2.44, canopy_bottom_m: 1.72, canopy_top_m: 5.56}
+  - {north_m: 28.96, east_m: -13.53, trunk_radius_m: 0.25, trunk_height_m: 2.46, canopy_radius_m: 2.59, canopy_bottom_m: 1.96, canopy_top_m: 5.37}
+  - {north_m: 84.14, east_m: -14.37, trunk_radius_m: 0.2, trunk_height_m: 2.92, canopy_radius_m: 1.8, canopy_bottom_m: 2.42, canopy_top_m: 7.14}
+  - {north_m: 95.38, east_m: -15.9, trunk_radius_m: 0.28, trunk_height_m: 2.79, canopy_radius_m: 1.28, canopy_bottom_m: 2.29, canopy_top_m: 5.3}
+  - {north_m: 40.61, east_m: -13.96, trunk_radius_m: 0.18, trunk_height_m: 3.09, canopy_radius_m: 2.29, canopy_bottom_m: 2.59, canopy_top_m: 6.88}
+  - {north_m: 66.17, east_m: -12.84, trunk_radius_m: 0.19, trunk_height_m: 3.04, canopy_radius_m: 2.13, canopy_bottom_m: 2.54, canopy_top_m: 7.02}
+  - {north_m: 55.66, east_m: -15.91, trunk_radius_m: 0.24, trunk_height_m: 3.04, canopy_radius_m: 2.69, canopy_bottom_m: 2.54, canopy_top_m: 5.73}
+  - {north_m: 79.62, east_m: -13.44, trunk_radius_m: 0.33, trunk_height_m: 2.42, canopy_radius_m: 2.79, canopy_bottom_m: 1.92, canopy_top_m: 6.39}
+  - {north_m: 29.12, east_m: -15.17, trunk_radius_m: 0.2, trunk_height_m: 3.47, canopy_radius_m: 2.79, canopy_bottom_m: 2.97, canopy_top_m: 6.86}
+  - {north_m: 10.77, east_m: -13.46, trunk_radius_m: 0.31, trunk_height_m: 3.19, canopy_radius_m: 2.3, canopy_bottom_m: 2.69, canopy_top_m: 5.95}
+  - {north_m: 98.24, east_m: -13.83, trunk_radius_m: 0.31, trunk_height_m: 3.18, canopy_radius_m: 1.24, canopy_bottom_m: 2.68, canopy_top_m: 6.58}
+  - {north_m: 99, east_m: -27.92, trunk_radius_m: 0.34, trunk_height_m: 2.99, canopy_radius_m: 2.22, canopy_bottom_m: 2.49, canopy_top_m: 6.37}
+  - {north_m: 115.71, east_m: -29.28, trunk_radius_m: 0.16, trunk_height_m: 3.22, canopy_radius_m: 1.57, canopy_bottom_m: 2.72, canopy_top_m: 6.48}
+  - {north_m: 47.7, east_m: -28.65, trunk_radius_m: 0.28, trunk_height_m: 5.83, canopy_radius_m: 2.2, canopy_bottom_m: 5.33, canopy_top_m: 14.77}
+  - {north_m: 49.38, east_m: -28.29, trunk_radius_m: 0.29, trunk_height_m: 3.27, canopy_radius_m: 1.65, canopy_bottom_m: 2.77, canopy_top_m: 7.36}
+  - {north_m: 116.87, east_m: -27.67, trunk_radius_m: 0.35, trunk_height_m: 4.67, canopy_radius_m: 1.76, canopy_bottom_m: 4.17, canopy_top_m: 13.52}
+  - {north_m: 36.23, east_m: -29.5, trunk_radius_m: 0.29, trunk_height_m: 2.82, canopy_radius_m: 2.53, canopy_bottom_m: 2.32, canopy_top_m: 6.73}
+  - {north_m: 54.85, east_m: -28.5, trunk_radius_m: 0.24, trunk_height_m: 2.68, canopy_radius_m: 1.67, canopy_bottom_m: 2.18, canopy_top_m: 6.45}
+  - {north_m: 66.31, east_m: -28.27, trunk_radius_m: 0.33, trunk_height_m: 3.03, canopy_radius_m: 1.49, canopy_bottom_m: 2.53, canopy_top_m: 6.47}
+  - {north_m: 64.96, east_m: 6.89, trunk_radius_m: 0.19, trunk_height_m: 3.41, canopy_radius_m: 1.21, canopy_bottom_m: 2.91, canopy_top_m: 7.45}
+  - {north_m: 28.1, east_m: 7.1, trunk_radius_m: 0.3, trunk_height_m: 3.44, canopy_radius_m: 1.09, canopy_bottom_m: 2.94, canopy_top_m: 7.8}
+  - {north_m: 111.33, east_m: 5.78, trunk_radius_m: 0.3, trunk_height_m: 3.3, canopy_radius_m: 1.33, canopy_bottom_m: 2.8, canopy_top_m: 6.78}
+  - {north_m: 114.79, east_m: 7.82, trunk_radius_m: 0.19, trunk_height_m: 2.69, canopy_radius_m: 1.15, canopy_bottom_m: 2.19, canopy_top_m: 5.7}
+  - {north_m: 78.34, east_m: -51.01, trunk_radius_m: 0.22, trunk_height_m: 3.26, canopy_radius_m: 0.65, canopy_bottom_m: 2.76, canopy_top_m: 5.93}
+  - {north_m: 122.61, east_m: -51.04, trunk_radius_m: 0.22, trunk_height_m: 2.76, canopy_radius_m: 0.92, canopy_bottom_m: 2.26, canopy_top_m: 6.03}
+  - {north_m: 81.5, east_m: -51.34, trunk_radius_m: 0.28, trunk_height_m: 2.15, canopy_radius_m: 0.9, canopy_bottom_m: 1.65, canopy_top_m: 5.89}
+  - {north_m: 93.09, east_m: -51.03, trunk_radius_m: 0.19, trunk_height_m: 3.29, canopy_radius_m: 0.67, canopy_bottom_m: 2.79, canopy_top_m: 6.26}
+  - {north_m: 124.25, east_m: -51.33, trunk_radius_m: 0.33, trunk_height_m: 2.68, canopy_radius_m: 0.95, canopy_bottom_m: 2.18, canopy_top_m: 7.16}
+  - {north_m: 84.42, east_m: -51.4, trunk_radius_m: 0.28, trunk_height_m: 2.41, canopy_radius_m: 0.68, canopy_bottom_m: 1.91, canopy_top_m: 4.99}
+  - {north_m: 78.09, east_m: -51.1, trunk_radius_m: 0.23, trunk_height_m: 2.15, canopy_radius_m: 0.76, canopy_bottom_m: 1.65, canopy_top_m: 5.61}
+  - {north_m: 80.5, east_m: -28.2, trunk_radius_m: 0.35, trunk_height_m: 6.5, canopy_radius_m: 3.5, canopy_bottom_m: 5.5, canopy_top_m: 14.5}
+poles:
+  - {north_m: 3.121, east_m: -10.5, height_m: 9.18, radius_m: 0.15}
+  - {north_m: 33.025, east_m: -10.5, height_m: 9.18, radius_m: 0.15}
+  - {north_m: 62.929, east_m: -10.5, height_m: 9.18, radius_m: 0.15}
+  - {north_m: 92.833, east_m: -10.5, height_m: 9.18, radius_m: 0.15}
+  - {north_m: 122.737, east_m: -10.5, height_m: 9.18, radius_m: 0.15}
+  - {north_m: 7.012, east_m: -42.5, height_m: 9.14, radius_m: 0.15}
+  - {north_m: 36.948, east_m: -42.5, height_m: 9.14, radius_m: 0.15}
+  - {north_m: 66.883, east_m: -42.5, height_m: 9.14, radius_m: 0.15}
+  - {north_m: 96.818, east_m: -42.5, height_m: 9.14, radius_m: 0.15}
+  - {north_m: 126.754, east_m: -42.5, height_m: 9.14, radius_m: 0.15}
+  - {north_m: 35, east_m: -10.5, height_m: 8.5, radius_m: 0.15}
+cables:
+  - {from_m: [3.121, -10.5, 8.68], to_m: [33.025, -10.5, 8.68], radius_m: 0.01}
+  - {from_m: [33.025, -10.5, 8.68], to_m: [36.66, -17, 4.23], radius_m: 0.01}
+  - {from_m: [33.025, -10.5, 8.68], to_m: [62.929, -10.5, 8.68], radius_m: 0.01}
+  - {from_m: [62.929, -10.5, 8.68], to_m: [63.75, -17, 4.18], radius_m: 0.01}
+  - {from_m: [62.929, -10.5, 8.68], to_m: [92.833, -10.5, 8.68], radius_m: 0.01}
+  - {from_m: [92.833, -10.5, 8.68], to_m: [88.3, -17, 3.67], radius_m: 0.01}
+  - {from_m: [92.833, -10.5, 8.68], to_m: [122.737, -10.5, 8.68], radius_m: 0.01}
+  - {from_m: [7.012, -42.5, 8.643], to_m: [10.05, -41, 3.41], radius_m: 0.01}
+  - {from_m: [7.012, -42.5, 8.643], to_m: [36.948, -42.5, 8.643], radius_m: 0.01}
+  - {from_m: [36.948, -42.5, 8.643], to_m: [36.46, -41, 4.48], radius_m: 0.01}
+  - {from_m: [36.948, -42.5, 8.643], to_m: [66.883, -42.5, 8.643], radius_m: 0.01}
+  - {from_m: [66.883, -42.5, 8.643], to_m: [66.23, -41, 4.08], radius_m: 0.01}
+  - {from_m: [66.883, -42.5, 8.643], to_m: [96.818, -42.5, 8.643], radius_m: 0.01}
+  - {from_m: [96.818, -42.5, 8.643], to_m: [126.754, -42.5, 8.643], radius_m: 0.01}
+  - {from_m: [65.052, -10.5, 8.5], to_m: [66.901, 3, 7.5], radius_m: 0.01}
+  - {from_m: [86.497, -10.5, 8.5], to_m: [87.175, 3, 7.5], radius_m: 0.01}
+  - {from_m: [35, -10.5, 8], to_m: [45.79, -17, 3.37], radius_m: 0.01}
+cars:
+  - {north_m: 65.99, east_m: -7.8, heading: north, length_m: 4.5, width_m: 1.8, height_m: 1.5}
+  - {north_m: 82.63, east_m: -7.8, heading: north, length_m: 4.5, width_m: 1.8, height_m: 1.5}
+  - {north_m: 106.72, east_m: -2.2, heading: north, length_m: 4.5, width_m: 1.8, height_m: 1.5}
+  - {north_m: 76.25, east_m: -2.2, heading: north, length_m: 4.5, width_m: 1.8, height_m: 1.5}
+  - {north_m: 109.36, east_m: -7.8, heading: north, length_m: 4.5, width_m: 1.8, height_m: 1.5}
+  - {north_m: 83.71, east_m: -2.2, heading: north, length_m: 4.5, width_m: 1.8, height_m: 1.5}
+  - {north_m: 132.67, east_m: -7.8, heading: north, length_m: 4.5, width_m: 1.8, height_m: 1.5}
+  - {north_m: 65.78, east_m: -44.2, heading: north, length_m: 4.5, width_m: 1.8, height_m: 1.5}
+  - {north_m: 126.78, east_m: -44.2, heading: north, length_m: 4.5, width_m: 1.8, height_m: 1.5}
+  - {north_m: 90.31, east_m: -44.2, heading: north, length_m: 4.5, width_m: 1.8, height_m: 1.5}
+  - {north_m: 89.8, east_m: -48.8, heading: north, length_m: 4.5, width_m: 1.8, height_m: 1.5}
+fences:
+  - {from_m: [8.5, -11], to_m: [22.89, -11], height_m: 1.2, thickness_m: 0.1}
+  - {from_m: [25.79, -11], to_m: [40.26, -11], height_m: 1.2, thickness_m: 0.1}
+  - {from_m: [42.64, -11], to_m: [56.89, -11], height_m: 1.2, thickness_m: 0.1}
+  - {from_m: [60.75, -11], to_m: [73.96, -11], height_m: 1.2, thickness_m: 0.1}
+  - {from_m: [78.65, -11], to_m: [91.3, -11], height_m: 1.2, thickness_m: 0.1}
+  - {from_m: [94.88, -11], to_m: [107.8, -11], height_m: 1.2, thickness_m: 0.1}
+  - {from_m: [8, -29], to_m: [124, -29], height_m: 1.8, thickness_m: 0.1}
