@@ -7,8 +7,9 @@ level (a stabilised mount: roll and pitch do not move the image). Only the centr
 ``v_r = (r - (H - 1) / 2) / f``, ``f = (W / 2) / tan(hfov / 2)`` pixels; the ray parameter is then the
 planar depth. Depth is clipped to ``max_range_m``.
 
-Culling: per camera, each primitive's bounding box is tested against the range and projected to an
-image rectangle; only the pixels of that rectangle are intersected with it (exactly).
+Culling: per camera, each primitive's bounding box is tested against the range (in planar depth,
+the quantity the image holds) and projected to an image rectangle; only the pixels of that rectangle
+are intersected with it (exactly).
 """
 
 from __future__ import annotations
@@ -71,6 +72,8 @@ def _render(pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_ke
     cu = (W - 1) / 2.0
     cv = (H - 1) / 2.0
     cap_pad = widen_per_m * max_range
+    # the image holds planar depth: the corner rays reach max_range * |d| along the ray
+    reach = max_range * math.sqrt(1.0 + u[W - 1] ** 2 + v[H - 1] ** 2)
     for n in nb.prange(n_cam):
         ox = pos[n, 0]
         oy = pos[n, 1]
@@ -89,7 +92,7 @@ def _render(pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_ke
         for i in range(kind.shape[0]):
             box = aabb[i]
             pad = cap_pad if kind[i] == CAPSULE else 0.0
-            if aabb_distance(box, ox, oy, oz) - pad > max_range:
+            if aabb_distance(box, ox, oy, oz) - pad > reach:  # beyond the longest ray's clip distance
                 continue
             x0 = box[0] - pad - ox
             x1 = box[3] + pad - ox
@@ -112,7 +115,7 @@ def _render(pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_ke
                 if fw > 1e-6:
                     umin = min(umin, rt / fw)
                     umax = max(umax, rt / fw)
-            if fmax <= 0.0:
+            if fmax <= 0.0 or fmin > max_range:  # behind, or beyond the clip range in planar depth
                 continue
             if fmin <= 1e-6:
                 c0, c1, r0, r1 = 0, W - 1, 0, H - 1
@@ -131,7 +134,7 @@ def _render(pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_ke
                 dx = cs - u[c] * sn
                 dy = sn + u[c] * cs
                 for r in range(r0, r1 + 1):
-                    t = ray_hit(ki, p, ox, oy, oz, dx, dy, v[r], widen_per_m)
+                    t = ray_hit(ki, p, ox, oy, oz, dx, dy, v[r], widen_per_m, max_range)
                     if t < img[r, c]:
                         img[r, c] = t
         if noise_frac > 0.0:

@@ -35,12 +35,14 @@ def _slab(o: float, d: float, lo: float, hi: float, t0: float, t1: float):
 
 @nb.njit(**_JIT)
 def ray_hit(kind: int, p: np.ndarray, ox: float, oy: float, oz: float, dx: float, dy: float, dz: float,
-            widen_per_m: float) -> float:
+            widen_per_m: float, max_t: float) -> float:
     """First ``t >= 0`` where the ray enters primitive ``p`` (0 if it starts inside), ``inf`` if never.
 
     ``widen_per_m``: cables (capsules) are widened to ``max(r, widen_per_m * distance)`` so that a
     cable thinner than a pixel still shows as a continuous line (as a camera's pixel footprint
-    would); ``distance`` is the range of the ray's closest approach to the cable's axis.
+    would); ``distance`` is the range of the ray's closest approach to the cable's axis, capped at the
+    ray's extent ``max_t`` (in units of the direction; the camera's clip range), so that a ray nearly
+    parallel to a cable does not see it inflated by its far-away closest approach.
     """
     if kind == BOX:
         t0, t1 = _slab(ox, dx, p[0], p[3], -INF, INF)
@@ -110,7 +112,7 @@ def ray_hit(kind: int, p: np.ndarray, ox: float, oy: float, oz: float, dx: float
         s_closest = (bard * baoa - baba * rdoa) / a
     else:
         s_closest = -rdoa
-    r = max(p[6], widen_per_m * max(s_closest, 0.0))
+    r = max(p[6], widen_per_m * min(max(s_closest, 0.0), max_t * ln))
     if a > 1e-12 * baba:
         b = baba * rdoa - baoa * bard
         c = baba * oaoa - baoa * baoa - r * r * baba

@@ -53,7 +53,7 @@ def build_image(state: str, depth_m: np.ndarray, max_range_m: float, goal_column
     np.multiply(depth_m, 1.0 / max_range_m, out=img[:, :rows])
     if state in ("cnn", "jnn2d"):
         img[:, rows:] = 0.0
-        left = np.clip(np.rint(goal_column - GOAL_BLOCK_PX / 2).astype(np.int64), 0, width - GOAL_BLOCK_PX)
+        left = np.clip(np.floor(goal_column - GOAL_BLOCK_PX / 2 + 0.5).astype(np.int64), 0, width - GOAL_BLOCK_PX)
         cols = left[:, None] + np.arange(GOAL_BLOCK_PX)[None, :]  # [N, 10]
         img[np.arange(n)[:, None], rows:, cols] = 1.0  # broadcasting: rows x 10 columns per env
     return out

@@ -1,0 +1,118 @@
+"""The paper's test protocol: ``python -m agent.evaluate --model runs/NAME/best.pt --mission missions/D2.yaml --episodes 100 --seed 0``.
+
+Greedy actions, ``--episodes`` test episodes run batched (vehicle i seeded ``seed + i``, one
+episode each). Prints the paper's row -- success %, mean return, [max, min], outcome counts, mean
+return as a share of the best possible return -- and writes into ``--out`` (default: next to the
+model) ``eval_<model>_<mission>.json``, the per-episode scatter plot (green success, red failure,
+yellow timeout) and the trajectories over the map.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from agent.checkpoint import atomic_write, load_model
+from agent.policy import greedy_actions
+from sim.config import ConfigError
+from sim.env import DeliveryVecEnv
+from sim.task import OUTCOMES
+
+
+def evaluate(net, meta: dict, mission, episodes: int = 100, seed: int = 0, batch: int = 100) -> dict:
+    """Run ``episodes`` greedy episodes; returns the result dict (with per-episode lists and paths)."""
+    returns, outcomes, lengths, paths = [], [], [], []
+    best_possible = None
+    for first in range(0, episodes, batch):
+        n = min(batch, episodes - first)
+        env = DeliveryVecEnv(num_envs=n, mission=mission, state=meta["net"], actions=meta["actions"],
+                             frame_stack=meta.get("frame_stack", 1))
+        best_possible = env.best_possible_return
+        obs, info = env.reset(seed=seed + first)
+        track = [[p.copy()] for p in info["pos_ned"]]
+        done = np.zeros(n, dtype=bool)
+        result = [None] * n
+        while not done.all():
+            obs, _, term, trunc, info = env.step(greedy_actions(net, obs))
+            for i in np.flatnonzero(~done):
+                track[i].append(info["pos_ned"][i].copy())
+                if term[i] or trunc[i]:
+                    result[i] = (float(info["episode_return"][i]), info["outcome"][i], int(info["episode_steps"][i]))
+            done |= term | trunc
+        for i in range(n):
+            returns.append(result[i][0])
+            outcomes.append(result[i][1])
+            lengths.append(result[i][2])
+            paths.append(np.array(track[i]))
+    counts = Counter(outcomes)
+    mean = float(np.mean(returns))
+    return {
+        "mission": mission.name if hasattr(mission, "name") else str(mission), "net": meta["net"],
+        "actions": meta["actions"], "episodes": episodes, "seed": seed,
+        "success_rate": counts["success"] / episodes, "mean_return": mean,
+        "max_return": float(np.max(returns)), "min_return": float(np.min(returns)),
+        "outcomes": {k: counts.get(k, 0) for k in OUTCOMES},
+        "best_possible_return": best_possible, "mean_share_of_best": mean / best_possible if best_possible else None,
+        "mean_steps": float(np.mean(lengths)), "returns": returns, "outcome_per_episode": outcomes,
+        "_paths": paths,
+    }
+
+
+def row(result: dict, label: str = "") -> str:
+    o = result["outcomes"]
+    return (f"{label:<24} {result['mission']:<4} success {100 * result['success_rate']:5.1f} %  "
+            f"mean {result['mean_return']:8.2f} [{result['max_return']:.2f}, {result['min_return']:.2f}]  "
+            f"{result['mean_share_of_best'] * 100:5.1f} % of best {result['best_possible_return']:.1f}  "
+            f"success {o['success']} collision {o['collision']} geofence {o['geofence']} timeout {o['timeout']}")
+
+
+def write_outputs(result: dict, model_path: Path, out_dir: Path, mission) -> Path:
+    from agent.plots import episode_scatter
+    from sim.draw import map_figure, save
+
+    stem = f"eval_{model_path.stem}_{result['mission']}"
+    public = {k: v for k, v in result.items() if not k.startswith("_")}
+    path = atomic_write(out_dir / f"{stem}.json", lambda tmp: Path(tmp).write_text(json.dumps(public, indent=1)))
+    title = f"{result['net']} {model_path.stem} on {result['mission']}: {100 * result['success_rate']:.0f} % success"
+    episode_scatter(result["returns"], result["outcome_per_episode"], out_dir / f"{stem}_episodes.png", title)
+    env = DeliveryVecEnv(num_envs=1, mission=mission, state=result["net"], actions=result["actions"])
+    m = env.mission
+    fig = map_figure(env.world, m, {"start": (m.start.north_m, m.start.east_m),
+                                    m.name: (m.destination.north_m, m.destination.east_m)},
+                     paths=result["_paths"], outcomes=result["outcome_per_episode"], title=title)
+    save(fig, out_dir / f"{stem}_trajectories.png")
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m agent.evaluate", description=__doc__.splitlines()[0])
+    parser.add_argument("--model", required=True)
+    parser.add_argument("--mission", default="missions/D1.yaml")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", help="output folder (default: the model's folder)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    try:
+        net, meta = load_model(args.model)
+        from sim.env import resolve_mission
+
+        mission = resolve_mission(args.mission)
+        result = evaluate(net, meta, mission, args.episodes, args.seed)
+        path = write_outputs(result, Path(args.model), Path(args.out or Path(args.model).parent), mission)
+    except (ConfigError, ValueError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(row(result, f"{meta['net']} {Path(args.model).stem}"))
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,55 @@
+"""Q-networks for the three states, built from the observation space (they size themselves).
+
+One branch per observation key, joined into one head (SB3's CombinedExtractor):
+
+- ``image`` (C, H, W): Conv 32@4x4 stride 4 -> Conv 64@3x3 stride 2 -> Conv 64@1x1 -> flatten (the
+  paper's CNN, its input and output adapted; the flattened size comes from a dummy forward pass).
+- ``scalars`` (S,): a narrow Linear(S, 64) + ReLU ("the scalars enter a narrow layer and join the
+  image features").
+- head: concat -> Dense 512 -> Dense n_actions.
+
+Weight counts (``count_parameters``; ``docs/networks.md`` compares them with the paper's):
+CNN 1,204,899 (the paper's 1,495,779 came from Keras running the 3x3 and 1x1 convolutions
+channels-last on a channels-first tensor, which flattened 2,880 features instead of 2,304).
+"""
+
+from __future__ import annotations
+
+import torch
+from gymnasium import spaces
+from torch import nn
+
+SCALAR_WIDTH = 64
+HEAD_WIDTH = 512
+
+
+class QNetwork(nn.Module):
+    """Q(s, .) for a Dict observation space with ``image`` and optionally ``scalars``."""
+
+    def __init__(self, observation_space: spaces.Dict, n_actions: int):
+        super().__init__()
+        c, h, w = observation_space["image"].shape
+        self.image = nn.Sequential(
+            nn.Conv2d(c, 32, 4, stride=4), nn.ReLU(),
+            nn.Conv2d(32, 64, 3, stride=2), nn.ReLU(),
+            nn.Conv2d(64, 64, 1, stride=1), nn.ReLU(),
+            nn.Flatten(),
+        )
+        with torch.no_grad():
+            n_image = self.image(torch.zeros(1, c, h, w)).shape[1]
+        self.has_scalars = "scalars" in observation_space.spaces
+        n_scalar_in = observation_space["scalars"].shape[0] if self.has_scalars else 0
+        self.scalars = nn.Sequential(nn.Linear(n_scalar_in, SCALAR_WIDTH), nn.ReLU()) if self.has_scalars else None
+        joined = n_image + (SCALAR_WIDTH if self.has_scalars else 0)
+        self.head = nn.Sequential(nn.Linear(joined, HEAD_WIDTH), nn.ReLU(), nn.Linear(HEAD_WIDTH, n_actions))
+
+    def forward(self, image: torch.Tensor, scalars: torch.Tensor | None = None) -> torch.Tensor:
+        """image [B, C, H, W] float in [0, 1], scalars [B, S] -> Q-values [B, A]."""
+        x = self.image(image)
+        if self.has_scalars:
+            x = torch.cat([x, self.scalars(scalars)], dim=1)
+        return self.head(x)
+
+
+def count_parameters(net: nn.Module) -> int:
+    return sum(p.numel() for p in net.parameters())

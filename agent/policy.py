@@ -1,0 +1,38 @@
+"""Acting: greedy and epsilon-greedy actions from observations, with the memory's quantisation."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from agent.networks import QNetwork
+from agent.replay import quantize
+
+
+def obs_to_tensors(obs: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Batched env observation -> network inputs (the image goes through uint8, as in the replay)."""
+    image = torch.from_numpy(quantize(obs["image"])).float().div_(255.0)
+    scalars = torch.from_numpy(obs["scalars"]) if "scalars" in obs else None
+    return image, scalars
+
+
+@torch.no_grad()
+def greedy_actions(net: QNetwork, obs: dict[str, np.ndarray]) -> np.ndarray:
+    """argmax_a Q(s, a) for a batch of observations: [N] int64."""
+    image, scalars = obs_to_tensors(obs)
+    return net(image, scalars).argmax(dim=1).numpy()
+
+
+def epsilon_greedy(net: QNetwork, obs: dict[str, np.ndarray], epsilon: float, n_actions: int,
+                   rng: np.random.Generator) -> np.ndarray:
+    actions = greedy_actions(net, obs)
+    explore = rng.random(actions.shape[0]) < epsilon
+    actions[explore] = rng.integers(0, n_actions, int(explore.sum()))
+    return actions
+
+
+def linear_epsilon(step: int, start: float, end: float, anneal_steps: int) -> float:
+    """Linear from ``start`` to ``end`` over ``anneal_steps``, then ``end`` (the paper's schedule)."""
+    if anneal_steps <= 0:
+        return end
+    return end + (start - end) * max(0.0, 1.0 - step / anneal_steps)

@@ -1,0 +1,248 @@
+"""Train a Double DQN agent: ``python -m agent.train --mission missions/D1.yaml --net jnn3d --seed 0 --out runs/NAME``.
+
+The paper's schedule by default (Table 4): 125,000 steps, epsilon 1.0 -> 0.1 over 50,000, minibatch
+32, replay 100,000, tau 0.01, gamma 0.99, Adam 0.00025, one learning step per environment step.
+Writes into the run folder: ``config.yaml``, ``episodes.csv``, ``learning_curve.png``, ``best.pt``
+(each time a training episode beats the best return so far), ``last.pt`` (the end) and, every
+``checkpoint_every`` steps, ``resume.pt`` + ``replay.npz`` so that ``--resume`` continues a killed
+run from the last saved step (network, target, optimizer, replay, RNG states, counters, episode log).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import dataclasses
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+from tqdm import tqdm
+
+from agent.checkpoint import atomic_write, save_model
+from agent.dqn import ddqn_update, make_optimizer, to_tensors
+from agent.networks import QNetwork, count_parameters
+from agent.policy import epsilon_greedy, linear_epsilon
+from agent.replay import ReplayMemory, quantize
+from sim.config import ConfigError, from_dict, to_dict
+from sim.env import DEFAULT_ACTIONS, DeliveryVecEnv
+
+EPISODE_FIELDS = ("episode", "end_step", "return", "length", "outcome", "epsilon", "wall_s")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run depends on (saved as the run's ``config.yaml``)."""
+
+    mission: str = "missions/D1.yaml"
+    net: str = "jnn3d"
+    """State and network: cnn, jnn2d or jnn3d."""
+    actions: str = ""
+    """horizontal or vertical; empty: the paper's pairing (cnn, jnn2d horizontal; jnn3d vertical)."""
+    seed: int = 0
+    total_steps: int = 125_000
+    """Environment steps (all vehicles together), one learning step each after ``learning_starts``."""
+    learning_starts: int = 1_000
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.1
+    epsilon_anneal_steps: int = 50_000
+    batch_size: int = 32
+    replay_size: int = 100_000
+    gamma: float = 0.99
+    tau: float = 0.01
+    learning_rate: float = 0.00025
+    num_envs: int = 1
+    frame_stack: int = 1
+    torch_threads: int = 1
+    """Torch intra-op threads: one is fastest for these small networks on a CPU."""
+    checkpoint_every: int = 25_000
+    """Steps between resume checkpoints (network, optimizer and replay)."""
+
+    def validate(self) -> None:
+        if self.net not in ("cnn", "jnn2d", "jnn3d"):
+            raise ConfigError("net", f"expected cnn, jnn2d or jnn3d (got {self.net!r})")
+        if self.actions not in ("", "horizontal", "vertical"):
+            raise ConfigError("actions", f"expected horizontal or vertical (got {self.actions!r})")
+        for name in ("total_steps", "batch_size", "replay_size", "num_envs", "frame_stack", "torch_threads",
+                     "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(name, f"must be >= 1 (got {getattr(self, name)})")
+        if not 0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0:
+            raise ConfigError("epsilon_end", "expected 0 <= epsilon_end <= epsilon_start <= 1")
+        if not 0.0 < self.tau <= 1.0:
+            raise ConfigError("tau", f"must be in (0, 1] (got {self.tau})")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ConfigError("gamma", f"must be in [0, 1] (got {self.gamma})")
+
+    @property
+    def action_set(self) -> str:
+        return self.actions or DEFAULT_ACTIONS[self.net]
+
+
+def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
+    """Run (or resume) a training run into ``out``; returns a summary dict."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(cfg.torch_threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+
+    # ---- environment, networks, optimizer, memory
+    env = DeliveryVecEnv(num_envs=cfg.num_envs, mission=cfg.mission, state=cfg.net, actions=cfg.action_set,
+                         frame_stack=cfg.frame_stack)
+    n_actions = env.single_action_space.n
+    obs_space = env.single_observation_space
+    online = QNetwork(obs_space, n_actions)
+    target = copy.deepcopy(online)
+    optimizer = make_optimizer(online, cfg.learning_rate)
+    n_scalars = obs_space["scalars"].shape[0] if "scalars" in obs_space.spaces else 0
+    memory = ReplayMemory(cfg.replay_size, cfg.num_envs, obs_space["image"].shape, n_scalars, seed=cfg.seed)
+    meta = {"net": cfg.net, "actions": cfg.action_set, "n_actions": n_actions, "image_shape": list(obs_space["image"].shape),
+            "n_scalars": n_scalars, "mission": env.mission.name, "frame_stack": cfg.frame_stack,
+            "config": to_dict(cfg), "parameters": count_parameters(online)}
+
+    step, episodes, best_return, wall_before = 0, [], -np.inf, 0.0
+    if resume and (out / "resume.pt").exists():
+        step, episodes, best_return, wall_before, rng = _load_resume(out, cfg, online, target, optimizer, memory)
+    else:
+        if resume:
+            print(f"{out}: nothing to resume, starting a new run", file=sys.stderr)
+        atomic_write(out / "config.yaml", lambda tmp: Path(tmp).write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False)))
+        _write_episodes(out, [])
+
+    # the environment restarts at the beginning of an episode (a resumed run drops the unfinished one)
+    obs, _ = env.reset(seed=cfg.seed + 1_000_003 * len(episodes))
+    memory.add_observation(quantize(obs["image"]), obs.get("scalars"))
+    resetting = np.zeros(cfg.num_envs, dtype=bool)
+    ep_return = np.zeros(cfg.num_envs)
+    t_start = time.time()
+    bar = tqdm(total=cfg.total_steps, initial=step, disable=not progress, unit="step", dynamic_ncols=True,
+               desc=f"{cfg.net} {env.mission.name}")
+    loss = float("nan")
+    while step < cfg.total_steps:
+        # ---- act
+        epsilon = linear_epsilon(step, cfg.epsilon_start, cfg.epsilon_end, cfg.epsilon_anneal_steps)
+        actions = epsilon_greedy(online, obs, epsilon, n_actions, rng)
+        obs, reward, terminated, truncated, info = env.step(actions)
+        # ---- remember (the autoreset step is no transition)
+        memory.add_step(actions, reward, terminated, ~resetting)
+        memory.add_observation(quantize(obs["image"]), obs.get("scalars"))
+        step += cfg.num_envs
+        bar.update(cfg.num_envs)
+        ep_return += reward
+        done = terminated | truncated
+        for i in np.flatnonzero(done):
+            episodes.append({"episode": len(episodes) + 1, "end_step": step, "return": round(float(ep_return[i]), 4),
+                             "length": int(info["episode_steps"][i]), "outcome": info["outcome"][i],
+                             "epsilon": round(epsilon, 4), "wall_s": round(wall_before + time.time() - t_start, 2)})
+            if ep_return[i] > best_return:  # the paper's checkpoint: the best training episode so far
+                best_return = float(ep_return[i])
+                save_model(out / "best.pt", online, meta | {"step": step, "episode_return": best_return})
+        ep_return[done] = 0.0
+        resetting = done
+
+        # ---- learn
+        if step >= cfg.learning_starts:
+            for _ in range(cfg.num_envs):
+                loss = ddqn_update(online, target, optimizer, to_tensors(memory.sample(cfg.batch_size)), cfg.gamma,
+                                   cfg.tau)
+
+        # ---- report and checkpoint
+        if done.any():
+            recent = [e["return"] for e in episodes[-100:]]
+            bar.set_postfix(ep=len(episodes), mean100=f"{np.mean(recent):.1f}", best=f"{best_return:.1f}",
+                            eps=f"{epsilon:.2f}", loss=f"{loss:.3f}", refresh=False)
+        if step % cfg.checkpoint_every < cfg.num_envs and step < cfg.total_steps:
+            _save_resume(out, step, episodes, best_return, wall_before + time.time() - t_start, rng, online, target,
+                         optimizer, memory)
+    bar.close()
+    wall_s = wall_before + time.time() - t_start
+    save_model(out / "last.pt", online, meta | {"step": step})
+    _write_episodes(out, episodes)
+    from agent.plots import learning_curve
+
+    learning_curve(episodes, cfg, out / "learning_curve.png", title=f"{cfg.net} on {env.mission.name}, seed {cfg.seed}")
+    summary = {"steps": step, "episodes": len(episodes), "best_return": best_return, "wall_s": round(wall_s, 1),
+               "steps_per_s": round(step / max(wall_s, 1e-9), 1),
+               "successes_last_100": sum(e["outcome"] == "success" for e in episodes[-100:])}
+    atomic_write(out / "summary.yaml", lambda tmp: Path(tmp).write_text(yaml.safe_dump(summary, sort_keys=False)))
+    return summary
+
+
+def _write_episodes(out: Path, episodes: list[dict]) -> None:
+    def write(tmp):
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=EPISODE_FIELDS)
+            w.writeheader()
+            w.writerows(episodes)
+
+    atomic_write(out / "episodes.csv", write)
+
+
+def _save_resume(out, step, episodes, best_return, wall_s, rng, online, target, optimizer, memory) -> None:
+    # replay first: a resume.pt always points at a replay at least as new as itself
+    replay = memory.state_dict()
+    atomic_write(out / "replay.npz", lambda tmp: np.savez(open(tmp, "wb"), **{k: v for k, v in replay.items() if k != "rng"}))
+    state = {"step": step, "best_return": best_return, "wall_s": wall_s, "rng": rng.bit_generator.state,
+             "replay_rng": replay["rng"], "replay_ptr": replay["ptr"], "replay_filled": replay["filled"],
+             "online": online.state_dict(), "target": target.state_dict(), "optimizer": optimizer.state_dict(),
+             "torch_rng": torch.get_rng_state()}
+    atomic_write(out / "resume.pt", lambda tmp: torch.save(state, tmp))
+    _write_episodes(out, episodes)
+
+
+def _load_resume(out, cfg, online, target, optimizer, memory):
+    saved = yaml.safe_load((out / "config.yaml").read_text())
+    if saved != to_dict(cfg):
+        diff = sorted(k for k in saved if saved.get(k) != to_dict(cfg).get(k))
+        raise ConfigError(diff[0] if diff else "", "differs from the run being resumed (use the same settings)",
+                          str(out / "config.yaml"))
+    state = torch.load(out / "resume.pt", map_location="cpu", weights_only=False)
+    online.load_state_dict(state["online"])
+    target.load_state_dict(state["target"])
+    optimizer.load_state_dict(state["optimizer"])
+    torch.set_rng_state(state["torch_rng"])
+    with np.load(out / "replay.npz") as z:
+        memory.load_state_dict({k: z[k] for k in z.files} | {"rng": state["replay_rng"]})
+    rng = np.random.default_rng()
+    rng.bit_generator.state = state["rng"]
+    with open(out / "episodes.csv", newline="") as f:
+        episodes = [row for row in csv.DictReader(f) if int(row["end_step"]) <= state["step"]]
+    for e in episodes:
+        e.update(episode=int(e["episode"]), end_step=int(e["end_step"]), length=int(e["length"]),
+                 **{"return": float(e["return"]), "epsilon": float(e["epsilon"]), "wall_s": float(e["wall_s"])})
+    print(f"resuming {out} at step {state['step']} ({len(episodes)} episodes)", file=sys.stderr)
+    return state["step"], episodes, state["best_return"], state["wall_s"], rng
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m agent.train", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", required=True, help="run folder")
+    parser.add_argument("--config", help="TrainConfig YAML; command-line options override it")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    parser.add_argument("--no-progress", action="store_true")
+    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    for name, f in fields.items():
+        parser.add_argument(f"--{name.replace('_', '-')}", dest=name, type=type(f.default), default=None)
+    args = parser.parse_args(argv)
+    try:
+        base = yaml.safe_load(Path(args.config).read_text()) if args.config else {}
+        if args.config and not isinstance(base, dict):
+            raise ConfigError("", "expected a mapping", args.config)
+        overrides = {k: getattr(args, k) for k in fields if getattr(args, k) is not None}
+        cfg = from_dict(TrainConfig, {**(base or {}), **overrides})
+        summary = train(cfg, args.out, resume=args.resume, progress=not args.no_progress)
+    except (ConfigError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(" ".join(f"{k}={v}" for k, v in summary.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,69 @@
+"""Draw a mission: ``python -m sim.show --mission missions/D1.yaml --out map.png``.
+
+The top view of the world (obstacles, geofence, start, the paper's destinations D1-D3 and the
+mission's own), optionally a trajectory (CSV with ``north_m,east_m`` columns, e.g. a flight log),
+and the depth band the camera sees at the start pose.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from sim.camera import CameraModel, render_depth
+from sim.config import ConfigError
+from sim.draw import map_figure, save
+from sim.env import resolve_mission
+from sim.world import load_world
+
+PAPER_DESTINATIONS = {"D1": (137.0, -48.0), "D2": (60.0, -15.0), "D3": (137.0, -5.0)}
+
+
+def read_trajectory(path: str | Path) -> np.ndarray:
+    """(T, 2) north, east from a CSV with ``north_m`` and ``east_m`` columns."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows or not {"north_m", "east_m"} <= set(rows[0]):
+        raise ConfigError("", "expected a CSV with north_m and east_m columns", str(path))
+    return np.array([[float(r["north_m"]), float(r["east_m"])] for r in rows])
+
+
+def show(mission_path: str, out: str, trajectories: list[str] = ()) -> Path:
+    """Draw the mission map with the start-pose depth image; returns the written path."""
+    mission = resolve_mission(mission_path)
+    world = load_world(mission.world, keep_clear_ne_m=((mission.start.north_m, mission.start.east_m),
+                                                       (mission.destination.north_m, mission.destination.east_m)))
+    start_ned = np.array([[mission.start.north_m, mission.start.east_m, -mission.cruise_alt_m]])
+    depth = render_depth(world, start_ned, np.array([math.radians(mission.start.yaw_deg)]),
+                         CameraModel(max_range_m=mission.depth_max_m))[0]
+    points = {"start": (mission.start.north_m, mission.start.east_m)}
+    if world.name == "neighborhood":
+        points.update(PAPER_DESTINATIONS)
+    points[mission.name] = (mission.destination.north_m, mission.destination.east_m)
+    paths = [read_trajectory(p) for p in trajectories]
+    fig = map_figure(world, mission, points, paths=paths, depth=depth)
+    return save(fig, out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sim.show", description=__doc__.splitlines()[0])
+    parser.add_argument("--mission", default="missions/D1.yaml", help="mission YAML (default: %(default)s)")
+    parser.add_argument("--out", default="map.png", help="output PNG (default: %(default)s)")
+    parser.add_argument("--trajectory", action="append", default=[], help="CSV with north_m,east_m columns (repeatable)")
+    args = parser.parse_args(argv)
+    try:
+        path = show(args.mission, args.out, args.trajectory)
+    except (ConfigError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

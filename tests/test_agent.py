@@ -1,0 +1,160 @@
+"""The Double DQN agent: the target it learns, its schedule, memory, checkpoints, learning and resuming."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from agent.checkpoint import load_model, save_model
+from agent.dqn import double_dqn_target, soft_update
+from agent.evaluate import evaluate
+from agent.networks import QNetwork, count_parameters
+from agent.policy import greedy_actions, linear_epsilon
+from agent.replay import ReplayMemory
+from agent.train import TrainConfig, train
+from sim.config import ConfigError, from_dict
+from sim.env import DeliveryVecEnv, resolve_mission
+from tests.conftest import ROOT
+
+SHORT_MISSION = """\
+name: S
+world: empty.yaml
+destination: {north_m: 24.0, east_m: 0.0}
+time_limit_steps: 25
+noise: {start_pos_m: 0.3, start_yaw_deg: 3.0}
+"""
+
+
+@pytest.fixture()
+def short_mission(tmp_path):
+    (tmp_path / "empty.yaml").write_text("name: empty\n")
+    path = tmp_path / "S.yaml"
+    path.write_text(SHORT_MISSION)
+    return str(path)
+
+
+def test_double_dqn_target_known_answer():
+    reward = torch.tensor([1.0, -1.0, 100.0])
+    terminated = torch.tensor([False, False, True])
+    next_online = torch.tensor([[1.0, 5.0], [3.0, 2.0], [9.0, 0.0]])  # picks actions 1, 0, 0
+    next_target = torch.tensor([[10.0, 20.0], [30.0, 40.0], [50.0, 60.0]])  # values them 20, 30, (terminal)
+    y = double_dqn_target(reward, terminated, next_online, next_target, gamma=0.5)
+    torch.testing.assert_close(y, torch.tensor([1.0 + 0.5 * 20.0, -1.0 + 0.5 * 30.0, 100.0]))
+
+
+def test_soft_update_moves_target_by_tau():
+    a, b = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
+    before = b.weight.detach().clone()
+    soft_update(b, a, 0.25)
+    torch.testing.assert_close(b.weight, 0.75 * before + 0.25 * a.weight.detach())
+
+
+def test_epsilon_schedule_is_the_papers():
+    assert linear_epsilon(0, 1.0, 0.1, 50_000) == 1.0
+    assert linear_epsilon(25_000, 1.0, 0.1, 50_000) == pytest.approx(0.55)
+    assert linear_epsilon(50_000, 1.0, 0.1, 50_000) == pytest.approx(0.1)
+    assert linear_epsilon(124_999, 1.0, 0.1, 50_000) == pytest.approx(0.1)
+
+
+def test_cnn_has_the_consistent_layout_weight_count():
+    env = DeliveryVecEnv(mission="missions/D1.yaml", state="cnn")
+    assert count_parameters(QNetwork(env.single_observation_space, 3)) == 1_204_899
+
+
+def test_replay_stores_each_frame_once_and_skips_autoreset_steps():
+    mem = ReplayMemory(capacity=16, num_envs=2, image_shape=(1, 2, 2), n_scalars=1, seed=0)
+    frames = [np.full((2, 1, 2, 2), t, dtype=np.uint8) for t in range(5)]
+    mem.add_observation(frames[0], np.zeros((2, 1)))
+    for t in range(4):
+        is_transition = np.array([t != 2, True])  # vehicle 0's step 2 was an autoreset step
+        mem.add_step(np.array([t, t]), np.array([t, t], np.float32), np.array([t == 1, False]), is_transition)
+        mem.add_observation(frames[t + 1], np.full((2, 1), t + 1.0))
+    batch = mem.sample(2000)
+    first = batch["image"][:, 0, 0, 0]
+    np.testing.assert_array_equal(batch["next_image"][:, 0, 0, 0], first + 1)  # s' is the next row
+    np.testing.assert_array_equal(batch["action"], first)
+    np.testing.assert_array_equal(batch["next_scalars"][:, 0], first + 1)
+    assert mem.image.nbytes == 8 * 2 * 4  # rows x envs x pixels, uint8: no second copy for s'
+    assert len(mem) == 7  # 8 steps, one autoreset step
+    assert batch["terminated"][first == 1].any() and not batch["terminated"][first == 3].any()
+
+
+def test_model_save_load_round_trip(tmp_path):
+    env = DeliveryVecEnv(num_envs=3, mission="missions/D1.yaml", state="jnn3d")
+    net = QNetwork(env.single_observation_space, 6)
+    obs, _ = env.reset(seed=0)
+    meta = {"net": "jnn3d", "actions": "vertical", "n_actions": 6, "image_shape": [1, 20, 100], "n_scalars": 10}
+    save_model(tmp_path / "m.pt", net, meta)
+    loaded, meta2 = load_model(tmp_path / "m.pt")
+    assert meta2 == meta
+    np.testing.assert_array_equal(greedy_actions(net, obs), greedy_actions(loaded, obs))
+    (tmp_path / "junk.pt").write_bytes(b"not a model")
+    with pytest.raises(ValueError, match="junk.pt"):
+        load_model(tmp_path / "junk.pt")
+
+
+def test_train_config_is_strict():
+    with pytest.raises(ConfigError, match="net: expected cnn, jnn2d or jnn3d"):
+        from_dict(TrainConfig, {"net": "resnet"})
+    with pytest.raises(ConfigError, match="learning_rat: unknown key"):
+        from_dict(TrainConfig, {"learning_rat": 0.1})
+
+
+def tiny(mission, **kw):
+    base = dict(mission=mission, net="jnn2d", total_steps=2500, learning_starts=300, epsilon_anneal_steps=1500,
+                replay_size=5000, learning_rate=1e-3, checkpoint_every=1000, seed=0)
+    return TrainConfig(**(base | kw))
+
+
+def test_learns_a_tiny_delivery_within_a_few_thousand_steps(tmp_path, short_mission):
+    summary = train(tiny(short_mission), tmp_path / "run", progress=False)
+    assert summary["steps"] == 2500
+    for name in ("best.pt", "last.pt", "episodes.csv", "learning_curve.png", "config.yaml"):
+        assert (tmp_path / "run" / name).exists(), name
+    net, meta = load_model(tmp_path / "run" / "last.pt")
+    result = evaluate(net, meta, resolve_mission(short_mission), episodes=20, seed=100)
+    assert result["success_rate"] >= 0.9, result["outcomes"]
+
+
+def test_same_seed_same_run(tmp_path, short_mission):
+    cfg = tiny(short_mission, total_steps=600, learning_starts=100)
+    train(cfg, tmp_path / "a", progress=False)
+    train(cfg, tmp_path / "b", progress=False)
+    read = lambda p: [(r["return"], r["outcome"]) for r in csv.DictReader(open(p / "episodes.csv"))]  # noqa: E731
+    assert read(tmp_path / "a") == read(tmp_path / "b")
+    a, _ = load_model(tmp_path / "a" / "last.pt")
+    b, _ = load_model(tmp_path / "b" / "last.pt")
+    for pa, pb in zip(a.parameters(), b.parameters()):
+        torch.testing.assert_close(pa, pb)
+
+
+def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "agent.train", "--out", str(out), "--mission", short_mission, "--net", "jnn2d",
+           "--total-steps", "3000", "--learning-starts", "100", "--checkpoint-every", "500", "--replay-size", "5000",
+           "--no-progress"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not (out / "resume.pt").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert (out / "resume.pt").exists() and not (out / "last.pt").exists()
+    saved_step = torch.load(out / "resume.pt", weights_only=False)["step"]
+    before = list(csv.DictReader(open(out / "episodes.csv")))
+    cfg = TrainConfig(mission=short_mission, net="jnn2d", total_steps=3000, learning_starts=100, checkpoint_every=500,
+                      replay_size=5000)
+    summary = train(cfg, out, resume=True, progress=False)
+    after = list(csv.DictReader(open(out / "episodes.csv")))
+    assert saved_step >= 500 and summary["steps"] == 3000
+    assert after[:len(before)] == [r for r in before if int(r["end_step"]) <= saved_step]
+    assert int(after[-1]["end_step"]) > saved_step
+    with pytest.raises(ConfigError, match="differs from the run being resumed"):
+        train(TrainConfig(**{**cfg.__dict__, "gamma": 0.5}), out, resume=True, progress=False)
