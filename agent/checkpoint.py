@@ -47,13 +47,18 @@ def observation_space_from_meta(meta: dict[str, Any]) -> spaces.Dict:
 def load_model(path: str | Path) -> tuple[QNetwork, dict[str, Any]]:
     """Rebuild a network from a model file; raises ValueError naming the file if it is not one."""
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
+        payload = torch.load(path, map_location="cpu", weights_only=True)
     except (OSError, RuntimeError, EOFError, pickle.UnpicklingError) as err:
         raise ValueError(f"{path}: cannot read the model ({err})") from None
     if not isinstance(payload, dict) or payload.get("format") != "doorstep-qnet-1":
         raise ValueError(f"{path}: not a Doorstep model file (expected format doorstep-qnet-1)")
-    meta = payload["meta"]
-    net = QNetwork(observation_space_from_meta(meta), meta["n_actions"])
-    net.load_state_dict(payload["state_dict"])
+    meta = payload.get("meta", {})
+    try:
+        net = QNetwork(observation_space_from_meta(meta), meta["n_actions"])
+        net.load_state_dict(payload["state_dict"])
+    except KeyError as err:
+        raise ValueError(f"{path}: the model file lacks {err}") from None
+    except RuntimeError as err:
+        raise ValueError(f"{path}: the weights do not fit the network its metadata describes ({err})") from None
     net.eval()
     return net, meta

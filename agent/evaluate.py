@@ -27,6 +27,8 @@ from sim.task import OUTCOMES
 
 def evaluate(net, meta: dict, mission, episodes: int = 100, seed: int = 0, batch: int = 100) -> dict:
     """Run ``episodes`` greedy episodes; returns the result dict (with per-episode lists and paths)."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1 (got {episodes})")
     returns, outcomes, lengths, paths = [], [], [], []
     best_possible = None
     for first in range(0, episodes, batch):

@@ -29,7 +29,6 @@ class ReplayMemory:
         self.terminated = np.zeros((self.rows, num_envs), dtype=bool)
         self.valid = np.zeros((self.rows, num_envs), dtype=bool)
         self.ptr = 0
-        self.filled = 0
         self.rng = np.random.default_rng(seed)
 
     def __len__(self) -> int:
@@ -49,7 +48,6 @@ class ReplayMemory:
         self.terminated[self.ptr] = terminated
         self.valid[self.ptr] = is_transition
         self.ptr = (self.ptr + 1) % self.rows
-        self.filled = min(self.filled + 1, self.rows)
         self.valid[self.ptr] = False  # its successor row is about to be overwritten
 
     def sample(self, batch_size: int):
@@ -69,12 +67,12 @@ class ReplayMemory:
     # ---- persistence (for resuming a killed run)
     def state_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("image", "scalars", "action", "reward", "terminated", "valid")} | {
-            "ptr": self.ptr, "filled": self.filled, "rng": self.rng.bit_generator.state}
+            "ptr": self.ptr, "rng": self.rng.bit_generator.state}
 
     def load_state_dict(self, state: dict) -> None:
         for k in ("image", "scalars", "action", "reward", "terminated", "valid"):
             if getattr(self, k).shape != state[k].shape:
                 raise ValueError(f"replay {k} has shape {state[k].shape}, expected {getattr(self, k).shape}")
             getattr(self, k)[...] = state[k]
-        self.ptr, self.filled = int(state["ptr"]), int(state["filled"])
+        self.ptr = int(state["ptr"])
         self.rng.bit_generator.state = state["rng"]

@@ -110,6 +110,9 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     if resume and (out / "resume.pt").exists():
         step, episodes, best_return, wall_before, rng = _load_resume(out, cfg, online, target, optimizer, memory)
     else:
+        if (out / "config.yaml").exists() and not resume:
+            raise ConfigError("", "holds a run already: pass --resume to continue it, or choose another --out",
+                              str(out))
         if resume:
             print(f"{out}: nothing to resume, starting a new run", file=sys.stderr)
         atomic_write(out / "config.yaml", lambda tmp: Path(tmp).write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False)))
@@ -119,7 +122,6 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     obs, _ = env.reset(seed=cfg.seed + 1_000_003 * len(episodes))
     memory.add_observation(quantize(obs["image"]), obs.get("scalars"))
     resetting = np.zeros(cfg.num_envs, dtype=bool)
-    ep_return = np.zeros(cfg.num_envs)
     t_start = time.time()
     bar = tqdm(total=cfg.total_steps, initial=step, disable=not progress, unit="step", dynamic_ncols=True,
                desc=f"{cfg.net} {env.mission.name}")
@@ -134,16 +136,15 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
         memory.add_observation(quantize(obs["image"]), obs.get("scalars"))
         step += cfg.num_envs
         bar.update(cfg.num_envs)
-        ep_return += reward
         done = terminated | truncated
         for i in np.flatnonzero(done):
-            episodes.append({"episode": len(episodes) + 1, "end_step": step, "return": round(float(ep_return[i]), 4),
+            ep_return = float(info["episode_return"][i])
+            episodes.append({"episode": len(episodes) + 1, "end_step": step, "return": round(ep_return, 4),
                              "length": int(info["episode_steps"][i]), "outcome": info["outcome"][i],
                              "epsilon": round(epsilon, 4), "wall_s": round(wall_before + time.time() - t_start, 2)})
-            if ep_return[i] > best_return:  # the paper's checkpoint: the best training episode so far
-                best_return = float(ep_return[i])
+            if ep_return > best_return:  # the paper's checkpoint: the best training episode so far
+                best_return = ep_return
                 save_model(out / "best.pt", online, meta | {"step": step, "episode_return": best_return})
-        ep_return[done] = 0.0
         resetting = done
 
         # ---- learn
@@ -187,10 +188,13 @@ def _write_episodes(out: Path, episodes: list[dict]) -> None:
 def _save_resume(out, step, episodes, best_return, wall_s, rng, online, target, optimizer, memory) -> None:
     # replay first: a resume.pt always points at a replay at least as new as itself
     replay = memory.state_dict()
-    atomic_write(out / "replay.npz", lambda tmp: np.savez(open(tmp, "wb"), **{k: v for k, v in replay.items() if k != "rng"}))
+    def write_replay(tmp):
+        with open(tmp, "wb") as f:
+            np.savez(f, **{k: v for k, v in replay.items() if k != "rng"})
+
+    atomic_write(out / "replay.npz", write_replay)
     state = {"step": step, "best_return": best_return, "wall_s": wall_s, "rng": rng.bit_generator.state,
-             "replay_rng": replay["rng"], "replay_ptr": replay["ptr"], "replay_filled": replay["filled"],
-             "online": online.state_dict(), "target": target.state_dict(), "optimizer": optimizer.state_dict(),
+             "replay_rng": replay["rng"], "online": online.state_dict(), "target": target.state_dict(), "optimizer": optimizer.state_dict(),
              "torch_rng": torch.get_rng_state()}
     atomic_write(out / "resume.pt", lambda tmp: torch.save(state, tmp))
     _write_episodes(out, episodes)
@@ -209,6 +213,11 @@ def _load_resume(out, cfg, online, target, optimizer, memory):
     torch.set_rng_state(state["torch_rng"])
     with np.load(out / "replay.npz") as z:
         memory.load_state_dict({k: z[k] for k in z.files} | {"rng": state["replay_rng"]})
+    # the newest row's successor will be a fresh episode's first observation: not a transition
+    memory.valid[(memory.ptr - 1) % memory.rows] = False
+    best_return = state["best_return"]
+    if (out / "best.pt").exists():  # best.pt may be newer than the checkpoint
+        best_return = max(best_return, torch.load(out / "best.pt", weights_only=True)["meta"]["episode_return"])
     rng = np.random.default_rng()
     rng.bit_generator.state = state["rng"]
     with open(out / "episodes.csv", newline="") as f:
@@ -217,7 +226,7 @@ def _load_resume(out, cfg, online, target, optimizer, memory):
         e.update(episode=int(e["episode"]), end_step=int(e["end_step"]), length=int(e["length"]),
                  **{"return": float(e["return"]), "epsilon": float(e["epsilon"]), "wall_s": float(e["wall_s"])})
     print(f"resuming {out} at step {state['step']} ({len(episodes)} episodes)", file=sys.stderr)
-    return state["step"], episodes, state["best_return"], state["wall_s"], rng
+    return state["step"], episodes, best_return, state["wall_s"], rng
 
 
 def main(argv: list[str] | None = None) -> int:

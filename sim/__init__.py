@@ -1,7 +1,18 @@
 """Doorstep's simulator: the neighbourhood world, a ray-cast depth camera, PX4-like dynamics and the
 gymnasium environment ``doorstep/Delivery-v0`` (registered on import)."""
 
-import gymnasium as _gym
+import os as _os
+
+import numba as _numba
+
+# Numba's OpenMP threading layer spins its workers after each parallel region; next to PyTorch's own
+# OpenMP pool (a training loop: env step, then a learning step) the two fight for the cores and the
+# loop ran 18x slower (4 vs 75 steps/s on 2 cores). The workqueue layer does not spin. Set here, once,
+# before any parallel kernel runs; NUMBA_THREADING_LAYER still overrides it.
+if "NUMBA_THREADING_LAYER" not in _os.environ:
+    _numba.config.THREADING_LAYER = "workqueue"
+
+import gymnasium as _gym  # noqa: E402
 
 from sim.config import ConfigError
 from sim.mission import Mission, MissionError, load_mission

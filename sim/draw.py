@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib import patches  # noqa: E402
 
-from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, LABEL_ID, World  # noqa: E402
+from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, LABEL_ID, LABELS, World  # noqa: E402
 
 COLORS = {"house": "#b5651d", "roof": "#8b3a0e", "trunk": "#5b3a1a", "canopy": "#3c8d2f", "pole": "#444444",
           "cable": "#111111", "car": "#3b6fb6", "fence": "#9a8f7a"}
@@ -29,7 +29,7 @@ def draw_world(ax, world: World, fence=None, alt_m: float | None = None) -> None
     order = np.argsort([0 if world.label[i] == LABEL_ID["canopy"] else 1 for i in range(world.size)], kind="stable")
     for i in order:
         k, p = world.kind[i], world.params[i]
-        name = list(COLORS)[world.label[i]]
+        name = LABELS[world.label[i]]
         if alt_m is not None and not (world.aabb[i, 2] <= -alt_m <= world.aabb[i, 5]):
             continue
         color = COLORS[name]

@@ -14,6 +14,7 @@ velocity-tracking noise, depth noise) comes from those generators.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -27,9 +28,9 @@ from gymnasium.vector.utils import batch_space
 from sim.actions import ACTION_SETS, N_ACTIONS, frd_to_ned, horizontal_setpoint, vertical_setpoint
 from sim.camera import CameraModel, render_depth
 from sim.dynamics import EVENT_COLLISION, EVENT_GEOFENCE, EVENT_SUCCESS, Setpoint, VehicleState, VelocityLoop, fly
-from sim.mission import Mission, MissionError, load_mission
+from sim.mission import Mission, Noise, load_mission
 from sim.observe import SCALAR_BOUND, STATES, SCALAR_NAMES, build_image, build_scalars, image_shape, relative_bearing
-from sim.task import FAILURE_REWARD, best_possible_return, step_reward
+from sim.task import best_possible_return, step_reward
 from sim.world import World, load_world
 
 DRONE_RADIUS_M = 0.4
@@ -83,14 +84,8 @@ class DeliveryVecEnv(VectorEnv):
         self.render_mode = render_mode
         self.loop = loop or VelocityLoop()
         self.camera = CameraModel(max_range_m=m.depth_max_m)
-        self.noise = m.noise if noise else type(m.noise)(0.0, 0.0, 0.0, 0.0)
+        self.noise = m.noise if noise else Noise(**{f.name: 0.0 for f in dataclasses.fields(Noise)})
         self.step_s = m.step_s
-        try:
-            self.loop_substeps = int(round(m.step_s * self.loop.physics_hz))
-            if abs(self.loop_substeps / self.loop.physics_hz - m.step_s) > 1e-9:
-                raise ValueError
-        except ValueError:
-            raise MissionError("step_s", f"must be a multiple of 1/{self.loop.physics_hz:g} s (got {m.step_s})") from None
 
         # ---- spaces
         h, w = image_shape(state, self.camera.band_rows, self.camera.width)

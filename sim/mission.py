@@ -102,7 +102,7 @@ class Noise:
     accel_mps2: float = 0.3
     """Velocity-tracking noise: white acceleration noise per physics sub-step, std dev, m/s^2."""
     depth_frac: float = 0.01
-    """Depth noise: multiplicative Gaussian, std dev as a fraction of the depth."""
+    """Depth noise: multiplicative, uniformly distributed, std dev as a fraction of the depth."""
 
     def validate(self) -> None:
         for f in dataclasses.fields(self):
@@ -157,8 +157,9 @@ class Mission:
             raise ConfigError("goal_radius_m", f"must be > 0 (got {self.goal_radius_m})")
         if self.time_limit_steps < 1:
             raise ConfigError("time_limit_steps", f"must be >= 1 (got {self.time_limit_steps})")
-        if not 0.02 <= self.step_s <= 10.0:
-            raise ConfigError("step_s", f"must be within [0.02, 10] seconds (got {self.step_s})")
+        if not 0.02 <= self.step_s <= 10.0 or abs(round(self.step_s * 50) - self.step_s * 50) > 1e-6:
+            raise ConfigError("step_s", f"must be a multiple of the 0.02 s physics step within [0.02, 10] "
+                                        f"seconds (got {self.step_s})")
         if not self.depth_max_m > 0.0:
             raise ConfigError("depth_max_m", f"must be > 0 (got {self.depth_max_m})")
         if not self.world:

@@ -30,7 +30,10 @@ def read_trajectory(path: str | Path) -> np.ndarray:
         rows = list(csv.DictReader(f))
     if not rows or not {"north_m", "east_m"} <= set(rows[0]):
         raise ConfigError("", "expected a CSV with north_m and east_m columns", str(path))
-    return np.array([[float(r["north_m"]), float(r["east_m"])] for r in rows])
+    try:
+        return np.array([[float(r["north_m"]), float(r["east_m"])] for r in rows])
+    except (TypeError, ValueError) as err:
+        raise ConfigError("", f"north_m and east_m must be numbers ({err})", str(path)) from None
 
 
 def show(mission_path: str, out: str, trajectories: list[str] = ()) -> Path:

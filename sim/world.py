@@ -279,11 +279,10 @@ def load_world(ref: str, keep_clear_ne_m: tuple[tuple[float, float], ...] = ()) 
     if ref.startswith("procedural:"):
         from sim.worldgen import generate_neighborhood
 
-        try:
-            seed = int(ref.split(":", 1)[1])
-        except ValueError:
-            raise WorldError("world", f"expected procedural:<integer seed>, got {ref!r}") from None
-        return compile_world(generate_neighborhood(seed, keep_clear_ne_m=keep_clear_ne_m))
+        seed = ref.split(":", 1)[1]
+        if not seed.isdigit():
+            raise WorldError("world", f"expected procedural:<seed, an integer >= 0>, got {ref!r}")
+        return compile_world(generate_neighborhood(int(seed), keep_clear_ne_m=keep_clear_ne_m or ((0.0, 0.0),)))
     path = Path(ref)
     if not ref.endswith((".yaml", ".yml")):
         path = BUILTIN_DIR / f"{ref}.yaml"

@@ -120,6 +120,8 @@ def test_learns_a_tiny_delivery_within_a_few_thousand_steps(tmp_path, short_miss
     net, meta = load_model(tmp_path / "run" / "last.pt")
     result = evaluate(net, meta, resolve_mission(short_mission), episodes=20, seed=100)
     assert result["success_rate"] >= 0.9, result["outcomes"]
+    with pytest.raises(ConfigError, match="holds a run already"):  # nothing of a finished run is overwritten
+        train(tiny(short_mission), tmp_path / "run", progress=False)
 
 
 def test_same_seed_same_run(tmp_path, short_mission):

@@ -54,10 +54,18 @@ def test_defaults_fill_what_is_left_out(tmp_path):
         (GOOD + "noise: {depth_frac: -0.1}\n", "noise.depth_frac", "must be >= 0"),
         (GOOD + "home: {lat_deg: 100}\n", "home.lat_deg", "within [-90, 90]"),
         (GOOD + "goal_radius_m: .inf\n", "goal_radius_m", "finite"),
+        (GOOD + "step_s: 0.03\n", "step_s", "multiple of the 0.02 s physics step"),
+        (GOOD.replace("world: neighborhood", "world: procedural:-1"), None, None),
     ],
 )
 def test_bad_values_name_file_field_and_expectation(tmp_path, text, field, expected):
     path = write(tmp_path, text)
+    if field is None:  # valid as a mission; the world reference is checked when the world loads
+        from sim import WorldError, load_world
+
+        with pytest.raises(WorldError, match="integer >= 0"):
+            load_world(load_mission(path).world)
+        return
     with pytest.raises(MissionError) as err:
         load_mission(path)
     message = str(err.value)
