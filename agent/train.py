@@ -95,7 +95,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     # ---- environment, networks, optimizer, memory
     env = DeliveryVecEnv(num_envs=cfg.num_envs, mission=cfg.mission, state=cfg.net, actions=cfg.action_set,
                          frame_stack=cfg.frame_stack)
-    n_actions = env.single_action_space.n
+    n_actions = int(env.single_action_space.n)
     obs_space = env.single_observation_space
     online = QNetwork(obs_space, n_actions)
     target = copy.deepcopy(online)
