@@ -34,7 +34,8 @@ def evaluate(net, meta: dict, mission, episodes: int = 100, seed: int = 0, batch
     for first in range(0, episodes, batch):
         n = min(batch, episodes - first)
         env = DeliveryVecEnv(num_envs=n, mission=mission, state=meta["net"], actions=meta["actions"],
-                             frame_stack=meta.get("frame_stack", 1))
+                             frame_stack=meta.get("frame_stack", 1),
+                             observe_setpoint=meta.get("observe_setpoint", False))
         best_possible = env.best_possible_return
         obs, info = env.reset(seed=seed + first)
         track = [[p.copy()] for p in info["pos_ned"]]

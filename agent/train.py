@@ -58,6 +58,8 @@ class TrainConfig:
     learning_rate: float = 0.00025
     num_envs: int = 1
     frame_stack: int = 1
+    observe_setpoint: bool = False
+    """Vertical actions only, not in the paper: add the body velocity setpoint to the scalars."""
     torch_threads: int = 1
     """Torch intra-op threads: one is fastest for these small networks on a CPU."""
     checkpoint_every: int = 25_000
@@ -94,7 +96,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
 
     # ---- environment, networks, optimizer, memory
     env = DeliveryVecEnv(num_envs=cfg.num_envs, mission=cfg.mission, state=cfg.net, actions=cfg.action_set,
-                         frame_stack=cfg.frame_stack)
+                         frame_stack=cfg.frame_stack, observe_setpoint=cfg.observe_setpoint)
     n_actions = int(env.single_action_space.n)
     obs_space = env.single_observation_space
     online = QNetwork(obs_space, n_actions)
@@ -104,6 +106,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     memory = ReplayMemory(cfg.replay_size, cfg.num_envs, obs_space["image"].shape, n_scalars, seed=cfg.seed)
     meta = {"net": cfg.net, "actions": cfg.action_set, "n_actions": n_actions, "image_shape": list(obs_space["image"].shape),
             "n_scalars": n_scalars, "mission": env.mission.name, "frame_stack": cfg.frame_stack,
+            "observe_setpoint": cfg.observe_setpoint,
             "config": to_dict(cfg), "parameters": count_parameters(online)}
 
     step, episodes, best_return, wall_before = 0, [], -np.inf, 0.0
@@ -237,7 +240,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true")
     fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
     for name, f in fields.items():
-        parser.add_argument(f"--{name.replace('_', '-')}", dest=name, type=type(f.default), default=None)
+        flag = f"--{name.replace('_', '-')}"
+        if isinstance(f.default, bool):
+            parser.add_argument(flag, dest=name, action=argparse.BooleanOptionalAction, default=None)
+        else:
+            parser.add_argument(flag, dest=name, type=type(f.default), default=None)
     args = parser.parse_args(argv)
     try:
         base = yaml.safe_load(Path(args.config).read_text()) if args.config else {}

@@ -65,7 +65,11 @@ class DeliveryVecEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, mission: str | Path | Mission = "missions/D1.yaml", state: str = "jnn3d",
                  actions: str | None = None, frame_stack: int = 1, world: World | None = None,
-                 loop: VelocityLoop | None = None, noise: bool = True, render_mode: str | None = None):
+                 loop: VelocityLoop | None = None, noise: bool = True, observe_setpoint: bool = False,
+                 render_mode: str | None = None):
+        """``observe_setpoint`` (vertical actions only, not in the paper): append the body-frame velocity
+        setpoint (forward, right, down) / MPC_XY_VEL_MAX to the scalars -- the vertical actions change it,
+        and without it the state does not say how fast the vehicle is meant to fly."""
         if state not in STATES:
             raise ValueError(f"state must be one of {STATES}, got {state!r}")
         actions = actions or DEFAULT_ACTIONS[state]
@@ -80,6 +84,9 @@ class DeliveryVecEnv(VectorEnv):
         self.world = world if world is not None else load_world(
             m.world, keep_clear_ne_m=((m.start.north_m, m.start.east_m), (m.destination.north_m, m.destination.east_m)))
         self.state_kind, self.action_set, self.frame_stack = state, actions, frame_stack
+        if observe_setpoint and (actions != "vertical" or state not in SCALAR_NAMES):
+            raise ValueError("observe_setpoint needs the vertical actions and a state with scalars (jnn2d, jnn3d)")
+        self.observe_setpoint = observe_setpoint
         self.num_envs = num_envs
         self.render_mode = render_mode
         self.loop = loop or VelocityLoop()
@@ -91,7 +98,8 @@ class DeliveryVecEnv(VectorEnv):
         h, w = image_shape(state, self.camera.band_rows, self.camera.width)
         obs = {"image": spaces.Box(0.0, 1.0, (frame_stack, h, w), np.float32)}
         if state in SCALAR_NAMES:
-            obs["scalars"] = spaces.Box(-SCALAR_BOUND, SCALAR_BOUND, (len(SCALAR_NAMES[state]),), np.float32)
+            n_scalars = len(SCALAR_NAMES[state]) + (3 if observe_setpoint else 0)
+            obs["scalars"] = spaces.Box(-SCALAR_BOUND, SCALAR_BOUND, (n_scalars,), np.float32)
         self.single_observation_space = spaces.Dict(obs)
         self.single_action_space = spaces.Discrete(N_ACTIONS[actions])
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -217,6 +225,9 @@ class DeliveryVecEnv(VectorEnv):
         if self.state_kind in SCALAR_NAMES:
             self._scalars = build_scalars(self.state_kind, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.goal_ned,
                                           self.mission.geofence)
+            if self.observe_setpoint:
+                sp = (self.vel_sp_frd / self.loop.MPC_XY_VEL_MAX).astype(np.float32)
+                self._scalars = np.concatenate([self._scalars, sp], axis=1)
 
     def _obs(self) -> dict[str, np.ndarray]:
         obs = {"image": self._image.copy()}

@@ -201,3 +201,20 @@ def test_frame_stack_shapes_and_reset_fill():
 def test_best_possible_return_for_d1_matches_the_papers_best_flights():
     env = make(state="jnn2d").unwrapped
     assert env.best_possible_return == pytest.approx(205.0, abs=0.5)
+
+
+def test_observe_setpoint_appends_the_body_velocity_setpoint():
+    mission = Mission(name="T", destination=Destination(north_m=140.0, east_m=0.0), noise=QUIET)
+    env = DeliveryVecEnv(mission=mission, world=compile_world(WorldSpec(name="e")), state="jnn3d", observe_setpoint=True)
+    assert env.single_observation_space["scalars"].shape == (13,)
+    env.reset(seed=0)
+    for a in (0, 0, 2, 5):
+        obs, *_ = env.step(np.array([a]))
+    np.testing.assert_allclose(obs["scalars"][0, 10:], np.array([1.0, 0.5, -0.5]) / 5.0, rtol=1e-6)
+    plain = DeliveryVecEnv(mission=mission, world=env.world, state="jnn3d")
+    plain.reset(seed=0)
+    for a in (0, 0, 2, 5):
+        plain_obs, *_ = plain.step(np.array([a]))
+    np.testing.assert_array_equal(obs["scalars"][0, :10], plain_obs["scalars"][0])  # the paper's ten, unchanged
+    with pytest.raises(ValueError, match="observe_setpoint needs the vertical actions"):
+        DeliveryVecEnv(mission=mission, state="jnn2d", observe_setpoint=True)
