@@ -58,6 +58,7 @@ from sim.camera import CABLE_WIDEN_PX, CameraModel, render_depth  # noqa: E402
 from sim.env import DeliveryVecEnv  # noqa: E402
 from sim.geometry import nearest_obstacle, ray_hit  # noqa: E402
 from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, KIND_NAMES, World, load_world  # noqa: E402
+from machine import busy_cpu_s as _busy_cpu_s, own_cpu_s as _own_cpu_s  # noqa: E402
 
 MISSION = "missions/D1.yaml"
 NORTH_RANGE_M = (-10.0, 150.0)
@@ -91,22 +92,6 @@ def random_poses(world: World, n: int, rng: np.random.Generator) -> tuple[np.nda
                     break
     yaw_rad = rng.uniform(-math.pi, math.pi, size=n)
     return pos_ned, yaw_rad
-
-
-def _busy_cpu_s() -> float | None:
-    """CPU-seconds spent busy by the whole machine since boot (/proc/stat), None where unavailable."""
-    try:
-        with open("/proc/stat") as f:
-            fields = [int(x) for x in f.readline().split()[1:]]
-    except (OSError, ValueError):
-        return None
-    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)
-    return (sum(fields[:8]) - idle) / os.sysconf("SC_CLK_TCK")
-
-
-def _own_cpu_s() -> float:
-    t = os.times()
-    return t.user + t.system
 
 
 def best_rate(run_once, items_per_call: int, min_s: float, repeats: int) -> float:

@@ -57,6 +57,7 @@ from agent.networks import QNetwork, count_parameters  # noqa: E402
 from agent.replay import ReplayMemory, quantize  # noqa: E402
 from agent.train import TrainConfig, train  # noqa: E402
 from sim.env import DeliveryVecEnv  # noqa: E402
+from machine import busy_cpu_s, own_cpu_s  # noqa: E402
 
 MISSION = str(REPO_ROOT / "missions/D1.yaml")
 NETS = ("cnn", "jnn2d", "jnn3d")
@@ -188,22 +189,6 @@ def env_share_corrected(summary: dict, learning_starts: int, updates_per_s: floa
 # ---------------------------------------------------------------------------------------------
 # Machine load
 # ---------------------------------------------------------------------------------------------
-
-
-def busy_cpu_s() -> float | None:
-    """CPU-seconds spent busy by the whole machine since boot (/proc/stat), None where unavailable."""
-    try:
-        with open("/proc/stat") as f:
-            fields = [int(x) for x in f.readline().split()[1:]]
-    except (OSError, ValueError):
-        return None
-    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)
-    return (sum(fields[:8]) - idle) / os.sysconf("SC_CLK_TCK")
-
-
-def own_cpu_s() -> float:
-    t = os.times()
-    return t.user + t.system
 
 
 # ---------------------------------------------------------------------------------------------
