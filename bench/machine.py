@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 
 
 def busy_cpu_s() -> float | None:
@@ -20,3 +21,21 @@ def own_cpu_s() -> float:
     """CPU-seconds this process has used."""
     t = os.times()
     return t.user + t.system
+
+
+class LoadMeter:
+    """Started when created; ``report(result)`` prints how many cores other processes used meanwhile,
+    stores it as ``result["other_processes_cores"]`` and returns the wall time in seconds."""
+
+    def __init__(self):
+        self.busy0_s, self.own0_s, self.wall0_s = busy_cpu_s(), own_cpu_s(), time.perf_counter()
+
+    def report(self, result: dict) -> float:
+        wall_s = time.perf_counter() - self.wall0_s
+        busy1_s = busy_cpu_s()
+        if self.busy0_s is not None and busy1_s is not None:
+            other_cores = max((busy1_s - self.busy0_s) - (own_cpu_s() - self.own0_s), 0.0) / wall_s
+            result["other_processes_cores"] = round(other_cores, 3)
+            print(f"machine        other processes used {other_cores:.2f} cores on average during the {wall_s:.0f} s "
+                  f"run ({os.cpu_count()} CPUs){'  -- figures are contended' if other_cores > 0.2 else ''}")
+        return wall_s

@@ -38,7 +38,6 @@ import argparse
 import inspect
 import json
 import math
-import os
 import platform
 import sys
 import time
@@ -58,7 +57,7 @@ from sim.camera import CABLE_WIDEN_PX, CameraModel, render_depth  # noqa: E402
 from sim.env import DeliveryVecEnv  # noqa: E402
 from sim.geometry import nearest_obstacle, ray_hit  # noqa: E402
 from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, KIND_NAMES, World, load_world  # noqa: E402
-from machine import busy_cpu_s as _busy_cpu_s, own_cpu_s as _own_cpu_s  # noqa: E402
+from machine import LoadMeter  # noqa: E402
 
 MISSION = "missions/D1.yaml"
 NORTH_RANGE_M = (-10.0, 150.0)
@@ -476,7 +475,7 @@ def main() -> None:
     min_s, repeats = (0.15, 2) if args.quick else (1.0, 3)
     threads = numba.get_num_threads()
 
-    busy0_s, own0_s, wall0_s = _busy_cpu_s(), _own_cpu_s(), time.perf_counter()
+    load = LoadMeter()
     world = load_world("neighborhood")
     camera = CameraModel()
     pose_pool = random_poses(world, POSE_POOL, np.random.default_rng(args.seed))
@@ -521,13 +520,7 @@ def main() -> None:
     for name, ratio in ratios:
         if ratio is not None:
             print(f"ratio          {name:<42s} {ratio:9.1f} x")
-    wall_s = time.perf_counter() - wall0_s
-    busy1_s = _busy_cpu_s()
-    if busy0_s is not None and busy1_s is not None:
-        other_cores = max((busy1_s - busy0_s) - (_own_cpu_s() - own0_s), 0.0) / wall_s
-        result["other_processes_cores"] = round(other_cores, 3)
-        print(f"machine        other processes used {other_cores:.2f} cores on average during the {wall_s:.0f} s run "
-              f"({os.cpu_count()} CPUs){'  -- figures are contended' if other_cores > 0.2 else ''}")
+    wall_s = load.report(result)
     result.update(wall_s=round(wall_s, 1), numba_version=numba.__version__, numpy_version=np.__version__,
                   python=platform.python_version())
     print(json.dumps(result))

@@ -36,7 +36,6 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import os
 import platform
 import sys
 import tempfile
@@ -57,7 +56,7 @@ from agent.networks import QNetwork, count_parameters  # noqa: E402
 from agent.replay import ReplayMemory, quantize  # noqa: E402
 from agent.train import TrainConfig, train  # noqa: E402
 from sim.env import DeliveryVecEnv  # noqa: E402
-from machine import busy_cpu_s, own_cpu_s  # noqa: E402
+from machine import LoadMeter  # noqa: E402
 
 MISSION = str(REPO_ROOT / "missions/D1.yaml")
 NETS = ("cnn", "jnn2d", "jnn3d")
@@ -206,7 +205,7 @@ def main() -> None:
     fill_transitions = 256 if args.quick else 1024
     torch.set_num_threads(THREADS)
 
-    busy0_s, own0_s, wall0_s = busy_cpu_s(), own_cpu_s(), time.perf_counter()
+    load = LoadMeter()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} thread(s); batch {BATCH_SIZE}; "
           f"{'quick' if args.quick else 'full'} run (best of {repeats} x >= {min_s:g} s; "
           f"train {total_steps} steps, learning from {learning_starts})")
@@ -247,13 +246,7 @@ def main() -> None:
     print(f"ratio          learner updates/s / train loop steps/s jnn3d "
           f"{result['updates_per_s_jnn3d'] / result['train_sps_jnn3d']:6.2f} x")
 
-    wall_s = time.perf_counter() - wall0_s
-    busy1_s = busy_cpu_s()
-    if busy0_s is not None and busy1_s is not None:
-        other_cores = max((busy1_s - busy0_s) - (own_cpu_s() - own0_s), 0.0) / wall_s
-        result["other_processes_cores"] = round(other_cores, 3)
-        print(f"machine        other processes used {other_cores:.2f} cores on average during the {wall_s:.0f} s run "
-              f"({os.cpu_count()} CPUs){'  -- figures are contended' if other_cores > 0.2 else ''}")
+    wall_s = load.report(result)
     result.update(torch_version=torch.__version__, threads=torch.get_num_threads(), quick=bool(args.quick),
                   batch_size=BATCH_SIZE, train_total_steps=total_steps, train_learning_starts=learning_starts,
                   wall_s=round(wall_s, 1), numpy_version=np.__version__, python=platform.python_version())
