@@ -160,7 +160,7 @@ def _substep(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, wi
 @nb.njit(parallel=True, **_JIT)
 def _fly(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt,
          kind, params, aabb, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
-         event, event_sub, clearance):
+         ground_check, event, event_sub, clearance):
     n_veh = pos.shape[0]
     reach = (n_sub * dt) * 20.0 + radius + 1.0  # generous bound on travel in one call (<= 20 m/s)
     for n in nb.prange(n_veh):
@@ -184,7 +184,7 @@ def _fly(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active
             x = pos[n, 0]
             y = pos[n, 1]
             z = pos[n, 2]
-            dmin = -z  # the ground
+            dmin = -z if ground_check[n] else np.inf  # the ground
             for j in range(m):
                 i = near[j]
                 d = signed_distance(kind[i], params[i], x, y, z)
@@ -206,7 +206,8 @@ def _fly(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active
 def fly(state: VehicleState, setpoint: Setpoint, duration_s: float, loop: VelocityLoop, world, *,
         active: np.ndarray, wind_ned: np.ndarray, radius_m: float, fence_ned: np.ndarray,
         goal_ne: np.ndarray | None = None, goal_radius_m: float = 0.0,
-        noise_key: np.ndarray | None = None, noise_step: np.ndarray | None = None, noise_std_mps2: float = 0.0):
+        noise_key: np.ndarray | None = None, noise_step: np.ndarray | None = None, noise_std_mps2: float = 0.0,
+        ground_check: np.ndarray | None = None):
     """Fly N vehicles for ``duration_s`` under constant setpoints, in place. Pure apart from ``state``.
 
     Args:
@@ -222,6 +223,8 @@ def fly(state: VehicleState, setpoint: Setpoint, duration_s: float, loop: Veloci
       goal_ne: (N, 2) goal north/east, or None to skip the goal check.
       noise_key, noise_step: (N,) uint64 / int64 -- counter-based noise (the same key and step give the
         same noise), None for none.
+      ground_check: (N,) bool, whether touching the ground is a collision (default: for every vehicle).
+        An autopilot taking off or landing turns it off and handles ground contact itself.
 
     Returns:
       (event (N,) int8: EVENT_*, event_substep (N,) int64 or -1, min clearance (N,) float64, metres).
@@ -246,5 +249,7 @@ def fly(state: VehicleState, setpoint: Setpoint, duration_s: float, loop: Veloci
          1.0 / loop.physics_hz, world.kind, world.params, world.aabb, float(radius_m),
          np.asarray(fence_ned, dtype=np.float64), goal, float(goal_radius_m), goal_ne is not None,
          np.ascontiguousarray(noise_key, dtype=np.uint64), np.ascontiguousarray(noise_step, dtype=np.int64),
-         float(noise_std_mps2), event, event_sub, clearance)
+         float(noise_std_mps2),
+         np.ones(n, dtype=np.bool_) if ground_check is None else np.ascontiguousarray(ground_check, dtype=np.bool_),
+         event, event_sub, clearance)
     return event, event_sub, clearance

@@ -1,0 +1,80 @@
+"""``sitl_bridge serve``: start the bridge, print one line when ready, stop cleanly on SIGINT/SIGTERM."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import threading
+
+from sim.config import ConfigError
+from sitl_bridge.server import DYNAMICS, BridgeConfig, serve
+
+
+def _speed(text: str) -> float:
+    if text in ("max", "inf"):
+        return math.inf
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"speed must be > 0 or 'max', got {text}")
+    return value
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    return name.strip(), float(value)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sitl_bridge", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("serve", help="run the emulated autopilot(s)")
+    d = BridgeConfig()
+    s.add_argument("--mission", default=d.mission, help="mission YAML (default %(default)s)")
+    s.add_argument("--world", default=None, help="override the mission's world: neighborhood, procedural:SEED or a file")
+    s.add_argument("--speed", type=_speed, default=d.speed, help="sim-time factor, or 'max' (default 1)")
+    s.add_argument("--dynamics", choices=DYNAMICS, default=d.dynamics)
+    s.add_argument("--vehicles", type=int, default=d.vehicles)
+    s.add_argument("--signing-key", default=None, help="MAVLink 2 signing: 64 hex digits or a passphrase")
+    s.add_argument("--host", default=d.host, help="address to bind and send to (default loopback)")
+    s.add_argument("--offboard-port", type=int, default=d.offboard_port)
+    s.add_argument("--gcs-port", type=int, default=d.gcs_port)
+    s.add_argument("--camera-port", type=int, default=d.camera_port)
+    s.add_argument("--camera-hz", type=float, default=d.camera_hz)
+    s.add_argument("--seed", type=int, default=d.seed)
+    s.add_argument("--no-noise", dest="noise", action="store_false", help="no start jitter, motion or depth noise")
+    s.add_argument("--lockstep", action="store_true",
+                   help="hold the clock after each camera frame until the companion answers it")
+    s.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+                   help="override a PX4 parameter (repeatable)")
+    s.add_argument("--quiet", action="store_true", help="do not print autopilot status texts")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    offboard_bind = 14580 + (args.offboard_port - 14540)
+    gcs_bind = 18570 + (args.gcs_port - 14550)
+    config = BridgeConfig(mission=args.mission, world=args.world, speed=args.speed, dynamics=args.dynamics,
+                          vehicles=args.vehicles, host=args.host, offboard_port=args.offboard_port,
+                          offboard_bind_port=offboard_bind, gcs_port=args.gcs_port, gcs_bind_port=gcs_bind,
+                          camera_port=args.camera_port, camera_hz=args.camera_hz, signing_key=args.signing_key,
+                          seed=args.seed, noise=args.noise, lockstep=args.lockstep, params=dict(args.param))
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    log = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
+    try:
+        bridge = serve(config, log=log, stop=stop, on_ready=lambda b: print(b.describe(), flush=True))
+    except (ConfigError, ValueError, OSError) as e:
+        print(f"sitl_bridge: {e}", file=sys.stderr)
+        return 2
+    print(f"sitl_bridge stopped after {bridge.now_us / 1e6:.1f} s of sim time", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,390 @@
+"""The bridge: N simulated vehicles behind emulated PX4 autopilots, on one sim clock, over UDP.
+
+One loop, one thread: receive -> autopilot logic -> physics (50 Hz ticks) -> telemetry streams ->
+depth camera -> (lockstep) wait for the companion. ``--speed`` only changes how long the loop sleeps
+between ticks, so physics and outcomes do not depend on it; with ``lockstep`` the clock also holds
+after each camera frame until the companion has answered it with a setpoint stamped with the frame's
+time (``time_boot_ms``), which makes a flight over MAVLink repeatable at any speed.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim.camera import CameraModel, render_depth
+from sim.dynamics import EVENT_COLLISION, Setpoint, VehicleState, VelocityLoop, fly
+from sim.env import DRONE_RADIUS_M, _mix64, resolve_mission
+from sim.geometry import nearest_obstacle, segment_clearance
+from sim.mission import Mission
+from sim.world import World, load_world
+from sitl_bridge.autopilot import Autopilot
+from sitl_bridge.camera_stream import encode_frame
+from sitl_bridge.fence import Geofence, box_items, parse_items
+from sitl_bridge.geo import MapProjection
+from sitl_bridge.link import UdpLink, signing_key
+from sitl_bridge.params import Params
+from sitl_bridge.px4 import FlightMode
+
+M = mavlink
+ONBOARD_RATES_HZ = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 5.0, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_ATTITUDE: 50.0, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5, M.MAVLINK_MSG_ID_VFR_HUD: 10.0,
+    M.MAVLINK_MSG_ID_ALTITUDE: 10.0, M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.2,
+}
+"""Streams of the offboard link (PX4's "onboard" MAVLink mode), Hz; at most the 50 Hz tick rate."""
+GCS_RATES_HZ = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_ATTITUDE: 10.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5, M.MAVLINK_MSG_ID_VFR_HUD: 4.0, M.MAVLINK_MSG_ID_ALTITUDE: 1.0,
+}
+"""Streams of the ground-station link (PX4's "normal" mode), Hz."""
+DYNAMICS = ("reduced", "jsbsim")
+FAR_FENCE_NED = np.array([-1e9, -1e9, -1e9, 1e9, 1e9, 1e9])
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    """What ``sitl_bridge serve`` is started with. Ports are vehicle 0's; vehicle i adds i."""
+
+    mission: str = "missions/D1.yaml"
+    world: str | None = None
+    """Overrides the mission's world (``neighborhood``, ``procedural:SEED`` or a file)."""
+    speed: float = 1.0
+    """Sim-time factor: 1.0 real time, 20.0 twenty times faster, ``inf`` as fast as it goes."""
+    dynamics: str = "reduced"
+    vehicles: int = 1
+    host: str = "127.0.0.1"
+    offboard_port: int = 14540
+    """The companion's port: clients listen with ``udpin://0.0.0.0:14540``."""
+    offboard_bind_port: int = 14580
+    gcs_port: int = 14550
+    gcs_bind_port: int = 18570
+    camera_port: int = 5600
+    """Where the depth stream goes (a companion's camera driver listens here)."""
+    camera_hz: float = 10.0
+    signing_key: str | None = None
+    seed: int = 0
+    noise: bool = True
+    """The mission's start jitter, velocity noise and depth noise."""
+    lockstep: bool = False
+    lockstep_timeout_s: float = 1.0
+    """Wall seconds a held clock waits for the companion before it goes on."""
+    params: dict = field(default_factory=dict)
+    """PX4 parameter overrides, by name."""
+    tick_hz: float = 50.0
+
+    def validate(self) -> None:
+        if self.dynamics not in DYNAMICS:
+            raise ValueError(f"dynamics must be one of {DYNAMICS}, got {self.dynamics!r}")
+        if not (self.speed > 0):
+            raise ValueError(f"speed must be > 0 (inf for as fast as possible), got {self.speed}")
+        if not (isinstance(self.vehicles, int) and 1 <= self.vehicles <= 64):
+            raise ValueError(f"vehicles must be an integer in [1, 64], got {self.vehicles!r}")
+        if not (0 < self.camera_hz <= self.tick_hz) or abs(self.tick_hz / self.camera_hz - round(self.tick_hz / self.camera_hz)) > 1e-9:
+            raise ValueError(f"camera_hz must divide the tick rate {self.tick_hz} Hz, got {self.camera_hz}")
+
+
+class Bridge:
+    """The running bridge. ``start()`` runs it in a thread (tests), ``run()`` in the caller's thread."""
+
+    def __init__(self, config: BridgeConfig, log=None):
+        config.validate()
+        self.config = config
+        self.log = log or (lambda text: None)
+        self.mission: Mission = resolve_mission(config.mission)
+        m = self.mission
+        self.world: World = load_world(config.world or m.world, keep_clear_ne_m=(
+            (m.start.north_m, m.start.east_m), (m.destination.north_m, m.destination.east_m)))
+        self.tick_us = int(round(1e6 / config.tick_hz))
+        self.camera_every = int(round(config.tick_hz / config.camera_hz))
+        self.camera = CameraModel(max_range_m=m.depth_max_m)
+        self.projection = MapProjection(m.home.lat_deg, m.home.lon_deg)
+        n = config.vehicles
+        noise = m.noise if config.noise else None
+        rngs = [np.random.default_rng(config.seed + i) for i in range(n)]
+        pos = np.zeros((n, 3))
+        yaw = np.zeros(n)
+        self.motion_key = np.zeros(n, dtype=np.uint64)
+        self.depth_key = np.zeros(n, dtype=np.uint64)
+        for i, rng in enumerate(rngs):
+            jit = noise.start_pos_m if noise else 0.0
+            dn, de = rng.uniform(-jit, jit, size=2) if jit > 0 else (0.0, 0.0)
+            dyaw = rng.uniform(-1.0, 1.0) * math.radians(noise.start_yaw_deg) if noise else 0.0
+            pos[i] = (m.start.north_m + dn, m.start.east_m + de, 0.0)
+            yaw[i] = math.radians(m.start.yaw_deg) + dyaw
+            self.motion_key[i], self.depth_key[i] = rng.integers(0, 2**63, size=2, dtype=np.uint64)
+        self.accel_noise = noise.accel_mps2 if noise else 0.0
+        self.depth_noise = noise.depth_frac if noise else 0.0
+        self.state = VehicleState.hovering(pos, yaw)
+        self.wind_ned = np.array([m.wind.north_mps, m.wind.east_mps, m.wind.down_mps])
+        key = signing_key(config.signing_key) if config.signing_key else None
+        fence_items = box_items(self.projection, m.geofence.north_min_m, m.geofence.north_max_m,
+                                m.geofence.east_min_m, m.geofence.east_max_m)
+        self.autopilots: list[Autopilot] = []
+        self.links: list[tuple[UdpLink, UdpLink]] = []
+        overrides = {"MIS_TAKEOFF_ALT": m.cruise_alt_m, "RTL_RETURN_ALT": m.cruise_alt_m,
+                     "GF_MAX_VER_DIST": m.geofence.alt_max_m, **config.params}
+        try:
+            for i in range(n):
+                params = Params({**overrides, "MAV_SYS_ID": 1 + i})
+                fence = Geofence(parse_items(fence_items, self.projection), list(fence_items),
+                                 params["GF_MAX_HOR_DIST"], params["GF_MAX_VER_DIST"])
+                ap = Autopilot(i, 1 + i, self.state, self.projection, m.home.alt_m, fence, params, log=self.log)
+                self.autopilots.append(ap)
+                h = config.host
+                onboard = UdpLink("offboard", 1 + i, (h, config.offboard_bind_port + i), (h, config.offboard_port + i),
+                                  ONBOARD_RATES_HZ, key, link_id=0)
+                gcs = UdpLink("gcs", 1 + i, (h, config.gcs_bind_port + i), (h, config.gcs_port + i), GCS_RATES_HZ, key,
+                              link_id=1)
+                self.links.append((onboard, gcs))
+            self.camera_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.camera_sock.bind((config.host, 0))
+            self.camera_sock.setblocking(False)
+        except OSError:
+            self.close()
+            raise
+        self.camera_peers = [(config.host, config.camera_port + i) for i in range(n)]
+        self.frame_counter = np.zeros(n, dtype=np.int64)
+        self._depth = np.zeros((n, self.camera.band_rows, self.camera.width), dtype=np.float32)
+        self.jsbsim = None
+        if config.dynamics == "jsbsim":
+            from sitl_bridge.jsbsim_dynamics import JSBSimDynamics
+            self.jsbsim = [JSBSimDynamics(pos[i], float(yaw[i]), loop=self.autopilots[i].velocity_loop(),
+                                          wind_ned=self.wind_ned, physics_hz=config.tick_hz, seed=config.seed + i)
+                           for i in range(n)]
+        self.now_us = 0
+        self.ticks = 0
+        self.overruns = 0
+        self.lockstep_timeouts = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.ready = threading.Event()
+        self._sockets = [l for pair in self.links for l in pair]
+        self._wall_started = 0.0
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> "Bridge":
+        self._thread = threading.Thread(target=self.run, name="sitl_bridge", daemon=True)
+        self._thread.start()
+        self.ready.wait(30.0)
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(10.0)
+
+    def __enter__(self) -> "Bridge":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def close(self) -> None:
+        for pair in getattr(self, "links", []):
+            for link in pair:
+                link.close()
+        if getattr(self, "camera_sock", None) is not None:
+            self.camera_sock.close()
+
+    def describe(self) -> str:
+        c = self.config
+        n = c.vehicles
+        span = (lambda p: f"{p}" if n == 1 else f"{p}-{p + n - 1}")
+        return (f"sitl_bridge ready: {n} vehicle(s), mission {self.mission.name}, offboard udp://{c.host}:"
+                f"{span(c.offboard_port)}, gcs udp://{c.host}:{span(c.gcs_port)}, camera udp://{c.host}:"
+                f"{span(c.camera_port)}, speed {c.speed:g}x, dynamics {c.dynamics}"
+                f"{', lockstep' if c.lockstep else ''}{', signing on' if c.signing_key else ''}")
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> None:
+        try:
+            self._warm_up()
+            self.ready.set()
+            speed = self.config.speed
+            wall0, sim0 = time.perf_counter(), self.now_us
+            self._wall_started = wall0
+            while not self._stop.is_set():
+                if math.isfinite(speed):
+                    target = wall0 + (self.now_us - sim0) / 1e6 / speed
+                    while True:
+                        wait = target - time.perf_counter()
+                        if wait <= 0:
+                            break
+                        self._poll(wait)
+                    if time.perf_counter() - target > 0.25:  # overloaded: do not burst to catch up
+                        self.overruns += 1
+                        wall0, sim0 = time.perf_counter(), self.now_us
+                else:
+                    self._poll(0.0)
+                frames = self.tick()
+                if frames and self.config.lockstep and self._hold_for_companion():
+                    wall0, sim0 = time.perf_counter(), self.now_us
+        finally:
+            self.ready.set()
+            self.close()
+
+    def _warm_up(self) -> None:
+        """Compile the numba kernels before the first tick (the first tick must not take seconds)."""
+        probe = VehicleState.hovering(np.array([[0.0, 0.0, -5.0]]), np.zeros(1))
+        sp = Setpoint(np.zeros((1, 3)), np.zeros(1), np.zeros(1), np.zeros(1, dtype=bool))
+        fly(probe, sp, 1.0 / self.config.tick_hz, VelocityLoop(), self.world, active=np.ones(1, dtype=bool),
+            wind_ned=np.zeros(3), radius_m=DRONE_RADIUS_M, fence_ned=FAR_FENCE_NED)
+        render_depth(self.world, probe.pos_ned, probe.yaw_rad, self.camera)
+        nearest_obstacle(self.world.kind, self.world.params, 0.0, 0.0, -5.0)
+        segment_clearance(self.world.kind, self.world.params, probe.pos_ned[0], probe.pos_ned[0], 1.0)
+
+    def _poll(self, timeout_s: float) -> None:
+        try:
+            ready, _, _ = select.select(self._sockets, [], [], max(timeout_s, 0.0))
+        except (OSError, ValueError):
+            return
+        for link in ready:
+            vehicle = self.autopilots[(self._sockets.index(link)) // 2]
+            for msg in link.receive():
+                vehicle.handle(msg, link, self.now_us)
+            self._flush(vehicle)
+
+    def _flush(self, ap: Autopilot) -> None:
+        pair = self.links[ap.index]
+        for link, message in ap.outbox:
+            if message is not None:
+                link.send(message)
+        ap.outbox.clear()
+        for severity, text in ap.statustexts:
+            for link in pair:
+                link.send(link.mav.statustext_encode(severity, text.encode()))
+        ap.statustexts.clear()
+
+    def tick(self) -> bool:
+        """One physics step of every vehicle, then telemetry and camera. Returns whether frames went out."""
+        n = len(self.autopilots)
+        controls = [ap.control(self.now_us) for ap in self.autopilots]
+        active = np.array([c.active for c in controls])
+        collided = np.zeros(n, dtype=bool)
+        if active.any():
+            collided = self._physics(controls, active)
+        self.now_us += self.tick_us
+        self.ticks += 1
+        for i, ap in enumerate(self.autopilots):
+            ap.now_us = self.now_us
+            label = ""
+            if collided[i]:
+                p = self.state.pos_ned[i]
+                _, idx = (nearest_obstacle(self.world.kind, self.world.params, p[0], p[1], p[2]) if controls[i].ground_check
+                          else segment_clearance(self.world.kind, self.world.params, p, p, 1.0))
+                label = "the ground" if idx < 0 else self.world.label[idx]
+            ap.after_physics(bool(collided[i]), label, controls[i])
+            for link in self.links[i]:
+                for msg_id in link.due(self.now_us):
+                    link.send(ap.build(msg_id, link.mav))
+            self._flush(ap)
+        if self.ticks % self.camera_every == 0:
+            self._camera()
+            return True
+        return False
+
+    def _physics(self, controls, active: np.ndarray) -> np.ndarray:
+        n = len(controls)
+        dt = self.tick_us / 1e6
+        vel = np.array([c.vel_ned for c in controls])
+        sp = Setpoint(vel, np.array([c.yaw_rate_rps for c in controls]), np.array([c.z_ned for c in controls]),
+                      np.array([c.z_hold for c in controls]))
+        ground = np.array([c.ground_check for c in controls])
+        collided = np.zeros(n, dtype=bool)
+        if self.jsbsim is not None:
+            for i in np.flatnonzero(active):
+                one = Setpoint(sp.vel_ned[i:i + 1], sp.yaw_rate_rps[i:i + 1], sp.z_ned[i:i + 1], sp.z_hold[i:i + 1])
+                model = self.jsbsim[i]
+                model.step(one)
+                self.state.copy_from(model.state, np.arange(n) == i)
+                p = self.state.pos_ned[i]
+                if ground[i]:
+                    d, _ = nearest_obstacle(self.world.kind, self.world.params, p[0], p[1], p[2])
+                else:  # the autopilot handles ground contact
+                    d, _ = segment_clearance(self.world.kind, self.world.params, p, p, 1.0)
+                collided[i] = d <= DRONE_RADIUS_M
+            return collided
+        loops = {}
+        for i in np.flatnonzero(active):
+            loops.setdefault(self.autopilots[i].velocity_loop(), []).append(i)
+        for loop, idx in loops.items():
+            mask = np.zeros(n, dtype=bool)
+            mask[idx] = True
+            event, _, _ = fly(self.state, sp, dt, loop, self.world, active=mask, wind_ned=self.wind_ned,
+                              radius_m=DRONE_RADIUS_M, fence_ned=FAR_FENCE_NED, noise_key=self.motion_key,
+                              noise_step=np.full(n, self.ticks, dtype=np.int64), noise_std_mps2=self.accel_noise,
+                              ground_check=ground)
+            collided |= mask & (event == EVENT_COLLISION)
+        return collided
+
+    def _camera(self) -> None:
+        counter = self.frame_counter.astype(np.uint64)
+        keys = _mix64(self.depth_key ^ _mix64(counter))
+        render_depth(self.world, self.state.pos_ned, self.state.yaw_rad, self.camera, keys, self.depth_noise,
+                     out=self._depth)
+        for i, ap in enumerate(self.autopilots):
+            roll, pitch, yaw = ap.attitude()
+            pose = (*map(float, self.state.pos_ned[i]), roll, pitch, yaw)
+            for datagram in encode_frame(i, int(self.frame_counter[i]), self.now_us, self._depth[i], pose):
+                try:
+                    self.camera_sock.sendto(datagram, self.camera_peers[i])
+                except OSError:
+                    pass
+        self.frame_counter += 1
+
+    def _hold_for_companion(self) -> bool:
+        """Lockstep: wait until every vehicle in offboard has a setpoint stamped at or after this frame."""
+        t_ms = self.now_us // 1000
+        waiting = [ap for ap in self.autopilots if ap.armed and not ap.crashed and ap.mode == FlightMode.OFFBOARD]
+        if not waiting:
+            return False
+        deadline = time.perf_counter() + self.config.lockstep_timeout_s
+        while not self._stop.is_set():
+            if all(ap.target is not None and ap.target.time_boot_ms >= t_ms for ap in waiting):
+                return True
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                self.lockstep_timeouts += 1
+                return True
+            self._poll(min(left, 0.05))
+        return True
+
+    # ------------------------------------------------------------------ introspection
+    def stats(self) -> dict:
+        wall = time.perf_counter() - self._wall_started if self._wall_started else 0.0
+        return {
+            "sim_time_s": self.now_us / 1e6, "ticks": self.ticks, "overruns": self.overruns,
+            "lockstep_timeouts": self.lockstep_timeouts,
+            "realtime_factor": (self.now_us / 1e6) / wall if wall > 0 else 0.0,
+            "links": [{link.name: vars(link.stats).copy() for link in pair} for pair in self.links],
+        }
+
+
+def serve(config: BridgeConfig, log=print, on_ready=None, stop: threading.Event | None = None) -> Bridge:
+    """Run a bridge in the calling thread until ``stop`` is set (or the bridge is stopped)."""
+    bridge = Bridge(config, log=log)
+    if stop is not None:
+        bridge._stop = stop
+
+    def announce():
+        bridge.ready.wait()
+        if on_ready:
+            on_ready(bridge)
+
+    threading.Thread(target=announce, daemon=True).start()
+    bridge.run()
+    return bridge

@@ -1,0 +1,254 @@
+"""The bridge through pymavlink over real UDP, at the message level, as a PX4 SITL vehicle."""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+from bridge_util import bridge_config, command, connect, send_velocity, set_mode, take_off, wait_for
+from sitl_bridge import Bridge
+from sitl_bridge.fence import POLYGON_INCLUSION, box_items
+from sitl_bridge.geo import MapProjection
+from sitl_bridge.px4 import CAPABILITIES, FlightMode, decode_custom_mode
+
+FAST = dict(speed=8.0, noise=False)
+
+
+@pytest.fixture
+def flying():
+    """A bridge and a companion client (offboard link), the vehicle holding at the take-off altitude."""
+    cfg = bridge_config(**FAST)
+    with Bridge(cfg) as bridge:
+        m = connect(cfg.offboard_port)
+        take_off(m)
+        yield bridge, m
+        m.close()
+
+
+def test_identity_modes_version_and_streams():
+    cfg = bridge_config(**FAST)
+    with Bridge(cfg) as bridge:
+        m = connect(cfg.offboard_port)
+        hb = wait_for(m, "HEARTBEAT")
+        assert (hb.type, hb.autopilot) == (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4)
+        assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+        assert decode_custom_mode(hb.custom_mode) == (4, 3)  # auto / loiter (hold)
+        assert m.mav.srcSystem != hb.get_srcSystem() and (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
+
+        assert command(m, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == M.MAV_RESULT_ACCEPTED
+        version = m.messages["AUTOPILOT_VERSION"]  # sent just before the ack, as PX4 does
+        assert version.capabilities == CAPABILITIES
+        for cap in ("MISSION_INT", "MISSION_FENCE", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE",
+                    "SET_POSITION_TARGET_LOCAL_NED", "MAVLINK2"):
+            assert version.capabilities & getattr(M, f"MAV_PROTOCOL_CAPABILITY_{cap}"), cap
+
+        # every stream a client subscribes to arrives; time_boot_ms advances with the sim clock
+        for name in ("SYS_STATUS", "EXTENDED_SYS_STATE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE",
+                     "HOME_POSITION"):
+            wait_for(m, name, timeout_s=5.0)
+        status = wait_for(m, "SYS_STATUS")
+        for bit in ("SENSOR_GPS", "PREARM_CHECK", "GEOFENCE", "SENSOR_3D_GYRO"):
+            assert status.onboard_control_sensors_health & getattr(M, f"MAV_SYS_STATUS_{bit}"), bit
+        assert wait_for(m, "EXTENDED_SYS_STATE").landed_state == M.MAV_LANDED_STATE_ON_GROUND
+
+        # SET_MESSAGE_INTERVAL: ATTITUDE at 2 Hz -> consecutive time_boot_ms 500 ms apart
+        assert command(m, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 500_000) == M.MAV_RESULT_ACCEPTED
+        wait_for(m, "ATTITUDE")
+        a, b = wait_for(m, "ATTITUDE"), wait_for(m, "ATTITUDE")
+        assert b.time_boot_ms - a.time_boot_ms == 500
+        # unknown commands: an ack, UNSUPPORTED; target component 0 is accepted too
+        assert command(m, 31999) == M.MAV_RESULT_UNSUPPORTED
+        m.target_component = 0
+        assert command(m, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == M.MAV_RESULT_ACCEPTED
+
+
+def test_parameters_bytewise():
+    cfg = bridge_config(**FAST)
+    with Bridge(cfg) as bridge:
+        m = connect(cfg.offboard_port)
+        m.mav.param_request_list_send(1, 1)
+        values = {}
+        end = time.monotonic() + 10
+        while time.monotonic() < end:
+            pv = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=1)
+            if pv is None:
+                continue
+            values[pv.param_id] = pv
+            if len(values) == pv.param_count:
+                break
+        assert len(values) == next(iter(values.values())).param_count >= 6
+        for name in ("MIS_TAKEOFF_ALT", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "GF_ACTION", "GF_MAX_HOR_DIST",
+                     "GF_MAX_VER_DIST"):
+            assert name in values, name
+        assert values["COM_OF_LOSS_T"].param_value == pytest.approx(1.0)
+        gf = values["GF_ACTION"]
+        assert gf.param_type == M.MAV_PARAM_TYPE_INT32
+        assert struct.unpack("<i", struct.pack("<f", gf.param_value))[0] == 2  # PX4 bytewise int encoding
+        # set an int32 the PX4 way and read it back
+        m.mav.param_set_send(1, 1, b"GF_ACTION", struct.unpack("<f", struct.pack("<i", 5))[0], M.MAV_PARAM_TYPE_INT32)
+        pv = wait_for(m, "PARAM_VALUE", lambda p: p.param_id == "GF_ACTION")
+        assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 5
+        assert bridge.autopilots[0].params["GF_ACTION"] == 5
+
+
+def test_offboard_flow_and_refusal(flying):
+    bridge, m = flying
+    lp = wait_for(m, "LOCAL_POSITION_NED")
+    assert lp.z == pytest.approx(-bridge.mission.cruise_alt_m, abs=0.15)
+    assert wait_for(m, "EXTENDED_SYS_STATE").landed_state == M.MAV_LANDED_STATE_IN_AIR
+    # no setpoint yet: PX4 refuses offboard
+    assert set_mode(m, FlightMode.OFFBOARD) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    z = -bridge.mission.cruise_alt_m
+    send_velocity(m, 2.0, 0.0, z)  # one setpoint is enough to switch, as MAVSDK does
+    assert set_mode(m, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+    t_end = time.monotonic() + 1.5
+    while time.monotonic() < t_end:
+        send_velocity(m, 2.0, 0.0, z)
+        time.sleep(0.02)
+    lp = wait_for(m, "LOCAL_POSITION_NED", lambda p: p.vx > 1.8, 5.0)
+    assert wait_for(m, "HEARTBEAT").custom_mode == FlightMode.OFFBOARD
+    assert lp.x > 2.0 and abs(lp.y) < 0.05
+    assert command(m, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
+    wait_for(m, "EXTENDED_SYS_STATE", lambda s: s.landed_state == M.MAV_LANDED_STATE_ON_GROUND, 30)
+    hb = wait_for(m, "HEARTBEAT", lambda h: not h.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 30)
+    assert hb.custom_mode == FlightMode.HOLD
+
+
+def test_offboard_loss_failsafe_within_timeout(flying):
+    bridge, m = flying
+    z = -bridge.mission.cruise_alt_m
+    send_velocity(m, 0.0, 0.0, z)
+    assert set_mode(m, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+    for _ in range(10):
+        send_velocity(m, 1.0, 0.0, z)
+        time.sleep(0.02)
+    wait_for(m, "STATUSTEXT", lambda s: "offboard" in s.text, 5)
+    t_failsafe = m.messages["LOCAL_POSITION_NED"].time_boot_ms  # the sim clock when the failsafe was announced
+    last_sp = bridge.autopilots[0].target.received_us // 1000  # when the autopilot got the last setpoint
+    loss_t = bridge.autopilots[0].params["COM_OF_LOSS_T"]
+    assert loss_t * 1000 <= t_failsafe - last_sp <= (loss_t + 0.2) * 1000
+    hb = wait_for(m, "HEARTBEAT", lambda h: h.custom_mode != FlightMode.OFFBOARD, 3)
+    assert hb.custom_mode == FlightMode.HOLD
+    # no RC: after COM_FAIL_ACT_T of hold, it lands
+    wait_for(m, "HEARTBEAT", lambda h: h.custom_mode == FlightMode.LAND, 10)
+
+
+def _upload_fence(m, items, mission_type=M.MAV_MISSION_TYPE_FENCE):
+    m.mav.mission_count_send(1, 1, len(items), mission_type)
+    for _ in items:
+        req = wait_for(m, "MISSION_REQUEST_INT")
+        it = items[req.seq]
+        m.mav.mission_item_int_send(1, 1, req.seq, it.frame, it.command, 0, 1, it.param1, 0, 0, 0, it.x, it.y, it.z,
+                                    mission_type)
+    return wait_for(m, "MISSION_ACK").type
+
+
+def _download_fence(m):
+    m.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_FENCE)
+    count = wait_for(m, "MISSION_COUNT").count
+    out = []
+    for seq in range(count):
+        m.mav.mission_request_int_send(1, 1, seq, M.MAV_MISSION_TYPE_FENCE)
+        out.append(wait_for(m, "MISSION_ITEM_INT", lambda i: i.seq == seq))
+    m.mav.mission_ack_send(1, 1, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_FENCE)
+    return out
+
+
+def test_fence_upload_download_clear_and_reject():
+    cfg = bridge_config(**FAST)
+    with Bridge(cfg) as bridge:
+        m = connect(cfg.offboard_port)
+        loaded = _download_fence(m)  # the mission file's fence, loaded at start
+        assert len(loaded) == 4 and all(i.command == POLYGON_INCLUSION for i in loaded)
+        proj = MapProjection(bridge.mission.home.lat_deg, bridge.mission.home.lon_deg)
+        north, east = zip(*(proj.project(i.x * 1e-7, i.y * 1e-7) for i in loaded))
+        g = bridge.mission.geofence
+        assert min(north) == pytest.approx(g.north_min_m, abs=0.02) and max(east) == pytest.approx(g.east_max_m, abs=0.02)
+
+        items = box_items(proj, -20.0, 20.0, -20.0, 20.0)
+        assert _upload_fence(m, items) == M.MAV_MISSION_ACCEPTED
+        back = _download_fence(m)
+        assert [(i.x, i.y, i.command) for i in back] == [(i.x, i.y, i.command) for i in items]
+        assert bridge.autopilots[0].geofence.contains([25.0, 0.0, -5.0], [0, 0, 0]) is False
+
+        # a polygon that claims 4 vertices but has 3: rejected, and the old fence stays
+        assert _upload_fence(m, items[:3]) != M.MAV_MISSION_ACCEPTED
+        assert len(_download_fence(m)) == 4
+
+        m.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_FENCE)
+        assert wait_for(m, "MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
+        assert _download_fence(m) == []
+
+
+def test_commanded_flight_through_the_fence_stops_inside(flying):
+    bridge, m = flying
+    ap = bridge.autopilots[0]
+    proj = MapProjection(bridge.mission.home.lat_deg, bridge.mission.home.lon_deg)
+    assert _upload_fence(m, box_items(proj, -10.0, 15.0, -10.0, 10.0)) == M.MAV_MISSION_ACCEPTED
+    z = -bridge.mission.cruise_alt_m
+    send_velocity(m, 5.0, 0.0, z)
+    assert set_mode(m, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+    max_x, breach_seen, hold_seen = -1e9, False, False
+    end = time.monotonic() + 8.0
+    while time.monotonic() < end:
+        send_velocity(m, 5.0, 0.0, z)  # keep pushing at the line
+        for msg in iter(lambda: m.recv_match(blocking=False), None):
+            if msg.get_type() == "LOCAL_POSITION_NED":
+                max_x = max(max_x, msg.x)
+            elif msg.get_type() == "STATUSTEXT" and "Geofence breached" in msg.text:
+                breach_seen = True
+            elif msg.get_type() == "HEARTBEAT" and msg.custom_mode == FlightMode.HOLD:
+                hold_seen = True
+        time.sleep(0.01)
+    assert breach_seen and hold_seen
+    assert 8.0 < max_x < 15.0, max_x  # it flew towards the line and stopped inside it
+    xs = [wait_for(m, "LOCAL_POSITION_NED").x for _ in range(20)]
+    assert max(xs) - min(xs) < 0.1  # holding still, not oscillating across the line
+    assert ap.mode == FlightMode.HOLD
+
+
+def test_signing_obeys_signed_refuses_unsigned_wrong_key_and_replay():
+    key = "correct horse battery staple"
+    cfg = bridge_config(signing_key=key, **FAST)
+    with Bridge(cfg) as bridge:
+        import hashlib
+
+        from pymavlink import mavutil
+        m = connect(cfg.offboard_port)
+        m.setup_signing(hashlib.sha256(key.encode()).digest(), sign_outgoing=True)
+        assert command(m, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == M.MAV_RESULT_ACCEPTED
+        stats = lambda: bridge.stats()["links"][0]["offboard"]
+        ap = bridge.autopilots[0]
+        bridge_addr = ("127.0.0.1", cfg.offboard_bind_port)
+
+        # unsigned: dropped, counted, no ack
+        plain = mavutil.mavlink.MAVLink(None, srcSystem=250, srcComponent=190)
+        m.port.sendto(plain.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(plain),
+                      bridge_addr)
+        # MAVLink 1 framing: also unsigned
+        m.port.sendto(plain.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+                      .pack(plain, force_mavlink1=True), bridge_addr)
+        # wrong key
+        wrong = mavutil.mavlink.MAVLink(None, srcSystem=251, srcComponent=190)
+        wrong.signing.secret_key = hashlib.sha256(b"wrong").digest()
+        wrong.signing.sign_outgoing = True
+        wrong.signing.timestamp = m.mav.signing.timestamp
+        m.port.sendto(wrong.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+                      .pack(wrong), bridge_addr)
+        # replay: a correctly signed frame sent twice; the second copy is refused
+        good = m.mav.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0,
+                                         0, 0, 0).pack(m.mav)
+        m.port.sendto(good, bridge_addr)
+        wait_for(m, "COMMAND_ACK")
+        commands_before = ap.commands_received
+        m.port.sendto(good, bridge_addr)
+        time.sleep(0.3)
+        s = stats()
+        assert s["unsigned_rejected"] >= 2 and s["bad_signature_rejected"] >= 1 and s["replay_rejected"] >= 1, s
+        assert ap.commands_received == commands_before and not ap.armed
+        # the signed client is obeyed
+        assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED and ap.armed
