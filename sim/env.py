@@ -29,7 +29,7 @@ from sim.actions import ACTION_SETS, N_ACTIONS, frd_to_ned, horizontal_setpoint,
 from sim.camera import CameraModel, render_depth
 from sim.dynamics import EVENT_COLLISION, EVENT_GEOFENCE, EVENT_SUCCESS, Setpoint, VehicleState, VelocityLoop, fly
 from sim.mission import Mission, Noise, load_mission
-from sim.observe import SCALAR_BOUND, STATES, SCALAR_NAMES, build_image, build_scalars, image_shape, relative_bearing
+from sim.observe import SCALAR_BOUND, STATES, SCALAR_NAMES, Observer, image_shape
 from sim.task import best_possible_return, step_reward
 from sim.world import World, load_world
 
@@ -126,8 +126,8 @@ class DeliveryVecEnv(VectorEnv):
         self.motion_key = np.zeros(n, dtype=np.uint64)
         self.depth_key = np.zeros(n, dtype=np.uint64)
         self._rngs = [np.random.default_rng() for _ in range(n)]
-        self._image = np.zeros((n, frame_stack, h, w), dtype=np.float32)
-        self._scalars = None
+        self.observer = Observer(state, self.camera, m.geofence, n, frame_stack, observe_setpoint,
+                                 self.loop.MPC_XY_VEL_MAX)
         self._depth = np.zeros((n, self.camera.band_rows, self.camera.width), dtype=np.float32)
 
     # ------------------------------------------------------------------ reset
@@ -215,25 +215,11 @@ class DeliveryVecEnv(VectorEnv):
         keys = _mix64(self.depth_key ^ _mix64(self.steps.astype(np.uint64)))
         render_depth(self.world, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.camera, keys,
                      self.noise.depth_frac, out=self._depth)
-        if self.frame_stack > 1:
-            self._image[:, :-1] = self._image[:, 1:]
-        bearing = relative_bearing(self.vehicle.pos_ned, self.vehicle.yaw_rad, self.goal_ned[:, :2])
-        build_image(self.state_kind, self._depth, self.camera.max_range_m, self.camera.column_of_bearing(bearing),
-                    self._image)
-        if self.frame_stack > 1 and fresh.any():
-            self._image[fresh] = self._image[fresh, -1:]
-        if self.state_kind in SCALAR_NAMES:
-            self._scalars = build_scalars(self.state_kind, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.goal_ned,
-                                          self.mission.geofence)
-            if self.observe_setpoint:
-                sp = (self.vel_sp_frd / self.loop.MPC_XY_VEL_MAX).astype(np.float32)
-                self._scalars = np.concatenate([self._scalars, sp], axis=1)
+        self.observer.push(self._depth, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.goal_ned, fresh,
+                           self.vel_sp_frd)
 
     def _obs(self) -> dict[str, np.ndarray]:
-        obs = {"image": self._image.copy()}
-        if self._scalars is not None:
-            obs["scalars"] = self._scalars.copy()
-        return obs
+        return self.observer.obs()
 
     def _info(self, event: np.ndarray, done: np.ndarray) -> dict[str, Any]:
         outcome = np.full(self.num_envs, "", dtype=object)

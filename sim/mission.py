@@ -84,11 +84,48 @@ class Geofence:
 
 @dataclass(frozen=True)
 class Wind:
-    """Steady wind, metres per second, NED (the direction the air moves to)."""
+    """Steady wind, metres per second, NED (the direction the air moves to), and optionally turbulence and
+    one gust.
+
+    Turbulence and the gust act only in the JSBSim dynamics of the SITL bridge
+    (``sitl_bridge.jsbsim_dynamics``); the reduced training model (``sim.dynamics``) flies in the steady
+    wind alone and ignores them.
+    """
 
     north_mps: float = 0.0
     east_mps: float = 0.0
     down_mps: float = 0.0
+    turbulence: str = "none"
+    """``none`` or ``dryden``: JSBSim's Dryden (MIL-F-8785C) turbulence. The vehicle moves through a frozen
+    turbulence field at its airspeed, so a hover in still air feels none; steady wind makes it felt."""
+    turbulence_windspeed_20ft_mps: float = 0.0
+    """Dryden intensity: the wind speed 20 ft (6 m) above the ground, m/s (> 0 with ``dryden``, 0 with
+    ``none``). At low altitude sigma_w = 0.1 x this; MIL-F-8785C calls 7.7 light, 15.4 moderate, 23 severe."""
+    gust_mps: float = 0.0
+    """Peak speed of one horizontal 1-cosine gust added to the wind, m/s (0: no gust)."""
+    gust_direction_deg: float = 0.0
+    """Direction the gust air moves to, degrees, 0 = north, clockwise."""
+    gust_start_s: float = 0.0
+    """When the gust begins, seconds after the start of the flight."""
+    gust_ramp_s: float = 1.0
+    """Duration of the 1-cosine rise, and of the fall, seconds (> 0)."""
+    gust_duration_s: float = 0.0
+    """Duration of the peak between the rise and the fall, seconds."""
+
+    def validate(self) -> None:
+        if self.turbulence not in ("none", "dryden"):
+            raise ConfigError("turbulence", f"expected one of 'none', 'dryden', got {self.turbulence!r}")
+        if self.turbulence == "dryden" and not self.turbulence_windspeed_20ft_mps > 0.0:
+            raise ConfigError("turbulence_windspeed_20ft_mps",
+                              f"must be > 0 with turbulence 'dryden' (got {self.turbulence_windspeed_20ft_mps})")
+        if self.turbulence == "none" and self.turbulence_windspeed_20ft_mps != 0.0:
+            raise ConfigError("turbulence_windspeed_20ft_mps",
+                              f"has no effect unless turbulence is 'dryden' (got {self.turbulence_windspeed_20ft_mps})")
+        for name in ("gust_mps", "gust_start_s", "gust_duration_s"):
+            if getattr(self, name) < 0.0:
+                raise ConfigError(name, f"must be >= 0 (got {getattr(self, name)})")
+        if not self.gust_ramp_s > 0.0:
+            raise ConfigError("gust_ramp_s", f"must be > 0 (got {self.gust_ramp_s})")
 
 
 @dataclass(frozen=True)

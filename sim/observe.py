@@ -80,3 +80,42 @@ def build_scalars(state: str, pos_ned: np.ndarray, yaw_rad: np.ndarray, goal_ned
     else:
         raise ValueError(f"state {state!r} has no scalars")
     return np.clip(out, -SCALAR_BOUND, SCALAR_BOUND).astype(np.float32)
+
+
+class Observer:
+    """The observation of N vehicles from their depth frames and poses, with the frame stack.
+
+    The one place observations are made: the environments call it after rendering, and
+    ``agent.fly`` calls it with the depth frame and telemetry it receives over MAVLink.
+    """
+
+    def __init__(self, state: str, camera, fence, num: int = 1, frame_stack: int = 1,
+                 observe_setpoint: bool = False, xy_max_mps: float = 5.0):
+        if state not in STATES:
+            raise ValueError(f"state must be one of {STATES}, got {state!r}")
+        self.state, self.camera, self.fence = state, camera, fence
+        self.frame_stack, self.observe_setpoint, self.xy_max_mps = frame_stack, observe_setpoint, xy_max_mps
+        h, w = image_shape(state, camera.band_rows, camera.width)
+        self.image = np.zeros((num, frame_stack, h, w), dtype=np.float32)
+        self.scalars = None
+
+    def push(self, depth_m: np.ndarray, pos_ned: np.ndarray, yaw_rad: np.ndarray, goal_ned: np.ndarray,
+             fresh: np.ndarray, vel_sp_frd: np.ndarray | None = None) -> None:
+        """Add the newest frame (depth (N, rows, W) m, poses (N, 3) / (N,)); ``fresh`` vehicles fill their stack."""
+        if self.frame_stack > 1:
+            self.image[:, :-1] = self.image[:, 1:]
+        bearing = relative_bearing(pos_ned, yaw_rad, goal_ned[:, :2])
+        build_image(self.state, depth_m, self.camera.max_range_m, self.camera.column_of_bearing(bearing), self.image)
+        if self.frame_stack > 1 and fresh.any():
+            self.image[fresh] = self.image[fresh, -1:]
+        if self.state in SCALAR_NAMES:
+            self.scalars = build_scalars(self.state, pos_ned, yaw_rad, goal_ned, self.fence)
+            if self.observe_setpoint:
+                sp = (vel_sp_frd / self.xy_max_mps).astype(np.float32)
+                self.scalars = np.concatenate([self.scalars, sp], axis=1)
+
+    def obs(self) -> dict[str, np.ndarray]:
+        out = {"image": self.image.copy()}
+        if self.scalars is not None:
+            out["scalars"] = self.scalars.copy()
+        return out

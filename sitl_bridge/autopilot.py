@@ -28,6 +28,8 @@ FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF  # 1.15.0 release, 
 LAND_SPEED_TOUCHDOWN_MPS = 2.0
 """Ground contact slower than this while landing is a touchdown; faster (or outside take-off/land) a crash."""
 TAKEOFF_REACHED_M = 0.1
+OFFBOARD_CLIMB_OUT_M = 1.0
+"""An offboard climb from the ground is a take-off (no ground collision check) up to this height."""
 MISSION_RETRY_S = 0.5
 MISSION_RETRIES = 10
 
@@ -123,6 +125,8 @@ class Autopilot:
         self.setpoints_rejected = 0
         self.commands_received = 0
         self.now_us = 0
+        self.attitude_fn = None
+        """Roll, pitch, yaw from a 6-DOF model, when the dynamics have one (JSBSim)."""
 
     # ------------------------------------------------------------------ state views
     @property
@@ -641,17 +645,20 @@ class Autopilot:
             self.state.acc_ned[self.index] = 0.0
             self.state.vel_int[self.index] = 0.0
             self.state.yaw_rate_rps[self.index] = 0.0
-            if self.landed != LandedState.ON_GROUND and self.mode in (FlightMode.LAND, FlightMode.RETURN):
+            if self.landed != LandedState.ON_GROUND and (self.mode in (FlightMode.LAND, FlightMode.RETURN)
+                                                        or self.landed == LandedState.TAKEOFF):
                 self.landed = LandedState.ON_GROUND
                 self.touchdown_us = self.now_us
                 self.statustext(mavlink.MAV_SEVERITY_INFO, "Landing detected")
         elif pos[2] < -0.05 and self.landed == LandedState.ON_GROUND:
-            self.landed = LandedState.TAKEOFF if self.mode == FlightMode.TAKEOFF else LandedState.IN_AIR
+            self.landed = (LandedState.TAKEOFF if self.mode in (FlightMode.TAKEOFF, FlightMode.OFFBOARD)
+                           else LandedState.IN_AIR)
         if self.mode == FlightMode.TAKEOFF and abs(pos[2] - self.takeoff_z) < TAKEOFF_REACHED_M:
             self.landed = LandedState.IN_AIR
             self.set_mode(FlightMode.HOLD)
             self.hold_pos = np.array([self.hold_pos[0], self.hold_pos[1], self.takeoff_z])
-        if self.landed == LandedState.TAKEOFF and self.mode != FlightMode.TAKEOFF:
+        if self.landed == LandedState.TAKEOFF and self.mode != FlightMode.TAKEOFF and not (
+                self.mode == FlightMode.OFFBOARD and pos[2] > -OFFBOARD_CLIMB_OUT_M):
             self.landed = LandedState.IN_AIR
         self._auto_disarm()
         self._geofence()
@@ -712,6 +719,8 @@ class Autopilot:
 
     def attitude(self) -> tuple[float, float, float]:
         """Roll, pitch (from the achieved acceleration: the thrust direction) and yaw, rad."""
+        if self.attitude_fn is not None:
+            return tuple(float(a) for a in self.attitude_fn())
         acc = self.state.acc_ned[self.index]
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         fwd, right = c * acc[0] + s * acc[1], -s * acc[0] + c * acc[1]

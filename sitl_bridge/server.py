@@ -25,7 +25,7 @@ from sim.dynamics import EVENT_COLLISION, Setpoint, VehicleState, VelocityLoop, 
 from sim.env import DRONE_RADIUS_M, _mix64, resolve_mission
 from sim.geometry import nearest_obstacle, segment_clearance
 from sim.mission import Mission
-from sim.world import World, load_world
+from sim.world import LABELS, World, load_world
 from sitl_bridge.autopilot import Autopilot
 from sitl_bridge.camera_stream import encode_frame
 from sitl_bridge.fence import Geofence, box_items, parse_items
@@ -162,9 +162,11 @@ class Bridge:
         self.jsbsim = None
         if config.dynamics == "jsbsim":
             from sitl_bridge.jsbsim_dynamics import JSBSimDynamics
-            self.jsbsim = [JSBSimDynamics(pos[i], float(yaw[i]), loop=self.autopilots[i].velocity_loop(),
-                                          wind_ned=self.wind_ned, physics_hz=config.tick_hz, seed=config.seed + i)
+            self.jsbsim = [JSBSimDynamics.from_mission(m, pos[i], float(yaw[i]), loop=self.autopilots[i].velocity_loop(),
+                                                       physics_hz=config.tick_hz, seed=config.seed + i)
                            for i in range(n)]
+            for ap, model in zip(self.autopilots, self.jsbsim):
+                ap.attitude_fn = model.attitude
         self.now_us = 0
         self.ticks = 0
         self.overruns = 0
@@ -286,7 +288,7 @@ class Bridge:
                 p = self.state.pos_ned[i]
                 _, idx = (nearest_obstacle(self.world.kind, self.world.params, p[0], p[1], p[2]) if controls[i].ground_check
                           else segment_clearance(self.world.kind, self.world.params, p, p, 1.0))
-                label = "the ground" if idx < 0 else self.world.label[idx]
+                label = "the ground" if idx < 0 else f"a {LABELS[int(self.world.label[idx])]}"
             ap.after_physics(bool(collided[i]), label, controls[i])
             for link in self.links[i]:
                 for msg_id in link.due(self.now_us):

@@ -1,0 +1,330 @@
+"""The agent's side of MAVLink: a companion-computer client of a PX4 autopilot (ours or a real one).
+
+A thin layer over pymavlink: connect and wait for the autopilot, keep the latest telemetry, send
+commands and wait for their COMMAND_ACK (a refusal raises ``CommandRefused`` naming the command and
+the autopilot's result), run the mission protocol for the geo-fence, and stream offboard setpoints.
+Every message in and out is written to a .tlog when asked.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import socket
+import struct
+import time
+from dataclasses import dataclass, field
+
+os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 (mission types, extensions); pymavlink reads it on connect
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as M
+
+from sitl_bridge.camera_stream import DepthFrame, FrameAssembler
+from sitl_bridge.fence import FenceItem
+from sitl_bridge.px4 import FlightMode, decode_custom_mode, mode_name
+
+COMPANION_SYSID = 1
+COMPANION_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER
+
+
+class LinkError(RuntimeError):
+    """The autopilot did not answer, or answered in a way the flight cannot continue from."""
+
+
+class CommandRefused(LinkError):
+    def __init__(self, command: str, result: int):
+        name = M.enums["MAV_RESULT"][result].name if result in M.enums["MAV_RESULT"] else str(result)
+        super().__init__(f"{command} refused by the autopilot: {name}")
+        self.command, self.result = command, result
+
+
+def command_name(cmd: int) -> str:
+    entry = M.enums["MAV_CMD"].get(cmd)
+    return entry.name if entry else f"command {cmd}"
+
+
+@dataclass
+class Telemetry:
+    """The latest of each message the flight uses, and when (wall clock) anything last arrived."""
+
+    heartbeat: object | None = None
+    local: object | None = None
+    attitude: object | None = None
+    sys_status: object | None = None
+    ext_state: object | None = None
+    origin: object | None = None
+    home: object | None = None
+    last_rx_wall: float = 0.0
+    statustexts: list[tuple[int, str]] = field(default_factory=list)
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.heartbeat and self.heartbeat.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def mode(self) -> int:
+        return self.heartbeat.custom_mode if self.heartbeat else 0
+
+
+class VehicleLink:
+    """One autopilot over a MAVLink URL (``udpin://0.0.0.0:14540``, ``udpout://host:port``, a serial port)."""
+
+    def __init__(self, url: str, tlog: str | None = None, on_message=None):
+        self.url = url
+        self.conn = mavutil.mavlink_connection(_pymavlink_url(url), source_system=COMPANION_SYSID,
+                                               source_component=COMPANION_COMPID, dialect="common",
+                                               autoreconnect=True)
+        self.mav = self.conn.mav
+        self.telemetry = Telemetry()
+        self.on_message = on_message
+        self.target_system = 0
+        self.target_component = M.MAV_COMP_ID_AUTOPILOT1
+        self._acks: list = []
+        self._mission: list = []
+        self._tlog = open(tlog, "wb") if tlog else None
+        if self._tlog:
+            self.mav.set_send_callback(self._log_out)
+
+    # ------------------------------------------------------------------ plumbing
+    def fileno(self) -> int:
+        return self.conn.fd
+
+    def _log(self, buf: bytes) -> None:
+        self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
+
+    def _log_out(self, msg) -> None:
+        self._log(msg.get_msgbuf())
+
+    def close(self) -> None:
+        if self._tlog:
+            self._tlog.close()
+            self._tlog = None
+        self.conn.close()
+
+    def pump(self) -> int:
+        """Read everything waiting (non-blocking); returns the number of messages."""
+        count = 0
+        while True:
+            msg = self.conn.recv_msg()
+            if msg is None:
+                return count
+            if msg.get_type() == "BAD_DATA":
+                continue
+            count += 1
+            if self._tlog:
+                self._log(msg.get_msgbuf())
+            self._on(msg)
+
+    def _on(self, msg) -> None:
+        t = msg.get_type()
+        if self.target_system and msg.get_srcSystem() != self.target_system:
+            return
+        tel = self.telemetry
+        tel.last_rx_wall = time.monotonic()
+        if t == "HEARTBEAT":
+            if msg.get_srcComponent() == self.target_component and msg.type != M.MAV_TYPE_GCS:
+                tel.heartbeat = msg
+        elif t == "LOCAL_POSITION_NED":
+            tel.local = msg
+        elif t == "ATTITUDE":
+            tel.attitude = msg
+        elif t == "SYS_STATUS":
+            tel.sys_status = msg
+        elif t == "EXTENDED_SYS_STATE":
+            tel.ext_state = msg
+        elif t == "GPS_GLOBAL_ORIGIN":
+            tel.origin = msg
+        elif t == "HOME_POSITION":
+            tel.home = msg
+        elif t == "STATUSTEXT":
+            tel.statustexts.append((msg.severity, msg.text))
+        elif t == "COMMAND_ACK":
+            self._acks.append(msg)
+        elif t.startswith("MISSION_"):
+            self._mission.append(msg)
+        if self.on_message:
+            self.on_message(msg)
+
+    def wait(self, timeout_s: float, extra=()) -> list:
+        """Block until this link (or one of ``extra``) is readable or the timeout passes; pump the link."""
+        try:
+            ready, _, _ = select.select([self.conn.fd, *extra], [], [], max(timeout_s, 0.0))
+        except (OSError, ValueError):
+            ready = []
+        self.pump()
+        return ready
+
+    def _until(self, cond, timeout_s: float, what: str):
+        end = time.monotonic() + timeout_s
+        while True:
+            got = cond()
+            if got:
+                return got
+            left = end - time.monotonic()
+            if left <= 0:
+                raise LinkError(f"timed out after {timeout_s:g} s waiting for {what}")
+            self.wait(min(left, 0.05))
+
+    # ------------------------------------------------------------------ connection
+    def wait_autopilot(self, timeout_s: float = 30.0) -> None:
+        """Wait for an autopilot's heartbeat (sending ours, as a companion computer does)."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
+            self.wait(0.2)
+            hb = self.telemetry.heartbeat
+            if hb is not None and hb.autopilot != M.MAV_AUTOPILOT_INVALID:
+                self.target_system = hb.get_srcSystem()
+                return
+        raise LinkError(f"no autopilot heartbeat on {self.url} within {timeout_s:g} s")
+
+    def wait_health(self, timeout_s: float = 30.0) -> None:
+        """GPS, position estimate and pre-arm checks healthy (SYS_STATUS), as MAVSDK's is_armable."""
+        need = M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_PREARM_CHECK
+
+        def healthy():
+            s = self.telemetry.sys_status
+            return s is not None and s.onboard_control_sensors_health & need == need and self.telemetry.local
+        self._until(healthy, timeout_s, "a healthy, armable vehicle (SYS_STATUS)")
+
+    def heartbeat(self) -> None:
+        self.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
+
+    # ------------------------------------------------------------------ commands
+    def command(self, cmd: int, *params: float, timeout_s: float = 3.0, retries: int = 3) -> int:
+        """COMMAND_LONG until acknowledged; returns MAV_RESULT_ACCEPTED or raises CommandRefused/LinkError."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        for attempt in range(retries):
+            self._acks = [a for a in self._acks if a.command != cmd]
+            self.mav.command_long_send(self.target_system, self.target_component, cmd, attempt, *p)
+            try:
+                ack = self._until(lambda: next((a for a in self._acks if a.command == cmd), None), timeout_s,
+                                  f"the COMMAND_ACK of {command_name(cmd)}")
+            except LinkError:
+                continue
+            if ack.result == M.MAV_RESULT_IN_PROGRESS:
+                continue
+            if ack.result != M.MAV_RESULT_ACCEPTED:
+                raise CommandRefused(command_name(cmd), ack.result)
+            return ack.result
+        raise LinkError(f"no COMMAND_ACK for {command_name(cmd)} after {retries} tries")
+
+    def request_message(self, msg_id: int, timeout_s: float = 3.0) -> None:
+        self.command(M.MAV_CMD_REQUEST_MESSAGE, msg_id, timeout_s=timeout_s)
+
+    def set_mode(self, mode: int) -> None:
+        main, sub = decode_custom_mode(mode)
+        try:
+            self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+        except CommandRefused as e:
+            raise CommandRefused(f"switch to {mode_name(mode)}", e.result) from None
+
+    def arm(self) -> None:
+        self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+    def takeoff(self, alt_amsl_m: float) -> None:
+        self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt_amsl_m)
+
+    def land(self) -> None:
+        self.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+
+    # ------------------------------------------------------------------ offboard
+    def send_setpoint(self, type_mask: int, z_ned: float, vel_ned, yaw_rate_rps: float, time_boot_ms: int) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED in the local frame (``time_boot_ms`` stamps what it answers)."""
+        self.mav.set_position_target_local_ned_send(
+            int(time_boot_ms) & 0xFFFFFFFF, self.target_system, self.target_component, M.MAV_FRAME_LOCAL_NED,
+            int(type_mask), 0.0, 0.0, float(z_ned), float(vel_ned[0]), float(vel_ned[1]), float(vel_ned[2]),
+            0.0, 0.0, 0.0, 0.0, float(yaw_rate_rps))
+
+    # ------------------------------------------------------------------ geo-fence (mission protocol)
+    def _mission_reply(self, types: tuple[str, ...], timeout_s: float, what: str):
+        def find():
+            for i, m in enumerate(self._mission):
+                if m.get_type() in types:
+                    return self._mission.pop(i)
+            return None
+        return self._until(find, timeout_s, what)
+
+    def upload_fence(self, items: list[FenceItem], timeout_s: float = 5.0) -> None:
+        self._mission.clear()
+        self.mav.mission_count_send(self.target_system, self.target_component, len(items), M.MAV_MISSION_TYPE_FENCE)
+        while True:
+            msg = self._mission_reply(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), timeout_s,
+                                      "the fence upload's next request")
+            if msg.get_type() == "MISSION_ACK":
+                if msg.type != M.MAV_MISSION_ACCEPTED:
+                    name = M.enums["MAV_MISSION_RESULT"][msg.type].name
+                    raise LinkError(f"fence upload refused by the autopilot: {name}")
+                return
+            it = items[msg.seq]
+            self.mav.mission_item_int_send(self.target_system, self.target_component, msg.seq, it.frame, it.command,
+                                           0, 1, it.param1, 0, 0, 0, it.x, it.y, it.z, M.MAV_MISSION_TYPE_FENCE)
+
+    def download_fence(self, timeout_s: float = 5.0) -> list[FenceItem]:
+        self._mission.clear()
+        self.mav.mission_request_list_send(self.target_system, self.target_component, M.MAV_MISSION_TYPE_FENCE)
+        count = self._mission_reply(("MISSION_COUNT",), timeout_s, "the fence's MISSION_COUNT").count
+        items = []
+        for seq in range(count):
+            self.mav.mission_request_int_send(self.target_system, self.target_component, seq, M.MAV_MISSION_TYPE_FENCE)
+            it = self._mission_reply(("MISSION_ITEM_INT",), timeout_s, f"fence item {seq}")
+            items.append(FenceItem(it.command, it.frame, it.param1, it.x, it.y, it.z))
+        self.mav.mission_ack_send(self.target_system, self.target_component, M.MAV_MISSION_ACCEPTED,
+                                  M.MAV_MISSION_TYPE_FENCE)
+        return items
+
+
+class DepthCamera:
+    """The depth stream's receiving end (a camera driver on the companion): ``udp://0.0.0.0:5600``."""
+
+    def __init__(self, url: str):
+        host, port = _host_port(url, default_host="0.0.0.0")
+        self.url = url
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        self.sock.bind((host, port))
+        self.sock.setblocking(False)
+        self.assembler = FrameAssembler()
+        self.last_frame_wall = time.monotonic()
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def frames(self) -> list[DepthFrame]:
+        """Every complete frame that is waiting, oldest first (non-blocking)."""
+        out = []
+        while True:
+            try:
+                data = self.sock.recv(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            frame = self.assembler.feed(data)
+            if frame is not None:
+                out.append(frame)
+                self.last_frame_wall = time.monotonic()
+        return out
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _host_port(url: str, default_host: str) -> tuple[str, int]:
+    rest = url.split("://", 1)[-1]
+    host, _, port = rest.rpartition(":")
+    if not port.isdigit():
+        raise ValueError(f"expected a URL like udp://0.0.0.0:5600, got {url!r}")
+    return host or default_host, int(port)
+
+
+def _pymavlink_url(url: str) -> str:
+    """MAVSDK-style URLs (``udpin://0.0.0.0:14540``, ``udpout://h:p``, ``serial:///dev/ttyACM0:57600``) for pymavlink."""
+    for scheme, prefix in (("udpin://", "udpin:"), ("udpout://", "udpout:"), ("udp://", "udpin:"),
+                           ("tcp://", "tcp:"), ("tcpin://", "tcpin:"), ("serial://", "")):
+        if url.startswith(scheme):
+            rest = url[len(scheme):]
+            if scheme == "serial://":
+                dev, _, baud = rest.rpartition(":")
+                return f"{dev},{baud}" if baud.isdigit() else rest
+            return prefix + rest
+    return url
