@@ -25,6 +25,31 @@ from sim.env import DeliveryVecEnv
 from sim.task import OUTCOMES
 
 
+def evaluate_over_mavlink(net, meta: dict, mission, episodes: int = 100, seed: int = 0, batch: int = 10,
+                          speed: float = float("inf"), progress: bool = True) -> dict:
+    """The same protocol flown through the bridge over MAVLink: ``batch`` vehicles per bridge, episode
+    e flown by a vehicle seeded ``seed + e``, each agent as ``agent.fly`` flies (ending at the outcome)."""
+    from tqdm import tqdm
+
+    from agent.fly import fly_many
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1 (got {episodes})")
+    flights = []
+    bar = tqdm(total=episodes, unit="episode", desc=f"{meta['net']} on {mission.name} over MAVLink", disable=not progress)
+    for first in range(0, episodes, batch):
+        n = min(batch, episodes - first)
+        flights += fly_many(mission, net, meta, seed + first, n, speed)
+        bar.update(n)
+    bar.close()
+    env = DeliveryVecEnv(num_envs=1, mission=mission, state=meta["net"], actions=meta["actions"])
+    paths = [np.asarray(f.path_ned)[::10] if f.path_ned else np.zeros((1, 3)) for f in flights]
+    result = summarize(meta, mission, seed, [f.episode_return for f in flights], [f.outcome for f in flights],
+                       [f.steps for f in flights], paths, env.best_possible_return)
+    result["over_mavlink"] = True
+    result["reasons"] = [f.reason for f in flights]
+    return result
+
+
 def evaluate(net, meta: dict, mission, episodes: int = 100, seed: int = 0, batch: int = 100) -> dict:
     """Run ``episodes`` greedy episodes; returns the result dict (with per-episode lists and paths)."""
     if episodes < 1:
@@ -53,6 +78,12 @@ def evaluate(net, meta: dict, mission, episodes: int = 100, seed: int = 0, batch
             outcomes.append(result[i][1])
             lengths.append(result[i][2])
             paths.append(np.array(track[i]))
+    return summarize(meta, mission, seed, returns, outcomes, lengths, paths, best_possible)
+
+
+def summarize(meta: dict, mission, seed: int, returns, outcomes, lengths, paths, best_possible) -> dict:
+    """The paper's row and the per-episode record from one list per episode."""
+    episodes = len(returns)
     counts = Counter(outcomes)
     mean = float(np.mean(returns))
     return {
@@ -60,7 +91,7 @@ def evaluate(net, meta: dict, mission, episodes: int = 100, seed: int = 0, batch
         "actions": meta["actions"], "episodes": episodes, "seed": seed,
         "success_rate": counts["success"] / episodes, "mean_return": mean,
         "max_return": float(np.max(returns)), "min_return": float(np.min(returns)),
-        "outcomes": {k: counts.get(k, 0) for k in OUTCOMES},
+        "outcomes": {**{k: counts.get(k, 0) for k in OUTCOMES}, **{k: v for k, v in counts.items() if k not in OUTCOMES}},
         "best_possible_return": best_possible, "mean_share_of_best": mean / best_possible if best_possible else None,
         "mean_steps": float(np.mean(lengths)), "returns": returns, "outcome_per_episode": outcomes,
         "_paths": paths,
@@ -75,11 +106,11 @@ def row(result: dict, label: str = "") -> str:
             f"success {o['success']} collision {o['collision']} geofence {o['geofence']} timeout {o['timeout']}")
 
 
-def write_outputs(result: dict, model_path: Path, out_dir: Path, mission) -> Path:
+def write_outputs(result: dict, model_path: Path, out_dir: Path, mission, suffix: str = "") -> Path:
     from agent.plots import episode_scatter
     from sim.draw import map_figure, save
 
-    stem = f"eval_{model_path.stem}_{result['mission']}"
+    stem = f"eval_{model_path.stem}_{result['mission']}{suffix}"
     public = {k: v for k, v in result.items() if not k.startswith("_")}
     path = atomic_write(out_dir / f"{stem}.json", lambda tmp: Path(tmp).write_text(json.dumps(public, indent=1)))
     title = f"{result['net']} {model_path.stem} on {result['mission']}: {100 * result['success_rate']:.0f} % success"
@@ -100,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", help="output folder (default: the model's folder)")
+    parser.add_argument("--over-mavlink", action="store_true",
+                        help="fly the episodes through sitl_bridge over MAVLink (agent.fly's path) instead of in-process")
+    parser.add_argument("--batch", type=int, default=10, help="--over-mavlink: vehicles per bridge (default 10)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     try:
@@ -107,12 +141,16 @@ def main(argv: list[str] | None = None) -> int:
         from sim.env import resolve_mission
 
         mission = resolve_mission(args.mission)
-        result = evaluate(net, meta, mission, args.episodes, args.seed)
-        path = write_outputs(result, Path(args.model), Path(args.out or Path(args.model).parent), mission)
+        if args.over_mavlink:
+            result = evaluate_over_mavlink(net, meta, mission, args.episodes, args.seed, args.batch)
+        else:
+            result = evaluate(net, meta, mission, args.episodes, args.seed)
+        path = write_outputs(result, Path(args.model), Path(args.out or Path(args.model).parent), mission,
+                             suffix="_mavlink" if args.over_mavlink else "")
     except (ConfigError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    print(row(result, f"{meta['net']} {Path(args.model).stem}"))
+    print(row(result, f"{meta['net']} {Path(args.model).stem}{' MAVLink' if args.over_mavlink else ''}"))
     print(f"wrote {path}")
     return 0
 

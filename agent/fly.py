@@ -52,8 +52,9 @@ from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, VELOCITY_YAW_RATE_MASK,
 REPO = Path(__file__).resolve().parent.parent
 SHIPPED_MODEL = REPO / "models" / "jnn2d" / "best.pt"
 """The default network: JNN-2D, the one of the three shipped models that delivers on D1, D2 and D3 best."""
-SETTLE_SPEED_MPS = 0.02
-SETTLE_ALT_M = 0.02
+
+
+EMBEDDED_SETTLE_M = 0.02
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,11 @@ class FlyConfig:
     """Sim... and wall seconds allowed for take-off and settling (the vehicle clock may run fast)."""
     land: bool = True
     """Land at the end (the delivery); an evaluation episode ends at the outcome instead."""
+    settle_alt_m: float = 0.05
+    settle_speed_mps: float = 0.05
+    """After take-off the agent starts once altitude and speed are this close to a hover at the cruise
+    altitude. The embedded bridge uses 2 cm and 2 cm/s, so that flights start from the same state the
+    environments start from (a hover at the cruise altitude) to about a centimetre."""
 
 
 @dataclass
@@ -117,7 +123,10 @@ class Flight:
         self.event: tuple[str, str] | None = None
         self.in_offboard = False
         self.t0_ms: int | None = None
+        self.mask = None  # no setpoint of our own yet: frames are answered with "hold where you are"
+        self.action, self.setpoint_log = None, None
         link.on_message = self._on_message
+        link.attach_camera(camera, self._answer)
 
     # ------------------------------------------------------------------ telemetry watch
     def mission_pos(self, local) -> np.ndarray:
@@ -179,8 +188,7 @@ class Flight:
             self.result.outcome, self.result.reason = "interrupted", "Ctrl-C"
         finally:
             self.in_offboard = False
-            if self.result.outcome != "success" or self.cfg.land:
-                self._safe_end()
+            self._safe_end()
             self.result.wall_s = time.monotonic() - wall0
             p = np.asarray(self.result.path_ned)
             if len(p) > 1:
@@ -217,14 +225,13 @@ class Flight:
             if tel.mode != FlightMode.HOLD or tel.local is None:
                 return False
             v = math.sqrt(tel.local.vx ** 2 + tel.local.vy ** 2 + tel.local.vz ** 2)
-            return abs(tel.local.z - z_cruise) < SETTLE_ALT_M and v < SETTLE_SPEED_MPS
+            return abs(tel.local.z - z_cruise) < cfg.settle_alt_m and v < cfg.settle_speed_mps
         link._until(settled, cfg.takeoff_timeout_s, "take-off to the cruise altitude")
         # 4. first setpoint, then offboard
         yaw0 = link.telemetry.attitude.yaw
         self.heading0 = np.array([yaw0])
         self.vel_sp_frd = np.zeros((1, 3))
         self.mask, self.z_sp, self.vel_sp, self.yaw_rate_sp = self._hover(z_cruise)
-        self.action, self.setpoint_log = None, None
         self._send(link.telemetry.local.time_boot_ms)
         link.set_mode(FlightMode.OFFBOARD)
         self.in_offboard = True
@@ -240,33 +247,40 @@ class Flight:
     def _send(self, time_boot_ms: int) -> None:
         self.link.send_setpoint(self.mask, self.z_sp, self.vel_sp, self.yaw_rate_sp, time_boot_ms)
 
+    def _answer(self, frames) -> None:
+        """Answer every frame with the setpoint in force (before offboard: hold where it is)."""
+        for frame in frames:
+            if self.mask is None:
+                local = self.link.telemetry.local
+                z = local.z if local is not None else 0.0
+                self.link.send_setpoint(VELOCITY_XY_Z_YAW_RATE_MASK, z, np.zeros(3), 0.0, frame.time_boot_us // 1000)
+            else:
+                self._send(frame.time_boot_us // 1000)
+
     def _agent_loop(self, z_cruise: float) -> None:
         link, cam, m, cfg = self.link, self.camera, self.m, self.cfg
         step_ms = int(round(m.step_s * 1000))
         next_ms = None
         d_prev = None
-        start_ms = link.telemetry.local.time_boot_ms  # frames from before offboard are stale
-        cam.frames()
+        start_ms = link.telemetry.local.time_boot_ms  # frames from before offboard are only answered
         cam.last_frame_wall = time.monotonic()
         while True:
-            link.wait(0.05, extra=(cam.fileno(),))
+            link.wait(0.05)  # answers the frames acted on below
             now = time.monotonic()
             if now - link.telemetry.last_rx_wall > cfg.telemetry_timeout_s:
                 raise FlightEnded("error", f"no telemetry for {cfg.telemetry_timeout_s:g} s")
             if now - cam.last_frame_wall > cfg.camera_timeout_s:
                 raise FlightEnded("error", f"no depth frame for {cfg.camera_timeout_s:g} s")
-            for frame in cam.frames():
-                link.pump()
+            for frame in link.pending:
                 t_ms = frame.time_boot_us // 1000
-                if t_ms < start_ms:
-                    continue
                 if self.event is not None:
                     self._finish(d_prev)
-                if next_ms is None:
+                if next_ms is None and t_ms >= start_ms:
                     next_ms = t_ms
                     self.t0_ms = t_ms
-                if t_ms >= next_ms:
-                    pos, yaw = self._pose_at(t_ms)
+                if next_ms is not None and t_ms >= next_ms:
+                    tel = link.telemetry  # up to this frame: the bridge holds its clock until we answer
+                    pos, yaw = self.mission_pos(tel.local), float(tel.attitude.yaw)
                     d_now = math.hypot(self.goal_ned[0, 0] - pos[0], self.goal_ned[0, 1] - pos[1])
                     if d_prev is not None:
                         self.result.episode_return += STEP_PENALTY + (d_prev - d_now)
@@ -275,17 +289,6 @@ class Flight:
                         raise FlightEnded("timeout", f"time limit of {m.time_limit_steps} steps")
                     self._decide(frame, pos, yaw, z_cruise, t_ms)
                     next_ms += step_ms
-                self._send(t_ms)  # answer every frame (the bridge's lockstep waits for it)
-
-    def _pose_at(self, t_ms: int):
-        """Position (mission frame) and yaw at the frame's time: the telemetry of that instant."""
-        link = self.link
-        end = time.monotonic() + 0.1
-        while True:
-            tel = link.telemetry
-            if tel.local.time_boot_ms >= t_ms and tel.attitude.time_boot_ms >= t_ms or time.monotonic() > end:
-                return self.mission_pos(tel.local), float(tel.attitude.yaw)
-            link.wait(0.002)
 
     def _decide(self, frame, pos: np.ndarray, yaw: float, z_cruise: float, t_ms: int) -> None:
         pos_b, yaw_b = pos[None, :], np.array([yaw])
@@ -321,12 +324,13 @@ class Flight:
             tel = link.telemetry
             if tel.heartbeat is None or not tel.armed:
                 return
-            if self.result.outcome != "success" and tel.mode not in (FlightMode.HOLD, FlightMode.LAND):
+            if (self.result.outcome != "success" or not self.cfg.land) and tel.mode not in (FlightMode.HOLD,
+                                                                                            FlightMode.LAND):
                 try:
-                    link.set_mode(FlightMode.HOLD)
+                    link.set_mode(FlightMode.HOLD)  # the agent lets go of the vehicle
                 except (CommandRefused, LinkError) as e:
                     self.log(f"hold: {e}")
-            if not self.cfg.land and self.result.outcome == "success":
+            if not self.cfg.land:
                 return
             link.land()
             self.log("landing")
@@ -350,11 +354,38 @@ def free_udp_ports(n: int) -> list[int]:
     return ports
 
 
+def free_port_blocks(groups: int, n: int) -> list[int]:
+    """``groups`` bases b such that b .. b + n - 1 are all free UDP ports on loopback (vehicle i uses b + i)."""
+    import random
+    import socket
+    if n == 1:
+        return free_udp_ports(groups)
+    rng = random.Random()
+    bases: list[int] = []
+    while len(bases) < groups:
+        base = rng.randrange(20000, 60000 - n)
+        if any(abs(base - b) < n for b in bases):
+            continue
+        socks = []
+        try:
+            for p in range(base, base + n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", p))
+            bases.append(base)
+        except OSError:
+            pass
+        finally:
+            for s in socks:
+                s.close()
+    return bases
+
+
 def bridge_config(mission: str, speed: float = math.inf, seed: int = 0, noise: bool = True, vehicles: int = 1,
                   dynamics: str = "reduced", lockstep: bool = True):
     """A bridge on free loopback ports, in lockstep with its companion by default."""
     from sitl_bridge.server import BridgeConfig
-    off, off_bind, gcs, gcs_bind, cam = free_udp_ports(5)
+    off, off_bind, gcs, gcs_bind, cam = free_port_blocks(5, vehicles)
     return BridgeConfig(mission=mission, speed=speed, seed=seed, noise=noise, vehicles=vehicles,
                         dynamics=dynamics, lockstep=lockstep, offboard_port=off, offboard_bind_port=off_bind,
                         gcs_port=gcs, gcs_bind_port=gcs_bind, camera_port=cam)
@@ -369,6 +400,9 @@ def _bridge_child(config, ready, stop) -> None:
     bridge._stop = stop
     threading.Thread(target=lambda: (bridge.ready.wait(), ready.set()), daemon=True).start()
     bridge.run()
+    if bridge.lockstep_timeouts:
+        print(f"sitl_bridge: the companion missed {bridge.lockstep_timeouts} lockstep frame(s); those flights "
+              f"are not repeatable", file=sys.stderr)
 
 
 class EmbeddedBridge:
@@ -435,6 +469,8 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
         bridge = EmbeddedBridge(bridge_config(m, speed, seed, noise, dynamics=dynamics))
         bridge.__enter__()
         connect, camera = bridge.connect_url, camera or bridge.camera_url
+        config = replace(config, settle_alt_m=min(config.settle_alt_m, EMBEDDED_SETTLE_M),
+                         settle_speed_mps=min(config.settle_speed_mps, EMBEDDED_SETTLE_M))
         log(f"embedded sitl_bridge: {connect}, camera {camera}, speed {speed:g}x, lockstep")
     flight_log = open(out / "flight.jsonl", "w") if out else None
     link = cam = None
@@ -456,6 +492,32 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
                                                           (m.destination.north_m, m.destination.east_m)))
         write_record(out, m, result, world)
     return result
+
+
+def fly_many(mission: Mission, net, meta: dict, first_seed: int, count: int, speed: float = math.inf,
+             noise: bool = True, dynamics: str = "reduced",
+             config: FlyConfig = FlyConfig(land=False, settle_alt_m=0.02, settle_speed_mps=0.02)) -> list[FlightResult]:
+    """``count`` flights at once: one embedded bridge with ``count`` vehicles (vehicle i seeded
+    ``first_seed + i``), one agent thread per vehicle, all in lockstep with the bridge's clock."""
+    import threading
+    results: list[FlightResult | None] = [None] * count
+    with EmbeddedBridge(bridge_config(mission, speed, first_seed, noise, vehicles=count, dynamics=dynamics)) as b:
+        c = b.config
+
+        def one(i: int) -> None:
+            link = VehicleLink(f"udpin://127.0.0.1:{c.offboard_port + i}")
+            cam = DepthCamera(f"udp://127.0.0.1:{c.camera_port + i}")
+            try:
+                results[i] = Flight(mission, net, meta, link, cam, config, log=lambda text: None).run()
+            finally:
+                link.close()
+                cam.close()
+        threads = [threading.Thread(target=one, args=(i,), daemon=True) for i in range(count)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    return [r if r is not None else FlightResult("error", "the flight thread failed") for r in results]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -82,6 +82,10 @@ class VehicleLink:
         self.target_component = M.MAV_COMP_ID_AUTOPILOT1
         self._acks: list = []
         self._mission: list = []
+        self.camera: DepthCamera | None = None
+        self.answer = None
+        self.pending: list[DepthFrame] = []
+        self._last_frame_us = -1
         self._tlog = open(tlog, "wb") if tlog else None
         if self._tlog:
             self.mav.set_send_callback(self._log_out)
@@ -97,6 +101,8 @@ class VehicleLink:
         self._log(msg.get_msgbuf())
 
     def close(self) -> None:
+        if self.target_system:  # tell a lockstepped bridge not to wait for us any more
+            self.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_POWEROFF)
         if self._tlog:
             self._tlog.close()
             self._tlog = None
@@ -146,14 +152,41 @@ class VehicleLink:
         if self.on_message:
             self.on_message(msg)
 
-    def wait(self, timeout_s: float, extra=()) -> list:
-        """Block until this link (or one of ``extra``) is readable or the timeout passes; pump the link."""
-        try:
-            ready, _, _ = select.select([self.conn.fd, *extra], [], [], max(timeout_s, 0.0))
-        except (OSError, ValueError):
-            ready = []
-        self.pump()
-        return ready
+    def attach_camera(self, camera: "DepthCamera", answer) -> None:
+        """Read ``camera`` in every ``wait``; ``answer(frames)`` is called with the frames read by the
+        previous ``wait`` when the next one starts -- after the caller has acted on them."""
+        self.camera, self.answer = camera, answer
+
+    def wait(self, timeout_s: float) -> None:
+        """Answer the frames of the last wait, block until something is readable or the timeout passes,
+        then read the camera's frames (into ``pending``) and, after them, the telemetry.
+
+        With the bridge in lockstep the clock holds at a frame until it is answered, so whatever the
+        caller decides between two waits is decided on exactly the telemetry up to that frame.
+        """
+        if self.camera is None:
+            try:
+                select.select([self.conn.fd], [], [], max(timeout_s, 0.0))
+            except (OSError, ValueError):
+                pass
+            self.pump()
+            return
+        if self.pending and self.target_system:  # frames are answered once the autopilot is known
+            self.answer(self.pending)
+            self.pending = []
+        end = time.monotonic() + max(timeout_s, 0.0)
+        while True:  # return at a frame (or the timeout): decisions are made at frames only
+            try:
+                select.select([self.conn.fd, self.camera.fileno()], [], [], max(end - time.monotonic(), 0.0))
+            except (OSError, ValueError):
+                pass
+            for frame in self.camera.frames():  # first: a frame's telemetry was sent before it
+                if frame.time_boot_us > self._last_frame_us:
+                    self.pending.append(frame)  # repeats of a frame already seen (the bridge's boot) are not new
+                    self._last_frame_us = frame.time_boot_us
+            self.pump()
+            if self.pending or time.monotonic() >= end:
+                return
 
     def _until(self, cond, timeout_s: float, what: str):
         end = time.monotonic() + timeout_s
@@ -164,7 +197,7 @@ class VehicleLink:
             left = end - time.monotonic()
             if left <= 0:
                 raise LinkError(f"timed out after {timeout_s:g} s waiting for {what}")
-            self.wait(min(left, 0.05))
+            self.wait(left if self.camera is not None else min(left, 0.05))
 
     # ------------------------------------------------------------------ connection
     def wait_autopilot(self, timeout_s: float = 30.0) -> None:
@@ -174,9 +207,13 @@ class VehicleLink:
             self.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
             self.wait(0.2)
             hb = self.telemetry.heartbeat
-            if hb is not None and hb.autopilot != M.MAV_AUTOPILOT_INVALID:
+            at_frame = self.camera is None or self.pending  # act at a frame: repeatable against a lockstep bridge
+            if hb is not None and hb.autopilot != M.MAV_AUTOPILOT_INVALID and at_frame:
                 self.target_system = hb.get_srcSystem()
                 return
+        if self.telemetry.heartbeat is not None:
+            raise LinkError(f"an autopilot answers on {self.url}, but no depth frame came on {self.camera.url} "
+                            f"within {timeout_s:g} s")
         raise LinkError(f"no autopilot heartbeat on {self.url} within {timeout_s:g} s")
 
     def wait_health(self, timeout_s: float = 30.0) -> None:

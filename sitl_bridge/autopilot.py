@@ -28,6 +28,8 @@ FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF  # 1.15.0 release, 
 LAND_SPEED_TOUCHDOWN_MPS = 2.0
 """Ground contact slower than this while landing is a touchdown; faster (or outside take-off/land) a crash."""
 TAKEOFF_REACHED_M = 0.1
+GROUND_NEAR_M = 1.0
+"""Below this height the autopilot handles ground contact itself: a touchdown, or a crash if fast."""
 OFFBOARD_CLIMB_OUT_M = 1.0
 """An offboard climb from the ground is a take-off (no ground collision check) up to this height."""
 MISSION_RETRY_S = 0.5
@@ -121,6 +123,9 @@ class Autopilot:
         self.transfers: dict[int, Transfer] = {}
         self.outbox: list[tuple[object | None, object]] = []  # (link or None for all, message)
         self.statustexts: list[tuple[int, str]] = []
+        self.companion_attached = False
+        """Lockstep: a companion answers the camera frames (set by its setpoints, cleared by a POWEROFF
+        heartbeat or a missed frame)."""
         self.setpoints_received = 0
         self.setpoints_rejected = 0
         self.commands_received = 0
@@ -370,12 +375,21 @@ class Autopilot:
                 pos[0], pos[1] = c * pos[0] - s * pos[1], s * pos[0] + c * pos[1]
         if frame in (mavlink.MAV_FRAME_LOCAL_OFFSET_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED):
             pos = pos + self.pos
+        resolved = np.concatenate((pos, vel))
+        if np.any(np.abs(resolved[~np.isnan(resolved)]) > np.finfo(np.float32).max):  # a float32 overflowed (body
+            self.setpoints_rejected += 1  # rotation): PX4 sees inf and drops it; the echo could not be packed
+            return
         yaw = msg.yaw if not mask & TypeMask.YAW_IGNORE and math.isfinite(msg.yaw) else math.nan
         yaw_rate = msg.yaw_rate if not mask & TypeMask.YAW_RATE_IGNORE and math.isfinite(msg.yaw_rate) else math.nan
         if frame in (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED) and math.isfinite(yaw):
             yaw = wrap_pi(yaw + self.yaw)
         self.target = OffboardTarget(mask, pos, vel, yaw, yaw_rate, frame, int(msg.time_boot_ms), self.now_us)
+        self.companion_attached = True
         self._send(link, self.build(mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, link.mav))
+
+    def _on_heartbeat(self, msg, link) -> None:
+        if msg.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER and msg.system_status == mavlink.MAV_STATE_POWEROFF:
+            self.companion_attached = False  # the companion says it is going away: lockstep stops waiting
 
     # parameters
     def _on_param_request_list(self, msg, link) -> None:
@@ -523,6 +537,12 @@ class Autopilot:
         self.now_us = now_us
         self.service_transfers()
         self._failsafes()
+        ctl = self._control()
+        if self.pos[2] > -GROUND_NEAR_M:
+            ctl.ground_check = False  # near the ground: contact is a touchdown unless it is fast (after_physics)
+        return ctl
+
+    def _control(self) -> Control:
         zero = np.zeros(3)
         if self.crashed or not self.armed:
             return Control(zero, 0.0, 0.0, False, False, True)
@@ -552,6 +572,8 @@ class Autopilot:
             ctl.ground_check = not on_ground and self.landed != LandedState.TAKEOFF
             return ctl
         # HOLD (and anything else): position hold; on the ground, stay there
+        if self.landed == LandedState.LANDING:
+            self.landed = LandedState.IN_AIR  # a landing interrupted by another mode
         ctl = self._hold(self.hold_pos, self.hold_yaw)
         ctl.active = not on_ground
         return ctl
@@ -645,8 +667,7 @@ class Autopilot:
             self.state.acc_ned[self.index] = 0.0
             self.state.vel_int[self.index] = 0.0
             self.state.yaw_rate_rps[self.index] = 0.0
-            if self.landed != LandedState.ON_GROUND and (self.mode in (FlightMode.LAND, FlightMode.RETURN)
-                                                        or self.landed == LandedState.TAKEOFF):
+            if self.landed != LandedState.ON_GROUND:
                 self.landed = LandedState.ON_GROUND
                 self.touchdown_us = self.now_us
                 self.statustext(mavlink.MAV_SEVERITY_INFO, "Landing detected")

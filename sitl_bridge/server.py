@@ -4,7 +4,9 @@ One loop, one thread: receive -> autopilot logic -> physics (50 Hz ticks) -> tel
 depth camera -> (lockstep) wait for the companion. ``--speed`` only changes how long the loop sleeps
 between ticks, so physics and outcomes do not depend on it; with ``lockstep`` the clock also holds
 after each camera frame until the companion has answered it with a setpoint stamped with the frame's
-time (``time_boot_ms``), which makes a flight over MAVLink repeatable at any speed.
+time (``time_boot_ms``), and at boot until each companion has answered the first frame. A companion
+that acts only between frames (as ``agent.fly`` does) then sees the same flight at any speed and on
+every run: commands and setpoints always land on the same tick.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numba
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -53,6 +56,8 @@ GCS_RATES_HZ = {
 """Streams of the ground-station link (PX4's "normal" mode), Hz."""
 DYNAMICS = ("reduced", "jsbsim")
 FAR_FENCE_NED = np.array([-1e9, -1e9, -1e9, 1e9, 1e9, 1e9])
+SERIAL_KERNELS_UP_TO = 4
+"""Vehicles up to which the loop's numba kernels run on one thread (one vehicle: ~25 % less per tick)."""
 
 
 @dataclass(frozen=True)
@@ -214,9 +219,13 @@ class Bridge:
     # ------------------------------------------------------------------ the loop
     def run(self) -> None:
         try:
+            if len(self.autopilots) <= SERIAL_KERNELS_UP_TO:
+                numba.set_num_threads(1)  # this thread only: a few vehicles' kernels only wait for a second thread
             self._warm_up()
             self.ready.set()
             speed = self.config.speed
+            if self.config.lockstep:
+                self._hold_at_boot()
             wall0, sim0 = time.perf_counter(), self.now_us
             self._wall_started = wall0
             while not self._stop.is_set():
@@ -333,7 +342,7 @@ class Bridge:
             collided |= mask & (event == EVENT_COLLISION)
         return collided
 
-    def _camera(self) -> None:
+    def _camera(self, advance: bool = True) -> None:
         counter = self.frame_counter.astype(np.uint64)
         keys = _mix64(self.depth_key ^ _mix64(counter))
         render_depth(self.world, self.state.pos_ned, self.state.yaw_rad, self.camera, keys, self.depth_noise,
@@ -346,21 +355,44 @@ class Bridge:
                     self.camera_sock.sendto(datagram, self.camera_peers[i])
                 except OSError:
                     pass
-        self.frame_counter += 1
+        if advance:
+            self.frame_counter += 1
+
+    def _hold_at_boot(self) -> None:
+        """Lockstep: keep the clock at 0 until every vehicle's companion has answered frame 0, repeating
+        that instant's telemetry and frame (every 0.25 s of wall time) so that companions can connect."""
+        while not self._stop.is_set() and not all(ap.companion_attached for ap in self.autopilots):
+            for ap, pair in zip(self.autopilots, self.links):
+                ap.now_us = 0
+                for link in pair:
+                    for msg_id, stream in link.streams.items():
+                        if stream.interval_us > 0:
+                            link.send(ap.build(msg_id, link.mav))
+            self._camera(advance=False)
+            end = time.perf_counter() + 0.25
+            while time.perf_counter() < end and not all(ap.companion_attached for ap in self.autopilots):
+                self._poll(0.05)
 
     def _hold_for_companion(self) -> bool:
-        """Lockstep: wait until every vehicle in offboard has a setpoint stamped at or after this frame."""
+        """Lockstep: wait until every attached companion has answered this frame with a setpoint stamped
+        at or after it. A companion that does not answer within ``lockstep_timeout_s`` is detached (and
+        counted); it attaches again with its next answer."""
         t_ms = self.now_us // 1000
-        waiting = [ap for ap in self.autopilots if ap.armed and not ap.crashed and ap.mode == FlightMode.OFFBOARD]
-        if not waiting:
+
+        def waiting():  # re-evaluated: a companion may detach (POWEROFF heartbeat) instead of answering
+            return [ap for ap in self.autopilots if ap.companion_attached
+                    and not (ap.target is not None and ap.target.time_boot_ms >= t_ms)]
+        if not waiting():
             return False
         deadline = time.perf_counter() + self.config.lockstep_timeout_s
         while not self._stop.is_set():
-            if all(ap.target is not None and ap.target.time_boot_ms >= t_ms for ap in waiting):
+            if not waiting():
                 return True
             left = deadline - time.perf_counter()
             if left <= 0:
-                self.lockstep_timeouts += 1
+                for ap in waiting():
+                    ap.companion_attached = False
+                    self.lockstep_timeouts += 1
                 return True
             self._poll(min(left, 0.05))
         return True

@@ -1,0 +1,50 @@
+"""A short fuzz of the bridge's two MAVLink links (the long one is ``bench/bridge_fuzz.py``).
+
+5,000 hostile datagrams (random bytes, truncated, bit-flipped and length-lying frames, random payloads
+with correct CRCs for every message of the dialect, unknown message ids, fake signatures, valid
+frames with NaN/inf/huge values, broken fence uploads) go to both links of a running bridge from
+system 77; afterwards the bridge thread must be alive with no exception raised in it, heartbeats must
+arrive 1 s apart in sim time on both links, and a fresh client (system 245) must be able to set HOLD,
+upload the mission's fence and arm the vehicle.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from bench.bridge_fuzz import Fuzzer, run
+from tests.bridge_util import bridge_config
+
+DATAGRAMS = 5_000
+SPEED = 5.0
+
+
+def test_fuzzer_covers_every_kind():
+    kinds = {d.kind for d in Fuzzer(seed=3).datagrams(2_000)}
+    assert kinds == {"random", "truncated", "bitflip", "lenlie", "payload", "unknown", "signed", "absurd", "fence",
+                     "burst"}
+    assert Fuzzer(seed=3).datagrams(50)[-1].data == Fuzzer(seed=3).datagrams(50)[-1].data  # seeded
+
+
+@pytest.mark.parametrize("seed", [1])
+def test_bridge_survives_fuzz(seed):
+    fig = run(bridge_config(speed=SPEED), DATAGRAMS, seed, rate_hz=4000.0, heartbeats=4)
+    assert not fig["thread_exceptions"], "an exception escaped the bridge thread:\n" + "\n".join(fig["thread_exceptions"])
+    assert fig["alive_after_fuzz"]
+    assert fig["check_error"] is None, fig["check_error"]
+    assert fig["armed_after_fuzz"]
+    for link in ("offboard", "gcs"):
+        assert all(abs(g - 1000) <= 25 for g in fig[f"{link}_heartbeat_gaps_ms"])
+    # the fuzz reached the autopilot, not only the parser
+    assert sum(fig["bridge_datagrams"].values()) >= DATAGRAMS * 0.9
+    assert fig["commands_received"] > 100 and fig["setpoints_received"] > 50
+    assert sum(fig["mission_acks"].values()) > 50
+
+
+def test_bridge_survives_fuzz_in_flight():
+    """The same fuzz at a vehicle hovering at 5 m: it may be crashed or landed (legitimately), not the bridge."""
+    fig = run(bridge_config(speed=SPEED), 3_000, 7, rate_hz=4000.0, heartbeats=3, flying=True)
+    assert not fig["thread_exceptions"], "an exception escaped the bridge thread:\n" + "\n".join(fig["thread_exceptions"])
+    assert fig["alive_after_fuzz"]
+    assert fig["check_error"] is None, fig["check_error"]
+    assert fig["arm_result_after_fuzz"] is not None

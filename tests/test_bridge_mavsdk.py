@@ -1,0 +1,247 @@
+"""The bridge through MAVSDK (the native ``mavsdk`` 4.x binding) over real UDP, as a PX4 SITL vehicle.
+
+One flight through MAVSDK's own plugins (health, params, geofence upload/download, arm, take-off,
+offboard velocity in NED and body frames, land, auto-disarm), and the user-style example
+``examples/mavsdk_offboard_velocity.py`` run against ``python -m sitl_bridge serve`` as subprocesses.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+mavsdk = pytest.importorskip("mavsdk")
+if not hasattr(mavsdk, "Mavsdk"):  # the gRPC wrapper (mavsdk < 4) has another API
+    pytest.skip("needs the native mavsdk >= 4 binding", allow_module_level=True)
+
+from mavsdk import Autopilot, ComponentType, Configuration, ConnectionResult, Mavsdk, Vehicle  # noqa: E402
+from mavsdk.plugins.action import Action  # noqa: E402
+from mavsdk.plugins.geofence import FenceType, Geofence, GeofenceData, Point, Polygon  # noqa: E402
+from mavsdk.plugins.offboard import Offboard, VelocityBodyYawspeed, VelocityNedYaw  # noqa: E402
+from mavsdk.plugins.param import Param  # noqa: E402
+from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
+
+from bridge_util import bridge_config, free_udp_ports  # noqa: E402
+from sitl_bridge import Bridge  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE = ROOT / "examples" / "mavsdk_offboard_velocity.py"
+SPEED = 5.0
+BAD_TEXTS = ("terminated", "Failsafe", "Geofence breached", "denied", "rejected")
+
+
+def wait_until(fn, timeout_s: float, what: str):
+    """Poll ``fn`` (wall clock) until it returns something truthy; return that, or fail naming ``what``."""
+    end = time.monotonic() + timeout_s
+    while True:
+        value = fn()
+        if value:
+            return value
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.05)
+
+
+def ned(telemetry: Telemetry) -> tuple[float, float, float]:
+    p = telemetry.position_velocity_ned().position
+    return p.north_m, p.east_m, p.down_m
+
+
+def test_mavsdk_flight_health_params_fence_offboard_land():
+    texts: list[str] = []
+    cfg = bridge_config(speed=SPEED, noise=False)
+    with Bridge(cfg, log=texts.append) as bridge:
+        ap = bridge.autopilots[0]
+        cruise = bridge.mission.cruise_alt_m
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
+        try:
+            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.offboard_port}") == ConnectionResult.SUCCESS
+            system = sdk.first_autopilot(10.0)
+            assert system is not None, "MAVSDK found no autopilot"
+            assert system.autopilot_type() == Autopilot.PX4 and system.vehicle_type() == Vehicle.MULTICOPTER
+            tel, action, offboard, fence, param = (Telemetry(system), Action(system), Offboard(system),
+                                                   Geofence(system), Param(system))
+            received: list[str] = []
+            tel.subscribe_status_text(lambda st, _ud: received.append(st.text))
+
+            # --- health: what MAVSDK derives from SYS_STATUS, GPS and HOME_POSITION
+            health = wait_until(lambda: (h := tel.health()).is_armable and h.is_global_position_ok and h, 10.0,
+                                "health ok")
+            assert health.is_local_position_ok and health.is_home_position_ok
+            assert health.is_gyrometer_calibration_ok and health.is_accelerometer_calibration_ok
+            assert health.is_magnetometer_calibration_ok
+            home = tel.home()
+            m_home = bridge.mission.home
+            assert abs(home.latitude_deg - m_home.lat_deg) < 1e-6 and abs(home.longitude_deg - m_home.lon_deg) < 1e-6
+            assert abs(home.absolute_altitude_m - m_home.alt_m) < 0.01
+            wait_until(lambda: tel.landed_state() == LandedState.ON_GROUND, 5.0, "landed state on ground")
+            assert not tel.armed()
+
+            # --- params: float and bytewise int, both ways
+            assert action.get_takeoff_altitude() == pytest.approx(cruise)
+            assert param.get_param_float("MIS_TAKEOFF_ALT") == pytest.approx(cruise)
+            assert param.get_param_int("GF_ACTION") == 2
+            param.set_param_int("GF_ACTION", 3)
+            assert ap.params["GF_ACTION"] == 3 and param.get_param_int("GF_ACTION") == 3
+            param.set_param_int("GF_ACTION", 2)
+            param.set_param_float("COM_DISARM_LAND", 1.5)
+            assert ap.params["COM_DISARM_LAND"] == pytest.approx(1.5)
+
+            # --- geofence: the mission's box is on the vehicle; replace it with our polygon, read it back
+            initial = fence.download_geofence()
+            assert len(initial.polygons) == 1 and not initial.circles
+            assert initial.polygons[0].fence_type == FenceType.INCLUSION
+            assert [(round(p.latitude_deg * 1e7), round(p.longitude_deg * 1e7)) for p in initial.polygons[0].points] \
+                == [(it.x, it.y) for it in ap.geofence.items]
+            lat0, lon0 = home.latitude_deg, home.longitude_deg
+            vertices = [(lat0 - 0.00041234, lon0 - 0.00052345), (lat0 + 0.00043456, lon0 - 0.00051111),
+                        (lat0 + 0.00049876, lon0 + 0.00012345), (lat0 + 0.00010101, lon0 + 0.00054321),
+                        (lat0 - 0.00040404, lon0 + 0.00050505)]  # a pentagon of about 90 m x 85 m around home
+            fence.upload_geofence(GeofenceData([Polygon([Point(a, b) for a, b in vertices], FenceType.INCLUSION)], []))
+            back = fence.download_geofence()
+            assert len(back.polygons) == 1 and not back.circles
+            assert back.polygons[0].fence_type == FenceType.INCLUSION
+            got = [(p.latitude_deg, p.longitude_deg) for p in back.polygons[0].points]
+            assert len(got) == len(vertices)
+            for (a, b), (c, d) in zip(vertices, got):
+                assert abs(a - c) <= 1.5e-7 and abs(b - d) <= 1.5e-7  # MISSION_ITEM_INT: 1e-7 degrees
+            assert len(ap.geofence.zones.polygons) == 1 and ap.geofence.zones.polygons[0][0]  # enforced, inclusion
+            assert len(ap.geofence.zones.polygons[0][1]) == 5
+
+            # --- arm and take off to MIS_TAKEOFF_ALT (the mission's cruise altitude)
+            action.arm()
+            wait_until(tel.armed, 5.0, "armed")
+            action.takeoff()
+            wait_until(lambda: tel.flight_mode() == FlightMode.HOLD and tel.landed_state() == LandedState.IN_AIR
+                       and tel.position().relative_altitude_m > cruise - 0.3, 15.0, "take-off done, holding")
+            assert tel.position().relative_altitude_m == pytest.approx(cruise, abs=0.25)
+            assert tel.in_air()
+
+            # --- offboard, NED frame: west at 2 m/s, turning to face west
+            n0, e0, d0 = ned(tel)
+            offboard.set_velocity_ned(VelocityNedYaw(0.0, -2.0, 0.0, 270.0))
+            offboard.start()
+            wait_until(lambda: tel.flight_mode() == FlightMode.OFFBOARD and offboard.is_active(), 5.0, "offboard")
+            wait_until(lambda: ned(tel)[1] < e0 - 5.0, 10.0, "westward motion")
+            v = wait_until(lambda: (v := tel.velocity_ned()).east_m_s < -1.8 and v, 5.0, "2 m/s west")
+            assert abs(v.north_m_s) < 0.3 and abs(v.down_m_s) < 0.3, v
+            n1, e1, d1 = ned(tel)
+            assert abs(n1 - n0) < 1.0 and abs(d1 - d0) < 0.5, (n1 - n0, d1 - d0)
+            wait_until(lambda: abs(((tel.attitude_euler().yaw_deg + 90.0) + 180.0) % 360.0 - 180.0) < 3.0, 5.0,
+                       "facing west")
+
+            # --- offboard, body frame: facing west, "right" is north
+            offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 2.0, 0.0, 0.0))
+            n1, e1, d1 = ned(tel)
+            wait_until(lambda: ned(tel)[0] > n1 + 5.0, 10.0, "northward motion (body right while facing west)")
+            n2, e2, d2 = ned(tel)
+            assert abs(d2 - d0) < 0.5, d2 - d0
+            assert -2.5 < e2 - e1 < 1.0, e2 - e1  # still braking from the westward leg, then nothing east-west
+            assert ap.target is not None and ap.target.frame == 8  # MAV_FRAME_BODY_NED, as MAVSDK sends it
+
+            # --- stop offboard (hold), land, auto-disarm
+            offboard.stop()
+            wait_until(lambda: tel.flight_mode() == FlightMode.HOLD and not offboard.is_active(), 5.0, "hold")
+            wait_until(lambda: math.hypot((v := tel.velocity_ned()).north_m_s, v.east_m_s) < 0.2, 10.0, "holding still")
+            hold_n, hold_e, _ = ned(tel)
+            action.land()
+            wait_until(lambda: tel.flight_mode() == FlightMode.LAND, 5.0, "land mode")
+            wait_until(lambda: not tel.armed(), 20.0, "auto-disarm after landing")
+            assert tel.landed_state() == LandedState.ON_GROUND and not tel.in_air()
+            n3, e3, d3 = ned(tel)
+            assert abs(d3) < 0.05 and math.hypot(n3 - hold_n, e3 - hold_e) < 1.0  # landed where it held
+            assert not ap.crashed and not ap.fence_breached
+            assert ap.geofence.contains(ap.pos, ap.home_ned)
+            wait_until(lambda: any("Disarmed by landing" in t for t in received), 3.0,
+                       "STATUSTEXT 'Disarmed by landing' through MAVSDK")
+            assert any("Landing detected" in t for t in received), received
+        finally:
+            sdk.destroy()
+    assert any("Disarmed by landing" in t for t in texts), texts
+    assert not [t for t in texts if any(bad in t for bad in BAD_TEXTS)], texts
+
+
+# ----------------------------------------------------------------------------- the example, as a user runs it
+def _serve_ports() -> tuple[int, int, int]:
+    """Offboard, GCS and camera ports for ``sitl_bridge serve`` whose derived bind ports are free as well."""
+    for _ in range(50):
+        off, gcs, cam = free_udp_ports(3)
+        binds = (off + 40, gcs + 4020)  # __main__: offboard 14540 -> 14580, gcs 14550 -> 18570
+        if max(binds) > 65535:
+            continue
+        try:
+            socks = []
+            for port in binds:
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", port))
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+        return off, gcs, cam
+    raise RuntimeError("no free UDP port set")
+
+
+class _Serve:
+    """``python -m sitl_bridge serve`` as a subprocess, its output collected line by line."""
+
+    def __init__(self, *args: str):
+        self.lines: list[str] = []
+        self.ready = threading.Event()
+        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_bridge", "serve", *args], cwd=ROOT,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+            if line.startswith("sitl_bridge ready"):
+                self.ready.set()
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(10.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5.0)
+        self._reader.join(5.0)
+        return self.proc.returncode
+
+
+@pytest.mark.parametrize("frame", ["ned", "body"])
+def test_example_offboard_velocity_against_serve(frame):
+    off, gcs, cam = _serve_ports()
+    serve = _Serve("--speed", f"{SPEED:g}", "--no-noise", "--offboard-port", str(off), "--gcs-port", str(gcs),
+                   "--camera-port", str(cam))
+    try:
+        assert serve.ready.wait(60.0), "bridge not ready:\n" + "\n".join(serve.lines)
+        run = subprocess.run([sys.executable, str(EXAMPLE), "--connect", f"udpin://0.0.0.0:{off}", "--speed",
+                              f"{SPEED:g}", "--frame", frame], cwd=ROOT, capture_output=True, text=True, timeout=90)
+    finally:
+        rc = serve.stop()
+    out = run.stdout + run.stderr
+    bridge_out = "\n".join(serve.lines)
+    assert run.returncode == 0, f"example failed:\n{out}\n--- bridge:\n{bridge_out}"
+    legs = ("-- Go up 2 m/s", "-- Go down 1 m/s") if frame == "ned" else ("-- Turn clock-wise", "-- Fly a circle sideways")
+    for step in ("-- Arming", "-- Starting offboard", *legs, "-- Stopping offboard", "-- Landing",
+                 "-- Landed and disarmed"):
+        assert step in out, f"{step!r} missing:\n{out}"
+    for text in ("Armed by external command", "Landing detected", "Disarmed by landing"):
+        assert text in bridge_out, f"{text!r} missing:\n{bridge_out}"
+    assert not [t for t in serve.lines if any(bad in t for bad in BAD_TEXTS)], bridge_out
+    assert rc == 0 and "sitl_bridge stopped after" in bridge_out, bridge_out

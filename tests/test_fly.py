@@ -1,0 +1,130 @@
+"""agent.fly: the delivery flown over real MAVLink UDP against the bridge, and its parity with training."""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as M
+
+from agent.checkpoint import load_model
+from agent.evaluate import evaluate, evaluate_over_mavlink
+from agent.fly import SHIPPED_MODEL, Flight, FlyConfig, fly, main
+from agent.policy import greedy_actions
+from agent.vehicle_link import CommandRefused, DepthCamera, VehicleLink
+from bridge_util import bridge_config
+from sim.env import DeliveryEnv, resolve_mission
+from sitl_bridge import Bridge
+from sitl_bridge.px4 import FlightMode
+
+
+def quiet(text):
+    pass
+
+
+def in_process(mission: str, seed: int, noise: bool):
+    net, meta = load_model(SHIPPED_MODEL)
+    env = DeliveryEnv(mission=mission, state=meta["net"], actions=meta["actions"], noise=noise)
+    obs, info = env.reset(seed=seed)
+    path, actions, ret = [info["pos_ned"].copy()], [], 0.0
+    while True:
+        a = int(greedy_actions(net, {k: v[None] for k, v in obs.items()})[0])
+        actions.append(a)
+        obs, r, term, trunc, info = env.step(a)
+        ret += r
+        path.append(info["pos_ned"].copy())
+        if term or trunc:
+            return info["outcome"], actions, np.array(path), ret
+
+
+@pytest.mark.parametrize("mission", ["missions/D1.yaml", "missions/D3.yaml"])
+def test_same_model_mission_seed_in_process_and_over_mavlink(mission):
+    outcome, actions, path, ret = in_process(mission, seed=0, noise=False)
+    flight = fly(mission, speed=math.inf, seed=0, noise=False, log=quiet, plot=False)
+    assert flight.outcome == outcome == "success"
+    assert [d["action"] for d in flight.decisions] == actions
+    over = np.array([d["pos_ned"] for d in flight.decisions])
+    gap = np.linalg.norm(over - path[:len(over)], axis=1)
+    assert gap.max() < 1.0, gap  # in practice about 2 cm: the take-off's residual at the first step
+    assert flight.episode_return == pytest.approx(ret, abs=1.0)
+    assert flight.landed  # the delivery: it landed at the destination and disarmed
+
+
+def test_same_seed_same_flight_over_mavlink():
+    a, b = (fly("missions/D1.yaml", speed=math.inf, seed=3, noise=True, log=quiet, plot=False) for _ in range(2))
+    assert a.outcome == b.outcome
+    assert a.decisions == b.decisions  # bit for bit: the lockstep bridge makes the flight repeatable
+    assert a.episode_return == b.episode_return
+
+
+def test_readme_command_writes_the_record(tmp_path, capsys):
+    assert main(["--mission", "missions/D1.yaml", "--out", str(tmp_path)]) == 0
+    line = capsys.readouterr().out
+    assert "D1: success" in line and "landed" in line
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert result["outcome"] == "success" and result["steps"] > 30
+    rows = [json.loads(r) for r in (tmp_path / "flight.jsonl").read_text().splitlines()]
+    assert len(rows) > 500 and {"time_boot_ms", "pos_ned", "vel_ned", "action", "setpoint", "mode"} <= set(rows[0])
+    assert rows[-1]["mode"] == "OFFBOARD" and rows[0]["time_boot_ms"] < rows[-1]["time_boot_ms"]
+    assert (tmp_path / "trajectory.png").stat().st_size > 10_000
+    log = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"))
+    seen = set()
+    while (msg := log.recv_match()) is not None:
+        seen.add(msg.get_type())
+    assert {"HEARTBEAT", "LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG", "COMMAND_ACK",
+            "MISSION_ITEM_INT"} <= seen  # both directions
+
+
+def test_lost_camera_holds_lands_and_reports():
+    cfg = bridge_config(speed=5.0, noise=False)
+    net, meta = load_model(SHIPPED_MODEL)
+    with Bridge(cfg) as bridge:
+        ap = bridge.autopilots[0]
+
+        def cut_camera():  # once the agent has control, the camera's frames stop arriving
+            while ap.mode != FlightMode.OFFBOARD:
+                time.sleep(0.01)
+            time.sleep(0.5)
+            bridge.camera_peers[0] = ("127.0.0.1", 9)
+        threading.Thread(target=cut_camera, daemon=True).start()
+        link = VehicleLink(f"udpin://127.0.0.1:{cfg.offboard_port}")
+        cam = DepthCamera(f"udp://127.0.0.1:{cfg.camera_port}")
+        try:
+            result = Flight(resolve_mission(cfg.mission), net, meta, link, cam,
+                            FlyConfig(camera_timeout_s=1.0), log=quiet).run()
+        finally:
+            link.close()
+            cam.close()
+        assert result.outcome == "error" and "no depth frame" in result.reason
+        assert result.landed and not ap.armed and ap.pos[2] == 0.0
+        assert 0 < result.steps < 20
+
+
+def test_refused_command_names_the_autopilots_result():
+    cfg = bridge_config(speed=5.0, noise=False)
+    with Bridge(cfg):
+        link = VehicleLink(f"udpin://127.0.0.1:{cfg.offboard_port}")
+        try:
+            link.wait_autopilot(10)
+            with pytest.raises(CommandRefused, match="MAV_CMD_NAV_TAKEOFF refused by the autopilot: MAV_RESULT_DENIED"):
+                link.takeoff(10.0)  # not armed
+            with pytest.raises(CommandRefused, match="switch to OFFBOARD.*TEMPORARILY_REJECTED"):
+                link.set_mode(FlightMode.OFFBOARD)  # no setpoints yet
+        finally:
+            link.close()
+
+
+def test_evaluation_over_mavlink_matches_in_process():
+    net, meta = load_model(SHIPPED_MODEL)
+    mission = resolve_mission("missions/D2.yaml")
+    local = evaluate(net, meta, mission, episodes=4, seed=10)
+    remote = evaluate_over_mavlink(net, meta, mission, episodes=4, seed=10, batch=4, progress=False)
+    assert remote["episodes"] == 4 and set(remote) >= {"success_rate", "mean_return", "max_return", "min_return",
+                                                         "outcomes", "best_possible_return"}
+    assert remote["best_possible_return"] == local["best_possible_return"]
+    assert abs(remote["success_rate"] - local["success_rate"]) <= 0.25
