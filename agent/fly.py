@@ -44,7 +44,7 @@ from sim.dynamics import VelocityLoop
 from sim.env import resolve_mission
 from sim.mission import Mission
 from sim.observe import Observer
-from sim.task import FAILURE_REWARD, SUCCESS_REWARD, STEP_PENALTY, best_possible_return
+from sim.task import FAILURE_REWARD, SUCCESS_REWARD, STEP_PENALTY
 from sitl_bridge.fence import box_items
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, VELOCITY_YAW_RATE_MASK, FlightMode, mode_name
@@ -93,9 +93,11 @@ class FlightResult:
         return self.outcome == "success"
 
     def line(self, mission: str) -> str:
+        lat = [d["latency_ms"] for d in self.decisions]
+        timing = f", decisions {np.median(lat):.1f} ms (max {max(lat):.1f}) after their frames" if lat else ""
         return (f"{mission}: {self.outcome} ({self.reason}) in {self.steps} steps, {self.flight_time_s:.1f} s of flight, "
                 f"path {self.path_length_m:.1f} m, return {self.episode_return:.2f}, wall {self.wall_s:.1f} s"
-                f"{', landed' if self.landed else ''}")
+                f"{timing}{', landed' if self.landed else ''}")
 
 
 class FlightEnded(Exception):
@@ -306,7 +308,9 @@ class Flight:
         self.action = action
         self.setpoint_log = [round(float(v), 4) for v in self.vel_sp] + [round(self.yaw_rate_sp, 5)]
         self.result.steps += 1
-        self.result.decisions.append({"time_boot_ms": t_ms, "pos_ned": pos.tolist(), "yaw_rad": yaw, "action": action})
+        latency_ms = (time.monotonic() - frame.received_s) * 1000.0  # frame in -> setpoint chosen
+        self.result.decisions.append({"time_boot_ms": t_ms, "pos_ned": pos.tolist(), "yaw_rad": yaw, "action": action,
+                                      "latency_ms": round(latency_ms, 3)})
 
     def _finish(self, d_prev) -> None:
         outcome, reason = self.event

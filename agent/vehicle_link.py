@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import common as M
 
 from sitl_bridge.camera_stream import DepthFrame, FrameAssembler
 from sitl_bridge.fence import FenceItem
-from sitl_bridge.px4 import FlightMode, decode_custom_mode, mode_name
+from sitl_bridge.px4 import decode_custom_mode, mode_name
 
 COMPANION_SYSID = 1
 COMPANION_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER

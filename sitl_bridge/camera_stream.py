@@ -1,7 +1,7 @@
 """The depth camera's UDP stream: a small binary format, split by rows over datagrams.
 
 Each datagram is self-contained: a 52-byte little-endian header, then ``row_count`` rows of depth in
-millimetres (uint16, row-major, 0 = no return within range; values are clipped to 65535). A frame is
+millimetres (uint16, row-major; the clip range where nothing is hit; values are clipped to 65535). A frame is
 complete when all its rows have arrived; see docs/camera_stream.md.
 
     offset size field
@@ -22,6 +22,7 @@ complete when all its rows have arrived; see docs/camera_stream.md.
 from __future__ import annotations
 
 import struct
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,8 +40,9 @@ class DepthFrame:
     vehicle_id: int
     frame: int
     time_boot_us: int
-    depth_m: np.ndarray  # (height, width) float32 metres, 0 where no return
+    depth_m: np.ndarray  # (height, width) float32 metres (the clip range where nothing is hit)
     pose: tuple[float, float, float, float, float, float]  # north, east, down, roll, pitch, yaw
+    received_s: float = 0.0  # receiver's time.monotonic() when the last datagram arrived
 
 
 def encode_frame(vehicle_id: int, frame: int, time_boot_us: int, depth_m: np.ndarray, pose,
@@ -95,4 +97,4 @@ class FrameAssembler:
         if not seen.all():
             return None
         del self._partial[key]
-        return DepthFrame(vid, frame, t_us, mm.astype(np.float32) / 1000.0, entry[3])
+        return DepthFrame(vid, frame, t_us, mm.astype(np.float32) / 1000.0, entry[3], time.monotonic())

@@ -11,7 +11,7 @@ from __future__ import annotations
 import hashlib
 import socket
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 

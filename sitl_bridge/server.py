@@ -16,8 +16,7 @@ import select
 import socket
 import threading
 import time
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import numba
 import numpy as np
@@ -35,7 +34,6 @@ from sitl_bridge.fence import Geofence, box_items, parse_items
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.link import UdpLink, signing_key
 from sitl_bridge.params import Params
-from sitl_bridge.px4 import FlightMode
 
 M = mavlink
 ONBOARD_RATES_HZ = {

@@ -8,7 +8,7 @@ from dataclasses import replace
 
 from pymavlink import mavutil
 
-from sitl_bridge import Bridge, BridgeConfig
+from sitl_bridge import BridgeConfig
 
 
 def free_udp_ports(n: int) -> list[int]:

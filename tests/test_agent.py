@@ -1,7 +1,6 @@
 """The Double DQN agent: the target it learns, its schedule, memory, checkpoints, learning and resuming."""
 
 import csv
-import os
 import signal
 import subprocess
 import sys

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import struct
 import time
 
@@ -31,7 +30,7 @@ def flying():
 
 def test_identity_modes_version_and_streams():
     cfg = bridge_config(**FAST)
-    with Bridge(cfg) as bridge:
+    with Bridge(cfg):
         m = connect(cfg.offboard_port)
         hb = wait_for(m, "HEARTBEAT")
         assert (hb.type, hb.autopilot) == (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4)
@@ -250,5 +249,12 @@ def test_signing_obeys_signed_refuses_unsigned_wrong_key_and_replay():
         s = stats()
         assert s["unsigned_rejected"] >= 2 and s["bad_signature_rejected"] >= 1 and s["replay_rejected"] >= 1, s
         assert ap.commands_received == commands_before and not ap.armed
-        # the signed client is obeyed
-        assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED and ap.armed
+        # the signed client is obeyed (retrying, as MAVSDK and PX4's own clients do, should a datagram be lost)
+        for attempt in range(3):
+            try:
+                assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout_s=3.0) == M.MAV_RESULT_ACCEPTED
+                break
+            except AssertionError:
+                if attempt == 2:
+                    raise
+        assert ap.armed

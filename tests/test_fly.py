@@ -10,7 +10,6 @@ import time
 import numpy as np
 import pytest
 from pymavlink import mavutil
-from pymavlink.dialects.v20 import common as M
 
 from agent.checkpoint import load_model
 from agent.evaluate import evaluate, evaluate_over_mavlink
@@ -58,7 +57,8 @@ def test_same_model_mission_seed_in_process_and_over_mavlink(mission):
 def test_same_seed_same_flight_over_mavlink():
     a, b = (fly("missions/D1.yaml", speed=math.inf, seed=3, noise=True, log=quiet, plot=False) for _ in range(2))
     assert a.outcome == b.outcome
-    assert a.decisions == b.decisions  # bit for bit: the lockstep bridge makes the flight repeatable
+    strip = lambda f: [{k: v for k, v in d.items() if k != "latency_ms"} for d in f.decisions]
+    assert strip(a) == strip(b)  # bit for bit: the lockstep bridge makes the flight repeatable
     assert a.episode_return == b.episode_return
 
 
@@ -128,3 +128,13 @@ def test_evaluation_over_mavlink_matches_in_process():
                                                          "outcomes", "best_possible_return"}
     assert remote["best_possible_return"] == local["best_possible_return"]
     assert abs(remote["success_rate"] - local["success_rate"]) <= 0.25
+
+
+def test_speed_changes_wall_time_not_the_flight():
+    """--speed 20 against --speed 1: the same physics and the same outcome."""
+    flights = {s: fly("missions/D2.yaml", speed=s, seed=1, noise=True, log=quiet, plot=False,
+                      config=FlyConfig(land=False)) for s in (1.0, 20.0)}
+    slow, fast = flights[1.0], flights[20.0]
+    assert slow.outcome == fast.outcome == "success"
+    strip = lambda f: [{k: v for k, v in d.items() if k != "latency_ms"} for d in f.decisions]
+    assert strip(slow) == strip(fast) and slow.episode_return == fast.episode_return
