@@ -2,25 +2,13 @@
 
 from __future__ import annotations
 
-import socket
 import time
 from dataclasses import replace
 
 from pymavlink import mavutil
 
+from agent.fly import free_udp_ports
 from sitl_bridge import BridgeConfig
-
-
-def free_udp_ports(n: int) -> list[int]:
-    socks = []
-    for _ in range(n):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        socks.append(s)
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
 
 
 def bridge_config(**kwargs) -> BridgeConfig:
