@@ -234,7 +234,7 @@ class Flight:
         self.heading0 = np.array([yaw0])
         self.vel_sp_frd = np.zeros((1, 3))
         self.mask, self.z_sp, self.vel_sp, self.yaw_rate_sp = self._hover(z_cruise)
-        self._send(link.telemetry.local.time_boot_ms)
+        self._send(0)  # not an answer to a frame (stamped 0): the answer follows the mode switch
         link.set_mode(FlightMode.OFFBOARD)
         self.in_offboard = True
         self.log("offboard: the agent has control")
