@@ -60,14 +60,12 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-import numba  # noqa: E402
 import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from sitl_bridge import Bridge, BridgeConfig  # noqa: E402
 from sitl_bridge.camera_stream import FrameAssembler  # noqa: E402
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode  # noqa: E402
-from sitl_bridge.server import SERIAL_KERNELS_UP_TO  # noqa: E402
 
 M = mavlink
 CLIENT_SYSID = 245
@@ -379,9 +377,7 @@ class Client:
 def baseline_ticks(seconds: float) -> dict:
     cfg = config_for(speed=math.inf)
     bridge = Bridge(cfg)
-    threads = numba.get_num_threads()
     try:
-        numba.set_num_threads(1 if cfg.vehicles <= SERIAL_KERNELS_UP_TO else threads)  # as Bridge.run does
         bridge._warm_up()
         ap = bridge.autopilots[0]
         ap.armed, ap.mode, ap.takeoff_z = True, int(FlightMode.TAKEOFF), HOVER_Z
@@ -412,7 +408,6 @@ def baseline_ticks(seconds: float) -> dict:
         mavlink_rate = rate(codec)
         assert ap.armed and not ap.crashed
     finally:
-        numba.set_num_threads(threads)
         bridge.close()
     return {"physics_ticks_per_s": round(physics), "full_ticks_per_s": round(full),
             "camera_frames_per_s": round(camera), "pymavlink_codec_msgs_per_s": round(mavlink_rate),

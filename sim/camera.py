@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from sim.geometry import _JIT, aabb_distance, ray_hit
+from sim.geometry import _JIT, SERIAL_BELOW, aabb_distance, ray_hit
 from sim.world import CAPSULE, World
 
 
@@ -63,9 +63,9 @@ class CameraModel:
         return (self.width - 1) / 2 + self.focal_px * np.tan(b)
 
 
-@nb.njit(parallel=True, **_JIT)
-def _render(pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_key, noise_frac, out):
-    n_cam = pos.shape[0]
+@nb.njit(**_JIT)
+def _render_one(n, pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_key, noise_frac, out):
+    """Camera ``n``'s image into ``out[n]`` (the body of both render kernels)."""
     H = v.shape[0]
     W = u.shape[0]
     f = 1.0 / (u[1] - u[0])
@@ -74,75 +74,88 @@ def _render(pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_ke
     cap_pad = widen_per_m * max_range
     # the image holds planar depth: the corner rays reach max_range * |d| along the ray
     reach = max_range * math.sqrt(1.0 + u[W - 1] ** 2 + v[H - 1] ** 2)
-    for n in nb.prange(n_cam):
-        ox = pos[n, 0]
-        oy = pos[n, 1]
-        oz = pos[n, 2]
-        cs = math.cos(yaw[n])
-        sn = math.sin(yaw[n])
-        img = out[n]
-        # ground plane z = 0 (NED: below the camera when oz < 0)
+    ox = pos[n, 0]
+    oy = pos[n, 1]
+    oz = pos[n, 2]
+    cs = math.cos(yaw[n])
+    sn = math.sin(yaw[n])
+    img = out[n]
+    # ground plane z = 0 (NED: below the camera when oz < 0)
+    for r in range(H):
+        t_ground = -oz / v[r] if v[r] > 0.0 and oz < 0.0 else np.inf
+        d = min(t_ground, max_range)
+        if oz >= 0.0:
+            d = 0.0
+        for c in range(W):
+            img[r, c] = d
+    for i in range(kind.shape[0]):
+        box = aabb[i]
+        pad = cap_pad if kind[i] == CAPSULE else 0.0
+        if aabb_distance(box, ox, oy, oz) - pad > reach:  # beyond the longest ray's clip distance
+            continue
+        x0 = box[0] - pad - ox
+        x1 = box[3] + pad - ox
+        y0 = box[1] - pad - oy
+        y1 = box[4] + pad - oy
+        d0 = box[2] - pad - oz
+        d1 = box[5] + pad - oz
+        # corners of the box's footprint in the camera frame (forward fw, right rt)
+        fmin = np.inf
+        fmax = -np.inf
+        umin = np.inf
+        umax = -np.inf
+        for k in range(4):
+            xx = x0 if k & 1 else x1
+            yy = y0 if k & 2 else y1
+            fw = cs * xx + sn * yy
+            rt = -sn * xx + cs * yy
+            fmin = min(fmin, fw)
+            fmax = max(fmax, fw)
+            if fw > 1e-6:
+                umin = min(umin, rt / fw)
+                umax = max(umax, rt / fw)
+        if fmax <= 0.0 or fmin > max_range:  # behind, or beyond the clip range in planar depth
+            continue
+        if fmin <= 1e-6:
+            c0, c1, r0, r1 = 0, W - 1, 0, H - 1
+        else:
+            c0 = max(int(math.floor(cu + f * umin)), 0)
+            c1 = min(int(math.ceil(cu + f * umax)), W - 1)
+            vmin = min(d0 / fmin, d0 / fmax)
+            vmax = max(d1 / fmin, d1 / fmax)
+            r0 = max(int(math.floor(cv + f * vmin)), 0)
+            r1 = min(int(math.ceil(cv + f * vmax)), H - 1)
+        if c0 > c1 or r0 > r1:
+            continue
+        p = params[i]
+        ki = kind[i]
+        for c in range(c0, c1 + 1):
+            dx = cs - u[c] * sn
+            dy = sn + u[c] * cs
+            for r in range(r0, r1 + 1):
+                t = ray_hit(ki, p, ox, oy, oz, dx, dy, v[r], widen_per_m, max_range)
+                if t < img[r, c]:
+                    img[r, c] = t
+    if noise_frac > 0.0:
+        key = noise_key[n]
         for r in range(H):
-            t_ground = -oz / v[r] if v[r] > 0.0 and oz < 0.0 else np.inf
-            d = min(t_ground, max_range)
-            if oz >= 0.0:
-                d = 0.0
             for c in range(W):
-                img[r, c] = d
-        for i in range(kind.shape[0]):
-            box = aabb[i]
-            pad = cap_pad if kind[i] == CAPSULE else 0.0
-            if aabb_distance(box, ox, oy, oz) - pad > reach:  # beyond the longest ray's clip distance
-                continue
-            x0 = box[0] - pad - ox
-            x1 = box[3] + pad - ox
-            y0 = box[1] - pad - oy
-            y1 = box[4] + pad - oy
-            d0 = box[2] - pad - oz
-            d1 = box[5] + pad - oz
-            # corners of the box's footprint in the camera frame (forward fw, right rt)
-            fmin = np.inf
-            fmax = -np.inf
-            umin = np.inf
-            umax = -np.inf
-            for k in range(4):
-                xx = x0 if k & 1 else x1
-                yy = y0 if k & 2 else y1
-                fw = cs * xx + sn * yy
-                rt = -sn * xx + cs * yy
-                fmin = min(fmin, fw)
-                fmax = max(fmax, fw)
-                if fw > 1e-6:
-                    umin = min(umin, rt / fw)
-                    umax = max(umax, rt / fw)
-            if fmax <= 0.0 or fmin > max_range:  # behind, or beyond the clip range in planar depth
-                continue
-            if fmin <= 1e-6:
-                c0, c1, r0, r1 = 0, W - 1, 0, H - 1
-            else:
-                c0 = max(int(math.floor(cu + f * umin)), 0)
-                c1 = min(int(math.ceil(cu + f * umax)), W - 1)
-                vmin = min(d0 / fmin, d0 / fmax)
-                vmax = max(d1 / fmin, d1 / fmax)
-                r0 = max(int(math.floor(cv + f * vmin)), 0)
-                r1 = min(int(math.ceil(cv + f * vmax)), H - 1)
-            if c0 > c1 or r0 > r1:
-                continue
-            p = params[i]
-            ki = kind[i]
-            for c in range(c0, c1 + 1):
-                dx = cs - u[c] * sn
-                dy = sn + u[c] * cs
-                for r in range(r0, r1 + 1):
-                    t = ray_hit(ki, p, ox, oy, oz, dx, dy, v[r], widen_per_m, max_range)
-                    if t < img[r, c]:
-                        img[r, c] = t
-        if noise_frac > 0.0:
-            key = noise_key[n]
-            for r in range(H):
-                for c in range(W):
-                    uni = _uniform(key, np.uint64(r * W + c))
-                    img[r, c] = min(img[r, c] * (1.0 + noise_frac * 1.7320508075688772 * (2.0 * uni - 1.0)), max_range)
+                uni = _uniform(key, np.uint64(r * W + c))
+                img[r, c] = min(img[r, c] * (1.0 + noise_frac * 1.7320508075688772 * (2.0 * uni - 1.0)), max_range)
+
+
+@nb.njit(parallel=True, **_JIT)
+def _render(pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_key, noise_frac, out):
+    for n in nb.prange(pos.shape[0]):
+        _render_one(n, pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_key, noise_frac, out)
+
+
+@nb.njit(**_JIT)
+def _render_serial(pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_key, noise_frac, out):
+    """The same kernel without the thread pool: for a few cameras, handing work to worker threads costs
+    more than the work (and waits for a free core on a busy machine)."""
+    for n in range(pos.shape[0]):
+        _render_one(n, pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_key, noise_frac, out)
 
 
 @nb.njit(**_JIT)
@@ -194,6 +207,7 @@ def render_depth(world: World, pos_ned: np.ndarray, yaw_rad: np.ndarray, camera:
         noise_key = np.zeros(pos.shape[0], dtype=np.uint64)
         noise_frac = 0.0
     u, v = camera.ray_offsets()
-    _render(pos, yaw, world.kind, world.params, world.aabb, u, v, float(camera.max_range_m),
+    kernel = _render_serial if pos.shape[0] < SERIAL_BELOW else _render
+    kernel(pos, yaw, world.kind, world.params, world.aabb, u, v, float(camera.max_range_m),
             CABLE_WIDEN_PX * camera.pixel_angle_rad, np.ascontiguousarray(noise_key, dtype=np.uint64), float(noise_frac), out)
     return out

@@ -27,7 +27,7 @@ import numba as nb
 import numpy as np
 
 from sim.camera import _uniform
-from sim.geometry import _JIT, aabb_distance, signed_distance
+from sim.geometry import _JIT, SERIAL_BELOW, aabb_distance, signed_distance
 
 GRAVITY_MPS2 = 9.80665
 
@@ -157,50 +157,70 @@ def _substep(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, wi
     yaw[0] = (yaw[0] + math.pi) % (2.0 * math.pi) - math.pi
 
 
+@nb.njit(**_JIT)
+def _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt,
+             kind, params, aabb, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
+             ground_check, event, event_sub, clearance):
+    """Vehicle ``n``'s flight (the body of both kernels)."""
+    reach = (n_sub * dt) * 20.0 + radius + 1.0  # generous bound on travel in one call (<= 20 m/s)
+    event[n] = EVENT_NONE
+    event_sub[n] = -1
+    clearance[n] = np.inf
+    if not active[n]:
+        return
+    # broad phase: primitives whose bounds are within reach of the start of the step
+    near = np.empty(kind.shape[0], dtype=np.int64)
+    m = 0
+    for i in range(kind.shape[0]):
+        if aabb_distance(aabb[i], pos[n, 0], pos[n, 1], pos[n, 2]) < reach:
+            near[m] = i
+            m += 1
+    yaw_n = yaw[n:n + 1]
+    yawr_n = yawr[n:n + 1]
+    for s in range(n_sub):
+        _substep(prm, pos[n], vel[n], acc[n], vint[n], yaw_n, yawr_n, vsp[n], yawr_sp[n], z_sp[n], z_hold[n],
+                 wind, dt, noise_key[n], noise_step[n] * n_sub + s, noise_std)
+        x = pos[n, 0]
+        y = pos[n, 1]
+        z = pos[n, 2]
+        dmin = -z if ground_check[n] else np.inf  # the ground
+        for j in range(m):
+            i = near[j]
+            d = signed_distance(kind[i], params[i], x, y, z)
+            if d < dmin:
+                dmin = d
+        if dmin < clearance[n]:
+            clearance[n] = dmin
+        if dmin <= radius:
+            event[n] = EVENT_COLLISION
+        elif not (fence[0] <= x <= fence[3] and fence[1] <= y <= fence[4] and fence[2] <= z <= fence[5]):
+            event[n] = EVENT_GEOFENCE
+        elif check_goal and math.hypot(x - goal[n, 0], y - goal[n, 1]) <= goal_radius:
+            event[n] = EVENT_SUCCESS
+        if event[n] != EVENT_NONE:
+            event_sub[n] = s
+            break
+
+
 @nb.njit(parallel=True, **_JIT)
 def _fly(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt,
          kind, params, aabb, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
          ground_check, event, event_sub, clearance):
-    n_veh = pos.shape[0]
-    reach = (n_sub * dt) * 20.0 + radius + 1.0  # generous bound on travel in one call (<= 20 m/s)
-    for n in nb.prange(n_veh):
-        event[n] = EVENT_NONE
-        event_sub[n] = -1
-        clearance[n] = np.inf
-        if not active[n]:
-            continue
-        # broad phase: primitives whose bounds are within reach of the start of the step
-        near = np.empty(kind.shape[0], dtype=np.int64)
-        m = 0
-        for i in range(kind.shape[0]):
-            if aabb_distance(aabb[i], pos[n, 0], pos[n, 1], pos[n, 2]) < reach:
-                near[m] = i
-                m += 1
-        yaw_n = yaw[n:n + 1]
-        yawr_n = yawr[n:n + 1]
-        for s in range(n_sub):
-            _substep(prm, pos[n], vel[n], acc[n], vint[n], yaw_n, yawr_n, vsp[n], yawr_sp[n], z_sp[n], z_hold[n],
-                     wind, dt, noise_key[n], noise_step[n] * n_sub + s, noise_std)
-            x = pos[n, 0]
-            y = pos[n, 1]
-            z = pos[n, 2]
-            dmin = -z if ground_check[n] else np.inf  # the ground
-            for j in range(m):
-                i = near[j]
-                d = signed_distance(kind[i], params[i], x, y, z)
-                if d < dmin:
-                    dmin = d
-            if dmin < clearance[n]:
-                clearance[n] = dmin
-            if dmin <= radius:
-                event[n] = EVENT_COLLISION
-            elif not (fence[0] <= x <= fence[3] and fence[1] <= y <= fence[4] and fence[2] <= z <= fence[5]):
-                event[n] = EVENT_GEOFENCE
-            elif check_goal and math.hypot(x - goal[n, 0], y - goal[n, 1]) <= goal_radius:
-                event[n] = EVENT_SUCCESS
-            if event[n] != EVENT_NONE:
-                event_sub[n] = s
-                break
+    for n in nb.prange(pos.shape[0]):
+        _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt, kind,
+                 params, aabb, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
+                 ground_check, event, event_sub, clearance)
+
+
+@nb.njit(**_JIT)
+def _fly_serial(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt,
+                kind, params, aabb, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
+                ground_check, event, event_sub, clearance):
+    """The same kernel without the thread pool, for a few vehicles."""
+    for n in range(pos.shape[0]):
+        _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt, kind,
+                 params, aabb, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
+                 ground_check, event, event_sub, clearance)
 
 
 def fly(state: VehicleState, setpoint: Setpoint, duration_s: float, loop: VelocityLoop, world, *,
@@ -241,7 +261,8 @@ def fly(state: VehicleState, setpoint: Setpoint, duration_s: float, loop: Veloci
         noise_step = np.zeros(n, dtype=np.int64)
         noise_std_mps2 = 0.0
     goal = np.zeros((n, 2)) if goal_ne is None else np.ascontiguousarray(goal_ne, dtype=np.float64)
-    _fly(loop.as_array(), state.pos_ned, state.vel_ned, state.acc_ned, state.vel_int, state.yaw_rad,
+    kernel = _fly_serial if n < SERIAL_BELOW else _fly
+    kernel(loop.as_array(), state.pos_ned, state.vel_ned, state.acc_ned, state.vel_int, state.yaw_rad,
          state.yaw_rate_rps, np.ascontiguousarray(setpoint.vel_ned, dtype=np.float64),
          np.ascontiguousarray(setpoint.yaw_rate_rps, dtype=np.float64),
          np.ascontiguousarray(setpoint.z_ned, dtype=np.float64), np.ascontiguousarray(setpoint.z_hold, dtype=np.bool_),

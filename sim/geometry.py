@@ -17,6 +17,8 @@ from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID
 
 INF = np.inf
 _JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
+SERIAL_BELOW = 4
+"""Batches smaller than this run the serial twin of a parallel kernel (no thread-pool hand-off)."""
 
 
 @nb.njit(**_JIT)

@@ -18,7 +18,6 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -54,8 +53,6 @@ GCS_RATES_HZ = {
 """Streams of the ground-station link (PX4's "normal" mode), Hz."""
 DYNAMICS = ("reduced", "jsbsim")
 FAR_FENCE_NED = np.array([-1e9, -1e9, -1e9, 1e9, 1e9, 1e9])
-SERIAL_KERNELS_UP_TO = 4
-"""Vehicles up to which the loop's numba kernels run on one thread (one vehicle: ~25 % less per tick)."""
 
 
 @dataclass(frozen=True)
@@ -217,8 +214,6 @@ class Bridge:
     # ------------------------------------------------------------------ the loop
     def run(self) -> None:
         try:
-            if len(self.autopilots) <= SERIAL_KERNELS_UP_TO:
-                numba.set_num_threads(1)  # this thread only: a few vehicles' kernels only wait for a second thread
             self._warm_up()
             self.ready.set()
             speed = self.config.speed
