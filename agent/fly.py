@@ -204,7 +204,7 @@ class Flight:
         self.log(f"connected to system {link.target_system} on {link.url}")
         link.wait_health(cfg.connect_timeout_s)
         link.request_message(M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
-        link._until(lambda: link.telemetry.origin, 5.0, "GPS_GLOBAL_ORIGIN")
+        link.until(lambda: link.telemetry.origin, 5.0, "GPS_GLOBAL_ORIGIN")
         o = link.telemetry.origin
         n, e = self.projection.project(o.latitude * 1e-7, o.longitude * 1e-7)
         self.offset_ned = np.array([n, e, -(o.altitude * 1e-3 - m.home.alt_m)])
@@ -228,7 +228,7 @@ class Flight:
                 return False
             v = math.sqrt(tel.local.vx ** 2 + tel.local.vy ** 2 + tel.local.vz ** 2)
             return abs(tel.local.z - z_cruise) < cfg.settle_alt_m and v < cfg.settle_speed_mps
-        link._until(settled, cfg.takeoff_timeout_s, "take-off to the cruise altitude")
+        link.until(settled, cfg.takeoff_timeout_s, "take-off to the cruise altitude")
         # 4. first setpoint, then offboard
         yaw0 = link.telemetry.attitude.yaw
         self.heading0 = np.array([yaw0])
@@ -239,7 +239,7 @@ class Flight:
         self.in_offboard = True
         self.log("offboard: the agent has control")
         # 5. the agent's loop, on the vehicle's clock
-        self._agent_loop(z_cruise)
+        self._agent_loop()
 
     def _hover(self, z_cruise: float):
         if self.meta["actions"] == "horizontal":
@@ -259,7 +259,7 @@ class Flight:
             else:
                 self._send(frame.time_boot_us // 1000)
 
-    def _agent_loop(self, z_cruise: float) -> None:
+    def _agent_loop(self) -> None:
         link, cam, m, cfg = self.link, self.camera, self.m, self.cfg
         step_ms = int(round(m.step_s * 1000))
         next_ms = None
@@ -276,7 +276,7 @@ class Flight:
             for frame in link.pending:
                 t_ms = frame.time_boot_us // 1000
                 if self.event is not None:
-                    self._finish(d_prev)
+                    self._finish()
                 if next_ms is None and t_ms >= start_ms:
                     next_ms = t_ms
                     self.t0_ms = t_ms
@@ -289,10 +289,10 @@ class Flight:
                     d_prev = d_now
                     if self.result.steps >= m.time_limit_steps:
                         raise FlightEnded("timeout", f"time limit of {m.time_limit_steps} steps")
-                    self._decide(frame, pos, yaw, z_cruise, t_ms)
+                    self._decide(frame, pos, yaw, t_ms)
                     next_ms += step_ms
 
-    def _decide(self, frame, pos: np.ndarray, yaw: float, z_cruise: float, t_ms: int) -> None:
+    def _decide(self, frame, pos: np.ndarray, yaw: float, t_ms: int) -> None:
         pos_b, yaw_b = pos[None, :], np.array([yaw])
         fresh = np.array([self.result.steps == 0])
         self.observer.push(frame.depth_m[None], pos_b, yaw_b, self.goal_ned, fresh, self.vel_sp_frd)
@@ -312,7 +312,7 @@ class Flight:
         self.result.decisions.append({"time_boot_ms": t_ms, "pos_ned": pos.tolist(), "yaw_rad": yaw, "action": action,
                                       "latency_ms": round(latency_ms, 3)})
 
-    def _finish(self, d_prev) -> None:
+    def _finish(self) -> None:
         outcome, reason = self.event
         # the terminal step's reward replaces its progress term, as in training
         self.result.episode_return += SUCCESS_REWARD if outcome == "success" else (
@@ -338,7 +338,7 @@ class Flight:
                 return
             link.land()
             self.log("landing")
-            link._until(lambda: not link.telemetry.armed, self.cfg.takeoff_timeout_s, "landing and disarm")
+            link.until(lambda: not link.telemetry.armed, self.cfg.takeoff_timeout_s, "landing and disarm")
             self.result.landed = True
         except (CommandRefused, LinkError, KeyboardInterrupt) as e:
             self.log(f"could not land: {e}")

@@ -188,7 +188,7 @@ class VehicleLink:
             if self.pending or time.monotonic() >= end:
                 return
 
-    def _until(self, cond, timeout_s: float, what: str):
+    def until(self, cond, timeout_s: float, what: str):
         end = time.monotonic() + timeout_s
         while True:
             got = cond()
@@ -223,7 +223,7 @@ class VehicleLink:
         def healthy():
             s = self.telemetry.sys_status
             return s is not None and s.onboard_control_sensors_health & need == need and self.telemetry.local
-        self._until(healthy, timeout_s, "a healthy, armable vehicle (SYS_STATUS)")
+        self.until(healthy, timeout_s, "a healthy, armable vehicle (SYS_STATUS)")
 
     def heartbeat(self) -> None:
         self.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
@@ -236,7 +236,7 @@ class VehicleLink:
             self._acks = [a for a in self._acks if a.command != cmd]
             self.mav.command_long_send(self.target_system, self.target_component, cmd, attempt, *p)
             try:
-                ack = self._until(lambda: next((a for a in self._acks if a.command == cmd), None), timeout_s,
+                ack = self.until(lambda: next((a for a in self._acks if a.command == cmd), None), timeout_s,
                                   f"the COMMAND_ACK of {command_name(cmd)}")
             except LinkError:
                 continue
@@ -281,7 +281,7 @@ class VehicleLink:
                 if m.get_type() in types:
                     return self._mission.pop(i)
             return None
-        return self._until(find, timeout_s, what)
+        return self.until(find, timeout_s, what)
 
     def upload_fence(self, items: list[FenceItem], timeout_s: float = 5.0) -> None:
         self._mission.clear()

@@ -138,3 +138,25 @@ def test_speed_changes_wall_time_not_the_flight():
     assert slow.outcome == fast.outcome  # seed 1 on D2 ends in a collision: fine, the point is that both do
     strip = lambda f: [{k: v for k, v in d.items() if k != "latency_ms"} for d in f.decisions]
     assert strip(slow) == strip(fast) and slow.episode_return == fast.episode_return
+
+
+def test_ctrl_c_lands_the_vehicle(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    proc = subprocess.Popen([sys.executable, "-u", "-m", "agent.fly", "--mission", "missions/D1.yaml", "--speed", "4",
+                             "--no-plot", "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        if "the agent has control" in line:
+            time.sleep(1.0)
+            proc.send_signal(signal.SIGINT)
+            break
+    out, _ = proc.communicate(timeout=120)
+    text = "".join(lines) + out
+    assert proc.returncode == 1, text
+    assert "D1: interrupted (Ctrl-C)" in text and "landed" in text.splitlines()[-2], text
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert result["outcome"] == "interrupted" and result["landed"]
