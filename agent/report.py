@@ -15,7 +15,7 @@ def eval_table(folder: str | Path) -> str:
     lines = [HEADER]
     for path in sorted(Path(folder).glob("*/eval_*_*.json")):
         r = json.loads(path.read_text())
-        checkpoint = path.stem.split("_")[1]
+        checkpoint = path.stem.split("_")[1] + (" over MAVLink" if r.get("over_mavlink") else "")
         o = r["outcomes"]
         lines.append(f"| {r['net']} | {checkpoint} | {r['mission']} | {100 * r['success_rate']:.0f} % "
                      f"| {r['mean_return']:.2f} [{r['max_return']:.2f}, {r['min_return']:.2f}] "
