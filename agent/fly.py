@@ -475,7 +475,7 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
         connect, camera = bridge.connect_url, camera or bridge.camera_url
         config = replace(config, settle_alt_m=min(config.settle_alt_m, EMBEDDED_SETTLE_M),
                          settle_speed_mps=min(config.settle_speed_mps, EMBEDDED_SETTLE_M))
-        log(f"embedded sitl_bridge: {connect}, camera {camera}, speed {speed:g}x, lockstep")
+        log(f"embedded sitl_bridge: {connect}, camera {camera}, speed {'max' if math.isinf(speed) else f'{speed:g}x'}, lockstep")
     flight_log = open(out / "flight.jsonl", "w") if out else None
     link = cam = None
     try:

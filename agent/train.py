@@ -91,6 +91,9 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(cfg.torch_threads)
+    # Adam's moments of weights whose gradients die out decay into denormal floats, which the CPU handles
+    # ~40x slower: without this the update slowed from ~90 to ~57 per second by step 100k
+    torch.set_flush_denormal(True)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
 

@@ -204,6 +204,7 @@ def main() -> None:
     total_steps, learning_starts = (600, 100) if args.quick else (3000, 200)
     fill_transitions = 256 if args.quick else 1024
     torch.set_num_threads(THREADS)
+    torch.set_flush_denormal(True)  # as agent.train does
 
     load = LoadMeter()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} thread(s); batch {BATCH_SIZE}; "

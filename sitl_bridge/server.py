@@ -208,7 +208,7 @@ class Bridge:
         span = (lambda p: f"{p}" if n == 1 else f"{p}-{p + n - 1}")
         return (f"sitl_bridge ready: {n} vehicle(s), mission {self.mission.name}, offboard udp://{c.host}:"
                 f"{span(c.offboard_port)}, gcs udp://{c.host}:{span(c.gcs_port)}, camera udp://{c.host}:"
-                f"{span(c.camera_port)}, speed {c.speed:g}x, dynamics {c.dynamics}"
+                f"{span(c.camera_port)}, speed {'max' if math.isinf(c.speed) else f'{c.speed:g}x'}, dynamics {c.dynamics}"
                 f"{', lockstep' if c.lockstep else ''}{', signing on' if c.signing_key else ''}")
 
     # ------------------------------------------------------------------ the loop
