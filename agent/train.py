@@ -88,12 +88,21 @@ class TrainConfig:
 
 def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
     """Run (or resume) a training run into ``out``; returns a summary dict."""
+    # Adam's moments of weights whose gradients die out decay into denormal floats, which the CPU handles
+    # ~40x slower: without this the update slowed from ~90 to ~57 per second by step 100k. The flag is the
+    # thread's (MXCSR) and must not outlive the run: PX4's bytewise parameter encoding, for one, sends small
+    # integers as denormal floats, which it would read back as 0.
+    torch.set_flush_denormal(True)
+    try:
+        return _train(cfg, out, resume, progress)
+    finally:
+        torch.set_flush_denormal(False)
+
+
+def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(cfg.torch_threads)
-    # Adam's moments of weights whose gradients die out decay into denormal floats, which the CPU handles
-    # ~40x slower: without this the update slowed from ~90 to ~57 per second by step 100k
-    torch.set_flush_denormal(True)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
 
