@@ -63,6 +63,7 @@ if str(REPO_ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from agent.fly import free_port_blocks  # noqa: E402
 from sitl_bridge import Bridge, BridgeConfig  # noqa: E402
 from sitl_bridge.camera_stream import FrameAssembler  # noqa: E402
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode  # noqa: E402
@@ -75,36 +76,9 @@ KEEPALIVE_SIM_MS = 200
 """A companion answering frames also sends a setpoint when 200 sim ms passed without one (offboard loss is 1 s)."""
 
 
-def free_ports(n: int) -> int:
-    """A base port with ``n`` consecutive free UDP ports above it (for vehicle i at base + i)."""
-    for _ in range(200):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        base = s.getsockname()[1]
-        s.close()
-        if base + n >= 65000:
-            continue
-        socks = []
-        try:
-            for i in range(n):
-                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(t)
-                t.bind(("127.0.0.1", base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for t in socks:
-                t.close()
-    raise RuntimeError("no free port range")
-
-
 def config_for(vehicles: int = 1, **kw) -> BridgeConfig:
     n = vehicles
-    ports = [free_ports(n) for _ in range(5)]
-    while len({p + i for p in ports for i in range(n)}) < 5 * n:  # overlapping ranges: draw again
-        ports = [free_ports(n) for _ in range(5)]
-    off, off_bind, gcs, gcs_bind, cam = ports
+    off, off_bind, gcs, gcs_bind, cam = free_port_blocks(5, n)  # vehicle i at base + i, no overlaps
     return BridgeConfig(vehicles=n, offboard_port=off, offboard_bind_port=off_bind, gcs_port=gcs,
                         gcs_bind_port=gcs_bind, camera_port=cam, **kw)
 
