@@ -47,6 +47,7 @@ from sim.observe import Observer
 from sim.task import FAILURE_REWARD, SUCCESS_REWARD, STEP_PENALTY
 from sitl_bridge.fence import box_items
 from sitl_bridge.geo import MapProjection
+from sitl_bridge.ports import free_port_blocks
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, VELOCITY_YAW_RATE_MASK, FlightMode, mode_name
 
 REPO = Path(__file__).resolve().parent.parent
@@ -345,46 +346,6 @@ class Flight:
 
 
 # ---------------------------------------------------------------------- the embedded bridge
-def free_udp_ports(n: int) -> list[int]:
-    import socket
-    socks = []
-    for _ in range(n):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        socks.append(s)
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
-
-
-def free_port_blocks(groups: int, n: int) -> list[int]:
-    """``groups`` bases b such that b .. b + n - 1 are all free UDP ports on loopback (vehicle i uses b + i)."""
-    import random
-    import socket
-    if n == 1:
-        return free_udp_ports(groups)
-    rng = random.Random()
-    bases: list[int] = []
-    while len(bases) < groups:
-        base = rng.randrange(20000, 60000 - n)
-        if any(abs(base - b) < n for b in bases):
-            continue
-        socks = []
-        try:
-            for p in range(base, base + n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", p))
-            bases.append(base)
-        except OSError:
-            pass
-        finally:
-            for s in socks:
-                s.close()
-    return bases
-
-
 def bridge_config(mission: str, speed: float = math.inf, seed: int = 0, noise: bool = True, vehicles: int = 1,
                   dynamics: str = "reduced", lockstep: bool = True):
     """A bridge on free loopback ports, in lockstep with its companion by default."""
@@ -400,8 +361,7 @@ def _bridge_child(config, ready, stop) -> None:
 
     from sitl_bridge.server import Bridge
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C, then stops us
-    bridge = Bridge(config)
-    bridge._stop = stop
+    bridge = Bridge(config, stop_event=stop)
     threading.Thread(target=lambda: (bridge.ready.wait(), ready.set()), daemon=True).start()
     bridge.run()
     if bridge.lockstep_timeouts:

@@ -63,7 +63,7 @@ if str(REPO_ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from agent.fly import free_port_blocks  # noqa: E402
+from sitl_bridge.ports import free_port_blocks  # noqa: E402
 from sitl_bridge import Bridge, BridgeConfig  # noqa: E402
 from sitl_bridge.camera_stream import FrameAssembler  # noqa: E402
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode  # noqa: E402
@@ -107,7 +107,7 @@ def _serve(config_json: str) -> int:
 
     for name in timing:
         timed(name)
-    signal.signal(signal.SIGTERM, lambda *_: bridge._stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: bridge.request_stop())
     bridge.start()
     print("READY", flush=True)
     sys.stdin.read()

@@ -100,7 +100,7 @@ class BridgeConfig:
 class Bridge:
     """The running bridge. ``start()`` runs it in a thread (tests), ``run()`` in the caller's thread."""
 
-    def __init__(self, config: BridgeConfig, log=None):
+    def __init__(self, config: BridgeConfig, log=None, stop_event=None):
         config.validate()
         self.config = config
         self.log = log or (lambda text: None)
@@ -171,7 +171,8 @@ class Bridge:
         self.ticks = 0
         self.overruns = 0
         self.lockstep_timeouts = 0
-        self._stop = threading.Event()
+        self._stop = stop_event if stop_event is not None else threading.Event()
+        """Set to stop: ``stop_event`` (e.g. a multiprocessing Event shared with a parent) or our own."""
         self._thread: threading.Thread | None = None
         self.ready = threading.Event()
         self._sockets = [l for pair in self.links for l in pair]
@@ -183,6 +184,10 @@ class Bridge:
         self._thread.start()
         self.ready.wait(30.0)
         return self
+
+    def request_stop(self) -> None:
+        """Ask the tick loop to end (safe from a signal handler; ``stop`` also waits for it)."""
+        self._stop.set()
 
     def stop(self) -> None:
         self._stop.set()
@@ -403,9 +408,7 @@ class Bridge:
 
 def serve(config: BridgeConfig, log=print, on_ready=None, stop: threading.Event | None = None) -> Bridge:
     """Run a bridge in the calling thread until ``stop`` is set (or the bridge is stopped)."""
-    bridge = Bridge(config, log=log)
-    if stop is not None:
-        bridge._stop = stop
+    bridge = Bridge(config, log=log, stop_event=stop)
 
     def announce():
         bridge.ready.wait()

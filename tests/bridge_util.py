@@ -7,7 +7,7 @@ from dataclasses import replace
 
 from pymavlink import mavutil
 
-from agent.fly import free_udp_ports
+from sitl_bridge.ports import free_udp_ports
 from sitl_bridge import BridgeConfig
 
 

@@ -1,0 +1,47 @@
+"""Free loopback UDP ports for bridges started on the fly (tests, ``agent.fly``, benchmarks).
+
+A port found free can be taken by another process before it is bound again; callers bind at once.
+"""
+
+from __future__ import annotations
+
+import random
+import socket
+
+
+def free_udp_ports(n: int) -> list[int]:
+    """``n`` distinct UDP ports that were free on loopback a moment ago (bound together, then released)."""
+    socks = []
+    for _ in range(n):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def free_port_blocks(groups: int, n: int) -> list[int]:
+    """``groups`` bases b such that b .. b + n - 1 are all free UDP ports on loopback (vehicle i uses b + i)."""
+    if n == 1:
+        return free_udp_ports(groups)
+    rng = random.Random()
+    bases: list[int] = []
+    while len(bases) < groups:
+        base = rng.randrange(20000, 60000 - n)
+        if any(abs(base - b) < n for b in bases):
+            continue
+        socks = []
+        try:
+            for p in range(base, base + n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", p))
+            bases.append(base)
+        except OSError:
+            pass
+        finally:
+            for s in socks:
+                s.close()
+    return bases
