@@ -2,17 +2,21 @@
 
 1. Train the three networks on D1 with each seed (the paper's 125,000-step schedule), one run folder
    each under ``OUT/runs/<net>_s<seed>/``; a folder with ``summary.yaml`` is done and skipped, one with
-   ``resume.pt`` is resumed, so the command continues where it was stopped.
+   ``resume.pt`` is resumed, so the command continues where it was stopped. A folder made with another
+   configuration is refused, naming the field that differs.
 2. Evaluate ``best`` and ``last`` of every run on D1, D2 and D3 (100 greedy episodes, seed 0), the JSON
    next to the model; an existing JSON is kept.
-3. Write ``OUT/RESULTS.md`` and its figures from those files only (``write_results``): our Tables 5
-   and 6 beside the paper's, last vs best, the learning curves side by side, the first successful
-   episode of each run and the wall time per run.
+3. Write the report and its figures from those files only (``write_results``): our Tables 5 and 6
+   beside the paper's, last vs best, the learning curves side by side, the first successful episode
+   and the time to learn of each run, and the wall time per run. The full protocol in
+   ``results/paper`` writes ``docs/RESULTS.md``; anything else writes ``OUT/RESULTS.md`` (``--report``
+   chooses). A report's hand-written discussion, from its ``## Discussion`` heading on, is kept.
 
 The runs are independent jobs. Without ``--ray`` they run one after another in this process (no Ray
 needed). With ``--ray`` they go to Ray tasks (``pip install ray``): ``ray.init()`` on this machine, or
 ``--address`` to join a cluster, so a user with more machines runs the protocol in parallel unchanged.
-``--quick`` runs a reduced protocol (one seed, a short schedule, a few episodes) that CI exercises.
+``--quick`` runs a reduced protocol (one seed, a short schedule, a few episodes) that CI exercises;
+``--nets`` and ``--seeds`` choose a part of the protocol.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import argparse
 import csv
 import dataclasses
 import json
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,22 +59,44 @@ class Protocol:
     learning_starts: int = 1_000
     epsilon_anneal_steps: int = 50_000
     checkpoint_every: int = 25_000
+    observe_setpoint: tuple[str, ...] = ("jnn3d",)
+    """Networks whose scalars add the body velocity setpoint (not in the paper: with the vertical actions the
+    setpoint is the integral of past actions, and without it the state is not Markov; see docs/RESULTS.md)."""
 
 
 QUICK = Protocol(seeds=(0,), total_steps=1_500, episodes=5, learning_starts=200, epsilon_anneal_steps=1_000,
                  checkpoint_every=1_000)
+REPORT = "docs/RESULTS.md"
+"""Where the full protocol's report goes (``--quick`` and other ``--out`` folders: ``OUT/RESULTS.md``)."""
+DISCUSSION = "\n## Discussion"
+"""A report's hand-written part starts at this heading; rewriting the report keeps it."""
+
+
+def run_config(net: str, seed: int, protocol: Protocol):
+    """The ``TrainConfig`` of one run of the protocol."""
+    from agent.train import TrainConfig
+    return TrainConfig(mission="missions/D1.yaml", net=net, seed=seed, total_steps=protocol.total_steps,
+                       learning_starts=protocol.learning_starts, epsilon_anneal_steps=protocol.epsilon_anneal_steps,
+                       checkpoint_every=protocol.checkpoint_every, observe_setpoint=net in protocol.observe_setpoint)
 
 
 # ---------------------------------------------------------------------- the jobs (top-level: Ray pickles them)
 def train_job(out: str, net: str, seed: int, protocol: Protocol, progress: bool = True) -> dict:
     """Train (or resume, or skip) one run; returns its summary."""
     from agent.train import TrainConfig, train
+    from sim.config import ConfigError, to_dict
     run = Path(out) / "runs" / f"{net}_s{seed}"
+    cfg = run_config(net, seed, protocol)
+    if (run / "config.yaml").exists():  # a run of another protocol must not be taken for this one's
+        held = yaml.safe_load((run / "config.yaml").read_text()) or {}
+        wanted, default = to_dict(cfg), to_dict(TrainConfig())  # a field the run predates had its default
+        differ = [k for k in wanted if held.get(k, default[k]) != wanted[k]]
+        if differ:
+            raise ConfigError(differ[0], f"this run was made with {held.get(differ[0])!r}, the protocol asks for "
+                              f"{wanted[differ[0]]!r} (differing: {', '.join(differ)}); move the run away or use "
+                              "another --out", str(run / "config.yaml"))
     if (run / "summary.yaml").exists():
         return yaml.safe_load((run / "summary.yaml").read_text())
-    cfg = TrainConfig(mission="missions/D1.yaml", net=net, seed=seed, total_steps=protocol.total_steps,
-                      learning_starts=protocol.learning_starts, epsilon_anneal_steps=protocol.epsilon_anneal_steps,
-                      checkpoint_every=protocol.checkpoint_every)
     return train(cfg, run, resume=(run / "config.yaml").exists(), progress=progress)
 
 
@@ -115,7 +142,8 @@ def dispatch(fn, calls: list[tuple], ray_address: str | None, use_ray: bool, des
 
 
 def reproduce(out: str | Path, protocol: Protocol = Protocol(), use_ray: bool = False,
-              ray_address: str | None = None) -> Path:
+              ray_address: str | None = None, report: str | Path | None = None) -> Path:
+    """Train, evaluate, then write the report (``report``, default ``OUT/RESULTS.md``); returns its path."""
     out = str(out)
     Path(out).mkdir(parents=True, exist_ok=True)
     atomic_yaml(Path(out) / "protocol.yaml", dataclasses.asdict(protocol))
@@ -124,7 +152,7 @@ def reproduce(out: str | Path, protocol: Protocol = Protocol(), use_ray: bool = 
     evals = [(out, net, seed, ck, mission, protocol.episodes) for net in protocol.nets for seed in protocol.seeds
              for ck in CHECKPOINTS for mission in MISSIONS]
     dispatch(eval_job, evals, ray_address, use_ray, "evaluations")
-    return write_results(out, protocol)
+    return write_results(out, protocol, report)
 
 
 def atomic_yaml(path: Path, data) -> None:
@@ -148,8 +176,48 @@ def _spread(values: list[float], fmt: str = "{:.2f}") -> str:
     return f"{fmt.format(np.mean(values))} ± {fmt.format(np.std(values))}"
 
 
-def write_results(out: str | Path, protocol: Protocol) -> Path:
-    """RESULTS.md and figures from the run folders' files (nothing typed in by hand)."""
+LEARNED_RETURN = 150.0
+"""A run has learned D1 once the mean return of 100 consecutive training episodes reaches this."""
+
+
+def _mean100(episodes: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    steps = np.array([float(e["end_step"]) for e in episodes])
+    ret = np.array([float(e["return"]) for e in episodes])
+    csum = np.concatenate([[0.0], np.cumsum(ret)])
+    lo = np.maximum(0, np.arange(len(ret)) - 99)
+    return steps, (csum[1:] - csum[lo]) / (np.arange(len(ret)) + 1 - lo)
+
+
+def _results_table(runs: dict, nets, seeds) -> list[str]:
+    lines = ["| network | checkpoint | mission | success | mean return [max, min] | share of best possible | paper |",
+             "|---|---|---|---:|---|---:|---|"]
+    for net in nets:
+        for ck in CHECKPOINTS:
+            for mission in MISSIONS:
+                files = [runs[(net, s)] / f"eval_{ck}_{mission}.json" for s in seeds]
+                rs = [json.loads(f.read_text()) for f in files if f.exists()]
+                if not rs:
+                    continue
+                succ = _spread([100 * r["success_rate"] for r in rs], "{:.0f}")
+                mean = _spread([r["mean_return"] for r in rs])
+                share = _spread([100 * r["mean_share_of_best"] for r in rs], "{:.1f}")
+                mx, mn = max(r["max_return"] for r in rs), min(r["min_return"] for r in rs)
+                lines.append(f"| {net} | {ck} | {mission} | {succ} % | {mean} [{mx:.2f}, {mn:.2f}] | {share} % "
+                             f"of {rs[0]['best_possible_return']:.0f} | {PAPER.get((net, ck, mission), '')} |")
+    return lines
+
+
+def _link(path: Path, report: Path) -> str:
+    return os.path.relpath(path, report.parent).replace(os.sep, "/")
+
+
+def write_results(out: str | Path, protocol: Protocol, report: str | Path | None = None) -> Path:
+    """The report and its figures from the run folders' files (nothing typed in by hand).
+
+    A report that exists already keeps its hand-written part, from the ``## Discussion`` heading on.
+    Runs under ``OUT/ablations/<name>_s<seed>/`` (other configurations, e.g. the paper's JNN-3D state) get
+    a table of their own.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -157,64 +225,88 @@ def write_results(out: str | Path, protocol: Protocol) -> Path:
 
     from sim.draw import save
     out = Path(out)
+    report = Path(report) if report is not None else out / "RESULTS.md"
     runs = {(net, s): out / "runs" / f"{net}_s{s}" for net in protocol.nets for s in protocol.seeds}
     lines = ["# Results: the paper's protocol, reproduced", "",
              f"Made by `python -m agent.reproduce --out {out}` from the files under `{out}/runs/` "
-             f"(protocol: {len(protocol.seeds)} seed(s) {list(protocol.seeds)}, {protocol.total_steps:,} training steps, "
-             f"{protocol.episodes} test episodes per checkpoint and destination). Our cells: success % and "
-             "mean return [max, min], each the mean ± standard deviation over the seeds; the paper's beside them.", "",
-             "## Tables 5 and 6: best and last checkpoints on D1, D2, D3", "",
-             "| network | checkpoint | mission | success | mean return [max, min] | paper |",
-             "|---|---|---|---:|---|---|"]
-    for net in protocol.nets:
-        for ck in CHECKPOINTS:
-            for mission in MISSIONS:
-                rs = [json.loads((runs[(net, s)] / f"eval_{ck}_{mission}.json").read_text()) for s in protocol.seeds
-                      if (runs[(net, s)] / f"eval_{ck}_{mission}.json").exists()]
-                if not rs:
-                    continue
-                succ = _spread([100 * r["success_rate"] for r in rs], "{:.0f}")
-                mean = _spread([r["mean_return"] for r in rs])
-                mx, mn = max(r["max_return"] for r in rs), min(r["min_return"] for r in rs)
-                lines.append(f"| {net} | {ck} | {mission} | {succ} % | {mean} [{mx:.2f}, {mn:.2f}] "
-                             f"| {PAPER.get((net, ck, mission), '')} |")
-    lines += ["", "## Training: first success, wall time", "",
-              "| run | episodes | first successful episode at step | successes in the last 100 | wall time |",
-              "|---|---:|---:|---:|---|"]
+             f"(protocol: {len(protocol.seeds)} seed(s) {list(protocol.seeds)}, {protocol.total_steps:,} training steps on D1, "
+             f"{protocol.episodes} test episodes per checkpoint and destination, test seeds 0-{protocol.episodes - 1}). "
+             "Our cells: success % and mean return [max, min]; success, mean and share are the mean ± standard "
+             "deviation over the seeds, max and min over all their episodes. The paper's cells beside them.", ""]
+    if protocol.observe_setpoint:
+        lines += [f"Not in the paper: the state of {', '.join(protocol.observe_setpoint)} adds the body velocity "
+                  "setpoint (3 scalars); see the discussion.", ""]
+    lines += ["## Tables 5 and 6: best and last checkpoints on D1, D2, D3", ""]
+    lines += _results_table(runs, protocol.nets, protocol.seeds)
+    lines += ["", "## Training: time to the first successes, time to learn, wall time", "",
+              f"'Learned at' is the step at which the mean return of 100 consecutive training episodes first reached "
+              f"{LEARNED_RETURN:.0f}.", "",
+              "| run | episodes | first success at step | learned at step | successes in the last 100 | wall time |",
+              "|---|---:|---:|---:|---:|---|"]
+    total_s = 0.0
     for (net, s), run in runs.items():
         if not (run / "summary.yaml").exists():
-            lines.append(f"| {net} seed {s} | (not finished) | | | |")
+            lines.append(f"| {net} seed {s} | (not finished) | | | | |")
             continue
         summary = yaml.safe_load((run / "summary.yaml").read_text())
         eps = _episodes(run)
         first = _first_success(eps)
+        steps, mean100 = _mean100(eps)
+        learned = steps[np.argmax(mean100 >= LEARNED_RETURN)] if (mean100 >= LEARNED_RETURN).any() else None
+        total_s += summary["wall_s"]
         lines.append(f"| {net} seed {s} | {summary['episodes']} | {first if first is not None else 'none'} "
+                     f"| {f'{learned:.0f}' if learned is not None else 'never'} "
                      f"| {summary.get('successes_last_100', '')} | {summary['wall_s'] / 60:.1f} min "
                      f"(paper: {PAPER_WALL_H} h) |")
+    lines += ["", f"Total training time: {total_s / 3600:.2f} h of wall time, at most two runs at a time on this "
+              "machine's 2 cores (the paper: 40 h per run)."]
+
     fig, axes = plt.subplots(1, len(protocol.nets), figsize=(5 * len(protocol.nets), 4), sharey=True)
     for ax, net in zip(np.atleast_1d(axes), protocol.nets):
         for s in protocol.seeds:
             run = runs[(net, s)]
             if not (run / "episodes.csv").exists():
                 continue
-            eps = _episodes(run)
-            steps = np.array([float(e["end_step"]) for e in eps])
-            ret = np.array([float(e["return"]) for e in eps])
-            mean100 = np.array([ret[max(0, i - 99):i + 1].mean() for i in range(len(ret))])
+            steps, mean100 = _mean100(_episodes(run))
             ax.plot(steps, mean100, lw=1.4, label=f"seed {s}")
         ax.axvline(protocol.epsilon_anneal_steps, color="k", ls=":", lw=1)
+        ax.axhline(LEARNED_RETURN, color="0.5", ls="--", lw=0.8)
         ax.set_title(f"{net}: mean return of the last 100 episodes")
         ax.set_xlabel("training step")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     np.atleast_1d(axes)[0].set_ylabel("return")
     fig.tight_layout()
-    save(fig, out / "learning_curves.png")
-    lines += ["", "## Learning curves", "", "![learning curves](learning_curves.png)", ""]
-    path = out / "RESULTS.md"
+    curves = save(fig, out / "learning_curves.png")
+    lines += ["", "## Learning curves", "",
+              "The mean return of the last 100 training episodes per seed; the dotted line ends epsilon's annealing, "
+              f"the dashed one is {LEARNED_RETURN:.0f}. Each run's own curve (every episode and the mean, in the "
+              "paper's style) is its `learning_curve.png`.", "", f"![learning curves]({_link(curves, report)})", ""]
+    first_seed = protocol.seeds[0]
+    pictures = [(net, runs[(net, first_seed)] / "eval_best_D1_trajectories.png") for net in protocol.nets]
+    pictures = [(net, pic) for net, pic in pictures if pic.exists()]
+    if pictures:
+        lines += [f"## Test flights on D1, `best` of seed {first_seed}", "",
+                  " ".join(f"![{net}]({_link(pic, report)})" for net, pic in pictures), ""]
+    ablations = sorted((out / "ablations").glob("*_s*")) if (out / "ablations").is_dir() else []
+    if ablations:
+        lines += ["## Other configurations", "",
+                  "Runs beside the protocol, each with its `config.yaml` (the row names the folder).", ""]
+        for run in ablations:
+            cfg = yaml.safe_load((run / "config.yaml").read_text())
+            summary = yaml.safe_load((run / "summary.yaml").read_text())
+            lines += [f"`{run.relative_to(out)}`: net {cfg['net']}, seed {cfg['seed']}, {cfg['total_steps']:,} steps, "
+                      f"observe_setpoint {cfg.get('observe_setpoint', False)}, "
+                      f"{summary['wall_s'] / 60:.1f} min.", ""]
+            lines += _results_table({(cfg["net"], 0): run}, [cfg["net"]], [0]) + [""]
+    discussion = ""
+    if report.exists() and DISCUSSION in report.read_text():
+        old = report.read_text()
+        discussion = old[old.index(DISCUSSION):]
     from agent.checkpoint import atomic_write
-    atomic_write(path, lambda tmp: Path(tmp).write_text("\n".join(lines) + "\n"))
-    return path
+    report.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(report, lambda tmp: Path(tmp).write_text("\n".join(lines) + "\n" + discussion))
+    return report
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -223,13 +315,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="results/paper", help="folder for the runs and RESULTS.md (default %(default)s)")
     p.add_argument("--quick", action="store_true", help="the reduced protocol (one seed, 1,500 steps, 5 episodes)")
     p.add_argument("--seeds", type=int, nargs="+", help="override the seeds (default 0 1 2)")
+    p.add_argument("--nets", nargs="+", choices=NETS, help="only these networks (default all three)")
+    p.add_argument("--report", default=None,
+                   help=f"the report's path (default {REPORT} for the full protocol in results/paper, else OUT/RESULTS.md)")
     p.add_argument("--ray", action="store_true", help="dispatch the jobs as Ray tasks (pip install ray)")
     p.add_argument("--address", default=None, help="with --ray: join this Ray cluster instead of starting one")
     args = p.parse_args(argv)
     protocol = QUICK if args.quick else Protocol()
     if args.seeds:
         protocol = dataclasses.replace(protocol, seeds=tuple(args.seeds))
-    path = reproduce(args.out, protocol, use_ray=args.ray, ray_address=args.address)
+    if args.nets:
+        protocol = dataclasses.replace(protocol, nets=tuple(args.nets))
+    report = args.report
+    if report is None and not args.quick and Path(args.out) == Path("results/paper"):
+        report = REPORT
+    path = reproduce(args.out, protocol, use_ray=args.ray, ray_address=args.address, report=report)
     print(f"wrote {path}")
     return 0
 

@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import shutil
 
-from agent.reproduce import QUICK, reproduce
+import pytest
+import yaml
+
+from agent.reproduce import QUICK, reproduce, train_job
+from sim.config import ConfigError
 
 
 def test_quick_protocol_writes_results_and_resumes(tmp_path):
@@ -19,6 +25,20 @@ def test_quick_protocol_writes_results_and_resumes(tmp_path):
     assert "195.39 [196.69, 193.74], 100 %" in text  # the paper's JNN-2D on D1, beside ours
     assert (tmp_path / "learning_curves.png").stat().st_size > 10_000
     assert text.count("(paper: 40 h)") == 3
+    assert yaml.safe_load((tmp_path / "runs" / "jnn3d_s0" / "config.yaml").read_text())["observe_setpoint"] is True
+    assert yaml.safe_load((tmp_path / "runs" / "jnn2d_s0" / "config.yaml").read_text())["observe_setpoint"] is False
+
+    # a run of another configuration beside the protocol gets its own table
+    shutil.copytree(tmp_path / "runs" / "jnn3d_s0", tmp_path / "ablations" / "jnn3d_other_s0")
+    # the hand-written discussion survives a rewrite; a second call finds every job done
+    path.write_text(text + "\n## Discussion\n\nwritten by hand\n")
     stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").rglob("*") if p.suffix in (".pt", ".json")}
-    reproduce(tmp_path, QUICK)  # a second call finds every job done
+    text = reproduce(tmp_path, QUICK).read_text()
     assert stamps == {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").rglob("*") if p.suffix in (".pt", ".json")}
+    assert text.endswith("## Discussion\n\nwritten by hand\n") and text.count("## Discussion") == 1
+    assert "`ablations/jnn3d_other_s0`: net jnn3d" in text
+
+    # a run folder made with another configuration is refused, naming the file and the field
+    other = dataclasses.replace(QUICK, total_steps=QUICK.total_steps + 1)
+    with pytest.raises(ConfigError, match=r"jnn2d_s0/config.yaml: total_steps: this run was made with 1500"):
+        train_job(str(tmp_path), "jnn2d", 0, other, progress=False)
