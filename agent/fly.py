@@ -56,6 +56,12 @@ SHIPPED_MODEL = REPO / "models" / "jnn2d" / "best.pt"
 
 
 EMBEDDED_SETTLE_M = 0.02
+"""Against the embedded bridge the take-off counts as settled within 2 cm and 2 cm/s (its acceleration
+noise keeps the vehicle moving by about that much) ..."""
+EMBEDDED_SETTLE_QUIET_M = 0.001
+"""... and with the noise off within 1 mm and 1 mm/s, so that offboard starts where the environment's
+reset does: with the vertical actions nothing holds the altitude, and a 2 cm residual changed a
+near-tied decision after 7 steps."""
 
 
 @dataclass(frozen=True)
@@ -433,8 +439,9 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
         bridge = EmbeddedBridge(bridge_config(m, speed, seed, noise, dynamics=dynamics))
         bridge.__enter__()
         connect, camera = bridge.connect_url, camera or bridge.camera_url
-        config = replace(config, settle_alt_m=min(config.settle_alt_m, EMBEDDED_SETTLE_M),
-                         settle_speed_mps=min(config.settle_speed_mps, EMBEDDED_SETTLE_M))
+        settle = EMBEDDED_SETTLE_M if noise else EMBEDDED_SETTLE_QUIET_M
+        config = replace(config, settle_alt_m=min(config.settle_alt_m, settle),
+                         settle_speed_mps=min(config.settle_speed_mps, settle))
         log(f"embedded sitl_bridge: {connect}, camera {camera}, speed {'max' if math.isinf(speed) else f'{speed:g}x'}, lockstep")
     flight_log = open(out / "flight.jsonl", "w") if out else None
     link = cam = None

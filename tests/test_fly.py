@@ -21,14 +21,18 @@ from sim.env import DeliveryEnv, resolve_mission
 from sitl_bridge import Bridge
 from sitl_bridge.px4 import FlightMode
 
+JNN3D_MODEL = SHIPPED_MODEL.parents[1] / "jnn3d" / "best.pt"
+"""The vertical actions, with the body velocity setpoint in the state."""
+
 
 def quiet(text):
     pass
 
 
-def in_process(mission: str, seed: int, noise: bool):
-    net, meta = load_model(SHIPPED_MODEL)
-    env = DeliveryEnv(mission=mission, state=meta["net"], actions=meta["actions"], noise=noise)
+def in_process(mission: str, seed: int, noise: bool, model=SHIPPED_MODEL):
+    net, meta = load_model(model)
+    env = DeliveryEnv(mission=mission, state=meta["net"], actions=meta["actions"], noise=noise,
+                      observe_setpoint=meta.get("observe_setpoint", False))
     obs, info = env.reset(seed=seed)
     path, actions, ret = [info["pos_ned"].copy()], [], 0.0
     while True:
@@ -52,6 +56,24 @@ def test_same_model_mission_seed_in_process_and_over_mavlink(mission):
     assert gap.max() < 1.0, gap  # in practice about 2 cm: the take-off's residual at the first step
     assert flight.episode_return == pytest.approx(ret, abs=1.0)
     assert flight.landed  # the delivery: it landed at the destination and disarmed
+
+
+def test_vertical_actions_fly_the_same_delivery_over_mavlink():
+    """JNN-3D: body velocity setpoints, nothing holding the altitude, the setpoint in the state. Its
+    greedy choice is often a near-tie (saturated +x against -z, 0.02 apart), so the millimetres
+    between the two simulations flip one decision after some steps; from there the routes differ by
+    metres, and the outcome and return agree (measured: the first 15 actions equal, 2.4 m apart at
+    most, returns 201.8 and 200.4)."""
+    outcome, actions, path, ret = in_process("missions/D1.yaml", seed=0, noise=False, model=JNN3D_MODEL)
+    flight = fly("missions/D1.yaml", model=JNN3D_MODEL, speed=math.inf, seed=0, noise=False, log=quiet, plot=False)
+    assert flight.outcome == outcome == "success"
+    over = [d["action"] for d in flight.decisions]
+    assert over[:10] == actions[:10]
+    n = min(len(over), len(path))
+    gap = np.linalg.norm(np.array([d["pos_ned"] for d in flight.decisions])[:n] - path[:n], axis=1)
+    assert gap.max() < 5.0, gap
+    assert flight.episode_return == pytest.approx(ret, abs=5.0)
+    assert flight.landed
 
 
 def test_same_seed_same_flight_over_mavlink():

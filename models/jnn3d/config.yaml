@@ -2,7 +2,7 @@ mission: missions/D1.yaml
 net: jnn3d
 actions: ''
 seed: 0
-total_steps: 125000
+total_steps: 200000
 learning_starts: 1000
 epsilon_start: 1.0
 epsilon_end: 0.1
@@ -14,5 +14,6 @@ tau: 0.01
 learning_rate: 0.00025
 num_envs: 1
 frame_stack: 1
+observe_setpoint: true
 torch_threads: 1
 checkpoint_every: 25000

@@ -1,6 +1,6 @@
-steps: 125000
-episodes: 4652
-best_return: 193.82913081347942
-wall_s: 2097.5
-steps_per_s: 59.6
-successes_last_100: 0
+steps: 200000
+episodes: 4861
+best_return: 206.6178829818964
+wall_s: 3452.0
+steps_per_s: 57.9
+successes_last_100: 68
