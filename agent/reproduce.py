@@ -241,12 +241,12 @@ def write_results(out: str | Path, protocol: Protocol, report: str | Path | None
     lines += ["", "## Training: time to the first successes, time to learn, wall time", "",
               f"'Learned at' is the step at which the mean return of 100 consecutive training episodes first reached "
               f"{LEARNED_RETURN:.0f}.", "",
-              "| run | episodes | first success at step | learned at step | successes in the last 100 | wall time |",
-              "|---|---:|---:|---:|---:|---|"]
+              "| run | episodes | first success at step | learned at step | successes in the last 100 | steps/s | wall time |",
+              "|---|---:|---:|---:|---:|---:|---|"]
     total_s = 0.0
     for (net, s), run in runs.items():
         if not (run / "summary.yaml").exists():
-            lines.append(f"| {net} seed {s} | (not finished) | | | | |")
+            lines.append(f"| {net} seed {s} | (not finished) | | | | | |")
             continue
         summary = yaml.safe_load((run / "summary.yaml").read_text())
         eps = _episodes(run)
@@ -256,10 +256,11 @@ def write_results(out: str | Path, protocol: Protocol, report: str | Path | None
         total_s += summary["wall_s"]
         lines.append(f"| {net} seed {s} | {summary['episodes']} | {first if first is not None else 'none'} "
                      f"| {f'{learned:.0f}' if learned is not None else 'never'} "
-                     f"| {summary.get('successes_last_100', '')} | {summary['wall_s'] / 60:.1f} min "
+                     f"| {summary.get('successes_last_100', '')} | {summary['steps_per_s']:.1f} "
+                     f"| {summary['wall_s'] / 60:.1f} min "
                      f"(paper: {PAPER_WALL_H} h) |")
-    lines += ["", f"Total training time: {total_s / 3600:.2f} h of wall time, at most two runs at a time on this "
-              "machine's 2 cores (the paper: 40 h per run)."]
+    lines += ["", f"The runs' wall times add up to {total_s / 3600:.2f} h (the paper: 40 h per run). A run's wall time "
+              "and steps/s depend on how many runs shared the machine's cores with it; see the discussion."]
 
     fig, axes = plt.subplots(1, len(protocol.nets), figsize=(5 * len(protocol.nets), 4), sharey=True)
     for ax, net in zip(np.atleast_1d(axes), protocol.nets):
@@ -292,12 +293,17 @@ def write_results(out: str | Path, protocol: Protocol, report: str | Path | None
     if ablations:
         lines += ["## Other configurations", "",
                   "Runs beside the protocol, each with its `config.yaml` (the row names the folder).", ""]
+        from agent.train import TrainConfig
+        from sim.config import to_dict
+        default = to_dict(TrainConfig())
         for run in ablations:
             cfg = yaml.safe_load((run / "config.yaml").read_text())
             summary = yaml.safe_load((run / "summary.yaml").read_text())
-            lines += [f"`{run.relative_to(out)}`: net {cfg['net']}, seed {cfg['seed']}, {cfg['total_steps']:,} steps, "
-                      f"observe_setpoint {cfg.get('observe_setpoint', False)}, "
-                      f"{summary['wall_s'] / 60:.1f} min.", ""]
+            ours = to_dict(run_config(cfg["net"], cfg["seed"], protocol))
+            differ = ", ".join(f"{k} {cfg.get(k, default[k])}" for k in ours if cfg.get(k, default[k]) != ours[k])
+            lines += [f"`{run.relative_to(out)}`: net {cfg['net']}, seed {cfg['seed']}; differs from the protocol's "
+                      f"run in: {differ or 'nothing'}. {summary['episodes']} episodes, {summary['steps_per_s']:.1f} "
+                      f"steps/s, {summary['wall_s'] / 60:.1f} min.", ""]
             lines += _results_table({(cfg["net"], 0): run}, [cfg["net"]], [0]) + [""]
     discussion = ""
     if report.exists() and DISCUSSION in report.read_text():

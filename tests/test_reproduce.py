@@ -36,7 +36,7 @@ def test_quick_protocol_writes_results_and_resumes(tmp_path):
     text = reproduce(tmp_path, QUICK).read_text()
     assert stamps == {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").rglob("*") if p.suffix in (".pt", ".json")}
     assert text.endswith("## Discussion\n\nwritten by hand\n") and text.count("## Discussion") == 1
-    assert "`ablations/jnn3d_other_s0`: net jnn3d" in text
+    assert "`ablations/jnn3d_other_s0`: net jnn3d, seed 0; differs from the protocol's run in: nothing" in text
 
     # a run folder made with another configuration is refused, naming the file and the field
     other = dataclasses.replace(QUICK, total_steps=QUICK.total_steps + 1)
