@@ -166,14 +166,16 @@ def test_ctrl_c_lands_the_vehicle(tmp_path):
     import signal
     import subprocess
     import sys
-    proc = subprocess.Popen([sys.executable, "-u", "-m", "agent.fly", "--mission", "missions/D1.yaml", "--speed", "4",
+    # at 1x the flight lasts about 40 s of wall time, so the signal lands in flight even when this process
+    # reads the line late (at 4x, on a loaded machine, the flight had ended before the signal was sent)
+    proc = subprocess.Popen([sys.executable, "-u", "-m", "agent.fly", "--mission", "missions/D1.yaml", "--speed", "1",
                              "--no-plot", "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
     lines = []
     for line in proc.stdout:
         lines.append(line)
         if "the agent has control" in line:
-            time.sleep(1.0)
+            time.sleep(0.5)
             proc.send_signal(signal.SIGINT)
             break
     out, _ = proc.communicate(timeout=120)
