@@ -1,0 +1,15 @@
+seeds:
+- 0
+- 1
+- 2
+total_steps: 125000
+episodes: 100
+nets:
+- cnn
+- jnn2d
+- jnn3d
+learning_starts: 1000
+epsilon_anneal_steps: 50000
+checkpoint_every: 25000
+observe_setpoint:
+- jnn3d
