@@ -166,16 +166,16 @@ def test_ctrl_c_lands_the_vehicle(tmp_path):
     import signal
     import subprocess
     import sys
-    # at 1x the flight lasts about 40 s of wall time, so the signal lands in flight even when this process
-    # reads the line late (at 4x, on a loaded machine, the flight had ended before the signal was sent)
-    proc = subprocess.Popen([sys.executable, "-u", "-m", "agent.fly", "--mission", "missions/D1.yaml", "--speed", "1",
+    # as at a terminal: a test run started in the background (``cmd &``) inherits SIGINT ignored, and a
+    # Python started with SIGINT ignored never raises KeyboardInterrupt
+    proc = subprocess.Popen([sys.executable, "-u", "-m", "agent.fly", "--mission", "missions/D1.yaml", "--speed", "4",
                              "--no-plot", "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+                            text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines = []
     for line in proc.stdout:
         lines.append(line)
         if "the agent has control" in line:
-            time.sleep(0.5)
+            time.sleep(1.0)
             proc.send_signal(signal.SIGINT)
             break
     out, _ = proc.communicate(timeout=120)
