@@ -49,6 +49,7 @@ from sitl_bridge.fence import box_items
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.ports import free_port_blocks
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, VELOCITY_YAW_RATE_MASK, FlightMode, mode_name
+from sitl_bridge.server import speed_label
 
 REPO = Path(__file__).resolve().parent.parent
 SHIPPED_MODEL = REPO / "models" / "jnn2d" / "best.pt"
@@ -442,7 +443,7 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
         settle = EMBEDDED_SETTLE_M if noise else EMBEDDED_SETTLE_QUIET_M
         config = replace(config, settle_alt_m=min(config.settle_alt_m, settle),
                          settle_speed_mps=min(config.settle_speed_mps, settle))
-        log(f"embedded sitl_bridge: {connect}, camera {camera}, speed {'max' if math.isinf(speed) else f'{speed:g}x'}, lockstep")
+        log(f"embedded sitl_bridge: {connect}, camera {camera}, speed {speed_label(speed)}, lockstep")
     flight_log = open(out / "flight.jsonl", "w") if out else None
     link = cam = None
     try:

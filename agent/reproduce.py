@@ -80,20 +80,30 @@ def run_config(net: str, seed: int, protocol: Protocol):
                        checkpoint_every=protocol.checkpoint_every, observe_setpoint=net in protocol.observe_setpoint)
 
 
+def config_differences(held: dict, cfg) -> dict:
+    """``{field: the run's value}`` where a run's saved ``config.yaml`` (``held``) differs from ``TrainConfig``
+    ``cfg``; a field the run predates counts as having had its default."""
+    from agent.train import TrainConfig
+    from sim.config import to_dict
+    wanted, default = to_dict(cfg), to_dict(TrainConfig())
+    return {k: held.get(k, default[k]) for k in wanted if held.get(k, default[k]) != wanted[k]}
+
+
 # ---------------------------------------------------------------------- the jobs (top-level: Ray pickles them)
 def train_job(out: str, net: str, seed: int, protocol: Protocol, progress: bool = True) -> dict:
     """Train (or resume, or skip) one run; returns its summary."""
-    from agent.train import TrainConfig, train
+    from agent.train import train
     from sim.config import ConfigError, to_dict
     run = Path(out) / "runs" / f"{net}_s{seed}"
     cfg = run_config(net, seed, protocol)
     if (run / "config.yaml").exists():  # a run of another protocol must not be taken for this one's
         held = yaml.safe_load((run / "config.yaml").read_text()) or {}
-        wanted, default = to_dict(cfg), to_dict(TrainConfig())  # a field the run predates had its default
-        differ = [k for k in wanted if held.get(k, default[k]) != wanted[k]]
+        wanted = to_dict(cfg)
+        differ = config_differences(held, cfg)
         if differ:
-            raise ConfigError(differ[0], f"this run was made with {held.get(differ[0])!r}, the protocol asks for "
-                              f"{wanted[differ[0]]!r} (differing: {', '.join(differ)}); move the run away or use "
+            first = next(iter(differ))
+            raise ConfigError(first, f"this run was made with {differ[first]!r}, the protocol asks for "
+                              f"{wanted[first]!r} (differing: {', '.join(differ)}); move the run away or use "
                               "another --out", str(run / "config.yaml"))
     if (run / "summary.yaml").exists():
         return yaml.safe_load((run / "summary.yaml").read_text())
@@ -293,22 +303,17 @@ def write_results(out: str | Path, protocol: Protocol, report: str | Path | None
     if ablations:
         lines += ["## Other configurations", "",
                   "Runs beside the protocol, each with its `config.yaml` (the row names the folder).", ""]
-        from agent.train import TrainConfig
-        from sim.config import to_dict
-        default = to_dict(TrainConfig())
         for run in ablations:
             cfg = yaml.safe_load((run / "config.yaml").read_text())
             summary = yaml.safe_load((run / "summary.yaml").read_text())
-            ours = to_dict(run_config(cfg["net"], cfg["seed"], protocol))
-            differ = ", ".join(f"{k} {cfg.get(k, default[k])}" for k in ours if cfg.get(k, default[k]) != ours[k])
+            differ = ", ".join(f"{k} {v}" for k, v in
+                               config_differences(cfg, run_config(cfg["net"], cfg["seed"], protocol)).items())
             lines += [f"`{run.relative_to(out)}`: net {cfg['net']}, seed {cfg['seed']}; differs from the protocol's "
                       f"run in: {differ or 'nothing'}. {summary['episodes']} episodes, {summary['steps_per_s']:.1f} "
                       f"steps/s, {summary['wall_s'] / 60:.1f} min.", ""]
             lines += _results_table({(cfg["net"], 0): run}, [cfg["net"]], [0]) + [""]
-    discussion = ""
-    if report.exists() and DISCUSSION in report.read_text():
-        old = report.read_text()
-        discussion = old[old.index(DISCUSSION):]
+    old = report.read_text() if report.exists() else ""
+    discussion = old[old.index(DISCUSSION):] if DISCUSSION in old else ""
     from agent.checkpoint import atomic_write
     report.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(report, lambda tmp: Path(tmp).write_text("\n".join(lines) + "\n" + discussion))

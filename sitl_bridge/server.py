@@ -97,6 +97,11 @@ class BridgeConfig:
             raise ValueError(f"camera_hz must divide the tick rate {self.tick_hz} Hz, got {self.camera_hz}")
 
 
+def speed_label(speed: float) -> str:
+    """``--speed`` as people read it: ``max`` (as fast as it goes) or ``4x``."""
+    return "max" if math.isinf(speed) else f"{speed:g}x"
+
+
 class Bridge:
     """The running bridge. ``start()`` runs it in a thread (tests), ``run()`` in the caller's thread."""
 
@@ -190,7 +195,7 @@ class Bridge:
         self._stop.set()
 
     def stop(self) -> None:
-        self._stop.set()
+        self.request_stop()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(10.0)
 
@@ -213,7 +218,7 @@ class Bridge:
         span = (lambda p: f"{p}" if n == 1 else f"{p}-{p + n - 1}")
         return (f"sitl_bridge ready: {n} vehicle(s), mission {self.mission.name}, offboard udp://{c.host}:"
                 f"{span(c.offboard_port)}, gcs udp://{c.host}:{span(c.gcs_port)}, camera udp://{c.host}:"
-                f"{span(c.camera_port)}, speed {'max' if math.isinf(c.speed) else f'{c.speed:g}x'}, dynamics {c.dynamics}"
+                f"{span(c.camera_port)}, speed {speed_label(c.speed)}, dynamics {c.dynamics}"
                 f"{', lockstep' if c.lockstep else ''}{', signing on' if c.signing_key else ''}")
 
     # ------------------------------------------------------------------ the loop
