@@ -44,6 +44,13 @@ def observation_space_from_meta(meta: dict[str, Any]) -> spaces.Dict:
     return spaces.Dict(obs)
 
 
+def env_options(meta: dict[str, Any]) -> dict[str, Any]:
+    """The ``DeliveryVecEnv`` options a model was trained with (a model file predating one: its default)."""
+    return {"state": meta["net"], "actions": meta["actions"], "frame_stack": meta.get("frame_stack", 1),
+            "observe_setpoint": meta.get("observe_setpoint", False),
+            "observe_bearing": meta.get("observe_bearing", False)}
+
+
 def load_model(path: str | Path) -> tuple[QNetwork, dict[str, Any]]:
     """Rebuild a network from a model file; raises ValueError naming the file if it is not one."""
     try:
@@ -54,7 +61,7 @@ def load_model(path: str | Path) -> tuple[QNetwork, dict[str, Any]]:
         raise ValueError(f"{path}: not a Doorstep model file (expected format doorstep-qnet-1)")
     meta = payload.get("meta", {})
     try:
-        net = QNetwork(observation_space_from_meta(meta), meta["n_actions"])
+        net = QNetwork(observation_space_from_meta(meta), meta["n_actions"], dueling=meta.get("dueling", False))
         net.load_state_dict(payload["state_dict"])
     except KeyError as err:
         raise ValueError(f"{path}: the model file lacks {err}") from None

@@ -9,8 +9,11 @@ from torch import nn
 
 
 def double_dqn_target(reward: torch.Tensor, terminated: torch.Tensor, next_q_online: torch.Tensor,
-                      next_q_target: torch.Tensor, gamma: float) -> torch.Tensor:
-    """y = r + gamma * (1 - terminated) * Q_target(s', argmax_a' Q_online(s', a')).   All [B] but Q [B, A]."""
+                      next_q_target: torch.Tensor, gamma: float | torch.Tensor) -> torch.Tensor:
+    """y = r + gamma * (1 - terminated) * Q_target(s', argmax_a' Q_online(s', a')).   All [B] but Q [B, A].
+
+    ``gamma`` is the bootstrap's discount: a float, or [B] (gamma ** n for n-step returns).
+    """
     best = next_q_online.argmax(dim=1, keepdim=True)  # [B, 1]
     value = next_q_target.gather(1, best).squeeze(1)  # [B]
     return reward + gamma * (1.0 - terminated.float()) * value
@@ -38,6 +41,7 @@ def to_tensors(batch: dict) -> dict[str, torch.Tensor]:
         "action": torch.from_numpy(batch["action"]),
         "reward": torch.from_numpy(batch["reward"]),
         "terminated": torch.from_numpy(batch["terminated"]),
+        "steps": torch.from_numpy(batch["steps"]),
         "scalars": torch.from_numpy(batch["scalars"]),
         "next_scalars": torch.from_numpy(batch["next_scalars"]),
     }
@@ -46,11 +50,12 @@ def to_tensors(batch: dict) -> dict[str, torch.Tensor]:
 
 def ddqn_update(online: nn.Module, target: nn.Module, optimizer: torch.optim.Optimizer, batch: dict[str, torch.Tensor],
                 gamma: float, tau: float) -> float:
-    """One learning step on a batch; returns the loss."""
+    """One learning step on a batch (n-step when ``batch["steps"]`` > 1); returns the loss."""
     with torch.no_grad():
         next_online = online(batch["next_image"], batch["next_scalars"])  # [B, A]
         next_target = target(batch["next_image"], batch["next_scalars"])  # [B, A]
-        y = double_dqn_target(batch["reward"], batch["terminated"], next_online, next_target, gamma)  # [B]
+        discount = torch.pow(gamma, batch["steps"].float())  # [B] gamma ** n (one-step: exactly gamma)
+        y = double_dqn_target(batch["reward"], batch["terminated"], next_online, next_target, discount)  # [B]
     q = online(batch["image"], batch["scalars"]).gather(1, batch["action"].unsqueeze(1)).squeeze(1)  # [B]
     loss = F.smooth_l1_loss(q, y)
     optimizer.zero_grad(set_to_none=True)

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agent.checkpoint import atomic_write, load_model
+from agent.checkpoint import atomic_write, env_options, load_model
 from agent.policy import greedy_actions
 from sim.config import ConfigError
 from sim.env import DeliveryVecEnv
@@ -58,9 +58,7 @@ def evaluate(net, meta: dict, mission, episodes: int = 100, seed: int = 0, batch
     best_possible = None
     for first in range(0, episodes, batch):
         n = min(batch, episodes - first)
-        env = DeliveryVecEnv(num_envs=n, mission=mission, state=meta["net"], actions=meta["actions"],
-                             frame_stack=meta.get("frame_stack", 1),
-                             observe_setpoint=meta.get("observe_setpoint", False))
+        env = DeliveryVecEnv(num_envs=n, mission=mission, **env_options(meta))
         best_possible = env.best_possible_return
         obs, info = env.reset(seed=seed + first)
         track = [[p.copy()] for p in info["pos_ned"]]

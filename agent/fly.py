@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agent.checkpoint import atomic_write, load_model
+from agent.checkpoint import atomic_write, env_options, load_model
 from agent.policy import greedy_actions
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
 from pymavlink.dialects.v20 import common as M
@@ -125,8 +125,10 @@ class Flight:
         self.projection = MapProjection(mission.home.lat_deg, mission.home.lon_deg)
         self.loop = VelocityLoop()
         self.cam_model = CameraModel(max_range_m=mission.depth_max_m)
-        self.observer = Observer(meta["net"], self.cam_model, mission.geofence, 1, meta.get("frame_stack", 1),
-                                 meta.get("observe_setpoint", False), self.loop.MPC_XY_VEL_MAX)
+        opts = env_options(meta)
+        self.observer = Observer(opts["state"], self.cam_model, mission.geofence, 1, opts["frame_stack"],
+                                 opts["observe_setpoint"], self.loop.MPC_XY_VEL_MAX,
+                                 observe_bearing=opts["observe_bearing"])
         self.goal_ned = np.array([[mission.destination.north_m, mission.destination.east_m, -mission.cruise_alt_m]])
         self.offset_ned = np.zeros(3)  # mission frame = autopilot local frame + offset
         self.result = FlightResult("error", "not flown")

@@ -6,6 +6,12 @@ of row t is row t + 1 of the same column, so each image is stored once (not once
 s'). A row whose step was an autoreset step (NEXT_STEP mode: the step after an episode's end) is
 marked invalid and never sampled; nor is the newest row, whose successor is not yet written.
 Truncated rows are valid and bootstrap; terminated rows do not.
+
+``sample(n_step=n)`` gives n-step transitions (Sutton 1988; Rainbow's multi-step returns, not in the
+paper): the discounted sum of up to n rewards along the same column, cut at the first terminated
+step (no bootstrap) or before the first row that is no transition (an episode's end by truncation,
+or the newest row), with ``steps`` the number of rewards summed, so that the bootstrap discount is
+gamma ** steps. ``n_step=1`` is the one-step transition, unchanged.
 """
 
 from __future__ import annotations
@@ -50,17 +56,35 @@ class ReplayMemory:
         self.ptr = (self.ptr + 1) % self.rows
         self.valid[self.ptr] = False  # its successor row is about to be overwritten
 
-    def sample(self, batch_size: int):
-        """A uniform batch of valid transitions: dict of arrays (image and next_image uint8)."""
+    def sample(self, batch_size: int, n_step: int = 1, gamma: float = 1.0):
+        """A uniform batch of valid transitions: dict of arrays (image and next_image uint8).
+
+        ``reward`` is the n-step return, ``next_*`` the observation it bootstraps from, ``steps`` the
+        number of rewards in it (1 for ``n_step=1``), ``terminated`` whether it ended in a terminal step.
+        """
         flat = np.flatnonzero(self.valid.reshape(-1))
         if flat.size == 0:
             raise ValueError("the replay memory holds no complete transition yet")
         pick = flat[self.rng.integers(0, flat.size, batch_size)]
         t, e = np.divmod(pick, self.num_envs)
         t1 = (t + 1) % self.rows
+        reward, terminated = self.reward[t, e], self.terminated[t, e]
+        steps = np.ones(batch_size, dtype=np.int64)
+        if n_step > 1:
+            reward = reward.copy()
+            going = ~terminated & self.valid[t1, e]  # the next row is a transition of the same episode
+            for k in range(1, n_step):
+                if not going.any():
+                    break
+                row = t1[going]
+                reward[going] += np.float32(gamma ** k) * self.reward[row, e[going]]
+                steps[going] += 1
+                terminated = terminated | (going & self.terminated[t1, e])
+                t1 = np.where(going, (t1 + 1) % self.rows, t1)
+                going &= ~terminated & self.valid[t1, e]
         return {
             "image": self.image[t, e], "scalars": self.scalars[t, e], "action": self.action[t, e],
-            "reward": self.reward[t, e], "terminated": self.terminated[t, e],
+            "reward": reward, "terminated": terminated, "steps": steps,
             "next_image": self.image[t1, e], "next_scalars": self.scalars[t1, e],
         }
 

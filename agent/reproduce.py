@@ -1,6 +1,7 @@
 """The paper's whole protocol: ``python -m agent.reproduce [--out results/paper] [--quick] [--ray]``.
 
-1. Train the three networks on D1 with each seed (the paper's 125,000-step schedule), one run folder
+1. Train the three networks on D1 with each seed (the paper's 125,000-step schedule; JNN-3D with the
+   settings of ``BEYOND_PAPER``, the only ones not the paper's), one run folder
    each under ``OUT/runs/<net>_s<seed>/``; a folder with ``summary.yaml`` is done and skipped, one with
    ``resume.pt`` is resumed, so the command continues where it was stopped. A folder made with another
    configuration is refused, naming the field that differs.
@@ -27,7 +28,7 @@ import dataclasses
 import json
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +51,17 @@ MISSIONS = ("D1", "D2", "D3")
 CHECKPOINTS = ("best", "last")
 
 
+BEYOND_PAPER = {"jnn3d": {"observe_setpoint": True, "observe_bearing": True, "n_step": 3}}
+"""The protocol's settings beyond the paper, per network (docs/RESULTS.md has the runs without each). With the
+vertical actions the setpoint is the integral of past actions: without it the state is not Markov. The
+goal's bearing gives its direction at any range (dx, dy / 100 m are hundredths near the goal). n-step returns
+carry the effect of a velocity change, which lasts, back to the action."""
+BEYOND_PAPER_WORDS = {"observe_setpoint": lambda v: "the body velocity setpoint in the state (3 scalars)" if v else "",
+                      "observe_bearing": lambda v: "the goal's bearing in the state (cos, sin)" if v else "",
+                      "n_step": lambda v: f"{v}-step returns" if v > 1 else "",
+                      "dueling": lambda v: "a dueling head" if v else ""}
+
+
 @dataclass(frozen=True)
 class Protocol:
     seeds: tuple[int, ...] = (0, 1, 2)
@@ -59,9 +71,9 @@ class Protocol:
     learning_starts: int = 1_000
     epsilon_anneal_steps: int = 50_000
     checkpoint_every: int = 25_000
-    observe_setpoint: tuple[str, ...] = ("jnn3d",)
-    """Networks whose scalars add the body velocity setpoint (not in the paper: with the vertical actions the
-    setpoint is the integral of past actions, and without it the state is not Markov; see docs/RESULTS.md)."""
+    beyond_paper: dict[str, dict] = field(
+        default_factory=lambda: {net: dict(settings) for net, settings in BEYOND_PAPER.items()})
+    """Per network, the ``TrainConfig`` settings that are not the paper's (docs/RESULTS.md says why)."""
 
 
 QUICK = Protocol(seeds=(0,), total_steps=1_500, episodes=5, learning_starts=200, epsilon_anneal_steps=1_000,
@@ -77,22 +89,13 @@ def run_config(net: str, seed: int, protocol: Protocol):
     from agent.train import TrainConfig
     return TrainConfig(mission="missions/D1.yaml", net=net, seed=seed, total_steps=protocol.total_steps,
                        learning_starts=protocol.learning_starts, epsilon_anneal_steps=protocol.epsilon_anneal_steps,
-                       checkpoint_every=protocol.checkpoint_every, observe_setpoint=net in protocol.observe_setpoint)
-
-
-def config_differences(held: dict, cfg) -> dict:
-    """``{field: the run's value}`` where a run's saved ``config.yaml`` (``held``) differs from ``TrainConfig``
-    ``cfg``; a field the run predates counts as having had its default."""
-    from agent.train import TrainConfig
-    from sim.config import to_dict
-    wanted, default = to_dict(cfg), to_dict(TrainConfig())
-    return {k: held.get(k, default[k]) for k in wanted if held.get(k, default[k]) != wanted[k]}
+                       checkpoint_every=protocol.checkpoint_every, **protocol.beyond_paper.get(net, {}))
 
 
 # ---------------------------------------------------------------------- the jobs (top-level: Ray pickles them)
 def train_job(out: str, net: str, seed: int, protocol: Protocol, progress: bool = True) -> dict:
     """Train (or resume, or skip) one run; returns its summary."""
-    from agent.train import train
+    from agent.train import config_differences, train
     from sim.config import ConfigError, to_dict
     run = Path(out) / "runs" / f"{net}_s{seed}"
     cfg = run_config(net, seed, protocol)
@@ -217,6 +220,14 @@ def _results_table(runs: dict, nets, seeds) -> list[str]:
     return lines
 
 
+def _eval_cell(run: Path, checkpoint: str, mission: str) -> str:
+    path = run / f"eval_{checkpoint}_{mission}.json"
+    if not path.exists():
+        return "-"
+    result = json.loads(path.read_text())
+    return f"{100 * result['success_rate']:.0f} % ({result['mean_return']:.1f})"
+
+
 def _link(path: Path, report: Path) -> str:
     return os.path.relpath(path, report.parent).replace(os.sep, "/")
 
@@ -233,6 +244,7 @@ def write_results(out: str | Path, protocol: Protocol, report: str | Path | None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from agent.train import config_differences
     from sim.draw import save
     out = Path(out)
     report = Path(report) if report is not None else out / "RESULTS.md"
@@ -243,9 +255,9 @@ def write_results(out: str | Path, protocol: Protocol, report: str | Path | None
              f"{protocol.episodes} test episodes per checkpoint and destination, test seeds 0-{protocol.episodes - 1}). "
              "Our cells: success % and mean return [max, min]; success, mean and share are the mean ± standard "
              "deviation over the seeds, max and min over all their episodes. The paper's cells beside them.", ""]
-    if protocol.observe_setpoint:
-        lines += [f"Not in the paper: the state of {', '.join(protocol.observe_setpoint)} adds the body velocity "
-                  "setpoint (3 scalars); see the discussion.", ""]
+    for net, settings in protocol.beyond_paper.items():
+        words = [BEYOND_PAPER_WORDS[k](v) for k, v in settings.items()]
+        lines += [f"Not in the paper: {net} learns with {', '.join(w for w in words if w)}; see the discussion.", ""]
     lines += ["## Tables 5 and 6: best and last checkpoints on D1, D2, D3", ""]
     lines += _results_table(runs, protocol.nets, protocol.seeds)
     lines += ["", "## Training: time to the first successes, time to learn, wall time", "",
@@ -302,16 +314,21 @@ def write_results(out: str | Path, protocol: Protocol, report: str | Path | None
     ablations = sorted((out / "ablations").glob("*_s*")) if (out / "ablations").is_dir() else []
     if ablations:
         lines += ["## Other configurations", "",
-                  "Runs beside the protocol, each with its `config.yaml` (the row names the folder).", ""]
+                  "Runs beside the protocol, each folder with its `config.yaml`, episodes and evaluations. Cells: "
+                  "success % (mean return) over the 100 test episodes.", "",
+                  "| run | network, seed | differs from the protocol's run in | D1 best | D1 last | D2 best | D3 best "
+                  "| episodes | steps/s | wall time |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
         for run in ablations:
             cfg = yaml.safe_load((run / "config.yaml").read_text())
             summary = yaml.safe_load((run / "summary.yaml").read_text())
             differ = ", ".join(f"{k} {v}" for k, v in
                                config_differences(cfg, run_config(cfg["net"], cfg["seed"], protocol)).items())
-            lines += [f"`{run.relative_to(out)}`: net {cfg['net']}, seed {cfg['seed']}; differs from the protocol's "
-                      f"run in: {differ or 'nothing'}. {summary['episodes']} episodes, {summary['steps_per_s']:.1f} "
-                      f"steps/s, {summary['wall_s'] / 60:.1f} min.", ""]
-            lines += _results_table({(cfg["net"], 0): run}, [cfg["net"]], [0]) + [""]
+            cells = [_eval_cell(run, ck, mission) for ck, mission in (("best", "D1"), ("last", "D1"), ("best", "D2"),
+                                                                      ("best", "D3"))]
+            lines.append(f"| `{run.relative_to(out)}` | {cfg['net']}, seed {cfg['seed']} | {differ or 'nothing'} | "
+                         f"{' | '.join(cells)} | {summary['episodes']} | {summary['steps_per_s']:.1f} | "
+                         f"{summary['wall_s'] / 60:.1f} min |")
+        lines.append("")
     old = report.read_text() if report.exists() else ""
     discussion = old[old.index(DISCUSSION):] if DISCUSSION in old else ""
     from agent.checkpoint import atomic_write

@@ -1,7 +1,9 @@
 """Train a Double DQN agent: ``python -m agent.train --mission missions/D1.yaml --net jnn3d --seed 0 --out runs/NAME``.
 
 The paper's schedule by default (Table 4): 125,000 steps, epsilon 1.0 -> 0.1 over 50,000, minibatch
-32, replay 100,000, tau 0.01, gamma 0.99, Adam 0.00025, one learning step per environment step.
+32, replay 100,000, tau 0.01, gamma 0.99, Adam 0.00025, one learning step per environment step,
+one-step Double DQN targets. The options beyond the paper (``--observe-setpoint``, ``--observe-bearing``,
+``--n-step``, ``--dueling``) are off by default.
 Writes into the run folder: ``config.yaml``, ``episodes.csv``, ``learning_curve.png``, ``best.pt``
 (each time a training episode beats the best return so far), ``last.pt`` (the end) and, every
 ``checkpoint_every`` steps, ``resume.pt`` + ``replay.npz`` so that ``--resume`` continues a killed
@@ -60,6 +62,12 @@ class TrainConfig:
     frame_stack: int = 1
     observe_setpoint: bool = False
     """Vertical actions only, not in the paper: add the body velocity setpoint to the scalars."""
+    observe_bearing: bool = False
+    """Not in the paper: add the goal's relative bearing (cos, sin) to the scalars."""
+    n_step: int = 1
+    """Not in the paper (it learns from one-step targets): bootstrap from n-step returns (Rainbow's multi-step)."""
+    dueling: bool = False
+    """Not in the paper: a dueling head, Q = V + A - mean A (``agent.networks``)."""
     torch_threads: int = 1
     """Torch intra-op threads: one is fastest for these small networks on a CPU."""
     checkpoint_every: int = 25_000
@@ -71,7 +79,7 @@ class TrainConfig:
         if self.actions not in ("", "horizontal", "vertical"):
             raise ConfigError("actions", f"expected horizontal or vertical (got {self.actions!r})")
         for name in ("total_steps", "batch_size", "replay_size", "num_envs", "frame_stack", "torch_threads",
-                     "checkpoint_every"):
+                     "checkpoint_every", "n_step"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, f"must be >= 1 (got {getattr(self, name)})")
         if not 0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0:
@@ -84,6 +92,13 @@ class TrainConfig:
     @property
     def action_set(self) -> str:
         return self.actions or DEFAULT_ACTIONS[self.net]
+
+
+def config_differences(held: dict, cfg: TrainConfig) -> dict:
+    """``{field: the run's value}`` where a run's saved ``config.yaml`` (``held``) differs from ``cfg``;
+    a field the run predates counts as having had its default."""
+    wanted, default = to_dict(cfg), to_dict(TrainConfig())
+    return {k: held.get(k, default[k]) for k in wanted if held.get(k, default[k]) != wanted[k]}
 
 
 def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
@@ -108,17 +123,18 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
 
     # ---- environment, networks, optimizer, memory
     env = DeliveryVecEnv(num_envs=cfg.num_envs, mission=cfg.mission, state=cfg.net, actions=cfg.action_set,
-                         frame_stack=cfg.frame_stack, observe_setpoint=cfg.observe_setpoint)
+                         frame_stack=cfg.frame_stack, observe_setpoint=cfg.observe_setpoint,
+                         observe_bearing=cfg.observe_bearing)
     n_actions = int(env.single_action_space.n)
     obs_space = env.single_observation_space
-    online = QNetwork(obs_space, n_actions)
+    online = QNetwork(obs_space, n_actions, dueling=cfg.dueling)
     target = copy.deepcopy(online)
     optimizer = make_optimizer(online, cfg.learning_rate)
     n_scalars = obs_space["scalars"].shape[0] if "scalars" in obs_space.spaces else 0
     memory = ReplayMemory(cfg.replay_size, cfg.num_envs, obs_space["image"].shape, n_scalars, seed=cfg.seed)
     meta = {"net": cfg.net, "actions": cfg.action_set, "n_actions": n_actions, "image_shape": list(obs_space["image"].shape),
             "n_scalars": n_scalars, "mission": env.mission.name, "frame_stack": cfg.frame_stack,
-            "observe_setpoint": cfg.observe_setpoint,
+            "observe_setpoint": cfg.observe_setpoint, "observe_bearing": cfg.observe_bearing, "dueling": cfg.dueling,
             "config": to_dict(cfg), "parameters": count_parameters(online)}
 
     step, episodes, best_return, wall_before = 0, [], -np.inf, 0.0
@@ -165,8 +181,8 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
         # ---- learn
         if step >= cfg.learning_starts:
             for _ in range(cfg.num_envs):
-                loss = ddqn_update(online, target, optimizer, to_tensors(memory.sample(cfg.batch_size)), cfg.gamma,
-                                   cfg.tau)
+                batch = to_tensors(memory.sample(cfg.batch_size, cfg.n_step, cfg.gamma))
+                loss = ddqn_update(online, target, optimizer, batch, cfg.gamma, cfg.tau)
 
         # ---- report and checkpoint
         if done.any():
@@ -216,10 +232,11 @@ def _save_resume(out, step, episodes, best_return, wall_s, rng, online, target, 
 
 
 def _load_resume(out, cfg, online, target, optimizer, memory):
-    saved = yaml.safe_load((out / "config.yaml").read_text())
-    if saved != to_dict(cfg):
-        diff = sorted(k for k in saved if saved.get(k) != to_dict(cfg).get(k))
-        raise ConfigError(diff[0] if diff else "", "differs from the run being resumed (use the same settings)",
+    saved = yaml.safe_load((out / "config.yaml").read_text()) or {}
+    unknown = sorted(set(saved) - set(to_dict(cfg)))
+    differ = sorted(config_differences(saved, cfg)) + unknown
+    if differ:
+        raise ConfigError(differ[0], "differs from the run being resumed (use the same settings)",
                           str(out / "config.yaml"))
     state = torch.load(out / "resume.pt", map_location="cpu", weights_only=False)
     online.load_state_dict(state["online"])

@@ -1,6 +1,8 @@
 """Training benchmark: Double DQN updates/s per network, a textbook baseline, and a real training loop.
 
-What it measures (CPU, torch limited to 1 intra-op thread, as ``agent.train`` runs):
+What it measures (CPU, torch limited to 1 intra-op thread, as ``agent.train`` runs), each network
+configured as ``agent.reproduce`` trains it (JNN-3D with the setpoint and the goal's bearing in its state
+and 3-step returns):
 
 1. Learner updates/s at batch 32 for each network (cnn, jnn2d, jnn3d): the project's
    ``agent.dqn.ddqn_update`` (fused Adam from ``make_optimizer``, soft update with
@@ -35,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import platform
 import sys
@@ -54,6 +57,7 @@ if str(REPO_ROOT) not in sys.path:
 from agent.dqn import ddqn_update, make_optimizer, to_tensors  # noqa: E402
 from agent.networks import QNetwork, count_parameters  # noqa: E402
 from agent.replay import ReplayMemory, quantize  # noqa: E402
+from agent.reproduce import Protocol, run_config  # noqa: E402
 from agent.train import TrainConfig, train  # noqa: E402
 from sim.env import DeliveryVecEnv  # noqa: E402
 from machine import LoadMeter  # noqa: E402
@@ -80,7 +84,8 @@ def baseline_update(online: nn.Module, target: nn.Module, optimizer: torch.optim
     with torch.no_grad():
         best_next = online(batch["next_image"], batch["next_scalars"]).argmax(dim=1, keepdim=True)
         next_value = target(batch["next_image"], batch["next_scalars"]).gather(1, best_next).squeeze(1)
-        y = batch["reward"] + gamma * (1.0 - batch["terminated"].float()) * next_value
+        discount = gamma ** batch["steps"].float()  # n-step returns bootstrap with gamma ** n
+        y = batch["reward"] + discount * (1.0 - batch["terminated"].float()) * next_value
     q = online(batch["image"], batch["scalars"]).gather(1, batch["action"].unsqueeze(1)).squeeze(1)
     loss = F.smooth_l1_loss(q, y)
     optimizer.zero_grad()
@@ -98,7 +103,9 @@ def baseline_update(online: nn.Module, target: nn.Module, optimizer: torch.optim
 
 def filled_memory(net: str, transitions: int, seed: int) -> tuple[ReplayMemory, DeliveryVecEnv]:
     """A ReplayMemory holding about ``transitions`` real transitions of ``net``'s state (random actions)."""
-    env = DeliveryVecEnv(num_envs=FILL_ENVS, mission=MISSION, state=net)
+    cfg = protocol_config(net, seed)
+    env = DeliveryVecEnv(num_envs=FILL_ENVS, mission=MISSION, state=net, actions=cfg.action_set,
+                         observe_setpoint=cfg.observe_setpoint, observe_bearing=cfg.observe_bearing)
     space = env.single_observation_space
     n_scalars = space["scalars"].shape[0] if "scalars" in space.spaces else 0
     memory = ReplayMemory(transitions + 2 * FILL_ENVS, FILL_ENVS, space["image"].shape, n_scalars, seed=seed)
@@ -145,8 +152,10 @@ def best_rates_interleaved(steps: dict, min_s: float, repeats: int) -> dict[str,
 def bench_updates(net: str, memory: ReplayMemory, env: DeliveryVecEnv, min_s: float, repeats: int,
                   seed: int) -> dict[str, float]:
     """updates/s of ddqn_update (ours) and baseline_update, plus sample + to_tensors alone, for one network."""
+    cfg = protocol_config(net, seed)
+    n_step = cfg.n_step
     torch.manual_seed(seed)
-    initial = QNetwork(env.single_observation_space, int(env.single_action_space.n))
+    initial = QNetwork(env.single_observation_space, int(env.single_action_space.n), dueling=cfg.dueling)
 
     def learner(update, make_opt):
         online = copy.deepcopy(initial)
@@ -154,7 +163,7 @@ def bench_updates(net: str, memory: ReplayMemory, env: DeliveryVecEnv, min_s: fl
         optimizer = make_opt(online)
 
         def step() -> None:
-            update(online, target, optimizer, to_tensors(memory.sample(BATCH_SIZE)), GAMMA, TAU)
+            update(online, target, optimizer, to_tensors(memory.sample(BATCH_SIZE, n_step, GAMMA)), GAMMA, TAU)
 
         for _ in range(WARMUP_UPDATES):
             step()
@@ -163,17 +172,22 @@ def bench_updates(net: str, memory: ReplayMemory, env: DeliveryVecEnv, min_s: fl
     steps = {
         "ours": learner(ddqn_update, lambda net_: make_optimizer(net_, LEARNING_RATE)),
         "baseline": learner(baseline_update, lambda net_: torch.optim.Adam(net_.parameters(), LEARNING_RATE)),
-        "sample": lambda: to_tensors(memory.sample(BATCH_SIZE)),
+        "sample": lambda: to_tensors(memory.sample(BATCH_SIZE, n_step, GAMMA)),
     }
     rates = best_rates_interleaved(steps, min_s, repeats)
     rates["parameters"] = count_parameters(initial)
     return rates
 
 
+def protocol_config(net: str, seed: int) -> TrainConfig:
+    """``net`` as ``agent.reproduce`` trains it (JNN-3D: ``agent.reproduce.BEYOND_PAPER``)."""
+    return dataclasses.replace(run_config(net, seed, Protocol()), mission=MISSION, torch_threads=THREADS)
+
+
 def bench_train(net: str, total_steps: int, learning_starts: int, seed: int) -> dict:
     """agent.train.train() on a short schedule in a temporary directory; its summary."""
-    cfg = TrainConfig(mission=MISSION, net=net, seed=seed, total_steps=total_steps, learning_starts=learning_starts,
-                      replay_size=10_000, checkpoint_every=total_steps + 1, torch_threads=THREADS)
+    cfg = dataclasses.replace(protocol_config(net, seed), total_steps=total_steps, learning_starts=learning_starts,
+                              replay_size=10_000, checkpoint_every=total_steps + 1)
     with tempfile.TemporaryDirectory(prefix=f"train_bench_{net}_") as out:
         return train(cfg, out, progress=False)
 

@@ -66,10 +66,12 @@ class DeliveryVecEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, mission: str | Path | Mission = "missions/D1.yaml", state: str = "jnn3d",
                  actions: str | None = None, frame_stack: int = 1, world: World | None = None,
                  loop: VelocityLoop | None = None, noise: bool = True, observe_setpoint: bool = False,
-                 render_mode: str | None = None):
+                 observe_bearing: bool = False, render_mode: str | None = None):
         """``observe_setpoint`` (vertical actions only, not in the paper): append the body-frame velocity
         setpoint (forward, right, down) / MPC_XY_VEL_MAX to the scalars -- the vertical actions change it,
-        and without it the state does not say how fast the vehicle is meant to fly."""
+        and without it the state does not say how fast the vehicle is meant to fly.
+        ``observe_bearing`` (states with scalars, not in the paper): append the goal's relative bearing as
+        (cos, sin), its direction at any range (``sim.observe``)."""
         if state not in STATES:
             raise ValueError(f"state must be one of {STATES}, got {state!r}")
         actions = actions or DEFAULT_ACTIONS[state]
@@ -86,7 +88,9 @@ class DeliveryVecEnv(VectorEnv):
         self.state_kind, self.action_set, self.frame_stack = state, actions, frame_stack
         if observe_setpoint and (actions != "vertical" or state not in SCALAR_NAMES):
             raise ValueError("observe_setpoint needs the vertical actions and a state with scalars (jnn2d, jnn3d)")
-        self.observe_setpoint = observe_setpoint
+        if observe_bearing and state not in SCALAR_NAMES:
+            raise ValueError("observe_bearing needs a state with scalars (jnn2d, jnn3d)")
+        self.observe_setpoint, self.observe_bearing = observe_setpoint, observe_bearing
         self.num_envs = num_envs
         self.render_mode = render_mode
         self.loop = loop or VelocityLoop()
@@ -98,7 +102,7 @@ class DeliveryVecEnv(VectorEnv):
         h, w = image_shape(state, self.camera.band_rows, self.camera.width)
         obs = {"image": spaces.Box(0.0, 1.0, (frame_stack, h, w), np.float32)}
         if state in SCALAR_NAMES:
-            n_scalars = len(SCALAR_NAMES[state]) + (3 if observe_setpoint else 0)
+            n_scalars = len(SCALAR_NAMES[state]) + (3 if observe_setpoint else 0) + (2 if observe_bearing else 0)
             obs["scalars"] = spaces.Box(-SCALAR_BOUND, SCALAR_BOUND, (n_scalars,), np.float32)
         self.single_observation_space = spaces.Dict(obs)
         self.single_action_space = spaces.Discrete(N_ACTIONS[actions])
@@ -127,7 +131,7 @@ class DeliveryVecEnv(VectorEnv):
         self.depth_key = np.zeros(n, dtype=np.uint64)
         self._rngs = [np.random.default_rng() for _ in range(n)]
         self.observer = Observer(state, self.camera, m.geofence, n, frame_stack, observe_setpoint,
-                                 self.loop.MPC_XY_VEL_MAX)
+                                 self.loop.MPC_XY_VEL_MAX, observe_bearing=observe_bearing)
         self._depth = np.zeros((n, self.camera.band_rows, self.camera.width), dtype=np.float32)
 
     # ------------------------------------------------------------------ reset

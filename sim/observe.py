@@ -14,6 +14,11 @@ jnn3d). dxmin = x - north_min, dxmax = north_max - x, dymin = y - east_min, dyma
 dzmin = alt - alt_min, dzmax = alt_max - alt (distances to the fence faces, positive inside).
 Scaling: horizontal lengths / ``XY_SCALE_M`` (100 m), vertical lengths / ``Z_SCALE_M`` (10 m), so the
 values of the paper's missions lie roughly in [-1.5, 1.5].
+
+Options beyond the paper's states (appended to the scalars, in this order): ``observe_setpoint``, the
+body velocity setpoint (forward, right, down) / MPC_XY_VEL_MAX; ``observe_bearing``, the goal's
+relative bearing as (cos, sin) -- the direction to the goal at any range, where dx, dy / 100 m shrink
+to hundredths near it (the 2D states carry the bearing in the image's goal block instead).
 """
 
 from __future__ import annotations
@@ -90,11 +95,12 @@ class Observer:
     """
 
     def __init__(self, state: str, camera, fence, num: int = 1, frame_stack: int = 1,
-                 observe_setpoint: bool = False, xy_max_mps: float = 5.0):
+                 observe_setpoint: bool = False, xy_max_mps: float = 5.0, observe_bearing: bool = False):
         if state not in STATES:
             raise ValueError(f"state must be one of {STATES}, got {state!r}")
         self.state, self.camera, self.fence = state, camera, fence
         self.frame_stack, self.observe_setpoint, self.xy_max_mps = frame_stack, observe_setpoint, xy_max_mps
+        self.observe_bearing = observe_bearing
         h, w = image_shape(state, camera.band_rows, camera.width)
         self.image = np.zeros((num, frame_stack, h, w), dtype=np.float32)
         self.scalars = None
@@ -113,6 +119,9 @@ class Observer:
             if self.observe_setpoint:
                 sp = (vel_sp_frd / self.xy_max_mps).astype(np.float32)
                 self.scalars = np.concatenate([self.scalars, sp], axis=1)
+            if self.observe_bearing:
+                unit = np.stack([np.cos(bearing), np.sin(bearing)], axis=1).astype(np.float32)
+                self.scalars = np.concatenate([self.scalars, unit], axis=1)
 
     def obs(self) -> dict[str, np.ndarray]:
         out = {"image": self.image.copy()}

@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from agent.checkpoint import load_model, save_model
 from agent.dqn import double_dqn_target, soft_update
@@ -45,6 +46,9 @@ def test_double_dqn_target_known_answer():
     next_target = torch.tensor([[10.0, 20.0], [30.0, 40.0], [50.0, 60.0]])  # values them 20, 30, (terminal)
     y = double_dqn_target(reward, terminated, next_online, next_target, gamma=0.5)
     torch.testing.assert_close(y, torch.tensor([1.0 + 0.5 * 20.0, -1.0 + 0.5 * 30.0, 100.0]))
+    # n-step returns bootstrap with gamma ** n, per sample
+    y = double_dqn_target(reward, terminated, next_online, next_target, gamma=torch.tensor([0.25, 0.125, 0.5]))
+    torch.testing.assert_close(y, torch.tensor([1.0 + 0.25 * 20.0, -1.0 + 0.125 * 30.0, 100.0]))
 
 
 def test_soft_update_moves_target_by_tau():
@@ -84,6 +88,31 @@ def test_replay_stores_each_frame_once_and_skips_autoreset_steps():
     assert batch["terminated"][first == 1].any() and not batch["terminated"][first == 3].any()
 
 
+def test_replay_n_step_returns_stop_at_the_episode_end():
+    # one vehicle: steps 0-2 an episode that terminates at 2; 3 the autoreset step; 4-5 an episode truncated
+    # at 5; 6 the autoreset step; 7 the newest transition. Frame t holds the value t.
+    mem = ReplayMemory(capacity=32, num_envs=1, image_shape=(1, 1, 1), n_scalars=1, seed=0)
+    mem.add_observation(np.zeros((1, 1, 1, 1), np.uint8), np.zeros((1, 1)))
+    for t in range(8):
+        mem.add_step(np.array([t]), np.array([t + 1.0], np.float32), np.array([t == 2]), np.array([t not in (3, 6)]))
+        mem.add_observation(np.full((1, 1, 1, 1), t + 1, np.uint8), np.full((1, 1), t + 1.0))
+    batch = mem.sample(3000, n_step=3, gamma=0.5)
+    got = {int(a): (float(r), bool(d), int(n), int(nxt)) for a, r, d, n, nxt in
+           zip(batch["action"], batch["reward"], batch["terminated"], batch["steps"], batch["next_image"][:, 0, 0, 0])}
+    assert got == {
+        0: (1 + 0.5 * 2 + 0.25 * 3, True, 3, 3),  # three rewards, the last one terminal: no bootstrap
+        1: (2 + 0.5 * 3, True, 2, 3),
+        2: (3.0, True, 1, 3),
+        4: (5 + 0.5 * 6, False, 2, 6),  # cut by the truncation: bootstraps from the episode's last frame
+        5: (6.0, False, 1, 6),
+        7: (8.0, False, 1, 8),  # the newest transition: its successor is the current frame
+    }
+    one = mem.sample(3000, n_step=1, gamma=0.5)  # the one-step transition is unchanged
+    np.testing.assert_array_equal(one["reward"], one["action"] + 1.0)
+    np.testing.assert_array_equal(one["next_image"][:, 0, 0, 0], one["action"] + 1)
+    assert (one["steps"] == 1).all()
+
+
 def test_model_save_load_round_trip(tmp_path):
     env = DeliveryVecEnv(num_envs=3, mission="missions/D1.yaml", state="jnn3d")
     net = QNetwork(env.single_observation_space, 6)
@@ -96,6 +125,25 @@ def test_model_save_load_round_trip(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a model")
     with pytest.raises(ValueError, match="junk.pt"):
         load_model(tmp_path / "junk.pt")
+
+
+def test_dueling_head_is_value_plus_centred_advantage(tmp_path):
+    env = DeliveryVecEnv(num_envs=4, mission="missions/D1.yaml", state="jnn3d")
+    net = QNetwork(env.single_observation_space, 6, dueling=True)
+    assert count_parameters(net) == count_parameters(QNetwork(env.single_observation_space, 6)) + 513
+    obs, _ = env.reset(seed=0)
+    image, scalars = torch.from_numpy(obs["image"]), torch.from_numpy(obs["scalars"])
+    with torch.no_grad():
+        q = net(image, scalars)
+        net.value.bias += 5.0  # V moves every action's Q alike
+        torch.testing.assert_close(net(image, scalars), q + 5.0)
+        net.advantage.bias += 3.0  # a common shift of the advantages is not a Q: it is centred away
+        torch.testing.assert_close(net(image, scalars), q + 5.0)
+    save_model(tmp_path / "d.pt", net, {"net": "jnn3d", "actions": "vertical", "n_actions": 6,
+                                        "image_shape": [1, 20, 100], "n_scalars": 10, "dueling": True})
+    loaded, _ = load_model(tmp_path / "d.pt")
+    assert loaded.dueling
+    np.testing.assert_array_equal(greedy_actions(net, obs), greedy_actions(loaded, obs))
 
 
 def test_train_config_is_strict():
@@ -159,3 +207,19 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission):
     assert int(after[-1]["end_step"]) > saved_step
     with pytest.raises(ConfigError, match="differs from the run being resumed"):
         train(TrainConfig(**{**cfg.__dict__, "gamma": 0.5}), out, resume=True, progress=False)
+
+
+def test_a_run_saved_before_a_setting_existed_resumes_with_its_default(tmp_path, short_mission):
+    cfg = tiny(short_mission, total_steps=600, learning_starts=100, checkpoint_every=300, n_step=3)
+    out = tmp_path / "run"
+    train(cfg, out, progress=False)
+    (out / "last.pt").unlink()
+    saved = yaml.safe_load((out / "config.yaml").read_text())
+    del saved["observe_setpoint"]  # as in a run folder written before the option existed
+    (out / "config.yaml").write_text(yaml.safe_dump(saved))
+    summary = train(cfg, out, resume=True, progress=False)  # continues from step 300
+    assert summary["steps"] == 600 and (out / "last.pt").exists()
+    del saved["n_step"]  # now the run would have had the default, one-step targets: not this run
+    (out / "config.yaml").write_text(yaml.safe_dump(saved))
+    with pytest.raises(ConfigError, match="n_step: differs from the run being resumed"):
+        train(cfg, out, resume=True, progress=False)

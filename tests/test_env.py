@@ -218,3 +218,21 @@ def test_observe_setpoint_appends_the_body_velocity_setpoint():
     np.testing.assert_array_equal(obs["scalars"][0, :10], plain_obs["scalars"][0])  # the paper's ten, unchanged
     with pytest.raises(ValueError, match="observe_setpoint needs the vertical actions"):
         DeliveryVecEnv(mission=mission, state="jnn2d", observe_setpoint=True)
+
+
+def test_observe_bearing_appends_the_goals_direction():
+    mission = Mission(name="T", destination=Destination(north_m=100.0, east_m=-100.0), noise=QUIET)
+    env = DeliveryVecEnv(mission=mission, world=compile_world(WorldSpec(name="e")), state="jnn3d",
+                         observe_setpoint=True, observe_bearing=True)
+    assert env.single_observation_space["scalars"].shape == (15,)
+    obs, info = env.reset(seed=0)
+    np.testing.assert_allclose(obs["scalars"][0, 13:], [np.sqrt(0.5), -np.sqrt(0.5)], atol=1e-6)  # 45 deg left
+    for _ in range(6):  # fly forward (north): the goal swings further to the left
+        obs, _, terminated, truncated, info = env.step(np.array([0]))
+    assert not (terminated | truncated).any()
+    north_m, east_m = 100.0 - info["pos_ned"][0, 0], -100.0 - info["pos_ned"][0, 1]
+    assert north_m < 95.0
+    np.testing.assert_allclose(obs["scalars"][0, 13:], np.array([north_m, east_m]) / np.hypot(north_m, east_m),
+                               atol=1e-5)
+    with pytest.raises(ValueError, match="observe_bearing needs a state with scalars"):
+        DeliveryVecEnv(mission=mission, state="cnn", observe_bearing=True)

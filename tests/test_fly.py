@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from agent.checkpoint import load_model
+from agent.checkpoint import env_options, load_model
 from agent.evaluate import evaluate, evaluate_over_mavlink
 from agent.fly import SHIPPED_MODEL, Flight, FlyConfig, fly, main
 from agent.policy import greedy_actions
@@ -31,8 +31,7 @@ def quiet(text):
 
 def in_process(mission: str, seed: int, noise: bool, model=SHIPPED_MODEL):
     net, meta = load_model(model)
-    env = DeliveryEnv(mission=mission, state=meta["net"], actions=meta["actions"], noise=noise,
-                      observe_setpoint=meta.get("observe_setpoint", False))
+    env = DeliveryEnv(mission=mission, noise=noise, **env_options(meta))
     obs, info = env.reset(seed=seed)
     path, actions, ret = [info["pos_ned"].copy()], [], 0.0
     while True:
@@ -59,20 +58,18 @@ def test_same_model_mission_seed_in_process_and_over_mavlink(mission):
 
 
 def test_vertical_actions_fly_the_same_delivery_over_mavlink():
-    """JNN-3D: body velocity setpoints, nothing holding the altitude, the setpoint in the state. Its
-    greedy choice is often a near-tie (saturated +x against -z, 0.02 apart), so the millimetres
-    between the two simulations flip one decision after some steps; from there the routes differ by
-    metres, and the outcome and return agree (measured: the first 15 actions equal, 2.4 m apart at
-    most, returns 201.8 and 200.4)."""
+    """JNN-3D: body velocity setpoints, nothing holding the altitude, the setpoint and the goal's bearing in
+    the state. With the noise off the flight over MAVLink is the in-process episode (measured with the
+    shipped model: all 57 actions equal, 2 mm apart at most, returns equal to 1e-6). A model whose greedy
+    choice is a near-tie somewhere can flip it on the millimetres between the two simulations (the
+    previous JNN-3D did at step 15); then the routes differ by metres and this test needs loosening."""
     outcome, actions, path, ret = in_process("missions/D1.yaml", seed=0, noise=False, model=JNN3D_MODEL)
     flight = fly("missions/D1.yaml", model=JNN3D_MODEL, speed=math.inf, seed=0, noise=False, log=quiet, plot=False)
     assert flight.outcome == outcome == "success"
-    over = [d["action"] for d in flight.decisions]
-    assert over[:10] == actions[:10]
-    n = min(len(over), len(path))
-    gap = np.linalg.norm(np.array([d["pos_ned"] for d in flight.decisions])[:n] - path[:n], axis=1)
-    assert gap.max() < 5.0, gap
-    assert flight.episode_return == pytest.approx(ret, abs=5.0)
+    assert [d["action"] for d in flight.decisions] == actions
+    gap = np.linalg.norm(np.array([d["pos_ned"] for d in flight.decisions]) - path[:len(actions)], axis=1)
+    assert gap.max() < 0.05, gap
+    assert flight.episode_return == pytest.approx(ret, abs=0.01)
     assert flight.landed
 
 

@@ -9,7 +9,7 @@ import shutil
 import pytest
 import yaml
 
-from agent.reproduce import QUICK, reproduce, train_job
+from agent.reproduce import BEYOND_PAPER, NETS, QUICK, reproduce, train_job
 from sim.config import ConfigError
 
 
@@ -25,8 +25,10 @@ def test_quick_protocol_writes_results_and_resumes(tmp_path):
     assert "195.39 [196.69, 193.74], 100 %" in text  # the paper's JNN-2D on D1, beside ours
     assert (tmp_path / "learning_curves.png").stat().st_size > 10_000
     assert text.count("(paper: 40 h)") == 3
-    assert yaml.safe_load((tmp_path / "runs" / "jnn3d_s0" / "config.yaml").read_text())["observe_setpoint"] is True
-    assert yaml.safe_load((tmp_path / "runs" / "jnn2d_s0" / "config.yaml").read_text())["observe_setpoint"] is False
+    held = {net: yaml.safe_load((tmp_path / "runs" / f"{net}_s0" / "config.yaml").read_text()) for net in NETS}
+    assert {k: held["jnn3d"][k] for k in BEYOND_PAPER["jnn3d"]} == BEYOND_PAPER["jnn3d"]  # what is not the paper's
+    assert held["jnn2d"]["observe_setpoint"] is False and held["jnn2d"]["n_step"] == 1 and "cnn" not in BEYOND_PAPER
+    assert "Not in the paper: jnn3d learns with the body velocity setpoint in the state" in text
 
     # a run of another configuration beside the protocol gets its own table
     shutil.copytree(tmp_path / "runs" / "jnn3d_s0", tmp_path / "ablations" / "jnn3d_other_s0")
@@ -36,7 +38,9 @@ def test_quick_protocol_writes_results_and_resumes(tmp_path):
     text = reproduce(tmp_path, QUICK).read_text()
     assert stamps == {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").rglob("*") if p.suffix in (".pt", ".json")}
     assert text.endswith("## Discussion\n\nwritten by hand\n") and text.count("## Discussion") == 1
-    assert "`ablations/jnn3d_other_s0`: net jnn3d, seed 0; differs from the protocol's run in: nothing" in text
+    best_d1 = json.loads((tmp_path / "ablations" / "jnn3d_other_s0" / "eval_best_D1.json").read_text())
+    assert (f"| `ablations/jnn3d_other_s0` | jnn3d, seed 0 | nothing | {100 * best_d1['success_rate']:.0f} % "
+            f"({best_d1['mean_return']:.1f}) |") in text
 
     # a run folder made with another configuration is refused, naming the file and the field
     other = dataclasses.replace(QUICK, total_steps=QUICK.total_steps + 1)
