@@ -2,7 +2,7 @@ mission: missions/D1.yaml
 net: jnn3d
 actions: ''
 seed: 0
-total_steps: 200000
+total_steps: 125000
 learning_starts: 1000
 epsilon_start: 1.0
 epsilon_end: 0.1
@@ -15,5 +15,8 @@ learning_rate: 0.00025
 num_envs: 1
 frame_stack: 1
 observe_setpoint: true
+observe_bearing: true
+n_step: 3
+dueling: false
 torch_threads: 1
 checkpoint_every: 25000

@@ -1,6 +1,6 @@
-steps: 200000
-episodes: 4861
-best_return: 206.6178829818964
-wall_s: 3452.0
-steps_per_s: 57.9
-successes_last_100: 68
+steps: 125000
+episodes: 3316
+best_return: 193.44984516501427
+wall_s: 1169.5
+steps_per_s: 106.9
+successes_last_100: 77

@@ -11,5 +11,8 @@ nets:
 learning_starts: 1000
 epsilon_anneal_steps: 50000
 checkpoint_every: 25000
-observe_setpoint:
-- jnn3d
+beyond_paper:
+  jnn3d:
+    observe_setpoint: true
+    observe_bearing: true
+    n_step: 3

@@ -15,5 +15,8 @@ learning_rate: 0.00025
 num_envs: 1
 frame_stack: 1
 observe_setpoint: true
+observe_bearing: true
+n_step: 3
+dueling: false
 torch_threads: 1
 checkpoint_every: 25000

@@ -1,6 +1,6 @@
 steps: 125000
-episodes: 3106
-best_return: 205.6597969532013
-wall_s: 2156.6
-steps_per_s: 58.0
-successes_last_100: 54
+episodes: 3316
+best_return: 193.44984516501427
+wall_s: 1169.5
+steps_per_s: 106.9
+successes_last_100: 77

@@ -1,6 +1,6 @@
 steps: 125000
-episodes: 3274
-best_return: 204.96041551232338
-wall_s: 2182.3
-steps_per_s: 57.3
-successes_last_100: 15
+episodes: 3078
+best_return: 196.06696616113186
+wall_s: 1186.1
+steps_per_s: 105.4
+successes_last_100: 42

@@ -1,6 +1,6 @@
 steps: 125000
-episodes: 3132
-best_return: 205.00488603115082
-wall_s: 1829.9
-steps_per_s: 68.3
-successes_last_100: 31
+episodes: 3229
+best_return: 193.45277944207191
+wall_s: 1209.6
+steps_per_s: 103.3
+successes_last_100: 66
