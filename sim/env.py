@@ -97,13 +97,14 @@ class DeliveryVecEnv(VectorEnv):
         self.camera = CameraModel(max_range_m=m.depth_max_m)
         self.noise = m.noise if noise else Noise(**{f.name: 0.0 for f in dataclasses.fields(Noise)})
         self.step_s = m.step_s
+        self.observer = Observer(state, self.camera, m.geofence, num_envs, frame_stack, observe_setpoint,
+                                 self.loop.MPC_XY_VEL_MAX, observe_bearing=observe_bearing)
 
         # ---- spaces
         h, w = image_shape(state, self.camera.band_rows, self.camera.width)
         obs = {"image": spaces.Box(0.0, 1.0, (frame_stack, h, w), np.float32)}
-        if state in SCALAR_NAMES:
-            n_scalars = len(SCALAR_NAMES[state]) + (3 if observe_setpoint else 0) + (2 if observe_bearing else 0)
-            obs["scalars"] = spaces.Box(-SCALAR_BOUND, SCALAR_BOUND, (n_scalars,), np.float32)
+        if self.observer.n_scalars:
+            obs["scalars"] = spaces.Box(-SCALAR_BOUND, SCALAR_BOUND, (self.observer.n_scalars,), np.float32)
         self.single_observation_space = spaces.Dict(obs)
         self.single_action_space = spaces.Discrete(N_ACTIONS[actions])
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -130,8 +131,6 @@ class DeliveryVecEnv(VectorEnv):
         self.motion_key = np.zeros(n, dtype=np.uint64)
         self.depth_key = np.zeros(n, dtype=np.uint64)
         self._rngs = [np.random.default_rng() for _ in range(n)]
-        self.observer = Observer(state, self.camera, m.geofence, n, frame_stack, observe_setpoint,
-                                 self.loop.MPC_XY_VEL_MAX, observe_bearing=observe_bearing)
         self._depth = np.zeros((n, self.camera.band_rows, self.camera.width), dtype=np.float32)
 
     # ------------------------------------------------------------------ reset

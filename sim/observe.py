@@ -105,6 +105,13 @@ class Observer:
         self.image = np.zeros((num, frame_stack, h, w), dtype=np.float32)
         self.scalars = None
 
+    @property
+    def n_scalars(self) -> int:
+        """Scalars per observation: the state's, then 3 for the setpoint and 2 for the bearing (0 for cnn)."""
+        if self.state not in SCALAR_NAMES:
+            return 0
+        return len(SCALAR_NAMES[self.state]) + 3 * self.observe_setpoint + 2 * self.observe_bearing
+
     def push(self, depth_m: np.ndarray, pos_ned: np.ndarray, yaw_rad: np.ndarray, goal_ned: np.ndarray,
              fresh: np.ndarray, vel_sp_frd: np.ndarray | None = None) -> None:
         """Add the newest frame (depth (N, rows, W) m, poses (N, 3) / (N,)); ``fresh`` vehicles fill their stack."""
