@@ -1,8 +1,8 @@
 """Checkpoints, written atomically (temporary file, fsync, rename).
 
-A model file (``best.pt``, ``last.pt``) holds the network weights and what is needed to rebuild it
-and its environment: the state, the action set, the observation shapes, the mission it was trained
-on and the training config. A resume file (``resume.pt`` + ``replay.npz``) holds everything else a
+A model file (``best.pt``, ``last.pt``) holds the network weights and its ``ModelMeta``: what is needed
+to rebuild the network and its task (``sim.task.TaskSpec``: the state, the action set, the frame stack,
+the observation options), the mission it was trained on and the training config. A resume file (``resume.pt`` + ``replay.npz``) holds everything else a
 killed run needs to continue: target network, optimizer, replay memory, RNG states, counters.
 """
 
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import pickle
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +19,8 @@ import torch
 from gymnasium import spaces
 
 from agent.networks import QNetwork
+from sim.config import ConfigError, from_dict, to_dict
+from sim.task import TaskSpec
 
 
 def atomic_write(path: str | Path, write) -> Path:
@@ -32,26 +35,52 @@ def atomic_write(path: str | Path, write) -> Path:
     return path
 
 
-def save_model(path: str | Path, net: QNetwork, meta: dict[str, Any]) -> Path:
-    payload = {"format": "doorstep-qnet-1", "state_dict": net.state_dict(), "meta": meta}
+@dataclass(frozen=True)
+class ModelMeta:
+    """What a model file says of its network, saved beside the weights as plain data."""
+
+    task: TaskSpec
+    """What the network observes and does; an environment or a flight for it is built from this."""
+    n_actions: int
+    image_shape: tuple[int, ...]
+    """(frame_stack, height, width) of the observation's image."""
+    n_scalars: int
+    mission: str = ""
+    """The name of the mission it was trained on."""
+    dueling: bool = False
+    config: Any = None
+    """The training config (``agent.train.TrainConfig`` as saved in the run's ``config.yaml``)."""
+    parameters: int = 0
+    step: int = 0
+    """The training step the weights are from."""
+    episode_return: float | None = None
+    """``best.pt``: the training episode's return that made it the best so far."""
+
+    def observation_space(self) -> spaces.Dict:
+        obs = {"image": spaces.Box(0.0, 1.0, tuple(self.image_shape), np.float32)}
+        if self.n_scalars:
+            obs["scalars"] = spaces.Box(-np.inf, np.inf, (self.n_scalars,), np.float32)
+        return spaces.Dict(obs)
+
+    @classmethod
+    def from_saved(cls, saved: dict[str, Any], source: str = "") -> "ModelMeta":
+        """From a model file's metadata; a file from before the task spec (flat ``net``, ``actions``, ...
+        keys) is read with the defaults it had then. Raises ``ConfigError`` naming ``source``."""
+        if "task" not in saved and "net" in saved:
+            legacy = {"net", "actions", "frame_stack", "observe_setpoint", "observe_bearing"}
+            saved = {k: v for k, v in saved.items() if k not in legacy} | {"task": to_dict(TaskSpec.from_legacy(saved))}
+        try:
+            return from_dict(cls, saved)
+        except ConfigError as err:
+            raise ConfigError(err.field, err.reason, source) from None
+
+
+def save_model(path: str | Path, net: QNetwork, meta: ModelMeta) -> Path:
+    payload = {"format": "doorstep-qnet-1", "state_dict": net.state_dict(), "meta": to_dict(meta)}
     return atomic_write(path, lambda tmp: torch.save(payload, tmp))
 
 
-def observation_space_from_meta(meta: dict[str, Any]) -> spaces.Dict:
-    obs = {"image": spaces.Box(0.0, 1.0, tuple(meta["image_shape"]), np.float32)}
-    if meta.get("n_scalars"):
-        obs["scalars"] = spaces.Box(-np.inf, np.inf, (meta["n_scalars"],), np.float32)
-    return spaces.Dict(obs)
-
-
-def env_options(meta: dict[str, Any]) -> dict[str, Any]:
-    """The ``DeliveryVecEnv`` options a model was trained with (a model file predating one: its default)."""
-    return {"state": meta["net"], "actions": meta["actions"], "frame_stack": meta.get("frame_stack", 1),
-            "observe_setpoint": meta.get("observe_setpoint", False),
-            "observe_bearing": meta.get("observe_bearing", False)}
-
-
-def load_model(path: str | Path) -> tuple[QNetwork, dict[str, Any]]:
+def load_model(path: str | Path) -> tuple[QNetwork, ModelMeta]:
     """Rebuild a network from a model file; raises ValueError naming the file if it is not one."""
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
@@ -59,9 +88,12 @@ def load_model(path: str | Path) -> tuple[QNetwork, dict[str, Any]]:
         raise ValueError(f"{path}: cannot read the model ({err})") from None
     if not isinstance(payload, dict) or payload.get("format") != "doorstep-qnet-1":
         raise ValueError(f"{path}: not a Doorstep model file (expected format doorstep-qnet-1)")
-    meta = payload.get("meta", {})
     try:
-        net = QNetwork(observation_space_from_meta(meta), meta["n_actions"], dueling=meta.get("dueling", False))
+        meta = ModelMeta.from_saved(payload.get("meta", {}), f"{path}: meta")
+    except KeyError as err:
+        raise ValueError(f"{path}: the model file lacks {err}") from None
+    try:
+        net = QNetwork(meta.observation_space(), meta.n_actions, dueling=meta.dueling)
         net.load_state_dict(payload["state_dict"])
     except KeyError as err:
         raise ValueError(f"{path}: the model file lacks {err}") from None

@@ -18,14 +18,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agent.checkpoint import atomic_write, env_options, load_model
+from agent.checkpoint import ModelMeta, atomic_write, load_model
 from agent.policy import greedy_actions
 from sim.config import ConfigError
+from sim.dynamics import VelocityLoop
 from sim.env import DeliveryVecEnv
-from sim.task import OUTCOMES
+from sim.mission import resolve_mission
+from sim.task import OUTCOMES, mission_best_return
+from sim.world import load_mission_world
 
 
-def evaluate_over_mavlink(net, meta: dict, mission, episodes: int = 100, seed: int = 0, batch: int = 10,
+def evaluate_over_mavlink(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, batch: int = 10,
                           speed: float = float("inf"), progress: bool = True) -> dict:
     """The same protocol flown through the bridge over MAVLink: ``batch`` vehicles per bridge, episode
     e flown by a vehicle seeded ``seed + e``, each agent as ``agent.fly`` flies (ending at the outcome)."""
@@ -35,22 +38,21 @@ def evaluate_over_mavlink(net, meta: dict, mission, episodes: int = 100, seed: i
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1 (got {episodes})")
     flights = []
-    bar = tqdm(total=episodes, unit="episode", desc=f"{meta['net']} on {mission.name} over MAVLink", disable=not progress)
+    bar = tqdm(total=episodes, unit="episode", desc=f"{meta.task.state} on {mission.name} over MAVLink", disable=not progress)
     for first in range(0, episodes, batch):
         n = min(batch, episodes - first)
         flights += fly_many(mission, net, meta, seed + first, n, speed)
         bar.update(n)
     bar.close()
-    env = DeliveryVecEnv(num_envs=1, mission=mission, state=meta["net"], actions=meta["actions"])
     paths = [np.asarray(f.path_ned)[::10] if f.path_ned else np.zeros((1, 3)) for f in flights]
     result = summarize(meta, mission, seed, [f.episode_return for f in flights], [f.outcome for f in flights],
-                       [f.steps for f in flights], paths, env.best_possible_return)
+                       [f.steps for f in flights], paths, mission_best_return(mission, meta.task.actions, VelocityLoop()))
     result["over_mavlink"] = True
     result["reasons"] = [f.reason for f in flights]
     return result
 
 
-def evaluate(net, meta: dict, mission, episodes: int = 100, seed: int = 0, batch: int = 100) -> dict:
+def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, batch: int = 100) -> dict:
     """Run ``episodes`` greedy episodes; returns the result dict (with per-episode lists and paths)."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1 (got {episodes})")
@@ -58,7 +60,7 @@ def evaluate(net, meta: dict, mission, episodes: int = 100, seed: int = 0, batch
     best_possible = None
     for first in range(0, episodes, batch):
         n = min(batch, episodes - first)
-        env = DeliveryVecEnv(num_envs=n, mission=mission, **env_options(meta))
+        env = DeliveryVecEnv(num_envs=n, mission=mission, task=meta.task)
         best_possible = env.best_possible_return
         obs, info = env.reset(seed=seed + first)
         track = [[p.copy()] for p in info["pos_ned"]]
@@ -79,14 +81,14 @@ def evaluate(net, meta: dict, mission, episodes: int = 100, seed: int = 0, batch
     return summarize(meta, mission, seed, returns, outcomes, lengths, paths, best_possible)
 
 
-def summarize(meta: dict, mission, seed: int, returns, outcomes, lengths, paths, best_possible) -> dict:
+def summarize(meta: ModelMeta, mission, seed: int, returns, outcomes, lengths, paths, best_possible) -> dict:
     """The paper's row and the per-episode record from one list per episode."""
     episodes = len(returns)
     counts = Counter(outcomes)
     mean = float(np.mean(returns))
     return {
-        "mission": mission.name if hasattr(mission, "name") else str(mission), "net": meta["net"],
-        "actions": meta["actions"], "episodes": episodes, "seed": seed,
+        "mission": mission.name if hasattr(mission, "name") else str(mission), "net": meta.task.state,
+        "actions": meta.task.actions, "episodes": episodes, "seed": seed,
         "success_rate": counts["success"] / episodes, "mean_return": mean,
         "max_return": float(np.max(returns)), "min_return": float(np.min(returns)),
         "outcomes": {**{k: counts.get(k, 0) for k in OUTCOMES}, **{k: v for k, v in counts.items() if k not in OUTCOMES}},
@@ -113,9 +115,8 @@ def write_outputs(result: dict, model_path: Path, out_dir: Path, mission, suffix
     path = atomic_write(out_dir / f"{stem}.json", lambda tmp: Path(tmp).write_text(json.dumps(public, indent=1)))
     title = f"{result['net']} {model_path.stem} on {result['mission']}: {100 * result['success_rate']:.0f} % success"
     episode_scatter(result["returns"], result["outcome_per_episode"], out_dir / f"{stem}_episodes.png", title)
-    env = DeliveryVecEnv(num_envs=1, mission=mission, state=result["net"], actions=result["actions"])
-    m = env.mission
-    fig = map_figure(env.world, m, {"start": (m.start.north_m, m.start.east_m),
+    m = resolve_mission(mission)
+    fig = map_figure(load_mission_world(m), m, {"start": (m.start.north_m, m.start.east_m),
                                     m.name: (m.destination.north_m, m.destination.east_m)},
                      paths=result["_paths"], outcomes=result["outcome_per_episode"], title=title)
     save(fig, out_dir / f"{stem}_trajectories.png")
@@ -136,8 +137,6 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     try:
         net, meta = load_model(args.model)
-        from sim.env import resolve_mission
-
         mission = resolve_mission(args.mission)
         if args.over_mavlink:
             result = evaluate_over_mavlink(net, meta, mission, args.episodes, args.seed, args.batch)
@@ -148,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    print(row(result, f"{meta['net']} {Path(args.model).stem}{' MAVLink' if args.over_mavlink else ''}"))
+    print(row(result, f"{meta.task.state} {Path(args.model).stem}{' MAVLink' if args.over_mavlink else ''}"))
     print(f"wrote {path}")
     return 0
 

@@ -33,18 +33,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agent.checkpoint import atomic_write, env_options, load_model
+from agent.checkpoint import ModelMeta, atomic_write, load_model
 from agent.policy import greedy_actions
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
 from pymavlink.dialects.v20 import common as M
-from sim.actions import frd_to_ned, horizontal_setpoint, vertical_setpoint
 from sim.camera import CameraModel
 from sim.config import ConfigError
-from sim.dynamics import VelocityLoop
-from sim.env import resolve_mission
-from sim.mission import Mission
+from sim.dynamics import EVENT_NONE, Setpoint, VelocityLoop
+from sim.mission import Mission, resolve_mission
 from sim.observe import Observer
-from sim.task import FAILURE_REWARD, SUCCESS_REWARD, STEP_PENALTY
+from sim.task import EVENT_OUTCOMES, ActionDecoder, Judge, TaskSpec
 from sitl_bridge.fence import box_items
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.ports import free_port_blocks
@@ -114,28 +112,103 @@ class FlightEnded(Exception):
         self.outcome, self.reason = outcome, reason
 
 
+SPEED_LIMITS = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN")
+"""The autopilot's velocity limits the action decoder clips to (PX4 parameters, m/s)."""
+
+
+class Pilot:
+    """The agent's side of one delivery, no I/O: telemetry -> ``Observer`` -> network -> ``ActionDecoder``,
+    and the ``Judge`` keeping the return and saying when the episode ends -- the environment's own parts,
+    so a flight decides and scores as a training episode does."""
+
+    def __init__(self, mission: Mission, net, task: TaskSpec, loop: VelocityLoop = VelocityLoop(),
+                 trained_loop: VelocityLoop = VelocityLoop()):
+        """``loop``: the autopilot's velocity limits; ``trained_loop``: those the network was trained with
+        (they scale the observed setpoint)."""
+        self.mission, self.net, self.task = mission, net, task
+        camera = CameraModel(max_range_m=mission.depth_max_m)
+        self.observer = Observer(task, camera, mission.geofence, 1, trained_loop.MPC_XY_VEL_MAX)
+        self.decoder = ActionDecoder(task.actions, 1, mission.step_s, mission.cruise_alt_m, loop)
+        self.judge = Judge(mission, 1)
+        self.steps = 0
+        self.episode_return = 0.0
+        self.setpoint = self.decoder.current()
+
+    def engage(self, yaw_rad: float) -> Setpoint:
+        """The agent takes control, heading ``yaw_rad``: the hover setpoint to fly until its first decision."""
+        self.decoder.reset(np.ones(1, dtype=bool), np.array([yaw_rad]))
+        self.setpoint = self.decoder.current()
+        return self.setpoint
+
+    def step_ended(self, pos_ned: np.ndarray) -> bool:
+        """A step's time is up at ``pos_ned`` (3,) mission frame: score it (the first call starts the
+        episode there); True when the time limit is reached."""
+        if self.steps == 0:
+            self.judge.reset(np.ones(1, dtype=bool), pos_ned[None])
+            return self.judge.steps[0] >= self.mission.time_limit_steps
+        verdict = self.judge.step(pos_ned[None], np.array([EVENT_NONE]), np.ones(1, dtype=bool))
+        self.episode_return += float(verdict.reward[0])
+        return bool(verdict.truncated[0])
+
+    def decide(self, depth_m: np.ndarray, pos_ned: np.ndarray, yaw_rad: float) -> tuple[int, Setpoint]:
+        """The depth frame (rows, W) m and the pose at it -> the action and the setpoint to fly."""
+        pos_b, yaw_b = pos_ned[None], np.array([yaw_rad])
+        self.observer.push(depth_m[None], pos_b, yaw_b, self.judge.goal_ned, np.array([self.steps == 0]),
+                           self.decoder.vel_sp_frd)
+        action = int(greedy_actions(self.net, self.observer.obs())[0])
+        self.setpoint = self.decoder.decode(np.array([action]), yaw_b)
+        self.steps += 1
+        return action, self.setpoint
+
+    def event_at(self, pos_ned: np.ndarray) -> str | None:
+        """The task's outcome if ``pos_ned`` (3,) ends the episode (geofence or success), else None."""
+        return EVENT_OUTCOMES.get(int(self.judge.events_at(pos_ned[None])[0]))
+
+    def finish(self, outcome: str, pos_ned: np.ndarray) -> None:
+        """The episode ended with ``outcome``: a task outcome's terminal reward replaces the step's progress,
+        as in training (an autopilot failsafe or an error is not the task's and earns nothing)."""
+        code = next((c for c, name in EVENT_OUTCOMES.items() if name == outcome), None)
+        if code is not None:
+            verdict = self.judge.step(pos_ned[None], np.array([code]), np.ones(1, dtype=bool))
+            self.episode_return += float(verdict.reward[0])
+
+
+def mavlink_setpoint(sp: Setpoint, offset_z_m: float) -> tuple[int, float, np.ndarray, float]:
+    """Vehicle 0's ``Setpoint`` (mission frame) -> SET_POSITION_TARGET_LOCAL_NED's type mask, z (the
+    autopilot's local frame: mission z - ``offset_z_m``), velocity NED and yaw rate."""
+    if sp.z_hold[0]:
+        return VELOCITY_XY_Z_YAW_RATE_MASK, float(sp.z_ned[0] - offset_z_m), sp.vel_ned[0], float(sp.yaw_rate_rps[0])
+    return VELOCITY_YAW_RATE_MASK, 0.0, sp.vel_ned[0], float(sp.yaw_rate_rps[0])
+
+
+def _autopilot_event(text: str) -> tuple[str, str] | None:
+    """The end of the flight an autopilot's STATUSTEXT announces, if any: (outcome, reason)."""
+    low = text.lower()
+    if "geofence" in low:
+        return ("geofence", f"autopilot: {text}")
+    if "collision" in low or "terminated" in low:
+        return ("collision", f"autopilot: {text}")
+    if "failsafe" in low:
+        return ("failsafe", f"autopilot: {text}")
+    return None
+
+
 class Flight:
     """One delivery flight of ``net`` on ``mission`` through ``link`` and ``camera``."""
 
-    def __init__(self, mission: Mission, net, meta: dict, link: VehicleLink, camera: DepthCamera,
+    def __init__(self, mission: Mission, net, meta: ModelMeta, link: VehicleLink, camera: DepthCamera,
                  config: FlyConfig = FlyConfig(), log=print, flight_log=None):
         self.m, self.net, self.meta = mission, net, meta
         self.link, self.camera, self.cfg, self.log = link, camera, config, log
         self.flight_log = flight_log
         self.projection = MapProjection(mission.home.lat_deg, mission.home.lon_deg)
-        self.loop = VelocityLoop()
-        self.cam_model = CameraModel(max_range_m=mission.depth_max_m)
-        opts = env_options(meta)
-        self.observer = Observer(opts["state"], self.cam_model, mission.geofence, 1, opts["frame_stack"],
-                                 opts["observe_setpoint"], self.loop.MPC_XY_VEL_MAX,
-                                 observe_bearing=opts["observe_bearing"])
-        self.goal_ned = np.array([[mission.destination.north_m, mission.destination.east_m, -mission.cruise_alt_m]])
+        self.pilot: Pilot | None = None
         self.offset_ned = np.zeros(3)  # mission frame = autopilot local frame + offset
         self.result = FlightResult("error", "not flown")
         self.event: tuple[str, str] | None = None
         self.in_offboard = False
         self.t0_ms: int | None = None
-        self.mask = None  # no setpoint of our own yet: frames are answered with "hold where you are"
+        self.setpoint: tuple | None = None  # (mask, z, vel, yaw rate); None: frames are answered "hold where you are"
         self.action, self.setpoint_log = None, None
         link.on_message = self._on_message
         link.attach_camera(camera, self._answer)
@@ -149,25 +222,14 @@ class Flight:
         if t == "STATUSTEXT":
             self.log(f"autopilot: {msg.text}")
             if self.in_offboard and self.event is None:
-                text = msg.text.lower()
-                if "geofence" in text:
-                    self.event = ("geofence", f"autopilot: {msg.text}")
-                elif "collision" in text or "terminated" in text:
-                    self.event = ("collision", f"autopilot: {msg.text}")
-                elif "failsafe" in text:
-                    self.event = ("failsafe", f"autopilot: {msg.text}")
+                self.event = _autopilot_event(msg.text)
         elif t == "LOCAL_POSITION_NED" and self.in_offboard:
             pos = self.mission_pos(msg)
             self.result.path_ned.append(pos.tolist())
             if self.event is None:
                 self.event = self._check(pos)
             if self.flight_log:
-                tel = self.link.telemetry
-                self.flight_log.write(json.dumps({
-                    "time_boot_ms": msg.time_boot_ms, "pos_ned": [round(v, 4) for v in pos],
-                    "vel_ned": [round(msg.vx, 4), round(msg.vy, 4), round(msg.vz, 4)],
-                    "yaw_rad": round(tel.attitude.yaw, 5) if tel.attitude else None,
-                    "mode": mode_name(tel.mode), "action": self.action, "setpoint": self.setpoint_log}) + "\n")
+                self._log_position(msg, pos)
         elif t == "HEARTBEAT" and self.in_offboard and self.event is None and msg.get_srcComponent() == 1:
             if not msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED:
                 self.event = ("collision", "the vehicle disarmed in flight")
@@ -175,15 +237,21 @@ class Flight:
                 self.event = ("failsafe", f"the autopilot left offboard for {mode_name(msg.custom_mode)}")
 
     def _check(self, pos: np.ndarray):
-        """The environment's terminal events, on every position the autopilot reports."""
-        m, f = self.m, self.m.geofence
-        if math.hypot(pos[0] - m.destination.north_m, pos[1] - m.destination.east_m) <= m.goal_radius_m:
+        """The task's terminal events (the judge's), on every position the autopilot reports."""
+        outcome = self.pilot.event_at(pos)
+        if outcome == "success":
             return ("success", "reached the destination")
-        alt = -pos[2]
-        if not (f.north_min_m <= pos[0] <= f.north_max_m and f.east_min_m <= pos[1] <= f.east_max_m
-                and f.alt_min_m <= alt <= f.alt_max_m):
-            return ("geofence", f"left the mission's fence at ({pos[0]:.1f}, {pos[1]:.1f}, alt {alt:.1f})")
+        if outcome == "geofence":
+            return ("geofence", f"left the mission's fence at ({pos[0]:.1f}, {pos[1]:.1f}, alt {-pos[2]:.1f})")
         return None
+
+    def _log_position(self, msg, pos: np.ndarray) -> None:
+        tel = self.link.telemetry
+        self.flight_log.write(json.dumps({
+            "time_boot_ms": msg.time_boot_ms, "pos_ned": [round(v, 4) for v in pos],
+            "vel_ned": [round(msg.vx, 4), round(msg.vy, 4), round(msg.vz, 4)],
+            "yaw_rad": round(tel.attitude.yaw, 5) if tel.attitude else None,
+            "mode": mode_name(tel.mode), "action": self.action, "setpoint": self.setpoint_log}) + "\n")
 
     # ------------------------------------------------------------------ the flight
     def run(self) -> FlightResult:
@@ -200,6 +268,8 @@ class Flight:
             self.result.outcome, self.result.reason = "interrupted", "Ctrl-C"
         finally:
             self.in_offboard = False
+            if self.pilot is not None:
+                self.result.episode_return = self.pilot.episode_return
             self._safe_end()
             self.result.wall_s = time.monotonic() - wall0
             p = np.asarray(self.result.path_ned)
@@ -209,7 +279,7 @@ class Flight:
 
     def _fly(self) -> None:
         link, m, cfg = self.link, self.m, self.cfg
-        # 1. connect and wait for health
+        # 1. connect and wait for health; the autopilot's frame and speed limits
         link.wait_autopilot(cfg.connect_timeout_s)
         self.log(f"connected to system {link.target_system} on {link.url}")
         link.wait_health(cfg.connect_timeout_s)
@@ -218,6 +288,7 @@ class Flight:
         o = link.telemetry.origin
         n, e = self.projection.project(o.latitude * 1e-7, o.longitude * 1e-7)
         self.offset_ned = np.array([n, e, -(o.altitude * 1e-3 - m.home.alt_m)])
+        self.pilot = Pilot(m, self.net, self.meta.task, self._speed_limits())
         # 2. the geo-fence: upload, read back
         f = m.geofence
         items = box_items(self.projection, f.north_min_m, f.north_max_m, f.east_min_m, f.east_max_m)
@@ -239,11 +310,8 @@ class Flight:
             v = math.sqrt(tel.local.vx ** 2 + tel.local.vy ** 2 + tel.local.vz ** 2)
             return abs(tel.local.z - z_cruise) < cfg.settle_alt_m and v < cfg.settle_speed_mps
         link.until(settled, cfg.takeoff_timeout_s, "take-off to the cruise altitude")
-        # 4. first setpoint, then offboard
-        yaw0 = link.telemetry.attitude.yaw
-        self.heading0 = np.array([yaw0])
-        self.vel_sp_frd = np.zeros((1, 3))
-        self.mask, self.z_sp, self.vel_sp, self.yaw_rate_sp = self._hover(z_cruise)
+        # 4. first setpoint (a hover), then offboard
+        self.setpoint = mavlink_setpoint(self.pilot.engage(link.telemetry.attitude.yaw), self.offset_ned[2])
         self._send(0)  # not an answer to a frame (stamped 0): the answer follows the mode switch
         link.set_mode(FlightMode.OFFBOARD)
         self.in_offboard = True
@@ -251,18 +319,31 @@ class Flight:
         # 5. the agent's loop, on the vehicle's clock
         self._agent_loop()
 
-    def _hover(self, z_cruise: float):
-        if self.meta["actions"] == "horizontal":
-            return VELOCITY_XY_Z_YAW_RATE_MASK, z_cruise, np.zeros(3), 0.0
-        return VELOCITY_YAW_RATE_MASK, 0.0, np.zeros(3), 0.0
+    def _speed_limits(self) -> VelocityLoop:
+        """The velocity limits to decode actions with: the autopilot's (its parameters), where they are below
+        those the network was trained with; the trained ones where the autopilot does not say."""
+        trained = VelocityLoop()
+        limits = {}
+        for name in SPEED_LIMITS:
+            try:
+                theirs = self.link.read_param(name)
+            except LinkError as err:
+                self.log(f"{err}: decoding with the trained {name} ({getattr(trained, name):g} m/s)")
+                continue
+            if theirs != getattr(trained, name):
+                self.log(f"the autopilot's {name} is {theirs:g} m/s, the network was trained at "
+                         f"{getattr(trained, name):g} m/s: the agent flies within the lower")
+            limits[name] = min(theirs, getattr(trained, name))
+        return replace(trained, **limits)
 
     def _send(self, time_boot_ms: int) -> None:
-        self.link.send_setpoint(self.mask, self.z_sp, self.vel_sp, self.yaw_rate_sp, time_boot_ms)
+        mask, z, vel, yaw_rate = self.setpoint
+        self.link.send_setpoint(mask, z, vel, yaw_rate, time_boot_ms)
 
     def _answer(self, frames) -> None:
         """Answer every frame with the setpoint in force (before offboard: hold where it is)."""
         for frame in frames:
-            if self.mask is None:
+            if self.setpoint is None:
                 local = self.link.telemetry.local
                 z = local.z if local is not None else 0.0
                 self.link.send_setpoint(VELOCITY_XY_Z_YAW_RATE_MASK, z, np.zeros(3), 0.0, frame.time_boot_us // 1000)
@@ -273,7 +354,6 @@ class Flight:
         link, cam, m, cfg = self.link, self.camera, self.m, self.cfg
         step_ms = int(round(m.step_s * 1000))
         next_ms = None
-        d_prev = None
         start_ms = link.telemetry.local.time_boot_ms  # frames from before offboard are only answered
         cam.last_frame_wall = time.monotonic()
         while True:
@@ -293,42 +373,28 @@ class Flight:
                 if next_ms is not None and t_ms >= next_ms:
                     tel = link.telemetry  # up to this frame: the bridge holds its clock until we answer
                     pos, yaw = self.mission_pos(tel.local), float(tel.attitude.yaw)
-                    d_now = math.hypot(self.goal_ned[0, 0] - pos[0], self.goal_ned[0, 1] - pos[1])
-                    if d_prev is not None:
-                        self.result.episode_return += STEP_PENALTY + (d_prev - d_now)
-                    d_prev = d_now
-                    if self.result.steps >= m.time_limit_steps:
+                    if self.pilot.step_ended(pos):
                         raise FlightEnded("timeout", f"time limit of {m.time_limit_steps} steps")
                     self._decide(frame, pos, yaw, t_ms)
                     next_ms += step_ms
 
     def _decide(self, frame, pos: np.ndarray, yaw: float, t_ms: int) -> None:
-        pos_b, yaw_b = pos[None, :], np.array([yaw])
-        fresh = np.array([self.result.steps == 0])
-        self.observer.push(frame.depth_m[None], pos_b, yaw_b, self.goal_ned, fresh, self.vel_sp_frd)
-        action = int(greedy_actions(self.net, self.observer.obs())[0])
-        if self.meta["actions"] == "horizontal":
-            vel, yaw_rate = horizontal_setpoint(np.array([action]), yaw_b, self.m.step_s)
-            self.vel_sp, self.yaw_rate_sp = vel[0], float(yaw_rate[0])
-        else:
-            lp = self.loop
-            self.vel_sp_frd = vertical_setpoint(np.array([action]), self.vel_sp_frd, lp.MPC_XY_VEL_MAX,
-                                                lp.MPC_Z_VEL_MAX_UP, lp.MPC_Z_VEL_MAX_DN)
-            self.vel_sp, self.yaw_rate_sp = frd_to_ned(self.vel_sp_frd, self.heading0)[0], 0.0
+        action, setpoint = self.pilot.decide(frame.depth_m, pos, yaw)
+        self.setpoint = mavlink_setpoint(setpoint, self.offset_ned[2])
         self.action = action
-        self.setpoint_log = [round(float(v), 4) for v in self.vel_sp] + [round(self.yaw_rate_sp, 5)]
-        self.result.steps += 1
+        _, _, vel, yaw_rate = self.setpoint
+        self.setpoint_log = [round(float(v), 4) for v in vel] + [round(yaw_rate, 5)]
+        self.result.steps = self.pilot.steps
         latency_ms = (time.monotonic() - frame.received_s) * 1000.0  # frame in -> setpoint chosen
         self.result.decisions.append({"time_boot_ms": t_ms, "pos_ned": pos.tolist(), "yaw_rad": yaw, "action": action,
                                       "latency_ms": round(latency_ms, 3)})
 
     def _finish(self) -> None:
         outcome, reason = self.event
-        # the terminal step's reward replaces its progress term, as in training
-        self.result.episode_return += SUCCESS_REWARD if outcome == "success" else (
-            FAILURE_REWARD if outcome in ("collision", "geofence") else 0.0)
-        if self.t0_ms is not None and self.link.telemetry.local is not None:
-            self.result.flight_time_s = (self.link.telemetry.local.time_boot_ms - self.t0_ms) / 1000.0
+        local = self.link.telemetry.local
+        self.pilot.finish(outcome, self.mission_pos(local) if local is not None else np.zeros(3))
+        if self.t0_ms is not None and local is not None:
+            self.result.flight_time_s = (local.time_boot_ms - self.t0_ms) / 1000.0
         raise FlightEnded(outcome, reason)
 
     def _safe_end(self) -> None:
@@ -461,14 +527,13 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
     if out:
         world = None
         if plot:
-            from sim.world import load_world
-            world = load_world(m.world, keep_clear_ne_m=((m.start.north_m, m.start.east_m),
-                                                          (m.destination.north_m, m.destination.east_m)))
+            from sim.world import load_mission_world
+            world = load_mission_world(m)
         write_record(out, m, result, world)
     return result
 
 
-def fly_many(mission: Mission, net, meta: dict, first_seed: int, count: int, speed: float = math.inf,
+def fly_many(mission: Mission, net, meta: ModelMeta, first_seed: int, count: int, speed: float = math.inf,
              noise: bool = True, dynamics: str = "reduced",
              config: FlyConfig = FlyConfig(land=False, settle_alt_m=0.02, settle_speed_mps=0.02)) -> list[FlightResult]:
     """``count`` flights at once: one embedded bridge with ``count`` vehicles (vehicle i seeded

@@ -87,22 +87,27 @@ DISCUSSION = "\n## Discussion"
 def run_config(net: str, seed: int, protocol: Protocol):
     """The ``TrainConfig`` of one run of the protocol."""
     from agent.train import TrainConfig
-    return TrainConfig(mission="missions/D1.yaml", net=net, seed=seed, total_steps=protocol.total_steps,
+    from sim.task import TaskSpec
+    settings = protocol.beyond_paper.get(net, {})
+    task_fields = {f.name for f in dataclasses.fields(TaskSpec)}
+    task = TaskSpec(state=net, **{k: v for k, v in settings.items() if k in task_fields})
+    return TrainConfig(mission="missions/D1.yaml", task=task, seed=seed, total_steps=protocol.total_steps,
                        learning_starts=protocol.learning_starts, epsilon_anneal_steps=protocol.epsilon_anneal_steps,
-                       checkpoint_every=protocol.checkpoint_every, **protocol.beyond_paper.get(net, {}))
+                       checkpoint_every=protocol.checkpoint_every,
+                       **{k: v for k, v in settings.items() if k not in task_fields})
 
 
 # ---------------------------------------------------------------------- the jobs (top-level: Ray pickles them)
 def train_job(out: str, net: str, seed: int, protocol: Protocol, progress: bool = True) -> dict:
     """Train (or resume, or skip) one run; returns its summary."""
-    from agent.train import config_differences, train
-    from sim.config import ConfigError, to_dict
+    from agent.train import config_differences, flat_config, train
+    from sim.config import ConfigError
     run = Path(out) / "runs" / f"{net}_s{seed}"
     cfg = run_config(net, seed, protocol)
     if (run / "config.yaml").exists():  # a run of another protocol must not be taken for this one's
         held = yaml.safe_load((run / "config.yaml").read_text()) or {}
-        wanted = to_dict(cfg)
-        differ = config_differences(held, cfg)
+        wanted = flat_config(cfg)
+        differ = config_differences(held, cfg, str(run / "config.yaml"))
         if differ:
             first = next(iter(differ))
             raise ConfigError(first, f"this run was made with {differ[first]!r}, the protocol asks for "
@@ -119,7 +124,7 @@ def eval_job(out: str, net: str, seed: int, checkpoint: str, mission: str, episo
 
     from agent.checkpoint import load_model
     from agent.evaluate import evaluate, write_outputs
-    from sim.env import resolve_mission
+    from sim.mission import resolve_mission
     run = Path(out) / "runs" / f"{net}_s{seed}"
     path = run / f"eval_{checkpoint}_{mission}.json"
     if path.exists():
@@ -239,16 +244,30 @@ def write_results(out: str | Path, protocol: Protocol, report: str | Path | None
     Runs under ``OUT/ablations/<name>_s<seed>/`` (other configurations, e.g. the paper's JNN-3D state) get
     a table of their own.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from agent.train import config_differences
-    from sim.draw import save
+    from agent.checkpoint import atomic_write
     out = Path(out)
     report = Path(report) if report is not None else out / "RESULTS.md"
     runs = {(net, s): out / "runs" / f"{net}_s{s}" for net in protocol.nets for s in protocol.seeds}
+    lines = _report_head(out, protocol)
+    lines += ["## Tables 5 and 6: best and last checkpoints on D1, D2, D3", ""]
+    lines += _results_table(runs, protocol.nets, protocol.seeds)
+    lines += _training_table(runs)
+    lines += _curves_section(out, runs, protocol, report)
+    first_seed = protocol.seeds[0]
+    pictures = [(net, runs[(net, first_seed)] / "eval_best_D1_trajectories.png") for net in protocol.nets]
+    pictures = [(net, pic) for net, pic in pictures if pic.exists()]
+    if pictures:
+        lines += [f"## Test flights on D1, `best` of seed {first_seed}", "",
+                  " ".join(f"![{net}]({_link(pic, report)})" for net, pic in pictures), ""]
+    lines += _ablations_table(out, protocol)
+    old = report.read_text() if report.exists() else ""
+    discussion = old[old.index(DISCUSSION):] if DISCUSSION in old else ""
+    report.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(report, lambda tmp: Path(tmp).write_text("\n".join(lines) + "\n" + discussion))
+    return report
+
+
+def _report_head(out: Path, protocol: Protocol) -> list[str]:
     lines = ["# Results: the paper's protocol, reproduced", "",
              f"Made by `python -m agent.reproduce --out {out}` from the files under `{out}/runs/` "
              f"(protocol: {len(protocol.seeds)} seed(s) {list(protocol.seeds)}, {protocol.total_steps:,} training steps on D1, "
@@ -258,13 +277,15 @@ def write_results(out: str | Path, protocol: Protocol, report: str | Path | None
     for net, settings in protocol.beyond_paper.items():
         words = [BEYOND_PAPER_WORDS[k](v) for k, v in settings.items()]
         lines += [f"Not in the paper: {net} learns with {', '.join(w for w in words if w)}; see the discussion.", ""]
-    lines += ["## Tables 5 and 6: best and last checkpoints on D1, D2, D3", ""]
-    lines += _results_table(runs, protocol.nets, protocol.seeds)
-    lines += ["", "## Training: time to the first successes, time to learn, wall time", "",
-              f"'Learned at' is the step at which the mean return of 100 consecutive training episodes first reached "
-              f"{LEARNED_RETURN:.0f}.", "",
-              "| run | episodes | first success at step | learned at step | successes in the last 100 | steps/s | wall time |",
-              "|---|---:|---:|---:|---:|---:|---|"]
+    return lines
+
+
+def _training_table(runs: dict) -> list[str]:
+    lines = ["", "## Training: time to the first successes, time to learn, wall time", "",
+             f"'Learned at' is the step at which the mean return of 100 consecutive training episodes first reached "
+             f"{LEARNED_RETURN:.0f}.", "",
+             "| run | episodes | first success at step | learned at step | successes in the last 100 | steps/s | wall time |",
+             "|---|---:|---:|---:|---:|---:|---|"]
     total_s = 0.0
     for (net, s), run in runs.items():
         if not (run / "summary.yaml").exists():
@@ -283,7 +304,16 @@ def write_results(out: str | Path, protocol: Protocol, report: str | Path | None
                      f"(paper: {PAPER_WALL_H} h) |")
     lines += ["", f"The runs' wall times add up to {total_s / 3600:.2f} h (the paper: 40 h per run). A run's wall time "
               "and steps/s depend on how many runs shared the machine's cores with it; see the discussion."]
+    return lines
 
+
+def _curves_section(out: Path, runs: dict, protocol: Protocol, report: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sim.draw import save
     fig, axes = plt.subplots(1, len(protocol.nets), figsize=(5 * len(protocol.nets), 4), sharey=True)
     for ax, net in zip(np.atleast_1d(axes), protocol.nets):
         for s in protocol.seeds:
@@ -301,40 +331,35 @@ def write_results(out: str | Path, protocol: Protocol, report: str | Path | None
     np.atleast_1d(axes)[0].set_ylabel("return")
     fig.tight_layout()
     curves = save(fig, out / "learning_curves.png")
-    lines += ["", "## Learning curves", "",
-              "The mean return of the last 100 training episodes per seed; the dotted line ends epsilon's annealing, "
-              f"the dashed one is {LEARNED_RETURN:.0f}. Each run's own curve (every episode and the mean, in the "
-              "paper's style) is its `learning_curve.png`.", "", f"![learning curves]({_link(curves, report)})", ""]
-    first_seed = protocol.seeds[0]
-    pictures = [(net, runs[(net, first_seed)] / "eval_best_D1_trajectories.png") for net in protocol.nets]
-    pictures = [(net, pic) for net, pic in pictures if pic.exists()]
-    if pictures:
-        lines += [f"## Test flights on D1, `best` of seed {first_seed}", "",
-                  " ".join(f"![{net}]({_link(pic, report)})" for net, pic in pictures), ""]
+    return ["", "## Learning curves", "",
+            "The mean return of the last 100 training episodes per seed; the dotted line ends epsilon's annealing, "
+            f"the dashed one is {LEARNED_RETURN:.0f}. Each run's own curve (every episode and the mean, in the "
+            "paper's style) is its `learning_curve.png`.", "", f"![learning curves]({_link(curves, report)})", ""]
+
+
+def _ablations_table(out: Path, protocol: Protocol) -> list[str]:
+    from agent.train import config_differences, train_config
     ablations = sorted((out / "ablations").glob("*_s*")) if (out / "ablations").is_dir() else []
-    if ablations:
-        lines += ["## Other configurations", "",
-                  "Runs beside the protocol, each folder with its `config.yaml`, episodes and evaluations. Cells: "
-                  "success % (mean return) over the 100 test episodes.", "",
-                  "| run | network, seed | differs from the protocol's run in | D1 best | D1 last | D2 best | D3 best "
-                  "| episodes | steps/s | wall time |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
-        for run in ablations:
-            cfg = yaml.safe_load((run / "config.yaml").read_text())
-            summary = yaml.safe_load((run / "summary.yaml").read_text())
-            differ = ", ".join(f"{k} {v}" for k, v in
-                               config_differences(cfg, run_config(cfg["net"], cfg["seed"], protocol)).items())
-            cells = [_eval_cell(run, ck, mission) for ck, mission in (("best", "D1"), ("last", "D1"), ("best", "D2"),
-                                                                      ("best", "D3"))]
-            lines.append(f"| `{run.relative_to(out)}` | {cfg['net']}, seed {cfg['seed']} | {differ or 'nothing'} | "
-                         f"{' | '.join(cells)} | {summary['episodes']} | {summary['steps_per_s']:.1f} | "
-                         f"{summary['wall_s'] / 60:.1f} min |")
-        lines.append("")
-    old = report.read_text() if report.exists() else ""
-    discussion = old[old.index(DISCUSSION):] if DISCUSSION in old else ""
-    from agent.checkpoint import atomic_write
-    report.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(report, lambda tmp: Path(tmp).write_text("\n".join(lines) + "\n" + discussion))
-    return report
+    if not ablations:
+        return []
+    lines = ["## Other configurations", "",
+             "Runs beside the protocol, each folder with its `config.yaml`, episodes and evaluations. Cells: "
+             "success % (mean return) over the 100 test episodes.", "",
+             "| run | network, seed | differs from the protocol's run in | D1 best | D1 last | D2 best | D3 best "
+             "| episodes | steps/s | wall time |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for run in ablations:
+        held = yaml.safe_load((run / "config.yaml").read_text())
+        cfg = train_config(held, str(run / "config.yaml"))
+        summary = yaml.safe_load((run / "summary.yaml").read_text())
+        differ = ", ".join(f"{k} {v}" for k, v in
+                           config_differences(held, run_config(cfg.net, cfg.seed, protocol)).items())
+        cells = [_eval_cell(run, ck, mission) for ck, mission in (("best", "D1"), ("last", "D1"), ("best", "D2"),
+                                                                  ("best", "D3"))]
+        lines.append(f"| `{run.relative_to(out)}` | {cfg.net}, seed {cfg.seed} | {differ or 'nothing'} | "
+                     f"{' | '.join(cells)} | {summary['episodes']} | {summary['steps_per_s']:.1f} | "
+                     f"{summary['wall_s'] / 60:.1f} min |")
+    lines.append("")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,7 +18,7 @@ import csv
 import dataclasses
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -26,13 +26,15 @@ import torch
 import yaml
 from tqdm import tqdm
 
-from agent.checkpoint import atomic_write, save_model
+from agent.checkpoint import ModelMeta, atomic_write, save_model
 from agent.dqn import ddqn_update, make_optimizer, to_tensors
 from agent.networks import QNetwork, count_parameters
 from agent.policy import epsilon_greedy, linear_epsilon
 from agent.replay import ReplayMemory, quantize
 from sim.config import ConfigError, from_dict, to_dict
-from sim.env import DEFAULT_ACTIONS, DeliveryVecEnv
+from sim.env import DeliveryVecEnv
+from sim.mission import resolve_mission
+from sim.task import TaskSpec
 
 EPISODE_FIELDS = ("episode", "end_step", "return", "length", "outcome", "epsilon", "wall_s")
 
@@ -42,10 +44,9 @@ class TrainConfig:
     """Everything a training run depends on (saved as the run's ``config.yaml``)."""
 
     mission: str = "missions/D1.yaml"
-    net: str = "jnn3d"
-    """State and network: cnn, jnn2d or jnn3d."""
-    actions: str = ""
-    """horizontal or vertical; empty: the paper's pairing (cnn, jnn2d horizontal; jnn3d vertical)."""
+    task: TaskSpec = field(default_factory=TaskSpec)
+    """What the agent observes and does: the state and network (cnn, jnn2d, jnn3d), the action set, the
+    frame stack and the observation options (``sim.task.TaskSpec``)."""
     seed: int = 0
     total_steps: int = 125_000
     """Environment steps (all vehicles together), one learning step each after ``learning_starts``."""
@@ -59,11 +60,6 @@ class TrainConfig:
     tau: float = 0.01
     learning_rate: float = 0.00025
     num_envs: int = 1
-    frame_stack: int = 1
-    observe_setpoint: bool = False
-    """Vertical actions only, not in the paper: add the body velocity setpoint to the scalars."""
-    observe_bearing: bool = False
-    """Not in the paper: add the goal's relative bearing (cos, sin) to the scalars."""
     n_step: int = 1
     """Not in the paper (it learns from one-step targets): bootstrap from n-step returns (Rainbow's multi-step)."""
     dueling: bool = False
@@ -74,12 +70,8 @@ class TrainConfig:
     """Steps between resume checkpoints (network, optimizer and replay)."""
 
     def validate(self) -> None:
-        if self.net not in ("cnn", "jnn2d", "jnn3d"):
-            raise ConfigError("net", f"expected cnn, jnn2d or jnn3d (got {self.net!r})")
-        if self.actions not in ("", "horizontal", "vertical"):
-            raise ConfigError("actions", f"expected horizontal or vertical (got {self.actions!r})")
-        for name in ("total_steps", "batch_size", "replay_size", "num_envs", "frame_stack", "torch_threads",
-                     "checkpoint_every", "n_step"):
+        for name in ("total_steps", "batch_size", "replay_size", "num_envs", "torch_threads", "checkpoint_every",
+                     "n_step"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, f"must be >= 1 (got {getattr(self, name)})")
         if not 0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0:
@@ -90,15 +82,50 @@ class TrainConfig:
             raise ConfigError("gamma", f"must be in [0, 1] (got {self.gamma})")
 
     @property
-    def action_set(self) -> str:
-        return self.actions or DEFAULT_ACTIONS[self.net]
+    def net(self) -> str:
+        return self.task.state
 
 
-def config_differences(held: dict, cfg: TrainConfig) -> dict:
-    """``{field: the run's value}`` where a run's saved ``config.yaml`` (``held``) differs from ``cfg``;
-    a field the run predates counts as having had its default."""
-    wanted, default = to_dict(cfg), to_dict(TrainConfig())
-    return {k: held.get(k, default[k]) for k in wanted if held.get(k, default[k]) != wanted[k]}
+TASK_KEYS_BEFORE_SPEC = ("net", "actions", "frame_stack", "observe_setpoint", "observe_bearing")
+"""The task's fields in a ``config.yaml`` written before ``TaskSpec``: at the top level, the state as ``net``."""
+
+
+def train_config(data: dict, source: str | None = None) -> TrainConfig:
+    """A ``TrainConfig`` from YAML data, strictly (an unknown key is an error, a missing one has its
+    default). A config from before ``TaskSpec`` (the task's fields at the top level) is read as well."""
+    try:
+        return from_dict(TrainConfig, nest_task(data))
+    except ConfigError as err:
+        raise ConfigError(err.field, err.reason, source) from None
+
+
+def nest_task(data: dict) -> dict:
+    """YAML data of a ``TrainConfig`` with the task's fields under ``task:``, moved there from the top level
+    in a config written before ``TaskSpec`` (``net`` becoming ``state``)."""
+    if not isinstance(data, dict):
+        raise ConfigError("", "expected a mapping of TrainConfig fields")
+    flat = {k: data[k] for k in TASK_KEYS_BEFORE_SPEC if k in data}
+    if not flat:
+        return data
+    if "task" in data:
+        raise ConfigError(next(iter(flat)), "belongs under task: (or give no task: at all)")
+    task = {("state" if k == "net" else k): v for k, v in flat.items()}
+    return {k: v for k, v in data.items() if k not in flat} | {"task": task}
+
+
+def flat_config(cfg: TrainConfig) -> dict:
+    """The config's fields with the task's among them (``state``, ``observe_bearing``, ...), by the names
+    its differences are reported with."""
+    d = to_dict(cfg)
+    return {**{k: v for k, v in d.items() if k != "task"}, **d["task"]}
+
+
+def config_differences(held: dict, cfg: TrainConfig, source: str | None = None) -> dict:
+    """``{field: the run's value}`` where a run's saved ``config.yaml`` (``held``) differs from ``cfg``.
+    One rule for every reader of a run's config: a field the run predates has its default; a key
+    ``TrainConfig`` does not know is an error (``ConfigError`` naming ``source``)."""
+    theirs, wanted = flat_config(train_config(held, source)), flat_config(cfg)
+    return {k: theirs[k] for k in wanted if theirs[k] != wanted[k]}
 
 
 def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
@@ -118,36 +145,17 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(cfg.torch_threads)
-    torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
 
     # ---- environment, networks, optimizer, memory
-    env = DeliveryVecEnv(num_envs=cfg.num_envs, mission=cfg.mission, state=cfg.net, actions=cfg.action_set,
-                         frame_stack=cfg.frame_stack, observe_setpoint=cfg.observe_setpoint,
-                         observe_bearing=cfg.observe_bearing)
-    n_actions = int(env.single_action_space.n)
-    obs_space = env.single_observation_space
-    online = QNetwork(obs_space, n_actions, dueling=cfg.dueling)
-    target = copy.deepcopy(online)
-    optimizer = make_optimizer(online, cfg.learning_rate)
-    n_scalars = obs_space["scalars"].shape[0] if "scalars" in obs_space.spaces else 0
-    memory = ReplayMemory(cfg.replay_size, cfg.num_envs, obs_space["image"].shape, n_scalars, seed=cfg.seed)
-    meta = {"net": cfg.net, "actions": cfg.action_set, "n_actions": n_actions, "image_shape": list(obs_space["image"].shape),
-            "n_scalars": n_scalars, "mission": env.mission.name, "frame_stack": cfg.frame_stack,
-            "observe_setpoint": cfg.observe_setpoint, "observe_bearing": cfg.observe_bearing, "dueling": cfg.dueling,
-            "config": to_dict(cfg), "parameters": count_parameters(online)}
+    env = DeliveryVecEnv(num_envs=cfg.num_envs, mission=cfg.mission, task=cfg.task)
+    online, target, optimizer, memory, meta = _learner(cfg, env)
 
     step, episodes, best_return, wall_before = 0, [], -np.inf, 0.0
     if resume and (out / "resume.pt").exists():
         step, episodes, best_return, wall_before, rng = _load_resume(out, cfg, online, target, optimizer, memory)
     else:
-        if (out / "config.yaml").exists() and not resume:
-            raise ConfigError("", "holds a run already: pass --resume to continue it, or choose another --out",
-                              str(out))
-        if resume:
-            print(f"{out}: nothing to resume, starting a new run", file=sys.stderr)
-        atomic_write(out / "config.yaml", lambda tmp: Path(tmp).write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False)))
-        _write_episodes(out, [])
+        _begin(out, cfg, resume)
 
     # the environment restarts at the beginning of an episode (a resumed run drops the unfinished one)
     obs, _ = env.reset(seed=cfg.seed + 1_000_003 * len(episodes))
@@ -160,7 +168,7 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
     while step < cfg.total_steps:
         # ---- act
         epsilon = linear_epsilon(step, cfg.epsilon_start, cfg.epsilon_end, cfg.epsilon_anneal_steps)
-        actions = epsilon_greedy(online, obs, epsilon, n_actions, rng)
+        actions = epsilon_greedy(online, obs, epsilon, cfg.task.n_actions, rng)
         obs, reward, terminated, truncated, info = env.step(actions)
         # ---- remember (the autoreset step is no transition)
         memory.add_step(actions, reward, terminated, ~resetting)
@@ -175,7 +183,7 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
                              "epsilon": round(epsilon, 4), "wall_s": round(wall_before + time.time() - t_start, 2)})
             if ep_return > best_return:  # the paper's checkpoint: the best training episode so far
                 best_return = ep_return
-                save_model(out / "best.pt", online, meta | {"step": step, "episode_return": best_return})
+                save_model(out / "best.pt", online, replace(meta, step=step, episode_return=best_return))
         resetting = done
 
         # ---- learn
@@ -186,19 +194,53 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
 
         # ---- report and checkpoint
         if done.any():
-            recent = [e["return"] for e in episodes[-100:]]
-            bar.set_postfix(ep=len(episodes), mean100=f"{np.mean(recent):.1f}", best=f"{best_return:.1f}",
-                            eps=f"{epsilon:.2f}", loss=f"{loss:.3f}", refresh=False)
+            _show(bar, episodes, best_return, epsilon, loss)
         if step % cfg.checkpoint_every < cfg.num_envs and step < cfg.total_steps:
             _save_resume(out, step, episodes, best_return, wall_before + time.time() - t_start, rng, online, target,
                          optimizer, memory)
     bar.close()
-    wall_s = wall_before + time.time() - t_start
-    save_model(out / "last.pt", online, meta | {"step": step})
-    _write_episodes(out, episodes)
-    from agent.plots import learning_curve
+    save_model(out / "last.pt", online, replace(meta, step=step))
+    return _finish(out, cfg, episodes, step, best_return, wall_before + time.time() - t_start)
 
-    learning_curve(episodes, cfg, out / "learning_curve.png", title=f"{cfg.net} on {env.mission.name}, seed {cfg.seed}")
+
+def _show(bar, episodes: list[dict], best_return: float, epsilon: float, loss: float) -> None:
+    recent = [e["return"] for e in episodes[-100:]]
+    bar.set_postfix(ep=len(episodes), mean100=f"{np.mean(recent):.1f}", best=f"{best_return:.1f}", eps=f"{epsilon:.2f}",
+                    loss=f"{loss:.3f}", refresh=False)
+
+
+def _learner(cfg: TrainConfig, env: DeliveryVecEnv):
+    """The online and target networks (initialised from the run's seed), the optimizer, the replay memory and
+    the models' metadata."""
+    torch.manual_seed(cfg.seed)
+    obs_space = env.single_observation_space
+    online = QNetwork(obs_space, cfg.task.n_actions, dueling=cfg.dueling)
+    target = copy.deepcopy(online)
+    optimizer = make_optimizer(online, cfg.learning_rate)
+    image_shape = obs_space["image"].shape
+    memory = ReplayMemory(cfg.replay_size, cfg.num_envs, image_shape, cfg.task.n_scalars, seed=cfg.seed)
+    meta = ModelMeta(task=cfg.task, n_actions=cfg.task.n_actions, image_shape=tuple(image_shape),
+                     n_scalars=cfg.task.n_scalars, mission=env.mission.name, dueling=cfg.dueling, config=to_dict(cfg),
+                     parameters=count_parameters(online))
+    return online, target, optimizer, memory, meta
+
+
+def _begin(out: Path, cfg: TrainConfig, resume: bool) -> None:
+    """A new run: its config and an empty episode log (a folder holding a run is refused)."""
+    if (out / "config.yaml").exists() and not resume:
+        raise ConfigError("", "holds a run already: pass --resume to continue it, or choose another --out", str(out))
+    if resume:
+        print(f"{out}: nothing to resume, starting a new run", file=sys.stderr)
+    atomic_write(out / "config.yaml", lambda tmp: Path(tmp).write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False)))
+    _write_episodes(out, [])
+
+
+def _finish(out: Path, cfg: TrainConfig, episodes: list[dict], step: int, best_return: float, wall_s: float) -> dict:
+    """The episode log, the learning curve and the summary of a finished run; returns the summary."""
+    from agent.plots import learning_curve
+    _write_episodes(out, episodes)
+    mission = resolve_mission(cfg.mission).name
+    learning_curve(episodes, cfg, out / "learning_curve.png", title=f"{cfg.net} on {mission}, seed {cfg.seed}")
     summary = {"steps": step, "episodes": len(episodes), "best_return": best_return, "wall_s": round(wall_s, 1),
                "steps_per_s": round(step / max(wall_s, 1e-9), 1),
                "successes_last_100": sum(e["outcome"] == "success" for e in episodes[-100:])}
@@ -233,8 +275,7 @@ def _save_resume(out, step, episodes, best_return, wall_s, rng, online, target, 
 
 def _load_resume(out, cfg, online, target, optimizer, memory):
     saved = yaml.safe_load((out / "config.yaml").read_text()) or {}
-    unknown = sorted(set(saved) - set(to_dict(cfg)))
-    differ = sorted(config_differences(saved, cfg)) + unknown
+    differ = sorted(config_differences(saved, cfg, str(out / "config.yaml")))
     if differ:
         raise ConfigError(differ[0], "differs from the run being resumed (use the same settings)",
                           str(out / "config.yaml"))
@@ -261,26 +302,46 @@ def _load_resume(out, cfg, online, target, optimizer, memory):
     return state["step"], episodes, best_return, state["wall_s"], rng
 
 
+def _add_flags(parser: argparse.ArgumentParser, cls, prefix: str = "") -> list[str]:
+    """One flag per field of dataclass ``cls`` (a nested dataclass's fields too); returns the dests."""
+    dests = []
+    for f in dataclasses.fields(cls):
+        if dataclasses.is_dataclass(f.default_factory if f.default is dataclasses.MISSING else f.default):
+            dests += _add_flags(parser, f.default_factory, f"{prefix}{f.name}.")
+            continue
+        flags = [f"--{f.name.replace('_', '-')}"] + (["--net"] if cls is TaskSpec and f.name == "state" else [])
+        dest = f"{prefix}{f.name}"
+        if isinstance(f.default, bool):
+            parser.add_argument(*flags[::-1], dest=dest, action=argparse.BooleanOptionalAction, default=None)
+        else:
+            parser.add_argument(*flags[::-1], dest=dest, type=type(f.default), default=None, metavar=f.name.upper())
+        dests.append(dest)
+    return dests
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m agent.train", description=__doc__.splitlines()[0])
     parser.add_argument("--out", required=True, help="run folder")
     parser.add_argument("--config", help="TrainConfig YAML; command-line options override it")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     parser.add_argument("--no-progress", action="store_true")
-    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
-    for name, f in fields.items():
-        flag = f"--{name.replace('_', '-')}"
-        if isinstance(f.default, bool):
-            parser.add_argument(flag, dest=name, action=argparse.BooleanOptionalAction, default=None)
-        else:
-            parser.add_argument(flag, dest=name, type=type(f.default), default=None)
+    dests = _add_flags(parser, TrainConfig)  # --net (or --state), --frame-stack, --observe-bearing: the task's
     args = parser.parse_args(argv)
     try:
-        base = yaml.safe_load(Path(args.config).read_text()) if args.config else {}
-        if args.config and not isinstance(base, dict):
-            raise ConfigError("", "expected a mapping", args.config)
-        overrides = {k: getattr(args, k) for k in fields if getattr(args, k) is not None}
-        cfg = from_dict(TrainConfig, {**(base or {}), **overrides})
+        data = {}
+        if args.config:
+            data = yaml.safe_load(Path(args.config).read_text()) or {}
+            train_config(data, args.config)  # the file's own errors name the file
+            data = nest_task(data)
+        for dest in dests:  # the flags over the file, as given (an action set left out stays the state's own)
+            value = getattr(args, dest)
+            if value is not None:
+                *parents, name = dest.split(".")
+                node = data
+                for parent in parents:
+                    node = node.setdefault(parent, {})
+                node[name] = value
+        cfg = train_config(data)
         summary = train(cfg, args.out, resume=args.resume, progress=not args.no_progress)
     except (ConfigError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)

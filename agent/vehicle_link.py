@@ -82,6 +82,7 @@ class VehicleLink:
         self.target_component = M.MAV_COMP_ID_AUTOPILOT1
         self._acks: list = []
         self._mission: list = []
+        self._params: dict = {}
         self.camera: DepthCamera | None = None
         self.answer = None
         self.pending: list[DepthFrame] = []
@@ -149,6 +150,8 @@ class VehicleLink:
             self._acks.append(msg)
         elif t.startswith("MISSION_"):
             self._mission.append(msg)
+        elif t == "PARAM_VALUE":
+            self._params[msg.param_id] = msg
         if self.on_message:
             self.on_message(msg)
 
@@ -249,6 +252,21 @@ class VehicleLink:
 
     def request_message(self, msg_id: int, timeout_s: float = 3.0) -> None:
         self.command(M.MAV_CMD_REQUEST_MESSAGE, msg_id, timeout_s=timeout_s)
+
+    def read_param(self, name: str, timeout_s: float = 2.0, retries: int = 3) -> float:
+        """A REAL32 parameter's value (PARAM_REQUEST_READ by name, answered by PARAM_VALUE); LinkError if the
+        autopilot does not answer, or answers with another type."""
+        for _ in range(retries):
+            self._params.pop(name, None)
+            self.mav.param_request_read_send(self.target_system, self.target_component, name.encode(), -1)
+            try:
+                msg = self.until(lambda: self._params.get(name), timeout_s, f"the PARAM_VALUE of {name}")
+            except LinkError:
+                continue
+            if msg.param_type != M.MAV_PARAM_TYPE_REAL32:
+                raise LinkError(f"parameter {name}: expected a REAL32, the autopilot says type {msg.param_type}")
+            return float(msg.param_value)
+        raise LinkError(f"no PARAM_VALUE for {name} after {retries} tries")
 
     def set_mode(self, mode: int) -> None:
         main, sub = decode_custom_mode(mode)

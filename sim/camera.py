@@ -159,7 +159,8 @@ def _render_serial(pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, n
 
 
 @nb.njit(**_JIT)
-def _splitmix64(x):
+def splitmix64(x):
+    """The splitmix64 finaliser of a uint64 (wrapping arithmetic): the project's one counter hash."""
     x = x + np.uint64(0x9E3779B97F4A7C15)
     z = x
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
@@ -170,8 +171,22 @@ def _splitmix64(x):
 @nb.njit(**_JIT)
 def _uniform(key, counter):
     """Counter-based uniform in [0, 1): the same (key, counter) always gives the same number."""
-    h = _splitmix64(key ^ _splitmix64(counter))
+    h = splitmix64(key ^ splitmix64(counter))
     return (h >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@nb.njit(**_JIT)
+def _frame_keys(depth_key, counter, out):
+    for i in range(depth_key.shape[0]):
+        out[i] = splitmix64(depth_key[i] ^ splitmix64(counter[i]))
+
+
+def frame_keys(depth_key: np.ndarray, counter: np.ndarray) -> np.ndarray:
+    """The depth-noise key of each vehicle's frame number ``counter`` (N,) from its ``depth_key`` (N,) uint64:
+    frame n of a vehicle always gets the same noise, wherever it is rendered (environment or bridge)."""
+    out = np.empty(depth_key.shape[0], dtype=np.uint64)
+    _frame_keys(np.ascontiguousarray(depth_key, dtype=np.uint64), np.ascontiguousarray(counter, dtype=np.uint64), out)
+    return out
 
 
 def render_depth(world: World, pos_ned: np.ndarray, yaw_rad: np.ndarray, camera: CameraModel = CameraModel(),

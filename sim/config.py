@@ -115,14 +115,14 @@ def from_dict(cls: type[T], data: Any, path: str = "") -> T:
             kwargs[name] = _convert(data[name], hints[name], f"{prefix}{name}")
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise ConfigError(f"{prefix}{name}", "required key is missing")
-    obj = cls(**kwargs)
-    validate = getattr(obj, "validate", None)
-    if validate is not None:
-        try:
+    try:
+        obj = cls(**kwargs)  # a dataclass may validate itself on construction (``__post_init__``)
+        validate = getattr(obj, "validate", None)
+        if validate is not None:
             validate()
-        except ConfigError as err:
-            field = f"{prefix}{err.field}" if err.field else path
-            raise ConfigError(field, err.reason) from None
+    except ConfigError as err:
+        field = f"{prefix}{err.field}" if err.field else path
+        raise ConfigError(field, err.reason) from None
     return obj
 
 

@@ -158,6 +158,31 @@ def _substep(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, wi
 
 
 @nb.njit(**_JIT)
+def fence_goal_event(x, y, z, fence, goal_n, goal_e, goal_radius, check_goal):
+    """EVENT_GEOFENCE outside the box ``fence`` (6,) NED, else EVENT_SUCCESS within ``goal_radius`` of the goal
+    (north, east) when ``check_goal``, else EVENT_NONE. The one fence and goal check of the task."""
+    if not (fence[0] <= x <= fence[3] and fence[1] <= y <= fence[4] and fence[2] <= z <= fence[5]):
+        return EVENT_GEOFENCE
+    if check_goal and math.hypot(x - goal_n, y - goal_e) <= goal_radius:
+        return EVENT_SUCCESS
+    return EVENT_NONE
+
+
+@nb.njit(**_JIT)
+def _fence_goal_events(pos, fence, goal, goal_radius, out):
+    for n in range(pos.shape[0]):
+        out[n] = fence_goal_event(pos[n, 0], pos[n, 1], pos[n, 2], fence, goal[n, 0], goal[n, 1], goal_radius, True)
+
+
+def fence_goal_events(pos_ned: np.ndarray, fence_ned: np.ndarray, goal_ne: np.ndarray, goal_radius_m: float) -> np.ndarray:
+    """``fence_goal_event`` for N positions (N, 3) NED and goals (N, 2): (N,) int8 EVENT_*."""
+    out = np.zeros(pos_ned.shape[0], dtype=np.int8)
+    _fence_goal_events(np.ascontiguousarray(pos_ned, dtype=np.float64), np.asarray(fence_ned, dtype=np.float64),
+                       np.ascontiguousarray(goal_ne, dtype=np.float64), float(goal_radius_m), out)
+    return out
+
+
+@nb.njit(**_JIT)
 def _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt,
              kind, params, aabb, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
              ground_check, event, event_sub, clearance):
@@ -193,10 +218,8 @@ def _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold,
             clearance[n] = dmin
         if dmin <= radius:
             event[n] = EVENT_COLLISION
-        elif not (fence[0] <= x <= fence[3] and fence[1] <= y <= fence[4] and fence[2] <= z <= fence[5]):
-            event[n] = EVENT_GEOFENCE
-        elif check_goal and math.hypot(x - goal[n, 0], y - goal[n, 1]) <= goal_radius:
-            event[n] = EVENT_SUCCESS
+        else:
+            event[n] = fence_goal_event(x, y, z, fence, goal[n, 0], goal[n, 1], goal_radius, check_goal)
         if event[n] != EVENT_NONE:
             event_sub[n] = s
             break

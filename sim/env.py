@@ -14,8 +14,6 @@ velocity-tracking noise, depth noise) comes from those generators.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from pathlib import Path
 from typing import Any
 
@@ -25,113 +23,71 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from sim.actions import ACTION_SETS, N_ACTIONS, frd_to_ned, horizontal_setpoint, vertical_setpoint
-from sim.camera import CameraModel, render_depth
-from sim.dynamics import EVENT_COLLISION, EVENT_GEOFENCE, EVENT_SUCCESS, Setpoint, VehicleState, VelocityLoop, fly
-from sim.mission import Mission, Noise, load_mission
-from sim.observe import SCALAR_BOUND, STATES, SCALAR_NAMES, Observer, image_shape
-from sim.task import best_possible_return, step_reward
-from sim.world import World, load_world
+from sim.camera import CameraModel, frame_keys, render_depth
+from sim.dynamics import VehicleState, VelocityLoop, fly
+from sim.mission import Mission, resolve_mission
+from sim.observe import SCALAR_BOUND, Observer
+from sim.task import (DRONE_RADIUS_M, QUIET, ActionDecoder, Judge, TaskSpec, draw_starts, mission_best_return,
+                      outcomes)
+from sim.world import World, load_mission_world
 
-DRONE_RADIUS_M = 0.4
-DEFAULT_ACTIONS = {"cnn": "horizontal", "jnn2d": "horizontal", "jnn3d": "vertical"}
-REPO_MISSIONS = Path(__file__).resolve().parent.parent / "missions"
-
-
-def resolve_mission(mission: str | Path | Mission) -> Mission:
-    """A Mission, a path to a mission YAML, or the name of a shipped one (``D1``)."""
-    if isinstance(mission, Mission):
-        return mission
-    path = Path(mission)
-    if not path.exists() and (REPO_MISSIONS / path.name).exists():
-        path = REPO_MISSIONS / path.name
-    elif not path.exists() and (REPO_MISSIONS / f"{mission}.yaml").exists():
-        path = REPO_MISSIONS / f"{mission}.yaml"
-    return load_mission(path)
-
-
-def _mix64(x: np.ndarray) -> np.ndarray:
-    """splitmix64 finaliser on uint64 arrays (wrapping arithmetic)."""
-    x = np.asarray(x, dtype=np.uint64) + np.uint64(0x9E3779B97F4A7C15)
-    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return x ^ (x >> np.uint64(31))
+__all__ = ["DeliveryEnv", "DeliveryVecEnv"]
 
 
 class DeliveryVecEnv(VectorEnv):
-    """N drones flying one mission. See the module docstring and ``sim.observe`` for the states."""
+    """N drones flying one mission. See the module docstring, ``sim.task`` and ``sim.observe``."""
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, mission: str | Path | Mission = "missions/D1.yaml", state: str = "jnn3d",
-                 actions: str | None = None, frame_stack: int = 1, world: World | None = None,
-                 loop: VelocityLoop | None = None, noise: bool = True, observe_setpoint: bool = False,
-                 observe_bearing: bool = False, render_mode: str | None = None):
-        """``observe_setpoint`` (vertical actions only, not in the paper): append the body-frame velocity
-        setpoint (forward, right, down) / MPC_XY_VEL_MAX to the scalars -- the vertical actions change it,
-        and without it the state does not say how fast the vehicle is meant to fly.
-        ``observe_bearing`` (states with scalars, not in the paper): append the goal's relative bearing as
-        (cos, sin), its direction at any range (``sim.observe``)."""
-        if state not in STATES:
-            raise ValueError(f"state must be one of {STATES}, got {state!r}")
-        actions = actions or DEFAULT_ACTIONS[state]
-        if actions not in ACTION_SETS:
-            raise ValueError(f"actions must be one of {ACTION_SETS}, got {actions!r}")
+    def __init__(self, num_envs: int = 1, mission: str | Path | Mission = "missions/D1.yaml",
+                 task: TaskSpec | None = None, *, world: World | None = None, loop: VelocityLoop | None = None,
+                 noise: bool = True, render_mode: str | None = None, **task_options):
+        """``task`` says what the agent observes and does; or give its fields as keywords (``state="jnn2d"``,
+        ``frame_stack=4``, ``observe_bearing=True``, ...: ``sim.task.TaskSpec``), as ``gymnasium.make`` does."""
+        if task is not None and task_options:
+            raise TypeError(f"give either task= or its fields, not both (got {sorted(task_options)})")
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if not (isinstance(frame_stack, int) and frame_stack >= 1):
-            raise ValueError(f"frame_stack must be a positive integer, got {frame_stack!r}")
-        self.mission = resolve_mission(mission)
-        m = self.mission
-        self.world = world if world is not None else load_world(
-            m.world, keep_clear_ne_m=((m.start.north_m, m.start.east_m), (m.destination.north_m, m.destination.east_m)))
-        self.state_kind, self.action_set, self.frame_stack = state, actions, frame_stack
-        if observe_setpoint and (actions != "vertical" or state not in SCALAR_NAMES):
-            raise ValueError("observe_setpoint needs the vertical actions and a state with scalars (jnn2d, jnn3d)")
-        if observe_bearing and state not in SCALAR_NAMES:
-            raise ValueError("observe_bearing needs a state with scalars (jnn2d, jnn3d)")
-        self.observe_setpoint, self.observe_bearing = observe_setpoint, observe_bearing
-        self.num_envs = num_envs
-        self.render_mode = render_mode
+        self.task = task if task is not None else TaskSpec(**task_options)
+        self.mission = m = resolve_mission(mission)
+        self.world = world if world is not None else load_mission_world(m)
+        self.num_envs, self.render_mode = num_envs, render_mode
         self.loop = loop or VelocityLoop()
         self.camera = CameraModel(max_range_m=m.depth_max_m)
-        self.noise = m.noise if noise else Noise(**{f.name: 0.0 for f in dataclasses.fields(Noise)})
+        self.noise = m.noise if noise else QUIET
         self.step_s = m.step_s
-        self.observer = Observer(state, self.camera, m.geofence, num_envs, frame_stack, observe_setpoint,
-                                 self.loop.MPC_XY_VEL_MAX, observe_bearing=observe_bearing)
-
-        # ---- spaces
-        h, w = image_shape(state, self.camera.band_rows, self.camera.width)
-        obs = {"image": spaces.Box(0.0, 1.0, (frame_stack, h, w), np.float32)}
-        if self.observer.n_scalars:
-            obs["scalars"] = spaces.Box(-SCALAR_BOUND, SCALAR_BOUND, (self.observer.n_scalars,), np.float32)
-        self.single_observation_space = spaces.Dict(obs)
-        self.single_action_space = spaces.Discrete(N_ACTIONS[actions])
-        self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self.action_space = batch_space(self.single_action_space, num_envs)
-
-        # ---- task constants
-        f = m.geofence
-        self.fence_ned = np.array([f.north_min_m, f.east_min_m, -f.alt_max_m, f.north_max_m, f.east_max_m, -f.alt_min_m])
-        self.goal_ned = np.tile([m.destination.north_m, m.destination.east_m, -m.cruise_alt_m], (num_envs, 1))
+        self.observer = Observer(self.task, self.camera, m.geofence, num_envs, self.loop.MPC_XY_VEL_MAX)
+        self.decoder = ActionDecoder(self.task.actions, num_envs, m.step_s, m.cruise_alt_m, self.loop)
+        self.judge = Judge(m, num_envs)
+        self.last_setpoint = self.decoder.current()
+        """The setpoint the last step flew (``sim.dynamics.Setpoint``, mission frame)."""
         self.wind_ned = np.array([m.wind.north_mps, m.wind.east_mps, m.wind.down_mps])
-        start_distance = math.hypot(m.destination.north_m - m.start.north_m, m.destination.east_m - m.start.east_m)
-        self.best_possible_return = best_possible_return(start_distance, m.goal_radius_m, actions, m.step_s,
-                                                         self.loop.MPC_XY_VEL_MAX)
+        self.best_possible_return = mission_best_return(m, self.task.actions, self.loop)
+        self._spaces()
 
-        # ---- batched state
         n = num_envs
         self.vehicle = VehicleState.hovering(np.zeros((n, 3)), np.zeros(n))
-        self.vel_sp_frd = np.zeros((n, 3))
-        self.heading0 = np.zeros(n)
-        self.steps = np.zeros(n, dtype=np.int64)
         self.episode_return = np.zeros(n, dtype=np.float64)
-        self.d_prev = np.zeros(n)
         self.prev_done = np.zeros(n, dtype=bool)
         self.motion_key = np.zeros(n, dtype=np.uint64)
         self.depth_key = np.zeros(n, dtype=np.uint64)
         self._rngs = [np.random.default_rng() for _ in range(n)]
         self._depth = np.zeros((n, self.camera.band_rows, self.camera.width), dtype=np.float32)
+
+    def _spaces(self) -> None:
+        t = self.task
+        obs = {"image": spaces.Box(0.0, 1.0, t.image_shape(self.camera.band_rows, self.camera.width), np.float32)}
+        if t.n_scalars:
+            obs["scalars"] = spaces.Box(-SCALAR_BOUND, SCALAR_BOUND, (t.n_scalars,), np.float32)
+        self.single_observation_space = spaces.Dict(obs)
+        self.single_action_space = spaces.Discrete(t.n_actions)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+    @property
+    def vel_sp_frd(self) -> np.ndarray:
+        """(N, 3) the vertical action set's body velocity setpoint, forward-right-down, m/s."""
+        return self.decoder.vel_sp_frd
 
     # ------------------------------------------------------------------ reset
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -144,31 +100,18 @@ class DeliveryVecEnv(VectorEnv):
         self._reset_vehicles(mask)
         self._observe(mask)
         self.prev_done[mask] = False
-        return self._obs(), self._info(np.zeros(self.num_envs, dtype=np.int8), np.zeros(self.num_envs, dtype=bool))
+        return self.observer.obs(), self._info(np.zeros(self.num_envs, dtype=np.int8),
+                                               np.zeros(self.num_envs, dtype=bool))
 
     def _reset_vehicles(self, mask: np.ndarray) -> None:
-        m = self.mission
         idx = np.flatnonzero(mask)
-        jit = self.noise.start_pos_m
-        pos = np.zeros((idx.size, 3))
-        yaw = np.zeros(idx.size)
-        for j, i in enumerate(idx):
-            rng = self._rngs[i]
-            dn, de = rng.uniform(-jit, jit, size=2) if jit > 0 else (0.0, 0.0)
-            dyaw = rng.uniform(-1.0, 1.0) * math.radians(self.noise.start_yaw_deg)
-            pos[j] = (m.start.north_m + dn, m.start.east_m + de, -m.cruise_alt_m)
-            yaw[j] = math.radians(m.start.yaw_deg) + dyaw
-            self.motion_key[i], self.depth_key[i] = rng.integers(0, 2**63, size=2, dtype=np.uint64)
-        self.vehicle.copy_from(VehicleState.hovering(pos, yaw), mask)
-        self.vel_sp_frd[mask] = 0.0
-        self.heading0[mask] = yaw
-        self.steps[mask] = 0
+        start = draw_starts(self.mission, self.noise, [self._rngs[i] for i in idx])
+        pos = np.column_stack([start.north_east_m, np.full(idx.size, -self.mission.cruise_alt_m)])
+        self.motion_key[idx], self.depth_key[idx] = start.motion_key, start.depth_key
+        self.vehicle.copy_from(VehicleState.hovering(pos, start.yaw_rad), mask)
+        self.decoder.reset(mask, self.vehicle.yaw_rad)
+        self.judge.reset(mask, self.vehicle.pos_ned)
         self.episode_return[mask] = 0.0
-        self.d_prev[mask] = self._goal_distance()[mask]
-
-    def _goal_distance(self) -> np.ndarray:
-        off = self.goal_ned[:, :2] - self.vehicle.pos_ned[:, :2]
-        return np.hypot(off[:, 0], off[:, 1])
 
     # ------------------------------------------------------------------ step
     def step(self, actions):
@@ -180,61 +123,33 @@ class DeliveryVecEnv(VectorEnv):
             self._reset_vehicles(resetting)
         active = ~resetting
 
-        setpoint = self._setpoint(actions, active)
+        setpoint = self.last_setpoint = self.decoder.decode(actions, self.vehicle.yaw_rad, active)
         event, _, _ = fly(self.vehicle, setpoint, self.step_s, self.loop, self.world, active=active,
-                          wind_ned=self.wind_ned, radius_m=DRONE_RADIUS_M, fence_ned=self.fence_ned,
-                          goal_ne=self.goal_ned[:, :2], goal_radius_m=self.mission.goal_radius_m,
-                          noise_key=self.motion_key, noise_step=self.steps, noise_std_mps2=self.noise.accel_mps2)
-        self.steps[active] += 1
-
-        d_now = self._goal_distance()
-        success = event == EVENT_SUCCESS
-        failure = (event == EVENT_COLLISION) | (event == EVENT_GEOFENCE)
-        reward = step_reward(self.d_prev, d_now, success, failure)
-        reward[resetting] = 0.0
-        self.d_prev = d_now
-        terminated = active & (success | failure)
-        truncated = active & ~terminated & (self.steps >= self.mission.time_limit_steps)
+                          wind_ned=self.wind_ned, radius_m=DRONE_RADIUS_M, fence_ned=self.judge.fence_ned,
+                          goal_ne=self.judge.goal_ned[:, :2], goal_radius_m=self.mission.goal_radius_m,
+                          noise_key=self.motion_key, noise_step=self.judge.steps, noise_std_mps2=self.noise.accel_mps2)
+        reward, terminated, truncated = self.judge.step(self.vehicle.pos_ned, event, active)
         self.episode_return += reward
 
         self._observe(resetting)
         self.prev_done = terminated | truncated
-        return self._obs(), reward, terminated, truncated, self._info(event, self.prev_done)
-
-    def _setpoint(self, actions: np.ndarray, active: np.ndarray) -> Setpoint:
-        n = self.num_envs
-        z_ned = np.full(n, -self.mission.cruise_alt_m)
-        if self.action_set == "horizontal":
-            vel, yaw_rate = horizontal_setpoint(actions, self.vehicle.yaw_rad, self.step_s)
-            return Setpoint(vel, yaw_rate, z_ned, np.ones(n, dtype=bool))
-        lp = self.loop
-        new = vertical_setpoint(actions, self.vel_sp_frd, lp.MPC_XY_VEL_MAX, lp.MPC_Z_VEL_MAX_UP, lp.MPC_Z_VEL_MAX_DN)
-        self.vel_sp_frd[active] = new[active]
-        return Setpoint(frd_to_ned(self.vel_sp_frd, self.heading0), np.zeros(n), z_ned, np.zeros(n, dtype=bool))
+        return self.observer.obs(), reward, terminated, truncated, self._info(event, self.prev_done)
 
     # ------------------------------------------------------------------ observations
     def _observe(self, fresh: np.ndarray) -> None:
         """Render every camera and push the new frame; ``fresh`` vehicles fill their whole stack."""
-        keys = _mix64(self.depth_key ^ _mix64(self.steps.astype(np.uint64)))
+        keys = frame_keys(self.depth_key, self.judge.steps)
         render_depth(self.world, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.camera, keys,
                      self.noise.depth_frac, out=self._depth)
-        self.observer.push(self._depth, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.goal_ned, fresh,
-                           self.vel_sp_frd)
-
-    def _obs(self) -> dict[str, np.ndarray]:
-        return self.observer.obs()
+        self.observer.push(self._depth, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.judge.goal_ned, fresh,
+                           self.decoder.vel_sp_frd)
 
     def _info(self, event: np.ndarray, done: np.ndarray) -> dict[str, Any]:
-        outcome = np.full(self.num_envs, "", dtype=object)
-        outcome[done] = "timeout"
-        outcome[done & (event == EVENT_SUCCESS)] = "success"
-        outcome[done & (event == EVENT_COLLISION)] = "collision"
-        outcome[done & (event == EVENT_GEOFENCE)] = "geofence"
         every = np.ones(self.num_envs, dtype=bool)
         return {
-            "outcome": outcome, "_outcome": done.copy(),
+            "outcome": outcomes(event, done), "_outcome": done.copy(),
             "episode_return": self.episode_return.copy(), "_episode_return": done.copy(),
-            "episode_steps": self.steps.copy(), "_episode_steps": done.copy(),
+            "episode_steps": self.judge.steps.copy(), "_episode_steps": done.copy(),
             "pos_ned": self.vehicle.pos_ned.copy(), "_pos_ned": every,
             "yaw_rad": self.vehicle.yaw_rad.copy(), "_yaw_rad": every,
         }

@@ -216,3 +216,18 @@ def load_mission(path: str | Path) -> Mission:
         world = str(Path(path).parent / world)
         mission = dataclasses.replace(mission, world=world)
     return mission
+
+
+REPO_MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+
+
+def resolve_mission(mission: "str | Path | Mission") -> Mission:
+    """A Mission, a path to a mission YAML, or the name of a shipped one (``D1``)."""
+    if isinstance(mission, Mission):
+        return mission
+    path = Path(mission)
+    if not path.exists() and (REPO_MISSIONS / path.name).exists():
+        path = REPO_MISSIONS / path.name
+    elif not path.exists() and (REPO_MISSIONS / f"{mission}.yaml").exists():
+        path = REPO_MISSIONS / f"{mission}.yaml"
+    return load_mission(path)

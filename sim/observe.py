@@ -91,44 +91,39 @@ class Observer:
     """The observation of N vehicles from their depth frames and poses, with the frame stack.
 
     The one place observations are made: the environments call it after rendering, and
-    ``agent.fly`` calls it with the depth frame and telemetry it receives over MAVLink.
+    ``agent.fly`` calls it with the depth frame and telemetry it receives over MAVLink. ``task`` is a
+    ``sim.task.TaskSpec`` (the state, the frame stack and the observation options).
     """
 
-    def __init__(self, state: str, camera, fence, num: int = 1, frame_stack: int = 1,
-                 observe_setpoint: bool = False, xy_max_mps: float = 5.0, observe_bearing: bool = False):
-        if state not in STATES:
-            raise ValueError(f"state must be one of {STATES}, got {state!r}")
-        self.state, self.camera, self.fence = state, camera, fence
-        self.frame_stack, self.observe_setpoint, self.xy_max_mps = frame_stack, observe_setpoint, xy_max_mps
-        self.observe_bearing = observe_bearing
-        h, w = image_shape(state, camera.band_rows, camera.width)
-        self.image = np.zeros((num, frame_stack, h, w), dtype=np.float32)
-        self.scalars = None
-
-    @property
-    def n_scalars(self) -> int:
-        """Scalars per observation: the state's, then 3 for the setpoint and 2 for the bearing (0 for cnn)."""
-        if self.state not in SCALAR_NAMES:
-            return 0
-        return len(SCALAR_NAMES[self.state]) + 3 * self.observe_setpoint + 2 * self.observe_bearing
+    def __init__(self, task, camera, fence, num: int = 1, xy_max_mps: float = 5.0):
+        self.task, self.camera, self.fence, self.xy_max_mps = task, camera, fence, xy_max_mps
+        self.image = np.zeros((num, *task.image_shape(camera.band_rows, camera.width)), dtype=np.float32)
+        self.scalars = np.zeros((num, task.n_scalars), dtype=np.float32) if task.n_scalars else None
 
     def push(self, depth_m: np.ndarray, pos_ned: np.ndarray, yaw_rad: np.ndarray, goal_ned: np.ndarray,
-             fresh: np.ndarray, vel_sp_frd: np.ndarray | None = None) -> None:
-        """Add the newest frame (depth (N, rows, W) m, poses (N, 3) / (N,)); ``fresh`` vehicles fill their stack."""
-        if self.frame_stack > 1:
-            self.image[:, :-1] = self.image[:, 1:]
+             fresh: np.ndarray, vel_sp_frd: np.ndarray | None = None, mask: np.ndarray | None = None) -> None:
+        """Add the newest frame of the vehicles in ``mask`` (N,) bool (default all): depth (N, rows, W) m,
+        poses (N, 3) NED / (N,) rad, goals (N, 3), the body velocity setpoints (N, 3) FRD. ``fresh`` vehicles
+        (a new episode) fill their whole stack with it; the others' stacks shift by one frame."""
+        task = self.task
+        rows = slice(None) if mask is None else np.flatnonzero(mask)
+        depth_m, pos_ned, yaw_rad, goal_ned, fresh = depth_m[rows], pos_ned[rows], yaw_rad[rows], goal_ned[rows], fresh[rows]
+        image = self.image if mask is None else self.image[rows]  # fancy indexing copies: written back below
+        if task.frame_stack > 1:
+            image[:, :-1] = image[:, 1:]
         bearing = relative_bearing(pos_ned, yaw_rad, goal_ned[:, :2])
-        build_image(self.state, depth_m, self.camera.max_range_m, self.camera.column_of_bearing(bearing), self.image)
-        if self.frame_stack > 1 and fresh.any():
-            self.image[fresh] = self.image[fresh, -1:]
-        if self.state in SCALAR_NAMES:
-            self.scalars = build_scalars(self.state, pos_ned, yaw_rad, goal_ned, self.fence)
-            if self.observe_setpoint:
-                sp = (vel_sp_frd / self.xy_max_mps).astype(np.float32)
-                self.scalars = np.concatenate([self.scalars, sp], axis=1)
-            if self.observe_bearing:
-                unit = np.stack([np.cos(bearing), np.sin(bearing)], axis=1).astype(np.float32)
-                self.scalars = np.concatenate([self.scalars, unit], axis=1)
+        build_image(task.state, depth_m, self.camera.max_range_m, self.camera.column_of_bearing(bearing), image)
+        if task.frame_stack > 1 and fresh.any():
+            image[fresh] = image[fresh, -1:]
+        if mask is not None:
+            self.image[rows] = image
+        if task.state in SCALAR_NAMES:
+            parts = [build_scalars(task.state, pos_ned, yaw_rad, goal_ned, self.fence)]
+            if task.observe_setpoint:
+                parts.append((vel_sp_frd[rows] / self.xy_max_mps).astype(np.float32))
+            if task.observe_bearing:
+                parts.append(np.stack([np.cos(bearing), np.sin(bearing)], axis=1).astype(np.float32))
+            self.scalars[rows] = np.concatenate(parts, axis=1)
 
     def obs(self) -> dict[str, np.ndarray]:
         out = {"image": self.image.copy()}

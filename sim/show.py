@@ -18,8 +18,8 @@ import numpy as np
 from sim.camera import CameraModel, render_depth
 from sim.config import ConfigError
 from sim.draw import map_figure, save
-from sim.env import resolve_mission
-from sim.world import load_world
+from sim.mission import resolve_mission
+from sim.world import load_mission_world
 
 PAPER_DESTINATIONS = {"D1": (137.0, -48.0), "D2": (60.0, -15.0), "D3": (137.0, -5.0)}
 
@@ -39,8 +39,7 @@ def read_trajectory(path: str | Path) -> np.ndarray:
 def show(mission_path: str, out: str, trajectories: list[str] = ()) -> Path:
     """Draw the mission map with the start-pose depth image; returns the written path."""
     mission = resolve_mission(mission_path)
-    world = load_world(mission.world, keep_clear_ne_m=((mission.start.north_m, mission.start.east_m),
-                                                       (mission.destination.north_m, mission.destination.east_m)))
+    world = load_mission_world(mission)
     start_ned = np.array([[mission.start.north_m, mission.start.east_m, -mission.cruise_alt_m]])
     depth = render_depth(world, start_ned, np.array([math.radians(mission.start.yaw_deg)]),
                          CameraModel(max_range_m=mission.depth_max_m))[0]

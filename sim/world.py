@@ -293,6 +293,13 @@ def load_world(ref: str, keep_clear_ne_m: tuple[tuple[float, float], ...] = ()) 
     return compile_world(load_world_spec(path))
 
 
+def load_mission_world(mission, ref: str | None = None) -> World:
+    """The world of ``mission`` (``ref`` instead of its own ``world`` entry if given), with the mission's
+    start and destination kept clear of objects in a procedural world."""
+    keep = ((mission.start.north_m, mission.start.east_m), (mission.destination.north_m, mission.destination.east_m))
+    return load_world(ref or mission.world, keep_clear_ne_m=keep)
+
+
 def dump_world_spec(spec: WorldSpec) -> str:
     """World spec -> YAML text, one object per line (flow style)."""
     lines = [f"name: {spec.name}"]

@@ -21,12 +21,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim.camera import CameraModel, render_depth
+from sim.camera import CameraModel, frame_keys, render_depth
 from sim.dynamics import EVENT_COLLISION, Setpoint, VehicleState, VelocityLoop, fly
-from sim.env import DRONE_RADIUS_M, _mix64, resolve_mission
 from sim.geometry import nearest_obstacle, segment_clearance
-from sim.mission import Mission
-from sim.world import LABELS, World, load_world
+from sim.mission import Mission, resolve_mission
+from sim.task import DRONE_RADIUS_M, QUIET, draw_starts
+from sim.world import LABELS, World, load_mission_world
 from sitl_bridge.autopilot import Autopilot
 from sitl_bridge.camera_stream import encode_frame
 from sitl_bridge.fence import Geofence, box_items, parse_items
@@ -111,67 +111,29 @@ class Bridge:
         self.log = log or (lambda text: None)
         self.mission: Mission = resolve_mission(config.mission)
         m = self.mission
-        self.world: World = load_world(config.world or m.world, keep_clear_ne_m=(
-            (m.start.north_m, m.start.east_m), (m.destination.north_m, m.destination.east_m)))
+        self.world: World = load_mission_world(m, config.world)
         self.tick_us = int(round(1e6 / config.tick_hz))
         self.camera_every = int(round(config.tick_hz / config.camera_hz))
         self.camera = CameraModel(max_range_m=m.depth_max_m)
         self.projection = MapProjection(m.home.lat_deg, m.home.lon_deg)
         n = config.vehicles
-        noise = m.noise if config.noise else None
-        rngs = [np.random.default_rng(config.seed + i) for i in range(n)]
-        pos = np.zeros((n, 3))
-        yaw = np.zeros(n)
-        self.motion_key = np.zeros(n, dtype=np.uint64)
-        self.depth_key = np.zeros(n, dtype=np.uint64)
-        for i, rng in enumerate(rngs):
-            jit = noise.start_pos_m if noise else 0.0
-            dn, de = rng.uniform(-jit, jit, size=2) if jit > 0 else (0.0, 0.0)
-            dyaw = rng.uniform(-1.0, 1.0) * math.radians(noise.start_yaw_deg) if noise else 0.0
-            pos[i] = (m.start.north_m + dn, m.start.east_m + de, 0.0)
-            yaw[i] = math.radians(m.start.yaw_deg) + dyaw
-            self.motion_key[i], self.depth_key[i] = rng.integers(0, 2**63, size=2, dtype=np.uint64)
-        self.accel_noise = noise.accel_mps2 if noise else 0.0
-        self.depth_noise = noise.depth_frac if noise else 0.0
-        self.state = VehicleState.hovering(pos, yaw)
+        noise = m.noise if config.noise else QUIET
+        start = draw_starts(m, noise, [np.random.default_rng(config.seed + i) for i in range(n)])
+        self.motion_key, self.depth_key = start.motion_key, start.depth_key
+        self.accel_noise, self.depth_noise = noise.accel_mps2, noise.depth_frac
+        self.state = VehicleState.hovering(np.column_stack([start.north_east_m, np.zeros(n)]), start.yaw_rad)
         self.wind_ned = np.array([m.wind.north_mps, m.wind.east_mps, m.wind.down_mps])
-        key = signing_key(config.signing_key) if config.signing_key else None
-        fence_items = box_items(self.projection, m.geofence.north_min_m, m.geofence.north_max_m,
-                                m.geofence.east_min_m, m.geofence.east_max_m)
         self.autopilots: list[Autopilot] = []
         self.links: list[tuple[UdpLink, UdpLink]] = []
-        overrides = {"MIS_TAKEOFF_ALT": m.cruise_alt_m, "RTL_RETURN_ALT": m.cruise_alt_m,
-                     "GF_MAX_VER_DIST": m.geofence.alt_max_m, **config.params}
         try:
-            for i in range(n):
-                params = Params({**overrides, "MAV_SYS_ID": 1 + i})
-                fence = Geofence(parse_items(fence_items, self.projection), list(fence_items),
-                                 params["GF_MAX_HOR_DIST"], params["GF_MAX_VER_DIST"])
-                ap = Autopilot(i, 1 + i, self.state, self.projection, m.home.alt_m, fence, params, log=self.log)
-                self.autopilots.append(ap)
-                h = config.host
-                onboard = UdpLink("offboard", 1 + i, (h, config.offboard_bind_port + i), (h, config.offboard_port + i),
-                                  ONBOARD_RATES_HZ, key, link_id=0)
-                gcs = UdpLink("gcs", 1 + i, (h, config.gcs_bind_port + i), (h, config.gcs_port + i), GCS_RATES_HZ, key,
-                              link_id=1)
-                self.links.append((onboard, gcs))
-            self.camera_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            self.camera_sock.bind((config.host, 0))
-            self.camera_sock.setblocking(False)
+            self._open_vehicles()
         except OSError:
             self.close()
             raise
         self.camera_peers = [(config.host, config.camera_port + i) for i in range(n)]
         self.frame_counter = np.zeros(n, dtype=np.int64)
         self._depth = np.zeros((n, self.camera.band_rows, self.camera.width), dtype=np.float32)
-        self.jsbsim = None
-        if config.dynamics == "jsbsim":
-            from sitl_bridge.jsbsim_dynamics import JSBSimDynamics
-            self.jsbsim = [JSBSimDynamics.from_mission(m, pos[i], float(yaw[i]), loop=self.autopilots[i].velocity_loop(),
-                                                       physics_hz=config.tick_hz, seed=config.seed + i)
-                           for i in range(n)]
-            for ap, model in zip(self.autopilots, self.jsbsim):
-                ap.attitude_fn = model.attitude
+        self.jsbsim = self._jsbsim_models() if config.dynamics == "jsbsim" else None
         self.now_us = 0
         self.ticks = 0
         self.overruns = 0
@@ -182,6 +144,40 @@ class Bridge:
         self.ready = threading.Event()
         self._sockets = [l for pair in self.links for l in pair]
         self._wall_started = 0.0
+
+    def _open_vehicles(self) -> None:
+        """Each vehicle's autopilot (its parameters, the mission's fence) and its two links; the camera socket."""
+        c, m = self.config, self.mission
+        key = signing_key(c.signing_key) if c.signing_key else None
+        fence_items = box_items(self.projection, m.geofence.north_min_m, m.geofence.north_max_m,
+                                m.geofence.east_min_m, m.geofence.east_max_m)
+        overrides = {"MIS_TAKEOFF_ALT": m.cruise_alt_m, "RTL_RETURN_ALT": m.cruise_alt_m,
+                     "GF_MAX_VER_DIST": m.geofence.alt_max_m, **c.params}
+        for i in range(c.vehicles):
+            params = Params({**overrides, "MAV_SYS_ID": 1 + i})
+            fence = Geofence(parse_items(fence_items, self.projection), list(fence_items),
+                             params["GF_MAX_HOR_DIST"], params["GF_MAX_VER_DIST"])
+            self.autopilots.append(Autopilot(i, 1 + i, self.state, self.projection, m.home.alt_m, fence, params,
+                                             log=self.log))
+            h = c.host
+            onboard = UdpLink("offboard", 1 + i, (h, c.offboard_bind_port + i), (h, c.offboard_port + i),
+                              ONBOARD_RATES_HZ, key, link_id=0)
+            gcs = UdpLink("gcs", 1 + i, (h, c.gcs_bind_port + i), (h, c.gcs_port + i), GCS_RATES_HZ, key, link_id=1)
+            self.links.append((onboard, gcs))
+        self.camera_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.camera_sock.bind((c.host, 0))
+        self.camera_sock.setblocking(False)
+
+    def _jsbsim_models(self) -> list:
+        """One JSBSim 6-DOF model per vehicle, from its start pose, its attitude reported by its autopilot."""
+        from sitl_bridge.jsbsim_dynamics import JSBSimDynamics
+        c = self.config
+        models = [JSBSimDynamics.from_mission(self.mission, self.state.pos_ned[i].copy(), float(self.state.yaw_rad[i]),
+                                              loop=ap.velocity_loop(), physics_hz=c.tick_hz, seed=c.seed + i)
+                  for i, ap in enumerate(self.autopilots)]
+        for ap, model in zip(self.autopilots, models):
+            ap.attitude_fn = model.attitude
+        return models
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> "Bridge":
@@ -346,8 +342,7 @@ class Bridge:
         return collided
 
     def _camera(self, advance: bool = True) -> None:
-        counter = self.frame_counter.astype(np.uint64)
-        keys = _mix64(self.depth_key ^ _mix64(counter))
+        keys = frame_keys(self.depth_key, self.frame_counter)
         render_depth(self.world, self.state.pos_ned, self.state.yaw_rad, self.camera, keys, self.depth_noise,
                      out=self._depth)
         for i, ap in enumerate(self.autopilots):

@@ -5,21 +5,24 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
 import yaml
 
-from agent.checkpoint import load_model, save_model
+from agent.checkpoint import ModelMeta, load_model, save_model
 from agent.dqn import double_dqn_target, soft_update
 from agent.evaluate import evaluate
 from agent.networks import QNetwork, count_parameters
 from agent.policy import greedy_actions, linear_epsilon
 from agent.replay import ReplayMemory
-from agent.train import TrainConfig, train
-from sim.config import ConfigError, from_dict
-from sim.env import DeliveryVecEnv, resolve_mission
+from agent.train import TrainConfig, config_differences, train, train_config
+from sim.config import ConfigError, from_dict, to_dict
+from sim.env import DeliveryVecEnv
+from sim.mission import resolve_mission
+from sim.task import TaskSpec
 from tests.conftest import ROOT
 
 SHORT_MISSION = """\
@@ -117,10 +120,10 @@ def test_model_save_load_round_trip(tmp_path):
     env = DeliveryVecEnv(num_envs=3, mission="missions/D1.yaml", state="jnn3d")
     net = QNetwork(env.single_observation_space, 6)
     obs, _ = env.reset(seed=0)
-    meta = {"net": "jnn3d", "actions": "vertical", "n_actions": 6, "image_shape": [1, 20, 100], "n_scalars": 10}
+    meta = ModelMeta(task=TaskSpec(state="jnn3d"), n_actions=6, image_shape=(1, 20, 100), n_scalars=10, mission="D1")
     save_model(tmp_path / "m.pt", net, meta)
     loaded, meta2 = load_model(tmp_path / "m.pt")
-    assert meta2 == meta
+    assert meta2 == meta and meta2.task.actions == "vertical"
     np.testing.assert_array_equal(greedy_actions(net, obs), greedy_actions(loaded, obs))
     (tmp_path / "junk.pt").write_bytes(b"not a model")
     with pytest.raises(ValueError, match="junk.pt"):
@@ -139,22 +142,38 @@ def test_dueling_head_is_value_plus_centred_advantage(tmp_path):
         torch.testing.assert_close(net(image, scalars), q + 5.0)
         net.advantage.bias += 3.0  # a common shift of the advantages is not a Q: it is centred away
         torch.testing.assert_close(net(image, scalars), q + 5.0)
-    save_model(tmp_path / "d.pt", net, {"net": "jnn3d", "actions": "vertical", "n_actions": 6,
-                                        "image_shape": [1, 20, 100], "n_scalars": 10, "dueling": True})
+    save_model(tmp_path / "d.pt", net, ModelMeta(task=TaskSpec(state="jnn3d"), n_actions=6, image_shape=(1, 20, 100),
+                                                 n_scalars=10, dueling=True))
     loaded, _ = load_model(tmp_path / "d.pt")
     assert loaded.dueling
     np.testing.assert_array_equal(greedy_actions(net, obs), greedy_actions(loaded, obs))
 
 
 def test_train_config_is_strict():
-    with pytest.raises(ConfigError, match="net: expected cnn, jnn2d or jnn3d"):
-        from_dict(TrainConfig, {"net": "resnet"})
+    with pytest.raises(ConfigError, match="task.state: state must be one of"):
+        from_dict(TrainConfig, {"task": {"state": "resnet"}})
+    with pytest.raises(ConfigError, match="task.observe_setpoint: observe_setpoint needs the vertical actions"):
+        from_dict(TrainConfig, {"task": {"state": "jnn2d", "observe_setpoint": True}})
+    with pytest.raises(ConfigError, match="run.yaml: task.state: state must be one of"):  # the flat layout too
+        train_config({"net": "resnet"}, "run.yaml")
     with pytest.raises(ConfigError, match="learning_rat: unknown key"):
         from_dict(TrainConfig, {"learning_rat": 0.1})
 
 
+def test_configs_and_models_saved_before_the_task_spec_read_as_they_were_made():
+    flat = {"net": "jnn3d", "observe_setpoint": True, "n_step": 3, "seed": 2}
+    cfg = train_config(flat)
+    assert cfg.task == TaskSpec(state="jnn3d", actions="vertical", observe_setpoint=True) and cfg.n_step == 3
+    assert train_config(to_dict(cfg)) == cfg
+    assert config_differences(flat, replace(cfg, seed=5)) == {"seed": 2}
+    assert config_differences(flat, replace(cfg, task=TaskSpec(state="jnn3d"))) == {"observe_setpoint": True}
+    _, meta = load_model(ROOT / "models" / "jnn3d" / "best.pt")  # saved with the flat metadata
+    assert meta.task == TaskSpec(state="jnn3d", observe_setpoint=True, observe_bearing=True)
+    assert meta.image_shape == (1, 20, 100) and meta.n_scalars == 15 and meta.mission == "D1"
+
+
 def tiny(mission, **kw):
-    base = dict(mission=mission, net="jnn2d", total_steps=2500, learning_starts=300, epsilon_anneal_steps=1500,
+    base = dict(mission=mission, task=TaskSpec(state="jnn2d"), total_steps=2500, learning_starts=300, epsilon_anneal_steps=1500,
                 replay_size=5000, learning_rate=1e-3, checkpoint_every=1000, seed=0)
     return TrainConfig(**(base | kw))
 
@@ -198,7 +217,7 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission):
     assert (out / "resume.pt").exists() and not (out / "last.pt").exists()
     saved_step = torch.load(out / "resume.pt", weights_only=False)["step"]
     before = list(csv.DictReader(open(out / "episodes.csv")))
-    cfg = TrainConfig(mission=short_mission, net="jnn2d", total_steps=3000, learning_starts=100, checkpoint_every=500,
+    cfg = TrainConfig(mission=short_mission, task=TaskSpec(state="jnn2d"), total_steps=3000, learning_starts=100, checkpoint_every=500,
                       replay_size=5000)
     summary = train(cfg, out, resume=True, progress=False)
     after = list(csv.DictReader(open(out / "episodes.csv")))
@@ -215,10 +234,15 @@ def test_a_run_saved_before_a_setting_existed_resumes_with_its_default(tmp_path,
     train(cfg, out, progress=False)
     (out / "last.pt").unlink()
     saved = yaml.safe_load((out / "config.yaml").read_text())
-    del saved["observe_setpoint"]  # as in a run folder written before the option existed
+    del saved["task"]["observe_setpoint"]  # as in a run folder written before the option existed
     (out / "config.yaml").write_text(yaml.safe_dump(saved))
     summary = train(cfg, out, resume=True, progress=False)  # continues from step 300
     assert summary["steps"] == 600 and (out / "last.pt").exists()
+    (out / "last.pt").unlink()
+    task = saved.pop("task")  # the layout before the task spec: the task's fields at the top, the state as net
+    saved |= {("net" if k == "state" else k): v for k, v in task.items()}
+    (out / "config.yaml").write_text(yaml.safe_dump(saved))
+    assert train(cfg, out, resume=True, progress=False)["steps"] == 600
     del saved["n_step"]  # now the run would have had the default, one-step targets: not this run
     (out / "config.yaml").write_text(yaml.safe_dump(saved))
     with pytest.raises(ConfigError, match="n_step: differs from the run being resumed"):

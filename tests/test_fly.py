@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from agent.checkpoint import env_options, load_model
+from agent.checkpoint import load_model
 from agent.evaluate import evaluate, evaluate_over_mavlink
 from agent.fly import SHIPPED_MODEL, Flight, FlyConfig, fly, main
 from agent.policy import greedy_actions
 from agent.vehicle_link import CommandRefused, DepthCamera, VehicleLink
 from bridge_util import bridge_config
-from sim.env import DeliveryEnv, resolve_mission
+from sim.env import DeliveryEnv
+from sim.mission import resolve_mission
 from sitl_bridge import Bridge
 from sitl_bridge.px4 import FlightMode
 
@@ -31,7 +32,7 @@ def quiet(text):
 
 def in_process(mission: str, seed: int, noise: bool, model=SHIPPED_MODEL):
     net, meta = load_model(model)
-    env = DeliveryEnv(mission=mission, noise=noise, **env_options(meta))
+    env = DeliveryEnv(mission=mission, noise=noise, task=meta.task)
     obs, info = env.reset(seed=seed)
     path, actions, ret = [info["pos_ned"].copy()], [], 0.0
     while True:
