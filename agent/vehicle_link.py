@@ -9,19 +9,16 @@ Every message in and out is written to a .tlog when asked.
 from __future__ import annotations
 
 import math
-import os
 import select
 import socket
 import struct
 import time
 from dataclasses import dataclass, field
 
-os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 (mission types, extensions); pymavlink reads it on connect
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import common as M
-
 from sitl_bridge.camera_stream import DepthFrame, FrameAssembler
 from sitl_bridge.fence import FenceItem
+from sitl_bridge.mavlink import common as M  # pymavlink with MAVLink 2 switched on (mission types, extensions)
+from sitl_bridge.mavlink import mavutil
 from sitl_bridge.px4 import decode_custom_mode, mode_name
 
 COMPANION_SYSID = 1

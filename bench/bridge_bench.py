@@ -56,17 +56,16 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from machine import LoadMeter  # bench/machine.py, next to this script
+from sitl_bridge import Bridge, BridgeConfig
+from sitl_bridge.camera_stream import FrameAssembler
+from sitl_bridge.ports import free_port_blocks
+from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
-if str(REPO_ROOT) not in sys.path:
-    sys.path.insert(0, str(REPO_ROOT))
-
-import numpy as np  # noqa: E402
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
-
-from sitl_bridge.ports import free_port_blocks  # noqa: E402
-from sitl_bridge import Bridge, BridgeConfig  # noqa: E402
-from sitl_bridge.camera_stream import FrameAssembler  # noqa: E402
-from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode  # noqa: E402
 
 M = mavlink
 CLIENT_SYSID = 245
@@ -616,9 +615,6 @@ def main(argv=None) -> int:
     ap.add_argument("--skip", default="", help="comma list of sections to skip: baseline,rtf,vehicles,latency")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from machine import LoadMeter
-
     meter = LoadMeter()
     quick = args.quick
     result: dict = {}

@@ -39,7 +39,6 @@ import inspect
 import json
 import math
 import platform
-import sys
 import time
 from pathlib import Path
 
@@ -49,15 +48,13 @@ numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
 
 import numpy as np  # noqa: E402
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-if str(REPO_ROOT) not in sys.path:
-    sys.path.insert(0, str(REPO_ROOT))
-
+from machine import LoadMeter  # noqa: E402  (bench/machine.py, next to this script)
 from sim.camera import CABLE_WIDEN_PX, CameraModel, render_depth  # noqa: E402
 from sim.env import DeliveryVecEnv  # noqa: E402
 from sim.geometry import nearest_obstacle, ray_hit  # noqa: E402
 from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, KIND_NAMES, World, load_world  # noqa: E402
-from machine import LoadMeter  # noqa: E402
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
 
 MISSION = "missions/D1.yaml"
 NORTH_RANGE_M = (-10.0, 150.0)

@@ -40,7 +40,6 @@ import copy
 import dataclasses
 import json
 import platform
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -50,17 +49,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-if str(REPO_ROOT) not in sys.path:
-    sys.path.insert(0, str(REPO_ROOT))
+from agent.dqn import ddqn_update, make_optimizer, to_tensors
+from agent.networks import QNetwork, count_parameters
+from agent.replay import ReplayMemory, quantize
+from agent.reproduce import Protocol, run_config
+from agent.train import TrainConfig, train
+from machine import LoadMeter  # bench/machine.py, next to this script
+from sim.env import DeliveryVecEnv
 
-from agent.dqn import ddqn_update, make_optimizer, to_tensors  # noqa: E402
-from agent.networks import QNetwork, count_parameters  # noqa: E402
-from agent.replay import ReplayMemory, quantize  # noqa: E402
-from agent.reproduce import Protocol, run_config  # noqa: E402
-from agent.train import TrainConfig, train  # noqa: E402
-from sim.env import DeliveryVecEnv  # noqa: E402
-from machine import LoadMeter  # noqa: E402
+REPO_ROOT = Path(__file__).resolve().parent.parent
 
 MISSION = str(REPO_ROOT / "missions/D1.yaml")
 NETS = ("cnn", "jnn2d", "jnn3d")

@@ -19,10 +19,13 @@ import argparse
 import asyncio
 import sys
 
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkError
-from mavsdk.asyncio.plugins.action import ActionAsync
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, VelocityBodyYawspeed, VelocityNedYaw
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+try:
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkError
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, VelocityBodyYawspeed, VelocityNedYaw
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+except ImportError as e:  # not installed, or the gRPC wrapper (mavsdk < 4), which has no mavsdk.asyncio
+    sys.exit(f"this example needs the native MAVSDK 4.x binding: pip install -e '.[mavsdk]' ({e})")
 
 # (what it says, setpoint, seconds of sim time), as in MAVSDK-Python's examples
 NED_STEPS = [

@@ -45,3 +45,16 @@ def free_port_blocks(groups: int, n: int) -> list[int]:
             for s in socks:
                 s.close()
     return bases
+
+
+def loopback_config(**overrides):
+    """A ``BridgeConfig`` on free loopback ports (offboard, GCS, their bind ports, camera), one vehicle unless
+    ``overrides`` say otherwise: a bridge started on the fly next to others (tests, the fuzzer)."""
+    from dataclasses import replace
+
+    from sitl_bridge.server import BridgeConfig
+
+    off, off_bind, gcs, gcs_bind, cam = free_udp_ports(5)
+    base = BridgeConfig(offboard_port=off, offboard_bind_port=off_bind, gcs_port=gcs, gcs_bind_port=gcs_bind,
+                        camera_port=cam)
+    return replace(base, **overrides)

@@ -1,3 +1,6 @@
+"""Fixtures shared by the tests (the one place for them: tests import no helper module; the library's
+``sitl_bridge.ports.loopback_config`` gives a bridge config on free ports, ``sitl_bridge.fuzz`` the fuzzer)."""
+
 import os
 from pathlib import Path
 
@@ -7,6 +10,24 @@ ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "2")
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    """The repository's root (the shipped missions, models and examples are under it)."""
+    return ROOT
+
+
+@pytest.fixture(scope="session")
+def mission_files() -> list[Path]:
+    """The shipped missions, ``missions/*.yaml``, sorted."""
+    return list(MISSIONS)
+
+
+@pytest.fixture(params=MISSIONS, ids=lambda p: p.stem)
+def mission_file(request) -> Path:
+    """Each shipped mission in turn (the test runs once per mission file)."""
+    return request.param
 
 
 @pytest.fixture(scope="session")

@@ -20,7 +20,6 @@ from agent.replay import ReplayMemory
 from agent.train import TrainConfig, train
 from sim.config import ConfigError, from_dict
 from sim.env import DeliveryVecEnv, resolve_mission
-from tests.conftest import ROOT
 
 SHORT_MISSION = """\
 name: S
@@ -183,12 +182,12 @@ def test_same_seed_same_run(tmp_path, short_mission):
         torch.testing.assert_close(pa, pb)
 
 
-def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission):
+def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission, repo_root):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "agent.train", "--out", str(out), "--mission", short_mission, "--net", "jnn2d",
            "--total-steps", "3000", "--learning-starts", "100", "--checkpoint-every", "500", "--replay-size", "5000",
            "--no-progress"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(cmd, cwd=repo_root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while not (out / "resume.pt").exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.1)

@@ -25,11 +25,10 @@ import pytest
 
 pytest.importorskip("MAVProxy", reason="MAVProxy is not installed (pip install MAVProxy, or the 'test' extra)")
 
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
-
 from sitl_bridge import Bridge  # noqa: E402
+from sitl_bridge.mavlink import common as mavlink  # noqa: E402
 from sitl_bridge.px4 import AutoSubMode, FlightMode, LandedState, MainMode  # noqa: E402
-from tests.bridge_util import bridge_config  # noqa: E402
+from sitl_bridge.ports import loopback_config  # noqa: E402
 
 SPEED = 4.0
 """Sim seconds per wall second: take-off and landing take a few wall seconds."""
@@ -108,7 +107,7 @@ def do_set_mode(mode: FlightMode) -> str:
 
 
 def test_mavproxy_fence_arm_takeoff_land(tmp_path):
-    cfg = bridge_config(speed=SPEED)
+    cfg = loopback_config(speed=SPEED)
     with Bridge(cfg) as bridge:
         ap = bridge.autopilots[0]
         mp = MAVProxy(cfg.gcs_port, tmp_path)

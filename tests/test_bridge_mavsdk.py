@@ -30,8 +30,8 @@ from mavsdk.plugins.offboard import Offboard, VelocityBodyYawspeed, VelocityNedY
 from mavsdk.plugins.param import Param  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
-from bridge_util import bridge_config, free_udp_ports  # noqa: E402
 from sitl_bridge import Bridge  # noqa: E402
+from sitl_bridge.ports import free_udp_ports, loopback_config  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "examples" / "mavsdk_offboard_velocity.py"
@@ -58,7 +58,7 @@ def ned(telemetry: Telemetry) -> tuple[float, float, float]:
 
 def test_mavsdk_flight_health_params_fence_offboard_land():
     texts: list[str] = []
-    cfg = bridge_config(speed=SPEED, noise=False)
+    cfg = loopback_config(speed=SPEED, noise=False)
     with Bridge(cfg, log=texts.append) as bridge:
         ap = bridge.autopilots[0]
         cruise = bridge.mission.cruise_alt_m

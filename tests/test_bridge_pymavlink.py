@@ -6,21 +6,75 @@ import struct
 import time
 
 import pytest
-from pymavlink.dialects.v20 import common as M
 
-from bridge_util import bridge_config, command, connect, send_velocity, set_mode, take_off, wait_for
 from sitl_bridge import Bridge
 from sitl_bridge.fence import POLYGON_INCLUSION, box_items
 from sitl_bridge.geo import MapProjection
-from sitl_bridge.px4 import CAPABILITIES, FlightMode, decode_custom_mode
+from sitl_bridge.mavlink import common as M
+from sitl_bridge.mavlink import mavutil
+from sitl_bridge.ports import loopback_config
+from sitl_bridge.px4 import CAPABILITIES, VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode, decode_custom_mode
 
 FAST = dict(speed=8.0, noise=False)
+
+
+# ----------------------------------------------------------------------------- a companion client, by hand
+def connect(port: int, timeout_s: float = 10.0, **kwargs):
+    """A pymavlink connection listening where the bridge sends, as a companion would (udpin)."""
+    m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=245, **kwargs)
+    hb = m.wait_heartbeat(timeout=timeout_s)
+    assert hb is not None, f"no heartbeat on {port}"
+    m.target_component = 1  # the autopilot
+    return m
+
+
+def wait_for(m, msg_type: str, cond=lambda msg: True, timeout_s: float = 10.0):
+    """The first message of ``msg_type`` for which ``cond`` holds, or an AssertionError."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        msg = m.recv_match(type=msg_type, blocking=True, timeout=max(0.0, end - time.monotonic()))
+        if msg is not None and cond(msg):
+            return msg
+    raise AssertionError(f"no {msg_type} satisfying the condition within {timeout_s} s")
+
+
+def command(m, cmd: int, *params, timeout_s: float = 5.0):
+    """COMMAND_LONG and its COMMAND_ACK; returns the ack's result."""
+    p = list(params) + [0.0] * (7 - len(params))
+    m.mav.command_long_send(m.target_system, m.target_component, cmd, 0, *p)
+    ack = wait_for(m, "COMMAND_ACK", lambda a: a.command == cmd, timeout_s)
+    return ack.result
+
+
+def set_mode(m, mode: int) -> int:
+    """DO_SET_MODE with a PX4 custom mode (``sitl_bridge.px4.FlightMode``); returns the ack's result."""
+    main, sub = decode_custom_mode(mode)
+    return command(m, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+
+
+def take_off(m, timeout_s: float = 30.0):
+    """Arm, take off to MIS_TAKEOFF_ALT and wait for hold; returns the LOCAL_POSITION_NED at hold."""
+    assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    nan = float("nan")
+    assert command(m, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan) == M.MAV_RESULT_ACCEPTED
+    wait_for(m, "HEARTBEAT", lambda h: h.custom_mode == FlightMode.HOLD, timeout_s)
+    return wait_for(m, "LOCAL_POSITION_NED", timeout_s=timeout_s)
+
+
+def send_velocity(m, vn: float, ve: float, z_ned: float, yaw_rate: float = 0.0, time_boot_ms: int = 0) -> None:
+    """The agent's horizontal setpoint: north/east velocity, altitude held at ``z_ned``, a yaw rate."""
+    m.mav.set_position_target_local_ned_send(time_boot_ms, m.target_system, m.target_component, M.MAV_FRAME_LOCAL_NED,
+                                             int(VELOCITY_XY_Z_YAW_RATE_MASK), 0.0, 0.0, z_ned, vn, ve, 0.0,
+                                             0.0, 0.0, 0.0, 0.0, yaw_rate)
+
+
+# ----------------------------------------------------------------------------- the tests
 
 
 @pytest.fixture
 def flying():
     """A bridge and a companion client (offboard link), the vehicle holding at the take-off altitude."""
-    cfg = bridge_config(**FAST)
+    cfg = loopback_config(**FAST)
     with Bridge(cfg) as bridge:
         m = connect(cfg.offboard_port)
         take_off(m)
@@ -29,7 +83,7 @@ def flying():
 
 
 def test_identity_modes_version_and_streams():
-    cfg = bridge_config(**FAST)
+    cfg = loopback_config(**FAST)
     with Bridge(cfg):
         m = connect(cfg.offboard_port)
         hb = wait_for(m, "HEARTBEAT")
@@ -66,7 +120,7 @@ def test_identity_modes_version_and_streams():
 
 
 def test_parameters_bytewise():
-    cfg = bridge_config(**FAST)
+    cfg = loopback_config(**FAST)
     with Bridge(cfg) as bridge:
         m = connect(cfg.offboard_port)
         m.mav.param_request_list_send(1, 1)
@@ -158,7 +212,7 @@ def _download_fence(m):
 
 
 def test_fence_upload_download_clear_and_reject():
-    cfg = bridge_config(**FAST)
+    cfg = loopback_config(**FAST)
     with Bridge(cfg) as bridge:
         m = connect(cfg.offboard_port)
         loaded = _download_fence(m)  # the mission file's fence, loaded at start
@@ -212,11 +266,10 @@ def test_commanded_flight_through_the_fence_stops_inside(flying):
 
 def test_signing_obeys_signed_refuses_unsigned_wrong_key_and_replay():
     key = "correct horse battery staple"
-    cfg = bridge_config(signing_key=key, **FAST)
+    cfg = loopback_config(signing_key=key, **FAST)
     with Bridge(cfg) as bridge:
         import hashlib
 
-        from pymavlink import mavutil
         m = connect(cfg.offboard_port)
         m.setup_signing(hashlib.sha256(key.encode()).digest(), sign_outgoing=True)
         assert command(m, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == M.MAV_RESULT_ACCEPTED

@@ -12,7 +12,6 @@ from sim.env import DeliveryVecEnv
 from sim.mission import Destination, Geofence, Mission, Noise, Start
 from sim.observe import SCALAR_NAMES, XY_SCALE_M
 from sim.world import House, WorldSpec, compile_world
-from tests.conftest import MISSIONS
 
 STATES = ("cnn", "jnn2d", "jnn3d")
 QUIET = Noise(0.0, 0.0, 0.0, 0.0)
@@ -34,10 +33,9 @@ def run_episode(env, actions, seed):
     return frames, rewards, info
 
 
-@pytest.mark.parametrize("mission", MISSIONS, ids=lambda p: p.stem)
 @pytest.mark.parametrize("state", STATES)
-def test_env_checker_passes(mission, state):
-    env = make(mission, state=state)
+def test_env_checker_passes(mission_file, state):
+    env = make(mission_file, state=state)
     check_env(env.unwrapped, skip_render_check=True)
     obs, _ = env.reset(seed=0)
     rows = 30 if state != "jnn3d" else 20

@@ -9,16 +9,16 @@ import time
 
 import numpy as np
 import pytest
-from pymavlink import mavutil
 
 from agent.checkpoint import env_options, load_model
 from agent.evaluate import evaluate, evaluate_over_mavlink
 from agent.fly import SHIPPED_MODEL, Flight, FlyConfig, fly, main
 from agent.policy import greedy_actions
 from agent.vehicle_link import CommandRefused, DepthCamera, VehicleLink
-from bridge_util import bridge_config
 from sim.env import DeliveryEnv, resolve_mission
 from sitl_bridge import Bridge
+from sitl_bridge.mavlink import mavutil
+from sitl_bridge.ports import loopback_config
 from sitl_bridge.px4 import FlightMode
 
 JNN3D_MODEL = SHIPPED_MODEL.parents[1] / "jnn3d" / "best.pt"
@@ -100,7 +100,7 @@ def test_readme_command_writes_the_record(tmp_path, capsys):
 
 
 def test_lost_camera_holds_lands_and_reports():
-    cfg = bridge_config(speed=5.0, noise=False)
+    cfg = loopback_config(speed=5.0, noise=False)
     net, meta = load_model(SHIPPED_MODEL)
     with Bridge(cfg) as bridge:
         ap = bridge.autopilots[0]
@@ -125,7 +125,7 @@ def test_lost_camera_holds_lands_and_reports():
 
 
 def test_refused_command_names_the_autopilots_result():
-    cfg = bridge_config(speed=5.0, noise=False)
+    cfg = loopback_config(speed=5.0, noise=False)
     with Bridge(cfg):
         link = VehicleLink(f"udpin://127.0.0.1:{cfg.offboard_port}")
         try:

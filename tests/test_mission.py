@@ -5,7 +5,6 @@ import textwrap
 import pytest
 
 from sim import MissionError, load_mission
-from tests.conftest import MISSIONS
 
 GOOD = """\
 name: T
@@ -21,8 +20,8 @@ def write(tmp_path, text, name="m.yaml"):
     return path
 
 
-def test_shipped_missions_load_with_the_papers_destinations():
-    missions = {m.stem: load_mission(m) for m in MISSIONS}
+def test_shipped_missions_load_with_the_papers_destinations(mission_files):
+    missions = {m.stem: load_mission(m) for m in mission_files}
     assert {"D1", "D2", "D3"} <= set(missions)
     assert (missions["D1"].destination.north_m, missions["D1"].destination.east_m) == (137.0, -48.0)
     assert (missions["D2"].destination.north_m, missions["D2"].destination.east_m) == (60.0, -15.0)

@@ -7,7 +7,6 @@ from sim.geometry import segment_clearance, signed_distance
 from sim.mission import load_mission
 from sim.world import LABELS, compile_world, load_world, load_world_spec, BUILTIN_DIR
 from sim.worldgen import generate_neighborhood
-from tests.conftest import ROOT
 
 RADIUS_M = 0.4
 
@@ -39,8 +38,8 @@ def test_straight_line_to_d3_is_clear(neighborhood):
     assert clearance > RADIUS_M
 
 
-def test_no_fence_altitude_clears_the_d1_line(neighborhood):
-    fence = load_mission(ROOT / "missions" / "D1.yaml").geofence
+def test_no_fence_altitude_clears_the_d1_line(neighborhood, repo_root):
+    fence = load_mission(repo_root / "missions" / "D1.yaml").geofence
     for alt in np.arange(fence.alt_min_m, fence.alt_max_m + 1e-9, 0.1):
         clearance, _ = segment_clearance(neighborhood.kind, neighborhood.params, np.array([0.0, 0.0, -alt]),
                                          np.array([137.0, -48.0, -alt]), 0.05)

@@ -1,0 +1,702 @@
+"""Fuzz the MAVLink bridge: hostile datagrams on both links, then check that it still flies.
+
+The datagrams (seeded, generated before sending; sender system id 77, so the checker's 245 is a
+stranger to the fuzz):
+
+- ``random``     random bytes, 0..600 long (a fifth start with a MAVLink magic byte);
+- ``truncated``  a valid frame cut short;
+- ``bitflip``    a valid frame with 1..8 bits flipped (the CRC catches almost all);
+- ``lenlie``     a valid frame whose length byte lies;
+- ``payload``    a frame of a random known message id whose payload is random bytes with a correct CRC:
+                 every message of the dialect decoded with arbitrary field values (NaN, inf, huge
+                 counts, out-of-range enums) and trailing-zero truncation;
+- ``unknown``    well-formed MAVLink 2 frames with message ids the dialect does not have;
+- ``signed``     valid frames flagged as signed with a random signature (the bridge has no key);
+- ``absurd``     frames encoded by pymavlink with nasty values for the messages the autopilot handles:
+                 COMMAND_LONG/COMMAND_INT (known and unknown commands, NaN/inf/1e38 parameters, wrong
+                 targets), SET_POSITION_TARGET_LOCAL_NED (odd frames and masks), PARAM_SET/REQUEST_READ
+                 (real and garbage names, bytewise integers), MISSION_* (huge counts, bad types and
+                 sequence numbers), as MAVLink 2 and (ids < 256) MAVLink 1;
+- ``fence``      fence uploads, blind (items follow MISSION_COUNT without waiting for requests):
+                 broken polygons (vertex count mismatch, < 3 or NaN counts, bad latitudes, wrong
+                 frames and commands, gaps, repeats), degenerate but well-formed polygons, abandoned
+                 uploads and valid uploads;
+- ``burst``      several of the above glued into one datagram, with garbage between.
+
+The fuzz never sends a *valid* arm command (param1 exactly 1) and never changes the HEARTBEAT or
+ATTITUDE stream intervals: the vehicle stays on the ground, so the checks after it stay meaningful.
+Most datagrams come from sockets bound to the ports the bridge sends to (its peers stay there); a few
+from a stranger socket, after which a valid frame from the right socket restores the peer.
+
+Afterwards (``check_bridge``): the bridge thread is alive, no exception escaped it, heartbeats arrive on
+both links 1 s apart in sim time (a HEARTBEAT carries no time, so each one is dated by the
+``time_boot_ms`` of the first time-stamped message after it, sent in the same tick), the telemetry is
+finite (ATTITUDE, and a GLOBAL_POSITION_INT asked for with REQUEST_MESSAGE), and a fresh pymavlink
+client (system id 245) sets HOLD, uploads the mission's fence and arms the vehicle. The checker
+retries commands as the command protocol does and drops telemetry that piled up unread: the fuzz may
+have raised every stream to the tick rate.
+
+Two phases, each on a fresh bridge: ``ground`` (the vehicle on the ground, as above) and ``flying``
+(armed and hovering at 5 m when the fuzz starts; it may end crashed, landed or disarmed in the air,
+so arming is only required to be answered).
+
+The bench's CLI is ``bench/bridge_fuzz.py`` (a long fuzz of both phases); ``tests/test_bridge_fuzz.py``
+runs a short one. ``run`` returns the figures of one phase.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import socket
+import struct
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v10 import common as mavlink1
+from pymavlink.generator.mavcrc import x25crc
+
+from sitl_bridge.fence import (CIRCLE_EXCLUSION, CIRCLE_INCLUSION, POLYGON_EXCLUSION, POLYGON_INCLUSION,
+                               RETURN_POINT, box_items)
+from sitl_bridge.mavlink import common as mavlink
+from sitl_bridge.mavlink import mavutil
+from sitl_bridge.params import SPECS
+from sitl_bridge.px4 import FORCE_MAGIC, FlightMode
+from sitl_bridge.server import Bridge, BridgeConfig
+
+M = mavlink
+FUZZ_SYSID = 77
+FUZZ_COMPID = 190
+CHECK_SYSID = 245
+FLOAT_MAX = 3.4028234663852886e38
+NASTY_FLOATS = (math.nan, -math.nan, math.inf, -math.inf, 0.0, -0.0, 1.0, -1.0, 0.5, 2.0, 3.0, 4.0, 1e38, -1e38,
+                FLOAT_MAX, -FLOAT_MAX, 1e-45, -1e-45, 1.17e-38, 2.0**31, -2.0**31, 2.0**32, 65535.0, 65536.0, 1e7,
+                float(FORCE_MAGIC), 123456.789, -999.0, 90.0, 180.0, 1e-7, 4294967295.0)
+KNOWN_COMMANDS = (M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND,
+                  M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_NAV_LOITER_UNLIM, M.MAV_CMD_DO_SET_MODE,
+                  M.MAV_CMD_DO_REPOSITION, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE,
+                  M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAV_CMD_GET_HOME_POSITION, M.MAV_CMD_MISSION_START,
+                  M.MAV_CMD_DO_SET_HOME, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, M.MAV_CMD_DO_FLIGHTTERMINATION)
+PROTECTED_STREAMS = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_ATTITUDE)
+"""Streams the fuzz leaves alone: the checker dates heartbeats with ATTITUDE."""
+MESSAGE_IDS = sorted(M.mavlink_map)
+PARAM_NAMES = [s.name for s in SPECS]
+MODES = [int(m) for m in FlightMode]
+FENCE_COMMANDS = (POLYGON_INCLUSION, POLYGON_EXCLUSION, CIRCLE_INCLUSION, CIRCLE_EXCLUSION, RETURN_POINT)
+MISSION_TYPES = (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY,
+                 M.MAV_MISSION_TYPE_ALL, 4, 200, 255)
+
+
+def frame_v2(msg_id: int, payload: bytes, seq: int, sysid: int = FUZZ_SYSID, compid: int = FUZZ_COMPID,
+             crc_extra: int | None = None, incompat: int = 0, signature: bytes = b"") -> bytes:
+    """A MAVLink 2 frame built by hand (CRC right when ``crc_extra`` is given, random otherwise)."""
+    header = struct.pack("<BBBBBBBHB", M.PROTOCOL_MARKER_V2, len(payload), incompat, 0, seq & 0xFF, sysid, compid,
+                         msg_id & 0xFFFF, (msg_id >> 16) & 0xFF)
+    if crc_extra is None:
+        crc = random.getrandbits(16)
+    else:
+        c = x25crc(header[1:] + payload)
+        c.accumulate(bytes([crc_extra]))
+        crc = c.crc
+    return header + payload + struct.pack("<H", crc) + signature
+
+
+@dataclass
+class Datagram:
+    port: str  # "offboard" or "gcs"
+    data: bytes
+    kind: str
+    stranger: bool = False
+
+
+class Fuzzer:
+    """Generates the hostile datagrams (seeded)."""
+
+    def __init__(self, seed: int = 0, target_sysid: int = 1):
+        self.rng = random.Random(seed)
+        self.target = target_sysid
+        self.mav2 = M.MAVLink(None, srcSystem=FUZZ_SYSID, srcComponent=FUZZ_COMPID)
+        self.mav1 = mavlink1.MAVLink(None, srcSystem=FUZZ_SYSID, srcComponent=FUZZ_COMPID)
+        self.seq = 0
+
+    # --------------------------------------------------------------- values
+    def f(self) -> float:
+        r = self.rng.random()
+        if r < 0.6:
+            return self.rng.choice(NASTY_FLOATS)
+        if r < 0.8:
+            return self.rng.uniform(-1e4, 1e4)
+        return struct.unpack("<f", self.rng.getrandbits(32).to_bytes(4, "little"))[0]
+
+    def u(self, bits: int) -> int:
+        r = self.rng.random()
+        top = (1 << bits) - 1
+        if r < 0.3:
+            return self.rng.choice((0, 1, top, top - 1, top >> 1, (top >> 1) + 1))
+        return self.rng.getrandbits(bits)
+
+    def i(self, bits: int) -> int:
+        v = self.u(bits)
+        return v - (1 << bits) if v >= 1 << (bits - 1) else v
+
+    def targets(self) -> tuple[int, int]:
+        return self.rng.choice(((self.target, 1), (self.target, 1), (self.target, 1), (0, 0), (self.target, 0),
+                                (self.target + 1, 1), (self.target, 190), (255, 255)))
+
+    def pname(self) -> bytes:
+        r = self.rng.random()
+        if r < 0.6:
+            return self.rng.choice(PARAM_NAMES).encode()
+        if r < 0.8:
+            return bytes(self.rng.getrandbits(8) for _ in range(self.rng.randint(0, 16)))
+        return self.rng.choice((b"", b"\x00" * 16, b"\xff" * 16, b"MIS_TAKEOFF_ALTX", b"mis_takeoff_alt", b"%s%s%n"))
+
+    # --------------------------------------------------------------- valid messages with absurd values
+    def command_params(self, cmd: int) -> list[float]:
+        p = [self.f() for _ in range(7)]
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM and p[0] == 1.0:
+            p[0] = self.rng.choice((0.0, 2.0, math.nan, -1.0, 1.0 + 1e-6))  # never a valid arm
+        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL and math.isfinite(p[0]) and int(p[0]) in PROTECTED_STREAMS:
+            p[0] = self.rng.choice((math.nan, 1e9, -1.0, float(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)))
+        if cmd == M.MAV_CMD_DO_SET_MODE and self.rng.random() < 0.5:
+            mode = self.rng.choice(MODES)
+            p[:3] = [self.rng.choice((1.0, 0.0, 157.0, math.nan)), float((mode >> 16) & 0xFF), float((mode >> 24) & 0xFF)]
+        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL and self.rng.random() < 0.5:
+            p[0] = float(self.rng.choice((M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_SYS_STATUS,
+                                          M.MAVLINK_MSG_ID_VFR_HUD, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 99999)))
+        return p
+
+    def absurd(self, mav) -> object:
+        rng = self.rng
+        kind = rng.randrange(12)
+        ts, tc = self.targets()
+        if kind <= 2:
+            cmd = rng.choice(KNOWN_COMMANDS) if rng.random() < 0.8 else self.u(16)
+            p = self.command_params(cmd)
+            return mav.command_long_encode(ts, tc, cmd, self.u(8), *p)
+        if kind == 3:
+            cmd = rng.choice(KNOWN_COMMANDS) if rng.random() < 0.8 else self.u(16)
+            p = self.command_params(cmd)
+            return mav.command_int_encode(ts, tc, self.u(8), cmd, self.u(8), self.u(8), *p[:4], self.i(32), self.i(32),
+                                          p[6])
+        if kind <= 5:
+            frame = rng.choice((M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
+                                M.MAV_FRAME_BODY_OFFSET_NED, self.u(8)))
+            mask = rng.choice((self.u(16), 0, 0xFFFF, 0b0000_1111_1100_0111, 0b0000_1101_1111_1000))
+            return mav.set_position_target_local_ned_encode(self.u(32), ts, tc, frame, mask,
+                                                            *(self.f() for _ in range(11)))
+        if kind == 6:
+            return mav.param_set_encode(ts, tc, self.pname(), self.f(), self.u(8))
+        if kind == 7:
+            return mav.param_request_read_encode(ts, tc, self.pname(), self.i(16))
+        if kind == 8:
+            if rng.random() < 0.1:
+                return mav.param_request_list_encode(ts, tc)
+            return mav.mission_request_list_encode(ts, tc, *self.mtype(mav))
+        if kind == 9:
+            return mav.mission_count_encode(ts, tc, self.u(16), *self.mtype(mav))
+        if kind == 10:
+            which = rng.randrange(4)
+            if which == 0:
+                return mav.mission_request_int_encode(ts, tc, self.u(16), *self.mtype(mav))
+            if which == 1:
+                return mav.mission_request_encode(ts, tc, self.u(16), *self.mtype(mav))
+            if which == 2:
+                return mav.mission_clear_all_encode(ts, tc, *self.mtype(mav, allow_fence=False))
+            return mav.mission_ack_encode(ts, tc, self.u(8), *self.mtype(mav))
+        # a stray mission item, in or out of an upload
+        if rng.random() < 0.5:
+            return mav.mission_item_int_encode(ts, tc, self.u(16), self.u(8), self.u(16), self.u(8), self.u(8),
+                                               *(self.f() for _ in range(4)), self.i(32), self.i(32), self.f(),
+                                               *self.mtype(mav))
+        return mav.mission_item_encode(ts, tc, self.u(16), self.u(8), self.u(16), self.u(8), self.u(8),
+                                       *(self.f() for _ in range(7)), *self.mtype(mav))
+
+    def mtype(self, mav, allow_fence: bool = True) -> tuple:
+        if mav is self.mav1:
+            return ()
+        t = self.rng.choice(MISSION_TYPES)
+        if not allow_fence and t in (M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_ALL):
+            t = M.MAV_MISSION_TYPE_RALLY  # clearing the fence is legitimate, but leaves nothing to check
+        return (t,)
+
+    def pack(self, msg, mav=None) -> bytes:
+        mav = mav or self.mav2
+        return msg.pack(mav)
+
+    def valid_frame(self) -> bytes:
+        """A valid frame (MAVLink 2, sometimes 1) of a message the autopilot handles."""
+        if self.rng.random() < 0.15:
+            msg = self.absurd(self.mav1)
+            if msg.get_msgId() < 256:
+                return self.pack(msg, self.mav1)
+        return self.pack(self.absurd(self.mav2))
+
+    # --------------------------------------------------------------- fence uploads
+    def fence_upload(self, port: str) -> list[tuple[str, bytes, str]]:
+        """One blind fence upload: MISSION_COUNT then the items (maybe broken, maybe abandoned)."""
+        rng = self.rng
+        mav = self.mav2
+        lat0, lon0 = 412757012, 19870971  # D1's home, 1e-7 deg
+        style = rng.choice(("valid", "circle", "count_mismatch", "few_vertices", "nan_count", "bad_lat", "bad_frame",
+                            "bad_command", "gap", "repeat", "degenerate", "bowtie", "abandon", "huge", "float_items",
+                            "mixed"))
+        items = []  # (seq, frame, command, param1, x, y, z)
+        square = [(lat0 - 2000, lon0 - 2000), (lat0 + 2000, lon0 - 2000), (lat0 + 2000, lon0 + 2000),
+                  (lat0 - 2000, lon0 + 2000)]
+        frame = M.MAV_FRAME_GLOBAL_INT
+        if style in ("valid", "gap", "repeat", "abandon", "float_items"):
+            items = [(k, frame, POLYGON_INCLUSION, 4.0, x, y, 0.0) for k, (x, y) in enumerate(square)]
+        elif style == "circle":
+            items = [(0, frame, CIRCLE_INCLUSION, rng.choice((500.0, 1e6, 0.0, -5.0, math.nan, math.inf)), lat0, lon0,
+                      0.0)]
+        elif style == "count_mismatch":
+            items = [(k, frame, POLYGON_INCLUSION, rng.choice((5.0, 3.0, 40.0)), x, y, 0.0) for k, (x, y) in enumerate(square)]
+        elif style == "few_vertices":
+            n = rng.choice((1, 2))
+            items = [(k, frame, POLYGON_INCLUSION, float(n), x, y, 0.0) for k, (x, y) in enumerate(square[:n])]
+        elif style == "nan_count":
+            items = [(k, frame, POLYGON_EXCLUSION, rng.choice((math.nan, math.inf, 4.5, -4.0, 1025.0, 1e38)), x, y, 0.0)
+                     for k, (x, y) in enumerate(square)]
+        elif style == "bad_lat":
+            items = [(k, frame, POLYGON_INCLUSION, 4.0, rng.choice((x, 2**31 - 1, -2**31, 900000001)), y, 0.0)
+                     for k, (x, y) in enumerate(square)]
+        elif style == "bad_frame":
+            items = [(k, rng.choice((M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, 255, frame)), POLYGON_INCLUSION,
+                      4.0, x, y, 0.0) for k, (x, y) in enumerate(square)]
+        elif style == "bad_command":
+            items = [(k, frame, rng.choice((M.MAV_CMD_NAV_WAYPOINT, 0, 65535, POLYGON_EXCLUSION)), 4.0, x, y, 0.0)
+                     for k, (x, y) in enumerate(square)]
+        elif style == "degenerate":
+            pt = square[0]
+            items = [(k, frame, POLYGON_INCLUSION, 4.0, *(pt if k % 2 == 0 else square[1]), 0.0) for k in range(4)]
+        elif style == "bowtie":
+            order = (0, 2, 1, 3)
+            items = [(k, frame, POLYGON_INCLUSION, 4.0, *square[j], 0.0) for k, j in enumerate(order)]
+        elif style == "huge":
+            n = rng.choice((1024, 1025, 65535))
+            return [(port, self.pack(mav.mission_count_encode(self.target, 1, n, M.MAV_MISSION_TYPE_FENCE)), "fence")]
+        elif style == "mixed":
+            items = [(0, frame, POLYGON_INCLUSION, 3.0, *square[0], 0.0), (1, frame, POLYGON_INCLUSION, 3.0, *square[1], 0.0),
+                     (2, frame, POLYGON_INCLUSION, 3.0, *square[2], 0.0),
+                     (3, frame, CIRCLE_EXCLUSION, 10.0, lat0 + 5000, lon0 + 5000, 0.0),
+                     (4, frame, RETURN_POINT, 0.0, lat0, lon0, math.nan)]
+        count = len(items)
+        if style == "gap":
+            items = [it for it in items if it[0] != 2]
+        elif style == "repeat":
+            items = items[:2] + items[1:]
+        elif style == "abandon":
+            items = items[:rng.randint(0, 3)]
+        out = [(port, self.pack(mav.mission_count_encode(self.target, 1, count, M.MAV_MISSION_TYPE_FENCE)), "fence")]
+        for seq, fr, cmd, p1, x, y, z in items:
+            if style == "float_items":
+                msg = mav.mission_item_encode(self.target, 1, seq, fr, cmd, 0, 1, p1, 0, 0, 0, x * 1e-7, y * 1e-7, z,
+                                              M.MAV_MISSION_TYPE_FENCE)
+            else:
+                msg = mav.mission_item_int_encode(self.target, 1, seq, fr, cmd, 0, 1, p1, 0, 0, 0, x, y, z,
+                                                  M.MAV_MISSION_TYPE_FENCE)
+            out.append((port, self.pack(msg), "fence"))
+        return out
+
+    # --------------------------------------------------------------- raw frames
+    def random_bytes(self) -> bytes:
+        n = self.rng.choice((0, 1, 2, 5, 10, 11, 12, 20, self.rng.randint(0, 300), self.rng.randint(0, 600)))
+        data = bytearray(self.rng.getrandbits(8) for _ in range(n))
+        if data and self.rng.random() < 0.2:
+            data[0] = self.rng.choice((M.PROTOCOL_MARKER_V1, M.PROTOCOL_MARKER_V2))
+        return bytes(data)
+
+    def payload_frame(self, signed: bool = False) -> bytes:
+        msg_id = self.rng.choice(MESSAGE_IDS)
+        cls = M.mavlink_map[msg_id]
+        size = cls.unpacker.size
+        n = size if self.rng.random() < 0.6 else self.rng.randint(0, size)
+        fill = self.rng.random()
+        if fill < 0.15:
+            payload = bytes([0xFF]) * n
+        elif fill < 0.25:
+            payload = b"\x7f\xc0\x00\x00" * (n // 4) + b"\x00" * (n % 4)  # NaN floats (little endian 0x7fc00000 swapped)
+        else:
+            payload = bytes(self.rng.getrandbits(8) for _ in range(n))
+        self.seq += 1
+        if signed:
+            return frame_v2(msg_id, payload, self.seq, crc_extra=cls.crc_extra, incompat=M.MAVLINK_IFLAG_SIGNED,
+                            signature=bytes(self.rng.getrandbits(8) for _ in range(13)))
+        # sometimes another sender, or a frame claiming to come from the vehicle itself
+        sysid, compid = self.rng.choice(((FUZZ_SYSID, FUZZ_COMPID),) * 6 + ((0, 0), (255, 0), (self.target, 1)))
+        return frame_v2(msg_id, payload, self.seq, sysid, compid, crc_extra=cls.crc_extra)
+
+    def unknown_frame(self) -> bytes:
+        while True:
+            msg_id = self.rng.getrandbits(24)
+            if msg_id not in M.mavlink_map:
+                break
+        payload = bytes(self.rng.getrandbits(8) for _ in range(self.rng.randint(0, 255)))
+        self.seq += 1
+        return frame_v2(msg_id, payload, self.seq, crc_extra=self.rng.getrandbits(8))
+
+    def mutate(self, frame: bytes, how: str) -> bytes:
+        data = bytearray(frame)
+        if how == "truncated":
+            return bytes(data[:self.rng.randrange(len(data))])
+        if how == "bitflip":
+            for _ in range(self.rng.randint(1, 8)):
+                k = self.rng.randrange(len(data) * 8)
+                data[k // 8] ^= 1 << (k % 8)
+            return bytes(data)
+        if how == "lenlie":
+            data[1] = self.rng.getrandbits(8)
+            return bytes(data)
+        raise ValueError(how)
+
+    # --------------------------------------------------------------- the stream
+    def one(self) -> tuple[bytes, str]:
+        r = self.rng.random()
+        if r < 0.10:
+            return self.random_bytes(), "random"
+        if r < 0.20:
+            return self.mutate(self.valid_frame(), "truncated"), "truncated"
+        if r < 0.30:
+            return self.mutate(self.valid_frame(), "bitflip"), "bitflip"
+        if r < 0.34:
+            return self.mutate(self.valid_frame(), "lenlie"), "lenlie"
+        if r < 0.54:
+            return self.payload_frame(), "payload"
+        if r < 0.58:
+            return self.unknown_frame(), "unknown"
+        if r < 0.61:
+            return self.payload_frame(signed=True), "signed"
+        if r < 0.91:
+            return self.valid_frame(), "absurd"
+        parts = []
+        for _ in range(self.rng.randint(2, 6)):
+            parts.append(self.rng.choice((self.valid_frame, self.payload_frame, self.random_bytes))())
+        return b"".join(parts), "burst"
+
+    def datagrams(self, n: int) -> list[Datagram]:
+        out: list[Datagram] = []
+        queues: dict[str, list] = {"offboard": [], "gcs": []}
+        while len(out) < n:
+            port = "offboard" if self.rng.random() < 0.5 else "gcs"
+            q = queues[port]
+            if q and self.rng.random() < 0.7:  # a fence upload under way: its next frame
+                p, data, kind = q.pop(0)
+                out.append(Datagram(p, data, kind))
+                continue
+            if not q and self.rng.random() < 0.03:
+                q.extend(self.fence_upload(port))
+                continue
+            data, kind = self.one()
+            out.append(Datagram(port, data, kind, stranger=self.rng.random() < 0.02))
+        return out[:n]
+
+
+# ------------------------------------------------------------------------- sending
+@dataclass
+class FuzzReport:
+    sent: int = 0
+    kinds: Counter = field(default_factory=Counter)
+    wall_s: float = 0.0
+    replies: Counter = field(default_factory=Counter)
+    acks: Counter = field(default_factory=Counter)
+    mission_acks: Counter = field(default_factory=Counter)
+    exceptions: list = field(default_factory=list)
+
+
+def fuzz_bridge(bridge: Bridge, datagrams: list[Datagram], rate_hz: float = 4000.0) -> FuzzReport:
+    """Send ``datagrams`` to the running ``bridge`` at about ``rate_hz``, from the ports it sends to."""
+    cfg = bridge.config
+    host = cfg.host
+    socks = {}
+    for name, port, bind in (("offboard", cfg.offboard_port, cfg.offboard_bind_port),
+                             ("gcs", cfg.gcs_port, cfg.gcs_bind_port)):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind((host, port))
+        s.setblocking(False)
+        socks[name] = (s, (host, bind))
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.bind((host, 0))
+    stranger.setblocking(False)
+    parser = M.MAVLink(None, srcSystem=CHECK_SYSID, srcComponent=1)
+    parser.robust_parsing = True
+    report = FuzzReport()
+    restore = Fuzzer(seed=12345)
+    t0 = time.perf_counter()
+    try:
+        for k, d in enumerate(datagrams):
+            sock, addr = socks[d.port]
+            try:
+                (stranger if d.stranger else sock).sendto(d.data, addr)
+            except OSError:
+                pass
+            if d.stranger:  # the stranger took the link's peer: give it back with a valid frame
+                sock.sendto(restore.pack(restore.mav2.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID,
+                                                                       0, 0, 0)), addr)
+            report.sent += 1
+            report.kinds[d.kind] += 1
+            if k % 32 == 31:
+                _drain(socks, parser, report)
+                ahead = (k + 1) / rate_hz - (time.perf_counter() - t0)
+                if ahead > 0:
+                    time.sleep(ahead)
+        # end with a valid frame on each link from its usual port, so the peers are where clients listen
+        for sock, addr in socks.values():
+            sock.sendto(restore.pack(restore.mav2.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)),
+                        addr)
+        time.sleep(0.2)
+        _drain(socks, parser, report)
+    finally:
+        for s, _ in socks.values():
+            s.close()
+        stranger.close()
+    report.wall_s = time.perf_counter() - t0
+    return report
+
+
+def _drain(socks, parser, report: FuzzReport) -> None:
+    for sock, _ in socks.values():
+        while True:
+            try:
+                data = sock.recv(65535)
+            except (BlockingIOError, InterruptedError, OSError):
+                break
+            try:
+                msgs = parser.parse_buffer(data) or []
+            except Exception:
+                continue
+            for m in msgs:
+                t = m.get_type()
+                report.replies[t] += 1
+                if t == "COMMAND_ACK":
+                    report.acks[m.result] += 1
+                elif t == "MISSION_ACK":
+                    report.mission_acks[m.type] += 1
+
+
+# ------------------------------------------------------------------------- checking
+def bridge_thread_alive(bridge: Bridge) -> bool:
+    """Whether the thread ``Bridge.start`` started is running.
+
+    ``Bridge`` has no public way to say so yet: this is the one place that reads its thread (a
+    ``Bridge.is_alive()`` would replace it)."""
+    thread = bridge._thread
+    return thread is not None and thread.is_alive()
+
+
+HEARTBEAT_TOL_MS = 25
+"""One 20 ms tick of dating slack, plus rounding."""
+
+
+def heartbeat_times(conn, count: int, timeout_s: float) -> list[int]:
+    """Sim times (ms) of ``count`` heartbeats of system 1, each dated by the next time-stamped message."""
+    times: list[int] = []
+    pending = False
+    end = time.monotonic() + timeout_s
+    while len(times) < count and time.monotonic() < end:
+        m = conn.recv_match(blocking=True, timeout=0.5)
+        if m is None or m.get_srcSystem() != conn.target_system:
+            continue
+        if m.get_type() == "HEARTBEAT":
+            pending = True
+        elif pending and hasattr(m, "time_boot_ms"):
+            times.append(int(m.time_boot_ms))
+            pending = False
+    return times
+
+
+def wait_msg(conn, msg_type: str, cond=lambda m: True, timeout_s: float = 5.0):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        m = conn.recv_match(type=msg_type, blocking=True, timeout=max(0.0, end - time.monotonic()))
+        if m is not None and cond(m):
+            return m
+    return None
+
+
+def drain(conn) -> int:
+    """Drop the datagrams waiting on a pymavlink UDP connection (telemetry that piled up unread)."""
+    n = 0
+    while True:
+        try:
+            conn.port.recv(65535)
+        except (BlockingIOError, InterruptedError):
+            return n
+        n += 1
+
+
+def command(conn, cmd: int, *params, timeout_s: float = 2.0, attempts: int = 3):
+    """COMMAND_LONG, retried as the command protocol does (confirmation counts up); the ack's result or None."""
+    p = list(params) + [0.0] * (7 - len(params))
+    for confirmation in range(attempts):
+        drain(conn)
+        conn.mav.command_long_send(conn.target_system, conn.target_component, cmd, confirmation, *p)
+        ack = wait_msg(conn, "COMMAND_ACK", lambda a: a.command == cmd and a.target_system == CHECK_SYSID, timeout_s)
+        if ack is not None:
+            return ack.result
+    return None
+
+
+def upload_fence(conn, items, timeout_s: float = 5.0):
+    """The mission protocol, as a ground station runs it; returns the MISSION_ACK type or None."""
+    drain(conn)
+    conn.mav.mission_count_send(conn.target_system, conn.target_component, len(items), M.MAV_MISSION_TYPE_FENCE)
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        m = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True, timeout=0.5)
+        if m is None or getattr(m, "target_system", CHECK_SYSID) != CHECK_SYSID:
+            continue
+        if m.get_type() == "MISSION_ACK":
+            return m.type
+        it = items[m.seq]
+        conn.mav.mission_item_int_send(conn.target_system, conn.target_component, m.seq, it.frame, it.command, 0, 1,
+                                       it.param1, 0, 0, 0, it.x, it.y, it.z, M.MAV_MISSION_TYPE_FENCE)
+    return None
+
+
+def check_bridge(bridge: Bridge, heartbeats: int = 5, flying: bool = False) -> dict:
+    """The checks after a fuzz; returns the figures (raises AssertionError on a failure).
+
+    ``flying``: the fuzz hit a vehicle in the air, which it may have crashed or disarmed in flight (then
+    arming is rightly denied): arming is tried and recorded, and the telemetry must be finite instead."""
+    cfg = bridge.config
+    assert bridge_thread_alive(bridge), "the bridge thread died"
+    out = {}
+    conns = {}
+    try:
+        for name, port in (("offboard", cfg.offboard_port), ("gcs", cfg.gcs_port)):
+            conns[name] = mavutil.mavlink_connection(f"udpin:{cfg.host}:{port}", source_system=CHECK_SYSID)
+            # the fuzz may have raised every stream to the tick rate: room for the backlog of the other link
+            conns[name].port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+        timeout = 3.0 + (heartbeats + 2) * 1.0 / min(cfg.speed, 100.0) * 1.5
+        for name, conn in conns.items():
+            drain(conn)
+            hb = conn.wait_heartbeat(timeout=10.0)
+            assert hb is not None, f"no heartbeat on the {name} link after the fuzz"
+            times = heartbeat_times(conn, heartbeats + 1, timeout)
+            assert len(times) == heartbeats + 1, f"{name}: only {len(times)} dated heartbeats within {timeout:.1f} s"
+            gaps = [b - a for a, b in zip(times, times[1:])]
+            out[f"{name}_heartbeat_gaps_ms"] = gaps
+            bad = [g for g in gaps if abs(g - 1000) > HEARTBEAT_TOL_MS]
+            assert not bad, f"{name}: heartbeat gaps {gaps} ms (sim time), expected 1000 +- {HEARTBEAT_TOL_MS}"
+        off, gcs = conns["offboard"], conns["gcs"]
+        drain(off)
+        drain(gcs)
+        att = wait_msg(off, "ATTITUDE", timeout_s=5.0)
+        # the fuzz may have slowed or stopped the position streams: ask for one
+        r = command(off, M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT))
+        assert r == M.MAV_RESULT_ACCEPTED, f"REQUEST_MESSAGE GLOBAL_POSITION_INT after the fuzz: {r}"
+        # it comes just before the ack (pymavlink keeps the last message of each type in .messages)
+        gpi = off.messages.get("GLOBAL_POSITION_INT") or wait_msg(off, "GLOBAL_POSITION_INT", timeout_s=2.0)
+        assert gpi is not None, "no GLOBAL_POSITION_INT after the fuzz, even on request"
+        assert att is not None, "no ATTITUDE after the fuzz"
+        values = [att.roll, att.pitch, att.yaw, att.yawspeed, gpi.relative_alt, gpi.lat, gpi.lon]
+        assert all(math.isfinite(v) for v in values), f"non-finite telemetry after the fuzz: {att} {gpi}"
+        if flying:
+            ap = bridge.autopilots[0]
+            out["flying_end_state"] = {"armed": ap.armed, "crashed": ap.crashed, "landed": int(ap.landed),
+                                       "mode": int(ap.mode), "pos_ned": [round(float(v), 2) for v in ap.pos]}
+            r = command(off, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            out["arm_result_after_fuzz"] = r
+            assert r is not None, "no COMMAND_ACK to an arm command after the fuzz"
+            return out
+        hold = int(FlightMode.HOLD)
+        r = command(gcs, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (hold >> 16) & 0xFF,
+                    (hold >> 24) & 0xFF)
+        assert r == M.MAV_RESULT_ACCEPTED, f"DO_SET_MODE HOLD after the fuzz: {r}"
+        fence = bridge.mission.geofence
+        items = box_items(bridge.projection, fence.north_min_m, fence.north_max_m, fence.east_min_m, fence.east_max_m)
+        r = upload_fence(gcs, items)
+        assert r == M.MAV_MISSION_ACCEPTED, f"fence upload after the fuzz: MISSION_ACK {r}"
+        r = command(off, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        assert r == M.MAV_RESULT_ACCEPTED, f"arming after the fuzz: {r} (autopilot mode " \
+                                           f"{bridge.autopilots[0].mode}, prearm {bridge.autopilots[0].prearm_failure()})"
+        assert bridge.autopilots[0].armed
+        out["armed_after_fuzz"] = True
+        r = command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+        assert r == M.MAV_RESULT_ACCEPTED, f"disarming after the fuzz: {r}"
+    finally:
+        for c in conns.values():
+            c.close()
+    assert bridge_thread_alive(bridge), "the bridge thread died during the checks"
+    return out
+
+
+class ThreadErrors:
+    """Collects exceptions escaping any thread (the bridge's) while active."""
+
+    def __init__(self):
+        self.errors: list[str] = []
+
+    def __enter__(self):
+        self._old = threading.excepthook
+
+        def hook(args):
+            import traceback
+            self.errors.append("".join(traceback.format_exception(args.exc_type, args.exc_value, args.exc_traceback)))
+            self._old(args)
+
+        threading.excepthook = hook
+        return self
+
+    def __exit__(self, *exc):
+        threading.excepthook = self._old
+
+
+def take_off(bridge: Bridge, alt_m: float = 5.0, timeout_s: float = 30.0) -> None:
+    """Arm and take off from the GCS port (then close it, for the fuzz to take it)."""
+    cfg = bridge.config
+    conn = mavutil.mavlink_connection(f"udpin:{cfg.host}:{cfg.gcs_port}", source_system=CHECK_SYSID)
+    try:
+        assert conn.wait_heartbeat(timeout=10.0) is not None, "no heartbeat before the fuzz"
+        assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == M.MAV_RESULT_ACCEPTED, "arming before the fuzz"
+        assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), bridge.mission.home.alt_m + alt_m) == \
+            M.MAV_RESULT_ACCEPTED, "take-off before the fuzz"
+        ap = bridge.autopilots[0]
+        end = time.monotonic() + timeout_s
+        while not (ap.mode == FlightMode.HOLD and -ap.pos[2] > alt_m - 0.5) and time.monotonic() < end:
+            time.sleep(0.05)
+        assert ap.mode == FlightMode.HOLD, "the take-off before the fuzz did not finish"
+    finally:
+        conn.close()
+
+
+def run(config: BridgeConfig, n: int, seed: int, rate_hz: float, heartbeats: int = 5, flying: bool = False) -> dict:
+    """Generate, fuzz a fresh bridge with ``config``, check it. Returns the figures (raises on a failure).
+
+    ``flying``: arm and take off first, so the fuzz hits a vehicle in the air."""
+    t = time.perf_counter()
+    datagrams = Fuzzer(seed).datagrams(n)
+    gen_s = time.perf_counter() - t
+    with ThreadErrors() as te, Bridge(config) as bridge:
+        if flying:
+            take_off(bridge)
+        sim0 = bridge.now_us
+        report = fuzz_bridge(bridge, datagrams, rate_hz)
+        stats = bridge.stats()
+        sim_s = (bridge.now_us - sim0) / 1e6
+        ap = bridge.autopilots[0]
+        alive_after_fuzz = bridge_thread_alive(bridge)
+        checks = {}
+        check_error = None
+        try:
+            checks = check_bridge(bridge, heartbeats, flying) if alive_after_fuzz else {}
+        except AssertionError as e:
+            check_error = str(e)
+        figures = {
+            "datagrams": report.sent, "generate_s": round(gen_s, 2), "send_wall_s": round(report.wall_s, 2),
+            "send_rate_hz": round(report.sent / report.wall_s, 1), "fuzz_sim_s": round(sim_s, 2),
+            "kinds": dict(report.kinds),
+            "bridge_datagrams": {k: v["datagrams"] for k, v in stats["links"][0].items()},
+            "bridge_messages": {k: v["messages"] for k, v in stats["links"][0].items()},
+            "bridge_bad_frames": {k: v["bad_frames"] for k, v in stats["links"][0].items()},
+            "overruns": stats["overruns"], "replies": dict(report.replies.most_common(12)),
+            "command_acks": {int(k): v for k, v in sorted(report.acks.items())},
+            "mission_acks": {int(k): v for k, v in sorted(report.mission_acks.items())},
+            "commands_received": ap.commands_received, "setpoints_received": ap.setpoints_received,
+            "setpoints_rejected": ap.setpoints_rejected, "alive_after_fuzz": alive_after_fuzz,
+            "flying": flying, "thread_exceptions": te.errors, "check_error": check_error, **checks,
+        }
+    return figures
