@@ -186,6 +186,10 @@ class Bridge:
         self.ready.wait(30.0)
         return self
 
+    def is_alive(self) -> bool:
+        """Whether the tick loop started by ``start()`` is still running."""
+        return self._thread is not None and self._thread.is_alive()
+
     def request_stop(self) -> None:
         """Ask the tick loop to end (safe from a signal handler; ``stop`` also waits for it)."""
         self._stop.set()

@@ -23,7 +23,6 @@ from sim.config import ConfigError, from_dict, to_dict
 from sim.env import DeliveryVecEnv
 from sim.mission import resolve_mission
 from sim.task import TaskSpec
-from tests.conftest import ROOT
 
 SHORT_MISSION = """\
 name: S
@@ -160,14 +159,14 @@ def test_train_config_is_strict():
         from_dict(TrainConfig, {"learning_rat": 0.1})
 
 
-def test_configs_and_models_saved_before_the_task_spec_read_as_they_were_made():
+def test_configs_and_models_saved_before_the_task_spec_read_as_they_were_made(repo_root):
     flat = {"net": "jnn3d", "observe_setpoint": True, "n_step": 3, "seed": 2}
     cfg = train_config(flat)
     assert cfg.task == TaskSpec(state="jnn3d", actions="vertical", observe_setpoint=True) and cfg.n_step == 3
     assert train_config(to_dict(cfg)) == cfg
     assert config_differences(flat, replace(cfg, seed=5)) == {"seed": 2}
     assert config_differences(flat, replace(cfg, task=TaskSpec(state="jnn3d"))) == {"observe_setpoint": True}
-    _, meta = load_model(ROOT / "models" / "jnn3d" / "best.pt")  # saved with the flat metadata
+    _, meta = load_model(repo_root / "models" / "jnn3d" / "best.pt")  # saved with the flat metadata
     assert meta.task == TaskSpec(state="jnn3d", observe_setpoint=True, observe_bearing=True)
     assert meta.image_shape == (1, 20, 100) and meta.n_scalars == 15 and meta.mission == "D1"
 
@@ -202,12 +201,12 @@ def test_same_seed_same_run(tmp_path, short_mission):
         torch.testing.assert_close(pa, pb)
 
 
-def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission):
+def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission, repo_root):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "agent.train", "--out", str(out), "--mission", short_mission, "--net", "jnn2d",
            "--total-steps", "3000", "--learning-starts", "100", "--checkpoint-every", "500", "--replay-size", "5000",
            "--no-progress"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(cmd, cwd=repo_root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while not (out / "resume.pt").exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.1)

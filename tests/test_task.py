@@ -12,10 +12,9 @@ from agent.fly import Pilot, mavlink_setpoint
 from sim.camera import render_depth
 from sim.dynamics import EVENT_GEOFENCE, EVENT_NONE, EVENT_SUCCESS, Setpoint
 from sim.env import DeliveryVecEnv
-from sim.mission import Geofence, Start, resolve_mission
+from sim.mission import Start, resolve_mission
 from sim.task import Judge, TaskSpec, draw_starts
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, VELOCITY_YAW_RATE_MASK
-from tests.conftest import ROOT
 
 
 class Always(torch.nn.Module):
@@ -65,8 +64,8 @@ def fly_both(mission, net, task: TaskSpec, seed: int = 0):
 
 
 @pytest.mark.parametrize("model", ["jnn2d", "jnn3d"])
-def test_a_shipped_model_flies_the_same_delivery_through_the_flight_code(model):
-    net, meta = load_model(ROOT / "models" / model / "best.pt")
+def test_a_shipped_model_flies_the_same_delivery_through_the_flight_code(model, repo_root):
+    net, meta = load_model(repo_root / "models" / model / "best.pt")
     env_outcome, env_return, steps, pilot_outcome, pilot_return = fly_both("D1", net, meta.task)
     assert env_outcome == "success" and pilot_outcome == "success" and steps > 30
     assert pilot_return == pytest.approx(env_return, abs=1e-3)
