@@ -21,38 +21,49 @@ ground, the geofence box and the goal disc, and freezes the vehicle at the first
 from __future__ import annotations
 
 import math
-from dataclasses import astuple, dataclass
+from collections.abc import Mapping
+from dataclasses import astuple, dataclass, field, fields
 
 import numba as nb
 import numpy as np
 
 from sim.camera import _uniform
 from sim.geometry import _JIT, SERIAL_BELOW, aabb_distance, signed_distance
+from sim.px4_params import DEFAULTS
 
 GRAVITY_MPS2 = 9.80665
 
 EVENT_NONE, EVENT_SUCCESS, EVENT_COLLISION, EVENT_GEOFENCE = 0, 1, 2, 3
 
 
+PX4_PARAM = "px4_param"
+"""Metadata key of a ``VelocityLoop`` field that is a PX4 parameter: the parameter's name."""
+
+
+def _px4(name: str):
+    """A field that is PX4 parameter ``name``, with the parameter table's default."""
+    return field(default=DEFAULTS[name], metadata={PX4_PARAM: name})
+
+
 @dataclass(frozen=True)
 class VelocityLoop:
     """PX4 multicopter position-controller parameters (PX4 names) and the reduced model's constants."""
 
-    MPC_XY_VEL_P_ACC: float = 1.8
-    MPC_XY_VEL_I_ACC: float = 0.4
-    MPC_XY_VEL_D_ACC: float = 0.2
-    MPC_Z_VEL_P_ACC: float = 4.0
-    MPC_Z_VEL_I_ACC: float = 2.0
-    MPC_Z_VEL_D_ACC: float = 0.0
-    MPC_Z_P: float = 1.0
-    MPC_XY_VEL_MAX: float = 5.0
+    MPC_XY_VEL_P_ACC: float = _px4("MPC_XY_VEL_P_ACC")
+    MPC_XY_VEL_I_ACC: float = _px4("MPC_XY_VEL_I_ACC")
+    MPC_XY_VEL_D_ACC: float = _px4("MPC_XY_VEL_D_ACC")
+    MPC_Z_VEL_P_ACC: float = _px4("MPC_Z_VEL_P_ACC")
+    MPC_Z_VEL_I_ACC: float = _px4("MPC_Z_VEL_I_ACC")
+    MPC_Z_VEL_D_ACC: float = _px4("MPC_Z_VEL_D_ACC")
+    MPC_Z_P: float = _px4("MPC_Z_P")
+    MPC_XY_VEL_MAX: float = _px4("MPC_XY_VEL_MAX")
     """Horizontal speed limit, m/s (PX4's default is 12; this project flies at 5)."""
-    MPC_Z_VEL_MAX_UP: float = 3.0
-    MPC_Z_VEL_MAX_DN: float = 1.5
-    MPC_TILTMAX_AIR_DEG: float = 45.0
-    MPC_THR_HOVER: float = 0.5
-    MPC_THR_MIN: float = 0.12
-    MPC_THR_MAX: float = 1.0
+    MPC_Z_VEL_MAX_UP: float = _px4("MPC_Z_VEL_MAX_UP")
+    MPC_Z_VEL_MAX_DN: float = _px4("MPC_Z_VEL_MAX_DN")
+    MPC_TILTMAX_AIR_DEG: float = _px4("MPC_TILTMAX_AIR")
+    MPC_THR_HOVER: float = _px4("MPC_THR_HOVER")
+    MPC_THR_MIN: float = _px4("MPC_THR_MIN")
+    MPC_THR_MAX: float = _px4("MPC_THR_MAX")
     attitude_tau_s: float = 0.05
     """Time constant of the attitude (acceleration) response."""
     yaw_tau_s: float = 0.1
@@ -63,8 +74,18 @@ class VelocityLoop:
     """Anti-windup: bound on each integrator component."""
     physics_hz: float = 50.0
 
+    @classmethod
+    def from_params(cls, values: Mapping[str, float]) -> VelocityLoop:
+        """The loop with every PX4 parameter it has read from ``values`` (by PX4 name); the model's own
+        constants keep their defaults."""
+        return cls(**{name: float(values[param]) for name, param in _PX4_FIELDS})
+
     def as_array(self) -> np.ndarray:
         return np.asarray(astuple(self), dtype=np.float64)
+
+
+_PX4_FIELDS = tuple((f.name, f.metadata[PX4_PARAM]) for f in fields(VelocityLoop) if PX4_PARAM in f.metadata)
+"""(field, PX4 parameter) of every ``VelocityLoop`` field that is a PX4 parameter."""
 
 
 @dataclass

@@ -409,9 +409,8 @@ class Autopilot:
         name = self._param_name(msg.param_id)
         if name not in self.params.specs:
             return  # PX4 does not answer a set of an unknown parameter
-        spec = self.params.specs[name]
         try:
-            self.params.set(name, decode_param(msg.param_value, spec.type))
+            self.params.set(name, decode_param(msg.param_value, self.params.mav_type(name)))
         except ParamError as e:
             self.statustext(mavlink.MAV_SEVERITY_WARNING, f"param {e}"[:50])
         self._apply_params()

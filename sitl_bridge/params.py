@@ -1,4 +1,4 @@
-"""The autopilot's parameters: PX4 names, types and defaults, and PX4's bytewise encoding on the wire.
+"""The autopilot's parameter table (the PX4 parameters of ``sim.px4_params``) and PX4's bytewise encoding.
 
 PX4 sends an INT32 parameter as the four bytes of the integer reinterpreted as the float field of
 PARAM_VALUE / PARAM_SET (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), not as a converted float.
@@ -8,60 +8,20 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sim import px4_params
+from sim.px4_params import SPECS, ParamSpec
+
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
+MAV_PARAM_TYPE = {px4_params.INT32: INT32, px4_params.REAL32: REAL32}
+"""The table's type tag -> MAV_PARAM_TYPE."""
 
 
-@dataclass(frozen=True)
-class ParamSpec:
-    name: str
-    type: int
-    default: float
-    min: float = -math.inf
-    max: float = math.inf
-    doc: str = ""
-
-
-SPECS = (
-    ParamSpec("MIS_TAKEOFF_ALT", REAL32, 2.5, 0.0, 80.0, "take-off altitude above home, m"),
-    ParamSpec("COM_OF_LOSS_T", REAL32, 1.0, 0.0, 60.0, "offboard setpoints older than this are lost, s"),
-    ParamSpec("COM_OBL_RC_ACT", INT32, 0, 0, 7, "offboard-loss action with RC (no RC here: hold, then land)"),
-    ParamSpec("COM_FAIL_ACT_T", REAL32, 5.0, 0.0, 25.0, "hold before a failsafe's final action (land), s"),
-    ParamSpec("COM_DISARM_LAND", REAL32, 2.0, -1.0, 20.0, "auto-disarm after landing, s (<= 0 off)"),
-    ParamSpec("COM_DISARM_PRFLT", REAL32, 10.0, -1.0, 20.0, "auto-disarm when armed but not taking off, s (<= 0 off)"),
-    ParamSpec("GF_ACTION", INT32, 2, 0, 5, "geofence action: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land"),
-    ParamSpec("GF_MAX_HOR_DIST", REAL32, 0.0, 0.0, 10000.0, "max horizontal distance from home, m (0 off)"),
-    ParamSpec("GF_MAX_VER_DIST", REAL32, 0.0, 0.0, 10000.0, "max altitude above home, m (0 off)"),
-    ParamSpec("GF_PREDICT", INT32, 1, 0, 1, "act on the predicted stopping point, not only on the position"),
-    ParamSpec("MPC_XY_VEL_MAX", REAL32, 5.0, 0.0, 20.0, "horizontal speed limit, m/s"),
-    ParamSpec("MPC_Z_VEL_MAX_UP", REAL32, 3.0, 0.5, 8.0, "climb rate limit, m/s"),
-    ParamSpec("MPC_Z_VEL_MAX_DN", REAL32, 1.5, 0.5, 4.0, "descent rate limit, m/s"),
-    ParamSpec("MPC_XY_P", REAL32, 0.95, 0.0, 2.0, "position loop gain, 1/s"),
-    ParamSpec("MPC_Z_P", REAL32, 1.0, 0.0, 1.5, "altitude loop gain, 1/s"),
-    ParamSpec("MPC_XY_VEL_P_ACC", REAL32, 1.8, 1.2, 5.0, "horizontal velocity P, 1/s"),
-    ParamSpec("MPC_XY_VEL_I_ACC", REAL32, 0.4, 0.0, 60.0, "horizontal velocity I, 1/s^2"),
-    ParamSpec("MPC_XY_VEL_D_ACC", REAL32, 0.2, 0.1, 2.0, "horizontal velocity D"),
-    ParamSpec("MPC_Z_VEL_P_ACC", REAL32, 4.0, 2.0, 15.0, "vertical velocity P, 1/s"),
-    ParamSpec("MPC_Z_VEL_I_ACC", REAL32, 2.0, 0.2, 3.0, "vertical velocity I, 1/s^2"),
-    ParamSpec("MPC_TILTMAX_AIR", REAL32, 45.0, 20.0, 89.0, "tilt limit, deg"),
-    ParamSpec("MPC_LAND_SPEED", REAL32, 0.7, 0.6, 3.0, "landing descent rate, m/s"),
-    ParamSpec("MPC_TKO_SPEED", REAL32, 1.5, 1.0, 5.0, "take-off climb rate, m/s"),
-    ParamSpec("MPC_YAWRAUTO_MAX", REAL32, 45.0, 0.0, 360.0, "yaw rate limit in auto modes, deg/s"),
-    ParamSpec("MC_YAW_P", REAL32, 2.8, 0.0, 5.0, "yaw angle gain, 1/s"),
-    ParamSpec("NAV_ACC_RAD", REAL32, 2.0, 0.05, 200.0, "acceptance radius, m"),
-    ParamSpec("RTL_RETURN_ALT", REAL32, 10.0, 0.0, 150.0, "return altitude above home, m"),
-    ParamSpec("MAV_SYS_ID", INT32, 1, 1, 250, "system id"),
-    ParamSpec("SYS_AUTOSTART", INT32, 4001, 0, 9999999, "airframe (4001: generic quadcopter)"),
-    ParamSpec("SYS_HAS_MAG", INT32, 1, 0, 2, "magnetometer present"),
-    ParamSpec("CAL_ACC0_ID", INT32, 1310988, 0, 2**31 - 1, "calibrated accelerometer id"),
-    ParamSpec("CAL_GYRO0_ID", INT32, 1310988, 0, 2**31 - 1, "calibrated gyro id"),
-    ParamSpec("CAL_MAG0_ID", INT32, 197388, 0, 2**31 - 1, "calibrated magnetometer id"),
-    ParamSpec("COM_RC_IN_MODE", INT32, 4, 0, 4, "RC input: 4 = none (stick input disabled)"),
-)
+def mav_param_type(spec: ParamSpec) -> int:
+    return MAV_PARAM_TYPE[spec.type]
 
 
 def encode(value: float, ptype: int) -> float:
@@ -108,14 +68,18 @@ class Params:
             raise ParamError(f"unknown parameter {name!r}")
         if not math.isfinite(value):
             raise ParamError(f"{name}: value must be finite, got {value}")
-        if spec.type == INT32:
+        if spec.type == px4_params.INT32:
             value = float(int(value))
         if not spec.min <= value <= spec.max:
             raise ParamError(f"{name}: {value} is outside [{spec.min}, {spec.max}]")
         self.values[name] = value
         return value
 
+    def mav_type(self, name: str) -> int:
+        """``name``'s MAV_PARAM_TYPE."""
+        return mav_param_type(self.specs[name])
+
     def param_value(self, mav: mavlink.MAVLink, name: str) -> mavlink.MAVLink_param_value_message:
-        spec = self.specs[name]
-        return mav.param_value_encode(name.encode(), encode(self.values[name], spec.type), spec.type, len(self.names),
+        ptype = self.mav_type(name)
+        return mav.param_value_encode(name.encode(), encode(self.values[name], ptype), ptype, len(self.names),
                                       self.index(name))

@@ -1,0 +1,74 @@
+"""The PX4 parameters this project emulates: name, type, default, range and meaning, in one table.
+
+The emulated autopilot (``sitl_bridge``) serves this table over MAVLink, in this order; the velocity-loop
+models (``sim.dynamics.VelocityLoop``) take their defaults from it. Names, types and ranges are PX4's;
+defaults are PX4's unless the doc says otherwise. ``type`` is a plain tag, ``"int32"`` or ``"real32"``
+(PX4's ``PARAM_DEFINE_INT32`` / ``PARAM_DEFINE_FLOAT``); the MAVLink encoding lives in ``sitl_bridge.params``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+INT32 = "int32"
+REAL32 = "real32"
+TYPES = (INT32, REAL32)
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    type: str
+    """``INT32`` or ``REAL32``."""
+    default: float
+    min: float = -math.inf
+    max: float = math.inf
+    doc: str = ""
+
+
+SPECS = (
+    ParamSpec("MIS_TAKEOFF_ALT", REAL32, 2.5, 0.0, 80.0, "take-off altitude above home, m"),
+    ParamSpec("COM_OF_LOSS_T", REAL32, 1.0, 0.0, 60.0, "offboard setpoints older than this are lost, s"),
+    ParamSpec("COM_OBL_RC_ACT", INT32, 0, 0, 7, "offboard-loss action with RC (no RC here: hold, then land)"),
+    ParamSpec("COM_FAIL_ACT_T", REAL32, 5.0, 0.0, 25.0, "hold before a failsafe's final action (land), s"),
+    ParamSpec("COM_DISARM_LAND", REAL32, 2.0, -1.0, 20.0, "auto-disarm after landing, s (<= 0 off)"),
+    ParamSpec("COM_DISARM_PRFLT", REAL32, 10.0, -1.0, 20.0, "auto-disarm when armed but not taking off, s (<= 0 off)"),
+    ParamSpec("GF_ACTION", INT32, 2, 0, 5, "geofence action: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land"),
+    ParamSpec("GF_MAX_HOR_DIST", REAL32, 0.0, 0.0, 10000.0, "max horizontal distance from home, m (0 off)"),
+    ParamSpec("GF_MAX_VER_DIST", REAL32, 0.0, 0.0, 10000.0, "max altitude above home, m (0 off)"),
+    ParamSpec("GF_PREDICT", INT32, 1, 0, 1, "act on the predicted stopping point, not only on the position"),
+    ParamSpec("MPC_XY_VEL_MAX", REAL32, 5.0, 0.0, 20.0, "horizontal speed limit, m/s (PX4's default is 12; "
+                                                        "this project flies at 5)"),
+    ParamSpec("MPC_Z_VEL_MAX_UP", REAL32, 3.0, 0.5, 8.0, "climb rate limit, m/s"),
+    ParamSpec("MPC_Z_VEL_MAX_DN", REAL32, 1.5, 0.5, 4.0, "descent rate limit, m/s"),
+    ParamSpec("MPC_XY_P", REAL32, 0.95, 0.0, 2.0, "position loop gain, 1/s"),
+    ParamSpec("MPC_Z_P", REAL32, 1.0, 0.0, 1.5, "altitude loop gain, 1/s"),
+    ParamSpec("MPC_XY_VEL_P_ACC", REAL32, 1.8, 1.2, 5.0, "horizontal velocity P, 1/s"),
+    ParamSpec("MPC_XY_VEL_I_ACC", REAL32, 0.4, 0.0, 60.0, "horizontal velocity I, 1/s^2"),
+    ParamSpec("MPC_XY_VEL_D_ACC", REAL32, 0.2, 0.1, 2.0, "horizontal velocity D"),
+    ParamSpec("MPC_Z_VEL_P_ACC", REAL32, 4.0, 2.0, 15.0, "vertical velocity P, 1/s"),
+    ParamSpec("MPC_Z_VEL_I_ACC", REAL32, 2.0, 0.2, 3.0, "vertical velocity I, 1/s^2"),
+    ParamSpec("MPC_Z_VEL_D_ACC", REAL32, 0.0, 0.0, 2.0, "vertical velocity D"),
+    ParamSpec("MPC_TILTMAX_AIR", REAL32, 45.0, 20.0, 89.0, "tilt limit, deg"),
+    ParamSpec("MPC_THR_HOVER", REAL32, 0.5, 0.1, 0.8, "vertical thrust to hover, of full thrust"),
+    ParamSpec("MPC_THR_MIN", REAL32, 0.12, 0.05, 0.5, "minimum collective thrust, of full thrust"),
+    ParamSpec("MPC_THR_MAX", REAL32, 1.0, 0.0, 1.0, "maximum collective thrust, of full thrust"),
+    ParamSpec("MPC_LAND_SPEED", REAL32, 0.7, 0.6, 3.0, "landing descent rate, m/s"),
+    ParamSpec("MPC_TKO_SPEED", REAL32, 1.5, 1.0, 5.0, "take-off climb rate, m/s"),
+    ParamSpec("MPC_YAWRAUTO_MAX", REAL32, 45.0, 0.0, 360.0, "yaw rate limit in auto modes, deg/s"),
+    ParamSpec("MC_YAW_P", REAL32, 2.8, 0.0, 5.0, "yaw angle gain, 1/s"),
+    ParamSpec("NAV_ACC_RAD", REAL32, 2.0, 0.05, 200.0, "acceptance radius, m"),
+    ParamSpec("RTL_RETURN_ALT", REAL32, 10.0, 0.0, 150.0, "return altitude above home, m"),
+    ParamSpec("MAV_SYS_ID", INT32, 1, 1, 250, "system id"),
+    ParamSpec("SYS_AUTOSTART", INT32, 4001, 0, 9999999, "airframe (4001: generic quadcopter)"),
+    ParamSpec("SYS_HAS_MAG", INT32, 1, 0, 2, "magnetometer present"),
+    ParamSpec("CAL_ACC0_ID", INT32, 1310988, 0, 2**31 - 1, "calibrated accelerometer id"),
+    ParamSpec("CAL_GYRO0_ID", INT32, 1310988, 0, 2**31 - 1, "calibrated gyro id"),
+    ParamSpec("CAL_MAG0_ID", INT32, 197388, 0, 2**31 - 1, "calibrated magnetometer id"),
+    ParamSpec("COM_RC_IN_MODE", INT32, 4, 0, 4, "RC input: 4 = none (stick input disabled)"),
+)
+
+BY_NAME = {s.name: s for s in SPECS}
+DEFAULTS = {s.name: float(s.default) for s in SPECS}
+"""Default value by name (as a float, integers included)."""
