@@ -238,6 +238,26 @@ class JSBSimDynamics:
         self._gust_started = gust_mps <= 0.0
 
         pos = np.asarray(pos_ned, dtype=float).reshape(3)
+        self._set_home(home)
+        self.on_ground = pos[2] >= -0.05
+        self.fdm = self._load_model()
+        self._set_initial_conditions(pos, yaw_rad, seed)
+        self._read_mass_properties()
+        self._set_wind()
+        self._set_turbulence(turbulence, turbulence_windspeed_20ft_mps)
+        self._bind_properties()
+        self._reset_controller(yaw_rad)
+        self._settle()
+
+        self.state = VehicleState.hovering(pos.reshape(1, 3), np.array([yaw_rad], dtype=float))
+        self._read()
+        self._vel_prev = self._vel.copy()
+        self._pqr_prev = self._pqr.copy()
+        self._publish()
+
+    # ------------------------------------------------------------------------------------------------
+    def _set_home(self, home: tuple[float, float, float]) -> None:
+        """The local origin (lat_deg, lon_deg, alt_m) and the flat-earth radii around it."""
         self._lat0 = math.radians(home[0])
         self._lon0 = math.radians(home[1])
         self._h0 = float(home[2])
@@ -245,6 +265,8 @@ class JSBSimDynamics:
         self._r_north = m + self._h0
         self._r_east = (n + self._h0) * math.cos(self._lat0)
 
+    def _load_model(self):
+        """The airframe (for the controller) and a JSBSim executive with it loaded, stepping at ``dt``."""
         aircraft_dir = AIRCRAFT_ROOT / AIRCRAFT
         self.airframe = _Airframe.load(aircraft_dir)
         jsbsim.FGJSBBase().debug_lvl = 0  # no start-up banner
@@ -256,9 +278,11 @@ class JSBSimDynamics:
         if not fdm.load_model(AIRCRAFT):
             raise RuntimeError(f"JSBSim could not load {aircraft_dir}")
         fdm.set_dt(self.dt)
-        self.fdm = fdm
+        return fdm
 
-        self.on_ground = pos[2] >= -0.05
+    def _set_initial_conditions(self, pos: np.ndarray, yaw_rad: float, seed: int) -> None:
+        """At ``pos`` (local NED; on the ground if ``on_ground``), level, heading ``yaw_rad``, at rest."""
+        fdm = self.fdm
         h_agl = 0.0 if self.on_ground else -pos[2]
         fdm["ic/lat-geod-rad"] = self._lat0 + pos[0] / self._r_north
         fdm["ic/long-gc-rad"] = self._lon0 + pos[1] / self._r_east
@@ -267,13 +291,20 @@ class JSBSimDynamics:
         fdm["ic/psi-true-rad"] = yaw_rad % (2.0 * math.pi)
         fdm["ic/theta-rad"] = 0.0
         fdm["ic/phi-rad"] = 0.0
-        for name in ("ic/u-fps", "ic/v-fps", "ic/w-fps", "ic/p-rad_sec", "ic/q-rad_sec", "ic/r-rad_sec"):
-            fdm[name] = 0.0
+        self._zero_initial_rates()
         # JSBSim's generator takes seeds 0 and 1 for the same one: shift ours so that every seed differs
         fdm["simulation/randomseed"] = int(seed) + 1
         fdm["atmosphere/randomseed"] = int(seed) + 1
         if not fdm.run_ic():
             raise RuntimeError("JSBSim rejected the initial conditions")
+
+    def _zero_initial_rates(self) -> None:
+        for name in ("ic/u-fps", "ic/v-fps", "ic/w-fps", "ic/p-rad_sec", "ic/q-rad_sec", "ic/r-rad_sec"):
+            self.fdm[name] = 0.0
+
+    def _read_mass_properties(self) -> None:
+        """Mass and inertia from the model; full thrust per motor (hover at MPC_THR_HOVER) and the mixer."""
+        fdm = self.fdm
         self.mass_kg = fdm["inertia/mass-slugs"] * SLUG
         with warnings.catch_warnings():  # the binding builds a numpy.matrix
             warnings.simplefilter("ignore", PendingDeprecationWarning)
@@ -283,20 +314,29 @@ class JSBSimDynamics:
         xy, kq = self.airframe.motor_xy, self.airframe.torque_per_thrust_m
         b = np.vstack([np.ones(4), -xy[:, 1], xy[:, 0], self.airframe.sense * kq])
         self._mix = np.linalg.inv(b)
+
+    def _set_wind(self) -> None:
+        """The steady wind, NED."""
+        fdm = self.fdm
         fdm["atmosphere/wind-north-fps"] = self._wind_steady[0] / FT
         fdm["atmosphere/wind-east-fps"] = self._wind_steady[1] / FT
         fdm["atmosphere/wind-down-fps"] = self._wind_steady[2] / FT
-        if turbulence == "dryden" and turbulence_windspeed_20ft_mps > 0.0:
+
+    def _set_turbulence(self, turbulence: str, windspeed_20ft_mps: float) -> None:
+        fdm = self.fdm
+        if turbulence == "dryden" and windspeed_20ft_mps > 0.0:
             fdm["atmosphere/turb-type"] = 3  # ttMilspec: Dryden spectrum, MIL-HDBK-1797 discretisation
-            fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = turbulence_windspeed_20ft_mps / FT
+            fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = windspeed_20ft_mps / FT
             # the probability-of-exceedance index: non-zero enables the model; its value only matters above
             # 1000 ft AGL, where the intensity comes from a table instead of the 20 ft wind speed
             fdm["atmosphere/turbulence/milspec/severity"] = 3
         else:
             fdm["atmosphere/turb-type"] = 0
 
-        pm = fdm.get_property_manager()
-        node = lambda path: pm.get_node(path)  # noqa: E731
+    def _bind_properties(self) -> None:
+        """The property nodes read and written every inner step."""
+        pm = self.fdm.get_property_manager()
+        node = pm.get_node
         self._n_lat, self._n_lon, self._n_h = node("position/lat-geod-rad"), node("position/long-gc-rad"), \
             node("position/h-sl-ft")
         self._n_vel = [node("velocities/v-north-fps"), node("velocities/v-east-fps"), node("velocities/v-down-fps")]
@@ -305,7 +345,7 @@ class JSBSimDynamics:
         self._n_thr = [node(f"fcs/throttle-cmd-norm[{i}]") for i in range(4)]
         self._n_wow = [node(f"gear/unit[{i}]/WOW") for i in range(4)]
 
-        # controller state
+    def _reset_controller(self, yaw_rad: float) -> None:
         self._vel_int = np.zeros(3)
         self._acc_f = np.zeros(3)
         self._rate_int = np.zeros(3)
@@ -313,30 +353,25 @@ class JSBSimDynamics:
         self._yaw_sp = float(yaw_rad)
         self._landed_timer = 0.0
 
-        # settle: on the ground the feet take the weight with the motors idling; in the air the motors spin
-        # up to hover thrust while the airframe is held in place (JSBSim's hold-down)
+    def _settle(self) -> None:
+        """On the ground the feet take the weight with the motors idling; in the air the motors spin up to
+        hover thrust while the airframe is held in place (JSBSim's hold-down), then it restarts at rest."""
+        fdm = self.fdm
         idle = self.loop.MPC_THR_MIN * 4.0 * self._full_thrust_n if self.on_ground else self.mass_kg * GRAVITY_MPS2
-        thr = self.airframe.throttle_for_thrust(np.full(4, idle / 4.0))
-        for i in range(4):
-            self._n_thr[i].set_double_value(float(thr[i]))
+        self._set_throttles(self.airframe.throttle_for_thrust(np.full(4, idle / 4.0)))
         fdm["forces/hold-down"] = 0 if self.on_ground else 1
         for _ in range(int(round(0.5 / self.dt))):
             fdm.run()
         fdm["forces/hold-down"] = 0
         if not self.on_ground:
             # the hold-down may have left a tiny drift: restart the body exactly at the start, motors spinning
-            for name in ("ic/u-fps", "ic/v-fps", "ic/w-fps", "ic/p-rad_sec", "ic/q-rad_sec", "ic/r-rad_sec"):
-                fdm[name] = 0.0
+            self._zero_initial_rates()
             fdm.run_ic()
-            fdm["atmosphere/wind-north-fps"] = self._wind_steady[0] / FT
-            fdm["atmosphere/wind-east-fps"] = self._wind_steady[1] / FT
-            fdm["atmosphere/wind-down-fps"] = self._wind_steady[2] / FT
+            self._set_wind()
 
-        self.state = VehicleState.hovering(pos.reshape(1, 3), np.array([yaw_rad], dtype=float))
-        self._read()
-        self._vel_prev = self._vel.copy()
-        self._pqr_prev = self._pqr.copy()
-        self._publish()
+    def _set_throttles(self, thr: np.ndarray) -> None:
+        for i in range(4):
+            self._n_thr[i].set_double_value(float(thr[i]))
 
     # ------------------------------------------------------------------------------------------------
     @classmethod
@@ -436,38 +471,51 @@ class JSBSimDynamics:
         self._pqr_prev = self._pqr.copy()
 
     def _control(self, vsp: np.ndarray, yawr_sp: float, z_sp: float, z_hold: bool) -> None:
-        lp, att, dt, g = self.loop, self.att, self.dt, GRAVITY_MPS2
-        pos, vel = self._pos, self._vel
-        # 1. setpoint, as the reduced model
+        sx, sy, sz = self._limited_setpoint(vsp, z_sp, z_hold)
+        climb_asked = sz < -0.2
+        self._detect_landing(climb_asked)
+        if self.on_ground:
+            self._vel_int[:] = 0.0
+            self._rate_int[:] = 0.0
+            self._yaw_sp = self._euler[2]
+            sx = sy = 0.0
+        ax, ay, az = self._velocity_pid(sx, sy, sz)
+        thrust_vec, thrust_spec = self._thrust(ax, ay, az, climb_asked)
+        rate_sp = self._attitude_control(thrust_vec, yawr_sp)
+        torque = self._rate_control(rate_sp)
+        self._set_throttles(self.airframe.throttle_for_thrust(self._mix_motors(thrust_spec, torque)))
+
+    def _limited_setpoint(self, vsp: np.ndarray, z_sp: float, z_hold: bool) -> tuple[float, float, float]:
+        """1. The velocity setpoint, NED m/s, as the reduced model: altitude hold, then the speed limits."""
+        lp = self.loop
         sx, sy = vsp[0], vsp[1]
-        sz = lp.MPC_Z_P * (z_sp - pos[2]) if z_hold else vsp[2]
+        sz = lp.MPC_Z_P * (z_sp - self._pos[2]) if z_hold else vsp[2]
         hs = math.hypot(sx, sy)
         if hs > lp.MPC_XY_VEL_MAX:
             sx *= lp.MPC_XY_VEL_MAX / hs
             sy *= lp.MPC_XY_VEL_MAX / hs
         sz = _clamp(sz, -lp.MPC_Z_VEL_MAX_UP, lp.MPC_Z_VEL_MAX_DN)
+        return sx, sy, sz
 
-        # ground: land detection
+    def _detect_landing(self, climb_asked: bool) -> None:
+        """Flying once no foot touches the ground (and it rises); landed after 0.3 s on three feet, still."""
         wow = sum(n.get_double_value() > 0.5 for n in self._n_wow)
-        climb_asked = sz < -0.2
+        vel = self._vel
         if self.on_ground:
             if wow == 0 and vel[2] < 0.0:
                 self.on_ground = False
         else:
             if wow >= 3 and not climb_asked and abs(vel[2]) < 0.3:
-                self._landed_timer += dt
+                self._landed_timer += self.dt
                 if self._landed_timer > 0.3:
                     self.on_ground = True
             else:
                 self._landed_timer = 0.0
-        phi, theta, psi = self._euler
-        if self.on_ground:
-            self._vel_int[:] = 0.0
-            self._rate_int[:] = 0.0
-            self._yaw_sp = psi
-            sx = sy = 0.0
 
-        # 2. velocity PID (D on the measured acceleration)
+    def _velocity_pid(self, sx: float, sy: float, sz: float) -> tuple[float, float, float]:
+        """2. Velocity PID to an acceleration setpoint, NED m/s^2 (D on the measured acceleration); the
+        integrator is held on the ground."""
+        lp, dt, vel = self.loop, self.dt, self._vel
         ex, ey, ez = sx - vel[0], sy - vel[1], sz - vel[2]
         acc = self._acc_f
         vint = self._vel_int
@@ -479,14 +527,18 @@ class JSBSimDynamics:
             vint[0] = _clamp(vint[0] + lp.MPC_XY_VEL_I_ACC * ex * dt, -lim, lim)
             vint[1] = _clamp(vint[1] + lp.MPC_XY_VEL_I_ACC * ey * dt, -lim, lim)
             vint[2] = _clamp(vint[2] + lp.MPC_Z_VEL_I_ACC * ez * dt, -lim, lim)
+        return ax, ay, az
 
-        # 3. thrust vector (specific force, NED), vertical priority, tilt limit
-        g_full = g / lp.MPC_THR_HOVER
+    def _thrust(self, ax: float, ay: float, az: float, climb_asked: bool) -> tuple[np.ndarray, float]:
+        """3. Thrust vector (specific force, NED, m/s^2) with vertical priority and the tilt limit, and its
+        magnitude within MPC_THR_MAX; idle on the ground unless a climb is asked for."""
+        lp = self.loop
+        g_full = GRAVITY_MPS2 / lp.MPC_THR_HOVER
         if self.on_ground and not climb_asked:
             tz = -lp.MPC_THR_MIN * g_full
             ax = ay = 0.0
         else:
-            tz = _clamp(az - g, -lp.MPC_THR_MAX * g_full, -lp.MPC_THR_MIN * g_full)
+            tz = _clamp(az - GRAVITY_MPS2, -lp.MPC_THR_MAX * g_full, -lp.MPC_THR_MIN * g_full)
         th_max = -tz * math.tan(math.radians(lp.MPC_TILTMAX_AIR_DEG))
         th = math.hypot(ax, ay)
         if th > th_max:
@@ -494,9 +546,14 @@ class JSBSimDynamics:
             ay *= th_max / th
         thrust_vec = np.array([ax, ay, tz])
         thrust_spec = min(float(np.linalg.norm(thrust_vec)), lp.MPC_THR_MAX * g_full)  # m/s^2
+        return thrust_vec, thrust_spec
 
-        # 4. attitude setpoint and attitude P
-        self._yaw_sp = _wrap(self._yaw_sp + yawr_sp * dt)
+    def _attitude_control(self, thrust_vec: np.ndarray, yawr_sp: float) -> np.ndarray:
+        """4. Attitude setpoint (thrust direction, integrated yaw setpoint) and attitude P -> body-rate
+        setpoint, rad/s, with the yaw-rate feed-forward and the rate limits."""
+        att = self.att
+        phi, theta, psi = self._euler
+        self._yaw_sp = _wrap(self._yaw_sp + yawr_sp * self.dt)
         zd = -thrust_vec / np.linalg.norm(thrust_vec)
         yc = np.array([-math.sin(self._yaw_sp), math.cos(self._yaw_sp), 0.0])
         xd = np.cross(yc, zd)
@@ -509,20 +566,23 @@ class JSBSimDynamics:
         rate_sp = -np.array([att.MC_ROLL_P, att.MC_PITCH_P, att.MC_YAW_P]) * e_r
         rate_sp += r[2, :] * yawr_sp  # yaw-rate feed-forward: the NED z axis in body axes
         lims = np.radians([att.MC_ROLLRATE_MAX_DEG, att.MC_PITCHRATE_MAX_DEG, att.MC_YAWRATE_MAX_DEG])
-        rate_sp = np.clip(rate_sp, -lims, lims)
+        return np.clip(rate_sp, -lims, lims)
 
-        # 5. body-rate PID -> torque
+    def _rate_control(self, rate_sp: np.ndarray) -> np.ndarray:
+        """5. Body-rate PID -> angular acceleration, times the inertia (plus the gyroscopic term) -> torque, N m."""
+        att = self.att
         e_w = rate_sp - self._pqr
         alpha = np.asarray(att.rate_p) * e_w + self._rate_int - np.asarray(att.rate_d) * self._ang_acc_f
         if not self.on_ground:
             # anti-windup as PX4's rate controller: the integrator gain fades out for large errors
             i_factor = np.maximum(0.0, 1.0 - (e_w / math.radians(400.0)) ** 2)
-            self._rate_int = np.clip(self._rate_int + np.asarray(att.rate_i) * i_factor * e_w * dt,
+            self._rate_int = np.clip(self._rate_int + np.asarray(att.rate_i) * i_factor * e_w * self.dt,
                                      -att.rate_int_limit, att.rate_int_limit)
         jw = self.inertia @ self._pqr
-        torque = self.inertia @ alpha + np.cross(self._pqr, jw)
+        return self.inertia @ alpha + np.cross(self._pqr, jw)
 
-        # 6. mixer: roll/pitch first, then as much yaw as fits; thrust -> ESC command
+    def _mix_motors(self, thrust_spec: float, torque: np.ndarray) -> np.ndarray:
+        """6. Mixer: the four motor thrusts, N, roll/pitch first, then as much yaw as fits."""
         collective = thrust_spec * self.mass_kg
         t_max = self._full_thrust_n
         base = self._mix @ np.array([collective, torque[0], torque[1], 0.0])
@@ -538,7 +598,4 @@ class JSBSimDynamics:
                 k_yaw = min(k_yaw, max(0.0, (t_max - b) / y))
             elif y < 0.0 and b + y < 0.0:
                 k_yaw = min(k_yaw, max(0.0, -b / y))
-        motor_thrust = np.clip(base + k_yaw * yaw, 0.0, t_max)
-        thr = self.airframe.throttle_for_thrust(motor_thrust)
-        for i in range(4):
-            self._n_thr[i].set_double_value(float(thr[i]))
+        return np.clip(base + k_yaw * yaw, 0.0, t_max)
