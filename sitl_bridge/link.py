@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl_bridge.autopilot import COMP_ID
+from sitl_bridge.vehicle import COMP_ID
 
 SIGNING_EPOCH_S = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count 10 us from here
 MAX_DATAGRAM = 65535

@@ -1,0 +1,192 @@
+"""COMMAND_LONG / COMMAND_INT: arm and disarm, take-off, land, return, hold, mode changes, reposition, and
+requests for messages and streams; every command is answered with a COMMAND_ACK (MAV_RESULT)."""
+
+from __future__ import annotations
+
+import math
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl_bridge.modes import FlightModes
+from sitl_bridge.offboard import offboard_fresh
+from sitl_bridge.px4 import FORCE_MAGIC, FlightMode, LandedState, MainMode, custom_mode
+from sitl_bridge.telemetry import REQUESTABLE, STREAMABLE, Telemetry
+from sitl_bridge.vehicle import Vehicle
+
+M = mavlink
+TAKEOFF_ALT_MIN_M = 0.5
+TAKEOFF_ALT_MAX_M = 1000.0
+"""Take-off altitudes above home that are accepted, m."""
+MANUAL_MODES = (FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.MANUAL, FlightMode.STABILIZED)
+
+
+class Commands:
+    """The command handler of ``vehicle``: changes go through ``modes``, requested messages come from ``telemetry``."""
+
+    def __init__(self, vehicle: Vehicle, modes: FlightModes, telemetry: Telemetry):
+        self.vehicle = vehicle
+        self.modes = modes
+        self.telemetry = telemetry
+
+    def handlers(self) -> dict:
+        return {"COMMAND_LONG": self.on_command_long, "COMMAND_INT": self.on_command_int}
+
+    def on_command_long(self, msg, link) -> None:
+        self._command(msg, link, (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7),
+                      is_int=False)
+
+    def on_command_int(self, msg, link) -> None:
+        self._command(msg, link, (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z), is_int=True)
+
+    def _command(self, msg, link, p, is_int: bool) -> None:
+        self.vehicle.commands_received += 1
+        cmd = msg.command
+        try:
+            result = self.run(cmd, p, link, is_int)
+        except (ValueError, OverflowError, TypeError):
+            result = M.MAV_RESULT_DENIED
+        self.vehicle.send(link, link.mav.command_ack_encode(cmd, result, 0, 0, msg.get_srcSystem(),
+                                                            msg.get_srcComponent()))
+
+    def run(self, cmd: int, p, link, is_int: bool) -> int:
+        """Command ``cmd`` with its seven parameters ``p`` (x, y integers in 1e-7 deg if ``is_int``) -> MAV_RESULT."""
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            return self.arm_disarm(p[0], p[1])
+        if cmd == M.MAV_CMD_NAV_TAKEOFF:
+            return self.takeoff(p[6])
+        if cmd == M.MAV_CMD_NAV_LAND:
+            return self.mode_request(FlightMode.LAND)
+        if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return self.mode_request(FlightMode.RETURN)
+        if cmd == M.MAV_CMD_NAV_LOITER_UNLIM:
+            return self.mode_request(FlightMode.HOLD)
+        if cmd == M.MAV_CMD_DO_SET_MODE:
+            return self._set_mode_command(p)
+        if cmd == M.MAV_CMD_DO_REPOSITION:
+            return self.reposition(p, is_int)
+        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return link.set_interval(int(p[0]), p[1]) if int(p[0]) in STREAMABLE else M.MAV_RESULT_DENIED
+        if cmd == M.MAV_CMD_REQUEST_MESSAGE:
+            return self.request_message(int(p[0]), link)
+        if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return self.request_message(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, link)
+        if cmd == M.MAV_CMD_GET_HOME_POSITION:
+            return self.request_message(M.MAVLINK_MSG_ID_HOME_POSITION, link)
+        if cmd == M.MAV_CMD_MISSION_START:
+            self.vehicle.statustext(M.MAV_SEVERITY_CRITICAL, "Mission rejected: no mission")
+            return M.MAV_RESULT_DENIED
+        return M.MAV_RESULT_UNSUPPORTED
+
+    def _set_mode_command(self, p) -> int:
+        """MAV_CMD_DO_SET_MODE: base mode (custom mode flag required), PX4 main mode, sub mode."""
+        if not math.isfinite(p[1]) or not math.isfinite(p[2]):
+            return M.MAV_RESULT_DENIED
+        if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return M.MAV_RESULT_UNSUPPORTED
+        return self.mode_request(custom_mode(int(p[1]), int(p[2]) if int(p[1]) == MainMode.AUTO else 0))
+
+    def request_message(self, msg_id: int, link) -> int:
+        if msg_id not in REQUESTABLE:
+            return M.MAV_RESULT_UNSUPPORTED
+        message = self.telemetry.build(msg_id, link.mav)
+        if message is None:
+            return M.MAV_RESULT_FAILED
+        self.vehicle.send(link, message)
+        return M.MAV_RESULT_ACCEPTED
+
+    # ------------------------------------------------------------------ arming
+    def arm_disarm(self, arm: float, force: float) -> int:
+        """MAV_CMD_COMPONENT_ARM_DISARM: ``arm`` 1 arms, 0 disarms; ``force`` FORCE_MAGIC skips the checks."""
+        forced = int(force) == FORCE_MAGIC if math.isfinite(force) else False
+        if arm == 1.0:
+            return self._arm(forced)
+        if arm == 0.0:
+            return self._disarm(forced)
+        return M.MAV_RESULT_DENIED
+
+    def _arm(self, forced: bool) -> int:
+        v = self.vehicle
+        if v.armed:
+            return M.MAV_RESULT_ACCEPTED
+        failure = None if forced else self.modes.prearm_failure()
+        if failure:
+            v.statustext(M.MAV_SEVERITY_CRITICAL, f"Arming denied: {failure}")
+            return M.MAV_RESULT_DENIED
+        v.armed, v.armed_us = True, v.now_us
+        v.home_ned, v.home_yaw = v.pos.copy(), v.yaw
+        v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
+        v.last_safe_pos = v.pos.copy()
+        v.touchdown_us = None
+        v.statustext(M.MAV_SEVERITY_INFO, "Armed by external command")
+        return M.MAV_RESULT_ACCEPTED
+
+    def _disarm(self, forced: bool) -> int:
+        v = self.vehicle
+        if not v.armed:
+            return M.MAV_RESULT_ACCEPTED
+        if v.landed != LandedState.ON_GROUND and not forced:
+            v.statustext(M.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
+            return M.MAV_RESULT_DENIED
+        self.modes.disarm("Disarmed by external command")
+        return M.MAV_RESULT_ACCEPTED
+
+    # ------------------------------------------------------------------ navigation
+    def takeoff(self, alt_amsl_m: float) -> int:
+        """Take off to ``alt_amsl_m`` (NaN: MIS_TAKEOFF_ALT above home)."""
+        v = self.vehicle
+        if not v.armed or v.crashed:
+            v.statustext(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: disarmed")
+            return M.MAV_RESULT_DENIED
+        alt_rel = v.params["MIS_TAKEOFF_ALT"]
+        if math.isfinite(alt_amsl_m):
+            home_amsl = v.origin_alt_amsl_m - v.home_ned[2]
+            alt_rel = alt_amsl_m - home_amsl
+        if not TAKEOFF_ALT_MIN_M <= alt_rel <= TAKEOFF_ALT_MAX_M:
+            return M.MAV_RESULT_DENIED
+        v.takeoff_z = v.home_ned[2] - alt_rel
+        v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
+        v.failsafe_land_us = None
+        v.mode = int(FlightMode.TAKEOFF)
+        return M.MAV_RESULT_ACCEPTED
+
+    def reposition(self, p, is_int: bool) -> int:
+        """MAV_CMD_DO_REPOSITION: hold at latitude p[4], longitude p[5] (each kept if NaN or both 0), altitude
+        AMSL p[6] (kept if NaN)."""
+        v = self.vehicle
+        if not v.armed or v.landed == LandedState.ON_GROUND:
+            return M.MAV_RESULT_DENIED
+        lat, lon, alt = p[4], p[5], p[6]
+        target = v.pos.copy()
+        if is_int:
+            lat, lon = lat * 1e-7, lon * 1e-7
+        if math.isfinite(lat) and math.isfinite(lon) and (lat != 0.0 or lon != 0.0):
+            if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+                return M.MAV_RESULT_DENIED
+            target[0], target[1] = v.projection.project(lat, lon)
+        if math.isfinite(alt):
+            target[2] = v.origin_alt_amsl_m - alt
+        self.modes.set_mode(FlightMode.HOLD)
+        v.hold_pos = target
+        return M.MAV_RESULT_ACCEPTED
+
+    def mode_request(self, mode: int) -> int:
+        """A mode change asked for by a client: accepted where PX4 would switch (without RC or a mission)."""
+        v = self.vehicle
+        if mode == FlightMode.OFFBOARD:
+            if not offboard_fresh(v):
+                return M.MAV_RESULT_TEMPORARILY_REJECTED
+        elif mode == FlightMode.TAKEOFF:
+            return self.takeoff(math.nan)
+        elif mode in (FlightMode.LAND, FlightMode.RETURN, FlightMode.HOLD):
+            pass
+        elif mode in MANUAL_MODES:
+            v.statustext(M.MAV_SEVERITY_CRITICAL, "Switching denied: no manual control")
+            return M.MAV_RESULT_DENIED
+        elif mode == FlightMode.MISSION:
+            v.statustext(M.MAV_SEVERITY_CRITICAL, "Switching denied: no mission")
+            return M.MAV_RESULT_DENIED
+        else:
+            return M.MAV_RESULT_UNSUPPORTED
+        v.failsafe_land_us = None
+        self.modes.set_mode(mode)
+        return M.MAV_RESULT_ACCEPTED

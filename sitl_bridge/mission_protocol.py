@@ -1,0 +1,168 @@
+"""MAVLink's mission protocol for the geofence: upload (with retries), download and clear.
+
+Only the fence list (MAV_MISSION_TYPE_FENCE) holds items; the mission and rally lists are empty and
+read-only. An upload is a ``Transfer`` per link: each item is asked for with MISSION_REQUEST_INT, again
+after ``MISSION_RETRY_S`` without an answer, and the upload is cancelled after ``MISSION_RETRIES``.
+The fence is replaced only when every item has arrived and the zones parse.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl_bridge.fence import FenceError, FenceItem, parse_items
+from sitl_bridge.vehicle import Vehicle
+
+M = mavlink
+FENCE = M.MAV_MISSION_TYPE_FENCE
+MISSION_RETRY_S = 0.5
+MISSION_RETRIES = 10
+MAX_FENCE_ITEMS = 1024
+OUT_OF_RANGE_E7 = 2**31 - 1
+"""A coordinate ``parse_items`` rejects as out of range (for a MISSION_ITEM with a bad float)."""
+
+
+@dataclass
+class Transfer:
+    """A fence upload in progress on one link."""
+
+    link: object
+    peer: tuple[int, int]
+    count: int
+    items: list = field(default_factory=list)
+    deadline_us: int = 0
+    retries: int = 0
+
+
+def _peer(msg) -> tuple[int, int]:
+    return msg.get_srcSystem(), msg.get_srcComponent()
+
+
+def _mission_type(msg) -> int:
+    return getattr(msg, "mission_type", 0)
+
+
+class MissionProtocol:
+    """The fence's mission protocol for ``vehicle`` (its ``geofence``), one upload at a time per link."""
+
+    def __init__(self, vehicle: Vehicle):
+        self.vehicle = vehicle
+        self.transfers: dict[int, Transfer] = {}
+
+    def handlers(self) -> dict:
+        return {"MISSION_COUNT": self.on_mission_count, "MISSION_ITEM_INT": self.on_mission_item_int,
+                "MISSION_ITEM": self.on_mission_item, "MISSION_REQUEST_LIST": self.on_mission_request_list,
+                "MISSION_REQUEST_INT": self.on_mission_request_int, "MISSION_REQUEST": self.on_mission_request,
+                "MISSION_CLEAR_ALL": self.on_mission_clear_all, "MISSION_ACK": self.on_mission_ack}
+
+    def _ack(self, link, peer: tuple[int, int], result: int, mtype: int) -> None:
+        self.vehicle.send(link, link.mav.mission_ack_encode(*peer, result, mtype))
+
+    def set_fence(self, items: list[FenceItem]) -> None:
+        """Replace the fence (raises FenceError, leaving it as it was, if the items do not parse)."""
+        v = self.vehicle
+        zones = parse_items(items, v.projection)
+        v.geofence.zones, v.geofence.items = zones, list(items)
+        v.fence_breached = False
+
+    # ------------------------------------------------------------------ upload
+    def on_mission_count(self, msg, link) -> None:
+        peer, mtype = _peer(msg), _mission_type(msg)
+        if mtype != FENCE:
+            self._ack(link, peer, M.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        if msg.count == 0:
+            self.set_fence([])
+            self._ack(link, peer, M.MAV_MISSION_ACCEPTED, mtype)
+            return
+        if msg.count > MAX_FENCE_ITEMS:
+            self._ack(link, peer, M.MAV_MISSION_NO_SPACE, mtype)
+            return
+        self.transfers[id(link)] = Transfer(link, peer, int(msg.count))
+        self._request_next(self.transfers[id(link)])
+
+    def _request_next(self, tr: Transfer) -> None:
+        tr.deadline_us = self.vehicle.now_us + int(MISSION_RETRY_S * 1e6)
+        self.vehicle.send(tr.link, tr.link.mav.mission_request_int_encode(*tr.peer, len(tr.items), FENCE))
+
+    def on_mission_item_int(self, msg, link) -> None:
+        self._mission_item(msg, link, int(msg.x), int(msg.y))
+
+    def on_mission_item(self, msg, link) -> None:
+        if not (math.isfinite(msg.x) and math.isfinite(msg.y)) or abs(msg.x) > 90 or abs(msg.y) > 180:
+            x = y = OUT_OF_RANGE_E7
+        else:
+            x, y = round(msg.x * 1e7), round(msg.y * 1e7)
+        self._mission_item(msg, link, x, y)
+
+    def _mission_item(self, msg, link, x: int, y: int) -> None:
+        tr = self.transfers.get(id(link))
+        if tr is None or _mission_type(msg) != FENCE:
+            return
+        if msg.seq != len(tr.items):
+            if msg.seq > len(tr.items):
+                self._request_next(tr)
+            return
+        tr.items.append(FenceItem(int(msg.command), int(msg.frame), float(msg.param1), x, y,
+                                  float(msg.z) if math.isfinite(msg.z) else 0.0))
+        tr.retries = 0
+        if len(tr.items) < tr.count:
+            self._request_next(tr)
+            return
+        del self.transfers[id(link)]
+        try:
+            self.set_fence(tr.items)
+            result = M.MAV_MISSION_ACCEPTED
+        except FenceError as e:
+            self.vehicle.statustext(M.MAV_SEVERITY_CRITICAL, f"Geofence upload rejected: {e}"[:50])
+            result = e.result
+        self._ack(link, tr.peer, result, FENCE)
+
+    def service_transfers(self) -> None:
+        """Ask again for an item not answered in time; cancel an upload after MISSION_RETRIES."""
+        for key, tr in list(self.transfers.items()):
+            if self.vehicle.now_us >= tr.deadline_us:
+                tr.retries += 1
+                if tr.retries > MISSION_RETRIES:
+                    del self.transfers[key]
+                    self._ack(tr.link, tr.peer, M.MAV_MISSION_OPERATION_CANCELLED, FENCE)
+                else:
+                    self._request_next(tr)
+
+    # ------------------------------------------------------------------ download and clear
+    def on_mission_request_list(self, msg, link) -> None:
+        mtype = _mission_type(msg)
+        count = len(self.vehicle.geofence.items) if mtype == FENCE else 0
+        self.vehicle.send(link, link.mav.mission_count_encode(*_peer(msg), count, mtype))
+
+    def on_mission_request_int(self, msg, link) -> None:
+        self._send_item(msg, link, as_int=True)
+
+    def on_mission_request(self, msg, link) -> None:
+        self._send_item(msg, link, as_int=False)
+
+    def _send_item(self, msg, link, as_int: bool) -> None:
+        peer, mtype = _peer(msg), _mission_type(msg)
+        items = self.vehicle.geofence.items
+        if mtype != FENCE or not 0 <= msg.seq < len(items):
+            self._ack(link, peer, M.MAV_MISSION_INVALID_SEQUENCE, mtype)
+            return
+        item = items[msg.seq]
+        if as_int:
+            self.vehicle.send(link, item.message(link.mav, msg.seq, *peer))
+        else:
+            self.vehicle.send(link, link.mav.mission_item_encode(*peer, msg.seq, item.frame, item.command, 0, 1,
+                                                                 item.param1, 0, 0, 0, item.x * 1e-7, item.y * 1e-7,
+                                                                 item.z, mtype))
+
+    def on_mission_clear_all(self, msg, link) -> None:
+        mtype = _mission_type(msg)
+        if mtype in (FENCE, M.MAV_MISSION_TYPE_ALL):
+            self.set_fence([])
+        self._ack(link, _peer(msg), M.MAV_MISSION_ACCEPTED, mtype)
+
+    def on_mission_ack(self, msg, link) -> None:
+        pass  # the end of a download; nothing to do

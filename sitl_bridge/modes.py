@@ -1,0 +1,278 @@
+"""The flight-mode state machine of one vehicle: what each mode flies, failsafes, and what follows each physics step.
+
+Before each tick ``control`` runs the failsafes and turns the mode into a ``Control``; after it
+``after_physics`` handles a collision, ground contact (a touchdown, or a crash if fast), the landed state,
+auto-disarm and the geofence action, as PX4's commander, navigator and land detector would.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl_bridge.fence import stopping_point
+from sitl_bridge.guidance import Control, hold_position, idle, track_offboard
+from sitl_bridge.offboard import offboard_fresh
+from sitl_bridge.px4 import FlightMode, GeofenceAction, LandedState, mode_name
+from sitl_bridge.vehicle import Vehicle
+
+LAND_SPEED_TOUCHDOWN_MPS = 2.0
+"""Ground contact slower than this while landing is a touchdown; faster (or outside take-off/land) a crash."""
+TAKEOFF_REACHED_M = 0.1
+GROUND_NEAR_M = 1.0
+"""Below this height the autopilot handles ground contact itself: a touchdown, or a crash if fast."""
+OFFBOARD_CLIMB_OUT_M = 1.0
+"""An offboard climb from the ground is a take-off (no ground collision check) up to this height."""
+LIFTOFF_M = 0.05
+"""Above this height a vehicle on the ground has lifted off."""
+RTL_CLIMB_REACHED_M = 0.3
+RTL_HEADING_MIN_M = 2.0
+"""Return cruise: farther than this from home, head for it; nearer, keep the heading."""
+RTL_ARRIVED_SPEED_MPS = 0.5
+ARMABLE = (FlightMode.HOLD, FlightMode.OFFBOARD, FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.POSCTL,
+           FlightMode.ALTCTL)
+
+
+class FlightModes:
+    """Mode changes, the per-mode control law, failsafes and the after-physics checks of ``vehicle``."""
+
+    def __init__(self, vehicle: Vehicle):
+        self.vehicle = vehicle
+        self._fly = {FlightMode.TAKEOFF: self._fly_takeoff, FlightMode.LAND: self._fly_land,
+                     FlightMode.RETURN: self._fly_return, FlightMode.OFFBOARD: self._fly_offboard}
+
+    # ------------------------------------------------------------------ transitions
+    def set_mode(self, mode: int, reason: str | None = None) -> None:
+        v = self.vehicle
+        if mode != v.mode and reason:
+            v.statustext(mavlink.MAV_SEVERITY_WARNING, reason)
+        if mode == FlightMode.HOLD and v.mode != FlightMode.HOLD:
+            v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
+        if mode == FlightMode.RETURN and v.mode != FlightMode.RETURN:
+            v.rtl_phase = "climb"
+        v.mode = int(mode)
+
+    def disarm(self, reason: str) -> None:
+        v = self.vehicle
+        v.armed = False
+        v.failsafe_land_us = None
+        v.statustext(mavlink.MAV_SEVERITY_INFO, reason)
+
+    def crash(self, reason: str) -> None:
+        v = self.vehicle
+        v.crashed = True
+        v.armed = False
+        v.state.vel_ned[v.index] = 0.0
+        v.statustext(mavlink.MAV_SEVERITY_EMERGENCY, f"{reason}: flight terminated")
+
+    def prearm_failure(self) -> str | None:
+        """Why the vehicle may not arm now, or None."""
+        v = self.vehicle
+        if v.crashed:
+            return "vehicle crashed"
+        if v.landed != LandedState.ON_GROUND:
+            return "not landed"
+        if v.mode not in ARMABLE:
+            return f"mode {mode_name(v.mode)} not armable"
+        if v.mode == FlightMode.OFFBOARD and not offboard_fresh(v):
+            return "no offboard setpoints"
+        if v.geofence.active and not v.geofence.contains(v.pos, v.pos):
+            return "vehicle outside geofence"
+        return None
+
+    # ------------------------------------------------------------------ before physics
+    def control(self) -> Control:
+        """Failsafes, then the mode's setpoint for this tick."""
+        v = self.vehicle
+        self._failsafes()
+        if v.crashed or not v.armed:
+            ctl = idle()
+        else:
+            ctl = self._fly.get(v.mode, self._fly_hold)()
+        if v.pos[2] > -GROUND_NEAR_M:
+            ctl.ground_check = False  # near the ground: contact is a touchdown unless it is fast (after_physics)
+        return ctl
+
+    def _failsafes(self) -> None:
+        v = self.vehicle
+        if not v.armed or v.crashed:
+            return
+        if v.mode == FlightMode.OFFBOARD and not offboard_fresh(v):
+            self.set_mode(FlightMode.HOLD)
+            v.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe activated: no offboard, holding")
+            if v.landed != LandedState.ON_GROUND:
+                v.failsafe_land_us = v.now_us + int(v.params["COM_FAIL_ACT_T"] * 1e6)
+        if v.failsafe_land_us is not None and v.now_us >= v.failsafe_land_us:
+            v.failsafe_land_us = None
+            self.set_mode(FlightMode.LAND)
+            v.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: landing")
+
+    def _hold(self, target_ned: np.ndarray, target_yaw_rad: float) -> Control:
+        v = self.vehicle
+        return hold_position(v.pos, v.yaw, target_ned, target_yaw_rad, v.params)
+
+    def _fly_takeoff(self) -> Control:
+        v = self.vehicle
+        ctl = self._hold(v.hold_pos, v.hold_yaw)
+        climb = v.params["MPC_Z_P"] * (v.takeoff_z - v.pos[2])
+        ctl.vel_ned[2] = max(climb, -v.params["MPC_TKO_SPEED"])
+        ctl.z_hold = False
+        ctl.ground_check = False
+        return ctl
+
+    def _fly_land(self) -> Control:
+        v = self.vehicle
+        on_ground = v.landed == LandedState.ON_GROUND
+        ctl = self._hold(v.hold_pos if v.landed == LandedState.LANDING else v.pos, v.hold_yaw)
+        if v.landed != LandedState.LANDING:
+            v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
+            if not on_ground:
+                v.landed = LandedState.LANDING
+        ctl.vel_ned[2] = v.params["MPC_LAND_SPEED"]
+        ctl.z_hold, ctl.ground_check = False, False
+        ctl.active = not on_ground
+        return ctl
+
+    def _fly_offboard(self) -> Control:
+        v = self.vehicle
+        if v.target is None:
+            return self._fly_hold()
+        on_ground = v.landed == LandedState.ON_GROUND
+        ctl = track_offboard(v.pos, v.yaw, v.target, v.params)
+        ctl.ground_check = not on_ground and v.landed != LandedState.TAKEOFF
+        return ctl
+
+    def _fly_hold(self) -> Control:
+        """HOLD (and any mode without a law of its own): position hold; on the ground, stay there."""
+        v = self.vehicle
+        on_ground = v.landed == LandedState.ON_GROUND
+        if v.landed == LandedState.LANDING:
+            v.landed = LandedState.IN_AIR  # a landing interrupted by another mode
+        ctl = self._hold(v.hold_pos, v.hold_yaw)
+        ctl.active = not on_ground
+        return ctl
+
+    def _fly_return(self) -> Control:
+        """RETURN: climb to RTL_RETURN_ALT above home (or stay higher), cruise home, land there."""
+        v = self.vehicle
+        home = v.home_ned
+        if v.rtl_phase == "climb":
+            z_return = min(v.pos[2], home[2] - v.params["RTL_RETURN_ALT"])
+            ctl = self._hold(np.array([v.hold_pos[0], v.hold_pos[1], z_return]), v.hold_yaw)
+            if abs(v.pos[2] - z_return) < RTL_CLIMB_REACHED_M:
+                v.rtl_phase, v.rtl_z = "cruise", z_return
+            return ctl
+        if v.rtl_phase == "cruise":
+            return self._return_cruise(home)
+        ctl = self._hold(v.hold_pos, v.hold_yaw)  # land at home
+        ctl.vel_ned[2] = v.params["MPC_LAND_SPEED"]
+        ctl.z_hold, ctl.ground_check = False, False
+        v.landed = LandedState.LANDING if v.landed != LandedState.ON_GROUND else v.landed
+        ctl.active = v.landed != LandedState.ON_GROUND
+        return ctl
+
+    def _return_cruise(self, home: np.ndarray) -> Control:
+        v = self.vehicle
+        target = np.array([home[0], home[1], v.rtl_z])
+        heading = math.atan2(home[1] - v.pos[1], home[0] - v.pos[0])
+        ctl = self._hold(target, heading if math.hypot(*(home[:2] - v.pos[:2])) > RTL_HEADING_MIN_M else v.yaw)
+        if math.hypot(*(home[:2] - v.pos[:2])) < v.params["NAV_ACC_RAD"] and np.linalg.norm(v.vel) < RTL_ARRIVED_SPEED_MPS:
+            v.hold_pos, v.hold_yaw = np.array([home[0], home[1], v.pos[2]]), v.yaw
+            v.rtl_phase = "land"
+        return ctl
+
+    # ------------------------------------------------------------------ after physics
+    def after_physics(self, collided: bool, obstacle: str, ctl: Control) -> None:
+        """Crash, ground contact, landed state, auto-disarm and the geofence, once per tick."""
+        v = self.vehicle
+        if v.crashed or not v.armed:
+            return
+        if collided:
+            self.crash(f"Collision with {obstacle}")
+            return
+        if ctl.active and not ctl.ground_check and v.pos[2] >= 0.0:  # ground contact the autopilot handles
+            if v.vel[2] > LAND_SPEED_TOUCHDOWN_MPS:
+                self.crash("Hard landing")
+                return
+            self._touch_down()
+        elif ctl.active and v.pos[2] < -LIFTOFF_M and v.landed == LandedState.ON_GROUND:
+            v.landed = (LandedState.TAKEOFF if v.mode in (FlightMode.TAKEOFF, FlightMode.OFFBOARD)
+                        else LandedState.IN_AIR)
+        self._end_takeoff()
+        self._auto_disarm()
+        self._geofence()
+
+    def _touch_down(self) -> None:
+        """On the ground, at rest; the first tick of it is the touchdown."""
+        v = self.vehicle
+        i = v.index
+        v.pos[2] = 0.0
+        v.state.vel_ned[i] = 0.0
+        v.state.acc_ned[i] = 0.0
+        v.state.vel_int[i] = 0.0
+        v.state.yaw_rate_rps[i] = 0.0
+        if v.landed != LandedState.ON_GROUND:
+            v.landed = LandedState.ON_GROUND
+            v.touchdown_us = v.now_us
+            v.statustext(mavlink.MAV_SEVERITY_INFO, "Landing detected")
+
+    def _end_takeoff(self) -> None:
+        """TAKEOFF at its altitude goes to HOLD there; an offboard climb-out is in the air above its height."""
+        v = self.vehicle
+        if v.mode == FlightMode.TAKEOFF and abs(v.pos[2] - v.takeoff_z) < TAKEOFF_REACHED_M:
+            v.landed = LandedState.IN_AIR
+            self.set_mode(FlightMode.HOLD)
+            v.hold_pos = np.array([v.hold_pos[0], v.hold_pos[1], v.takeoff_z])
+        if v.landed == LandedState.TAKEOFF and v.mode != FlightMode.TAKEOFF and not (
+                v.mode == FlightMode.OFFBOARD and v.pos[2] > -OFFBOARD_CLIMB_OUT_M):
+            v.landed = LandedState.IN_AIR
+
+    def _auto_disarm(self) -> None:
+        v = self.vehicle
+        if v.landed != LandedState.ON_GROUND:
+            return
+        t_land = v.params["COM_DISARM_LAND"]
+        if v.touchdown_us is not None and t_land > 0 and v.now_us - v.touchdown_us >= t_land * 1e6:
+            v.touchdown_us = None
+            self.set_mode(FlightMode.HOLD)
+            self.disarm("Disarmed by landing")
+            return
+        t_pre = v.params["COM_DISARM_PRFLT"]
+        if v.touchdown_us is None and t_pre > 0 and v.now_us - v.armed_us >= t_pre * 1e6:
+            self.disarm("Disarmed: no takeoff")
+
+    def _geofence(self) -> None:
+        """Breach detection (on the predicted stopping point with GF_PREDICT) and GF_ACTION, once per breach."""
+        v = self.vehicle
+        fence = v.geofence
+        if not fence.active or v.landed == LandedState.ON_GROUND:
+            v.fence_breached = False
+            return
+        check = v.pos if not v.params["GF_PREDICT"] else stopping_point(v.pos, v.vel)
+        if fence.contains(check, v.home_ned) and fence.contains(v.pos, v.home_ned):
+            v.last_safe_pos = v.pos.copy()
+            v.fence_breached = False
+            return
+        if v.fence_breached:
+            return
+        v.fence_breached = True
+        self._geofence_action(int(v.params["GF_ACTION"]))
+
+    def _geofence_action(self, action: int) -> None:
+        v = self.vehicle
+        if action == GeofenceAction.NONE:
+            return
+        v.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Geofence breached")
+        if action == GeofenceAction.WARNING or v.mode in (FlightMode.LAND, FlightMode.RETURN):
+            return
+        if action == GeofenceAction.HOLD:
+            self.set_mode(FlightMode.HOLD)
+            v.hold_pos, v.hold_yaw = v.last_safe_pos.copy(), v.yaw
+        elif action == GeofenceAction.RETURN:
+            self.set_mode(FlightMode.RETURN)
+        else:
+            if action == GeofenceAction.TERMINATE:
+                v.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Termination not emulated: landing")
+            self.set_mode(FlightMode.LAND)

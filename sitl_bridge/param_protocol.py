@@ -1,0 +1,58 @@
+"""MAVLink's parameter protocol over a vehicle's ``Params``: PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET.
+
+Every answer is a PARAM_VALUE with PX4's bytewise encoding of integers. A set of an unknown parameter is
+not answered (as PX4); a rejected value is answered with the value kept, and a STATUSTEXT says why.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl_bridge.params import ParamError, decode
+from sitl_bridge.vehicle import Vehicle
+
+
+def param_name(raw) -> str:
+    """PARAM_*.param_id (16 characters, NUL-padded, bytes or str) -> the name."""
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00", 1)[0]
+
+
+class ParamProtocol:
+    """The parameter protocol of ``vehicle``; ``on_set`` runs after every PARAM_SET of a known parameter."""
+
+    def __init__(self, vehicle: Vehicle, on_set: Callable[[], None]):
+        self.vehicle = vehicle
+        self.params = vehicle.params
+        self.on_set = on_set
+
+    def handlers(self) -> dict:
+        return {"PARAM_REQUEST_LIST": self.on_param_request_list, "PARAM_REQUEST_READ": self.on_param_request_read,
+                "PARAM_SET": self.on_param_set}
+
+    def on_param_request_list(self, msg, link) -> None:
+        for name in self.params.names:
+            self.vehicle.send(link, self.params.param_value(link.mav, name))
+
+    def on_param_request_read(self, msg, link) -> None:
+        name = param_name(msg.param_id)
+        if msg.param_index >= 0:
+            if msg.param_index >= len(self.params):
+                return
+            name = self.params.names[msg.param_index]
+        if name in self.params.specs:
+            self.vehicle.send(link, self.params.param_value(link.mav, name))
+
+    def on_param_set(self, msg, link) -> None:
+        name = param_name(msg.param_id)
+        if name not in self.params.specs:
+            return  # PX4 does not answer a set of an unknown parameter
+        try:
+            self.params.set(name, decode(msg.param_value, self.params.mav_type(name)))
+        except ParamError as e:
+            self.vehicle.statustext(mavlink.MAV_SEVERITY_WARNING, f"param {e}"[:50])
+        self.on_set()
+        self.vehicle.send(link, self.params.param_value(link.mav, name))

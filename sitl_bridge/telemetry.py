@@ -1,0 +1,205 @@
+"""The telemetry a vehicle streams and answers requests with: one small encoder per MAVLink message.
+
+``Telemetry.build(msg_id, mav)`` encodes message ``msg_id`` as the vehicle is now with the link's encoder
+``mav``. Positions go out in PX4's frames: local NED metres, and WGS-84 through the vehicle's map
+projection with altitudes above mean sea level (the local origin is at ``origin_alt_amsl_m``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl_bridge.px4 import CAPABILITIES, SENSORS, FlightMode
+
+if TYPE_CHECKING:
+    from sitl_bridge.vehicle import Vehicle
+
+M = mavlink
+FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF  # 1.15.0 release, PX4's encoding
+GRAVITY_MPS2 = 9.80665
+
+STREAMABLE = {
+    M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT,
+    M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    M.MAVLINK_MSG_ID_VFR_HUD, M.MAVLINK_MSG_ID_ALTITUDE, M.MAVLINK_MSG_ID_BATTERY_STATUS,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_HOME_POSITION,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+}
+"""Messages a link may stream (MAV_CMD_SET_MESSAGE_INTERVAL)."""
+REQUESTABLE = STREAMABLE | {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+"""Messages a client may ask for once (MAV_CMD_REQUEST_MESSAGE)."""
+
+GUIDED_MODES = (FlightMode.HOLD, FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.RETURN, FlightMode.OFFBOARD,
+                FlightMode.MISSION, FlightMode.POSCTL)
+
+
+def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """ZYX Euler angles, rad -> (w, x, y, z)."""
+    cr, sr, cp, sp, cy, sy = (math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2), math.sin(pitch / 2),
+                              math.cos(yaw / 2), math.sin(yaw / 2))
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
+
+
+class Telemetry:
+    """The encoders of one vehicle's messages; ``prearm_failure`` says why it may not arm (SYS_STATUS health)."""
+
+    def __init__(self, vehicle: Vehicle, prearm_failure: Callable[[], str | None]):
+        self.vehicle = vehicle
+        self.prearm_failure = prearm_failure
+        self.encoders: dict[int, Callable[[object], object]] = {
+            M.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
+            M.MAVLINK_MSG_ID_ATTITUDE: self.attitude_msg,
+            M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self.attitude_quaternion,
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self.local_position_ned,
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self.global_position_int,
+            M.MAVLINK_MSG_ID_GPS_RAW_INT: self.gps_raw_int,
+            M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self.gps_global_origin,
+            M.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_sys_state,
+            M.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: self.battery_status,
+            M.MAVLINK_MSG_ID_VFR_HUD: self.vfr_hud,
+            M.MAVLINK_MSG_ID_ALTITUDE: self.altitude,
+            M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self.position_target_local_ned,
+            M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+        }
+
+    def build(self, msg_id: int, mav):
+        """The message ``msg_id`` as it is now, or None if this autopilot has no such message."""
+        encoder = self.encoders.get(msg_id)
+        return None if encoder is None else encoder(mav)
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def _time_boot_ms(self) -> int:
+        return self.vehicle.now_us // 1000
+
+    def _global(self, pos_ned: np.ndarray) -> tuple[int, int, int]:
+        """Local NED -> (lat 1e-7 deg, lon 1e-7 deg, altitude AMSL mm)."""
+        v = self.vehicle
+        lat, lon = v.projection.reproject(float(pos_ned[0]), float(pos_ned[1]))
+        return round(lat * 1e7), round(lon * 1e7), round((v.origin_alt_amsl_m - float(pos_ned[2])) * 1000.0)
+
+    def attitude(self) -> tuple[float, float, float]:
+        """Roll, pitch (from the achieved acceleration: the thrust direction) and yaw, rad."""
+        v = self.vehicle
+        if v.attitude_fn is not None:
+            return tuple(float(a) for a in v.attitude_fn())
+        acc = v.state.acc_ned[v.index]
+        c, s = math.cos(v.yaw), math.sin(v.yaw)
+        fwd, right = c * acc[0] + s * acc[1], -s * acc[0] + c * acc[1]
+        up = GRAVITY_MPS2 - acc[2]
+        return math.atan2(right, up), -math.atan2(fwd, up), v.yaw
+
+    def _yaw_rate_rps(self) -> float:
+        return float(self.vehicle.state.yaw_rate_rps[self.vehicle.index])
+
+    # ------------------------------------------------------------------ encoders
+    def heartbeat(self, mav):
+        v = self.vehicle
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if v.armed:
+            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        if v.mode != FlightMode.MANUAL:
+            base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if v.mode in GUIDED_MODES:
+            base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+        if v.crashed:
+            status = M.MAV_STATE_EMERGENCY
+        elif v.failsafe_land_us is not None:
+            status = M.MAV_STATE_CRITICAL
+        else:
+            status = M.MAV_STATE_ACTIVE if v.armed else M.MAV_STATE_STANDBY
+        return mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base, v.mode, status)
+
+    def attitude_msg(self, mav):
+        roll, pitch, yaw = self.attitude()
+        return mav.attitude_encode(self._time_boot_ms, roll, pitch, yaw, 0.0, 0.0, self._yaw_rate_rps())
+
+    def attitude_quaternion(self, mav):
+        q = _quaternion(*self.attitude())
+        return mav.attitude_quaternion_encode(self._time_boot_ms, *q, 0.0, 0.0, self._yaw_rate_rps())
+
+    def local_position_ned(self, mav):
+        v = self.vehicle
+        return mav.local_position_ned_encode(self._time_boot_ms, *map(float, v.pos), *map(float, v.vel))
+
+    def global_position_int(self, mav):
+        v = self.vehicle
+        pos, vel = v.pos, v.vel
+        lat, lon, alt = self._global(pos)
+        rel = round((v.home_ned[2] - pos[2]) * 1000.0)
+        hdg = round(math.degrees(v.yaw) * 100.0) % 36000
+        return mav.global_position_int_encode(self._time_boot_ms, lat, lon, alt, rel,
+                                              *(round(float(x) * 100.0) for x in vel), hdg)
+
+    def gps_raw_int(self, mav):
+        v = self.vehicle
+        vel = v.vel
+        lat, lon, alt = self._global(v.pos)
+        speed = round(math.hypot(vel[0], vel[1]) * 100.0)
+        cog = round(math.degrees(math.atan2(vel[1], vel[0])) * 100.0) % 36000 if speed > 0 else 0
+        return mav.gps_raw_int_encode(v.now_us, M.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 70, 90, speed, cog, 16)
+
+    def gps_global_origin(self, mav):
+        lat, lon, alt = self._global(np.zeros(3))
+        return mav.gps_global_origin_encode(lat, lon, alt, self.vehicle.now_us)
+
+    def home_position(self, mav):
+        h = self.vehicle.home_ned
+        lat, lon, alt = self._global(h)
+        return mav.home_position_encode(lat, lon, alt, float(h[0]), float(h[1]), float(h[2]),
+                                        (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, self.vehicle.now_us)
+
+    def extended_sys_state(self, mav):
+        return mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, int(self.vehicle.landed))
+
+    def sys_status(self, mav):
+        v = self.vehicle
+        health = SENSORS
+        if v.fence_breached:
+            health &= ~M.MAV_SYS_STATUS_GEOFENCE
+        if self.prearm_failure() is not None and not v.armed:
+            health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
+        return mav.sys_status_encode(SENSORS, SENSORS, health, 200, 16200, 500, 100, 0, 0, 0, 0, 0, 0)
+
+    def battery_status(self, mav):
+        return mav.battery_status_encode(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500,
+                                         [4050] * 4 + [65535] * 6, 500, -1, -1, 100)
+
+    def vfr_hud(self, mav):
+        v = self.vehicle
+        vel = v.vel
+        hdg = round(math.degrees(v.yaw)) % 360
+        speed = float(math.hypot(vel[0], vel[1]))
+        return mav.vfr_hud_encode(speed, speed, hdg, 50 if v.armed else 0, float(v.origin_alt_amsl_m - v.pos[2]),
+                                  float(-vel[2]))
+
+    def altitude(self, mav):
+        v = self.vehicle
+        pos = v.pos
+        amsl = float(v.origin_alt_amsl_m - pos[2])
+        rel = float(v.home_ned[2] - pos[2])
+        return mav.altitude_encode(v.now_us, amsl, amsl, float(-pos[2]), rel, float(-pos[2]), float(-pos[2]))
+
+    def position_target_local_ned(self, mav):
+        t = self.vehicle.target
+        t_ms = self._time_boot_ms
+        if t is None:
+            return mav.position_target_local_ned_encode(t_ms, M.MAV_FRAME_LOCAL_NED, 0xFFF, *([0.0] * 11))
+        f = [float(x) if math.isfinite(x) else 0.0 for x in (*t.pos_ned, *t.vel_ned)]
+        return mav.position_target_local_ned_encode(t_ms, M.MAV_FRAME_LOCAL_NED, t.mask, *f, 0.0, 0.0, 0.0,
+                                                    t.yaw_rad if math.isfinite(t.yaw_rad) else 0.0,
+                                                    t.yaw_rate_rps if math.isfinite(t.yaw_rate_rps) else 0.0)
+
+    def autopilot_version(self, mav):
+        return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, FLIGHT_SW_VERSION, 0, 0,
+                                            list(b"doorstep"), [0] * 8, [0] * 8, 0x26AC, 0x0011,
+                                            0xD0025E00 + self.vehicle.sysid, [0] * 18)

@@ -1,0 +1,88 @@
+"""One emulated vehicle as its autopilot sees it: identity, flight state, the offboard target, outgoing messages.
+
+The protocol handlers (``commands``, ``param_protocol``, ``mission_protocol``, ``offboard``), the mode state
+machine (``modes``) and the telemetry encoders (``telemetry``) all read and change this one object; none of
+them holds flight state of its own apart from what its protocol needs (a fence upload in progress).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl_bridge.fence import Geofence
+from sitl_bridge.geo import MapProjection
+from sitl_bridge.offboard import OffboardTarget
+from sitl_bridge.params import Params
+from sitl_bridge.px4 import FlightMode, LandedState
+
+COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
+
+
+class Vehicle:
+    """Vehicle ``index`` (system id ``sysid``), flying row ``index`` of the batched physics ``state``.
+
+    Positions are local NED metres around the local origin, whose altitude is ``origin_alt_amsl_m``;
+    times are the sim clock's ``now_us`` (microseconds since boot).
+    """
+
+    def __init__(self, index: int, sysid: int, state, projection: MapProjection, home_alt_amsl_m: float,
+                 geofence: Geofence, params: Params, log=None):
+        self.index, self.sysid = index, sysid
+        self.state = state
+        self.projection = projection
+        self.origin_alt_amsl_m = home_alt_amsl_m
+        self.params = params
+        self.geofence = geofence
+        self.log = log or (lambda text: None)
+        self.armed = False
+        self.mode = int(FlightMode.HOLD)
+        self.landed = LandedState.ON_GROUND
+        self.crashed = False
+        self.home_ned = self.pos.copy()
+        self.home_yaw = float(self.yaw)
+        self.target: OffboardTarget | None = None
+        self.hold_pos = self.pos.copy()
+        self.hold_yaw = float(self.yaw)
+        self.takeoff_z = 0.0
+        self.armed_us = 0
+        self.touchdown_us: int | None = None
+        self.failsafe_land_us: int | None = None
+        self.fence_breached = False
+        self.last_safe_pos = self.pos.copy()
+        self.rtl_phase = ""
+        self.rtl_z = 0.0
+        self.outbox: list[tuple[object | None, object]] = []  # (link or None for all, message)
+        self.statustexts: list[tuple[int, str]] = []
+        self.companion_attached = False
+        """Lockstep: a companion answers the camera frames (set by its setpoints, cleared by a POWEROFF
+        heartbeat or a missed frame)."""
+        self.setpoints_received = 0
+        self.setpoints_rejected = 0
+        self.commands_received = 0
+        self.now_us = 0
+        self.attitude_fn = None
+        """Roll, pitch, yaw from a 6-DOF model, when the dynamics have one (JSBSim)."""
+
+    # ------------------------------------------------------------------ views on the physics state
+    @property
+    def pos(self) -> np.ndarray:
+        return self.state.pos_ned[self.index]
+
+    @property
+    def vel(self) -> np.ndarray:
+        return self.state.vel_ned[self.index]
+
+    @property
+    def yaw(self) -> float:
+        return float(self.state.yaw_rad[self.index])
+
+    # ------------------------------------------------------------------ outputs
+    def send(self, link, message) -> None:
+        """Queue ``message`` for ``link`` (the server sends the outbox after each step)."""
+        self.outbox.append((link, message))
+
+    def statustext(self, severity: int, text: str) -> None:
+        """Queue a STATUSTEXT for every link (the server encodes it per link)."""
+        self.statustexts.append((severity, text[:50]))
+        self.log(f"vehicle {self.index}: {text}")
