@@ -13,7 +13,7 @@ import math
 import numba as nb
 import numpy as np
 
-from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID
+from sim.world import BOX, CYLINDER, ELLIPSOID
 
 INF = np.inf
 _JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")

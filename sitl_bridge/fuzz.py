@@ -111,6 +111,45 @@ class Datagram:
     stranger: bool = False
 
 
+def _fence_items(style: str, rng) -> list[tuple]:
+    """The fence items of one upload ``style``: (seq, frame, command, param1, x, y, z), around D1's home."""
+    lat0, lon0 = 412757012, 19870971  # D1's home, 1e-7 deg
+    square = [(lat0 - 2000, lon0 - 2000), (lat0 + 2000, lon0 - 2000), (lat0 + 2000, lon0 + 2000),
+              (lat0 - 2000, lon0 + 2000)]
+    frame = M.MAV_FRAME_GLOBAL_INT
+    if style in ("valid", "gap", "repeat", "abandon", "float_items"):
+        return [(k, frame, POLYGON_INCLUSION, 4.0, x, y, 0.0) for k, (x, y) in enumerate(square)]
+    if style == "circle":
+        return [(0, frame, CIRCLE_INCLUSION, rng.choice((500.0, 1e6, 0.0, -5.0, math.nan, math.inf)), lat0, lon0, 0.0)]
+    if style == "count_mismatch":
+        return [(k, frame, POLYGON_INCLUSION, rng.choice((5.0, 3.0, 40.0)), x, y, 0.0) for k, (x, y) in enumerate(square)]
+    if style == "few_vertices":
+        n = rng.choice((1, 2))
+        return [(k, frame, POLYGON_INCLUSION, float(n), x, y, 0.0) for k, (x, y) in enumerate(square[:n])]
+    if style == "nan_count":
+        return [(k, frame, POLYGON_EXCLUSION, rng.choice((math.nan, math.inf, 4.5, -4.0, 1025.0, 1e38)), x, y, 0.0)
+                for k, (x, y) in enumerate(square)]
+    if style == "bad_lat":
+        return [(k, frame, POLYGON_INCLUSION, 4.0, rng.choice((x, 2**31 - 1, -2**31, 900000001)), y, 0.0)
+                for k, (x, y) in enumerate(square)]
+    if style == "bad_frame":
+        return [(k, rng.choice((M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, 255, frame)), POLYGON_INCLUSION,
+                 4.0, x, y, 0.0) for k, (x, y) in enumerate(square)]
+    if style == "bad_command":
+        return [(k, frame, rng.choice((M.MAV_CMD_NAV_WAYPOINT, 0, 65535, POLYGON_EXCLUSION)), 4.0, x, y, 0.0)
+                for k, (x, y) in enumerate(square)]
+    if style == "degenerate":
+        return [(k, frame, POLYGON_INCLUSION, 4.0, *(square[0] if k % 2 == 0 else square[1]), 0.0) for k in range(4)]
+    if style == "bowtie":
+        return [(k, frame, POLYGON_INCLUSION, 4.0, *square[j], 0.0) for k, j in enumerate((0, 2, 1, 3))]
+    if style == "mixed":
+        return [(0, frame, POLYGON_INCLUSION, 3.0, *square[0], 0.0), (1, frame, POLYGON_INCLUSION, 3.0, *square[1], 0.0),
+                (2, frame, POLYGON_INCLUSION, 3.0, *square[2], 0.0),
+                (3, frame, CIRCLE_EXCLUSION, 10.0, lat0 + 5000, lon0 + 5000, 0.0),
+                (4, frame, RETURN_POINT, 0.0, lat0, lon0, math.nan)]
+    raise ValueError(f"unknown fence style {style!r}")
+
+
 class Fuzzer:
     """Generates the hostile datagrams (seeded)."""
 
@@ -239,50 +278,13 @@ class Fuzzer:
         """One blind fence upload: MISSION_COUNT then the items (maybe broken, maybe abandoned)."""
         rng = self.rng
         mav = self.mav2
-        lat0, lon0 = 412757012, 19870971  # D1's home, 1e-7 deg
         style = rng.choice(("valid", "circle", "count_mismatch", "few_vertices", "nan_count", "bad_lat", "bad_frame",
                             "bad_command", "gap", "repeat", "degenerate", "bowtie", "abandon", "huge", "float_items",
                             "mixed"))
-        items = []  # (seq, frame, command, param1, x, y, z)
-        square = [(lat0 - 2000, lon0 - 2000), (lat0 + 2000, lon0 - 2000), (lat0 + 2000, lon0 + 2000),
-                  (lat0 - 2000, lon0 + 2000)]
-        frame = M.MAV_FRAME_GLOBAL_INT
-        if style in ("valid", "gap", "repeat", "abandon", "float_items"):
-            items = [(k, frame, POLYGON_INCLUSION, 4.0, x, y, 0.0) for k, (x, y) in enumerate(square)]
-        elif style == "circle":
-            items = [(0, frame, CIRCLE_INCLUSION, rng.choice((500.0, 1e6, 0.0, -5.0, math.nan, math.inf)), lat0, lon0,
-                      0.0)]
-        elif style == "count_mismatch":
-            items = [(k, frame, POLYGON_INCLUSION, rng.choice((5.0, 3.0, 40.0)), x, y, 0.0) for k, (x, y) in enumerate(square)]
-        elif style == "few_vertices":
-            n = rng.choice((1, 2))
-            items = [(k, frame, POLYGON_INCLUSION, float(n), x, y, 0.0) for k, (x, y) in enumerate(square[:n])]
-        elif style == "nan_count":
-            items = [(k, frame, POLYGON_EXCLUSION, rng.choice((math.nan, math.inf, 4.5, -4.0, 1025.0, 1e38)), x, y, 0.0)
-                     for k, (x, y) in enumerate(square)]
-        elif style == "bad_lat":
-            items = [(k, frame, POLYGON_INCLUSION, 4.0, rng.choice((x, 2**31 - 1, -2**31, 900000001)), y, 0.0)
-                     for k, (x, y) in enumerate(square)]
-        elif style == "bad_frame":
-            items = [(k, rng.choice((M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, 255, frame)), POLYGON_INCLUSION,
-                      4.0, x, y, 0.0) for k, (x, y) in enumerate(square)]
-        elif style == "bad_command":
-            items = [(k, frame, rng.choice((M.MAV_CMD_NAV_WAYPOINT, 0, 65535, POLYGON_EXCLUSION)), 4.0, x, y, 0.0)
-                     for k, (x, y) in enumerate(square)]
-        elif style == "degenerate":
-            pt = square[0]
-            items = [(k, frame, POLYGON_INCLUSION, 4.0, *(pt if k % 2 == 0 else square[1]), 0.0) for k in range(4)]
-        elif style == "bowtie":
-            order = (0, 2, 1, 3)
-            items = [(k, frame, POLYGON_INCLUSION, 4.0, *square[j], 0.0) for k, j in enumerate(order)]
-        elif style == "huge":
+        if style == "huge":
             n = rng.choice((1024, 1025, 65535))
             return [(port, self.pack(mav.mission_count_encode(self.target, 1, n, M.MAV_MISSION_TYPE_FENCE)), "fence")]
-        elif style == "mixed":
-            items = [(0, frame, POLYGON_INCLUSION, 3.0, *square[0], 0.0), (1, frame, POLYGON_INCLUSION, 3.0, *square[1], 0.0),
-                     (2, frame, POLYGON_INCLUSION, 3.0, *square[2], 0.0),
-                     (3, frame, CIRCLE_EXCLUSION, 10.0, lat0 + 5000, lon0 + 5000, 0.0),
-                     (4, frame, RETURN_POINT, 0.0, lat0, lon0, math.nan)]
+        items = _fence_items(style, rng)
         count = len(items)
         if style == "gap":
             items = [it for it in items if it[0] != 2]
@@ -563,15 +565,7 @@ def check_bridge(bridge: Bridge, heartbeats: int = 5, flying: bool = False) -> d
             conns[name].port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
         timeout = 3.0 + (heartbeats + 2) * 1.0 / min(cfg.speed, 100.0) * 1.5
         for name, conn in conns.items():
-            drain(conn)
-            hb = conn.wait_heartbeat(timeout=10.0)
-            assert hb is not None, f"no heartbeat on the {name} link after the fuzz"
-            times = heartbeat_times(conn, heartbeats + 1, timeout)
-            assert len(times) == heartbeats + 1, f"{name}: only {len(times)} dated heartbeats within {timeout:.1f} s"
-            gaps = [b - a for a, b in zip(times, times[1:])]
-            out[f"{name}_heartbeat_gaps_ms"] = gaps
-            bad = [g for g in gaps if abs(g - 1000) > HEARTBEAT_TOL_MS]
-            assert not bad, f"{name}: heartbeat gaps {gaps} ms (sim time), expected 1000 +- {HEARTBEAT_TOL_MS}"
+            out[f"{name}_heartbeat_gaps_ms"] = _check_heartbeats(name, conn, heartbeats, timeout)
         off, gcs = conns["offboard"], conns["gcs"]
         drain(off)
         drain(gcs)
@@ -593,26 +587,44 @@ def check_bridge(bridge: Bridge, heartbeats: int = 5, flying: bool = False) -> d
             out["arm_result_after_fuzz"] = r
             assert r is not None, "no COMMAND_ACK to an arm command after the fuzz"
             return out
-        hold = int(FlightMode.HOLD)
-        r = command(gcs, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (hold >> 16) & 0xFF,
-                    (hold >> 24) & 0xFF)
-        assert r == M.MAV_RESULT_ACCEPTED, f"DO_SET_MODE HOLD after the fuzz: {r}"
-        fence = bridge.mission.geofence
-        items = box_items(bridge.projection, fence.north_min_m, fence.north_max_m, fence.east_min_m, fence.east_max_m)
-        r = upload_fence(gcs, items)
-        assert r == M.MAV_MISSION_ACCEPTED, f"fence upload after the fuzz: MISSION_ACK {r}"
-        r = command(off, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-        assert r == M.MAV_RESULT_ACCEPTED, f"arming after the fuzz: {r} (autopilot mode " \
-                                           f"{bridge.autopilots[0].mode}, prearm {bridge.autopilots[0].prearm_failure()})"
-        assert bridge.autopilots[0].armed
+        _check_still_flyable(bridge, off, gcs)
         out["armed_after_fuzz"] = True
-        r = command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
-        assert r == M.MAV_RESULT_ACCEPTED, f"disarming after the fuzz: {r}"
     finally:
         for c in conns.values():
             c.close()
     assert bridge.is_alive(), "the bridge thread died during the checks"
     return out
+
+
+def _check_heartbeats(name: str, conn, heartbeats: int, timeout_s: float) -> list[int]:
+    """``heartbeats`` gaps between dated heartbeats on one link, each 1 s of sim time; returns them, ms."""
+    drain(conn)
+    hb = conn.wait_heartbeat(timeout=10.0)
+    assert hb is not None, f"no heartbeat on the {name} link after the fuzz"
+    times = heartbeat_times(conn, heartbeats + 1, timeout_s)
+    assert len(times) == heartbeats + 1, f"{name}: only {len(times)} dated heartbeats within {timeout_s:.1f} s"
+    gaps = [b - a for a, b in zip(times, times[1:])]
+    bad = [g for g in gaps if abs(g - 1000) > HEARTBEAT_TOL_MS]
+    assert not bad, f"{name}: heartbeat gaps {gaps} ms (sim time), expected 1000 +- {HEARTBEAT_TOL_MS}"
+    return gaps
+
+
+def _check_still_flyable(bridge: Bridge, off, gcs) -> None:
+    """A vehicle on the ground after the fuzz still holds, takes the mission's fence, arms and disarms."""
+    hold = int(FlightMode.HOLD)
+    r = command(gcs, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (hold >> 16) & 0xFF,
+                (hold >> 24) & 0xFF)
+    assert r == M.MAV_RESULT_ACCEPTED, f"DO_SET_MODE HOLD after the fuzz: {r}"
+    fence = bridge.mission.geofence
+    items = box_items(bridge.projection, fence.north_min_m, fence.north_max_m, fence.east_min_m, fence.east_max_m)
+    r = upload_fence(gcs, items)
+    assert r == M.MAV_MISSION_ACCEPTED, f"fence upload after the fuzz: MISSION_ACK {r}"
+    r = command(off, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    assert r == M.MAV_RESULT_ACCEPTED, f"arming after the fuzz: {r} (autopilot mode " \
+                                       f"{bridge.autopilots[0].mode}, prearm {bridge.autopilots[0].prearm_failure()})"
+    assert bridge.autopilots[0].armed
+    r = command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+    assert r == M.MAV_RESULT_ACCEPTED, f"disarming after the fuzz: {r}"
 
 
 class ThreadErrors:

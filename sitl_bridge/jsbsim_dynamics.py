@@ -48,10 +48,12 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
-import jsbsim
 import numpy as np
 
 from sim.dynamics import GRAVITY_MPS2, Setpoint, VehicleState, VelocityLoop
+from sitl_bridge.optional import require
+
+jsbsim = require("jsbsim", extra="jsbsim", feature="--dynamics jsbsim")
 
 AIRCRAFT_ROOT = Path(__file__).resolve().parent / "aircraft"
 AIRCRAFT = "doorstep_quad"
