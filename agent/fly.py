@@ -42,7 +42,7 @@ from sim.config import ConfigError
 from sim.dynamics import EVENT_NONE, Setpoint, VelocityLoop
 from sim.mission import Mission, resolve_mission
 from sim.observe import Observer
-from sim.task import EVENT_OUTCOMES, ActionDecoder, Judge, TaskSpec
+from sim.task import EVENT_OUTCOMES, ActionDecoder, Judge, TaskSpec, compile_kernels
 from sitl_bridge.fence import box_items
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.ports import free_port_blocks
@@ -210,6 +210,7 @@ class Flight:
         self.t0_ms: int | None = None
         self.setpoint: tuple | None = None  # (mask, z, vel, yaw rate); None: frames are answered "hold where you are"
         self.action, self.setpoint_log = None, None
+        compile_kernels()  # before the link: a lockstepped bridge would wait on us (and give up) meanwhile
         link.on_message = self._on_message
         link.attach_camera(camera, self._answer)
 

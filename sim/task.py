@@ -246,6 +246,12 @@ class Judge:
         return fence_goal_events(pos_ned, self.fence_ned, self.goal_ned[:, :2], self.mission.goal_radius_m)
 
 
+def compile_kernels() -> None:
+    """Compile the judge's numba kernel now: its first call compiles it (seconds without a cache), which
+    must not happen while a lockstepped bridge waits on the caller's answer."""
+    fence_goal_events(np.zeros((1, 3)), np.zeros(6), np.zeros((1, 2)), 1.0)
+
+
 def outcomes(event: np.ndarray, done: np.ndarray) -> np.ndarray:
     """(N,) object: the outcome of the episodes that ended (``done``), "" for the others."""
     out = np.full(event.shape[0], "", dtype=object)

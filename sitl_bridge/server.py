@@ -258,6 +258,7 @@ class Bridge:
         fly(probe, sp, 1.0 / self.config.tick_hz, VelocityLoop(), self.world, active=np.ones(1, dtype=bool),
             wind_ned=np.zeros(3), radius_m=DRONE_RADIUS_M, fence_ned=FAR_FENCE_NED)
         render_depth(self.world, probe.pos_ned, probe.yaw_rad, self.camera)
+        frame_keys(self.depth_key, self.frame_counter)
         nearest_obstacle(self.world.kind, self.world.params, 0.0, 0.0, -5.0)
         segment_clearance(self.world.kind, self.world.params, probe.pos_ned[0], probe.pos_ned[0], 1.0)
 

@@ -182,3 +182,31 @@ def test_ctrl_c_lands_the_vehicle(tmp_path):
     assert "D1: interrupted (Ctrl-C)" in text and "landed" in text.splitlines()[-2], text
     result = json.loads((tmp_path / "result.json").read_text())
     assert result["outcome"] == "interrupted" and result["landed"]
+
+
+def test_actions_are_decoded_within_the_autopilots_speed_limits():
+    """The decoder clips to the lower of the autopilot's MPC_XY_VEL_MAX (read over the parameter protocol)
+    and the limit the network was trained with, so what the agent believes it asked for is what is flown."""
+    import io
+    from dataclasses import replace
+
+    cfg = loopback_config(speed=math.inf, lockstep=True, noise=False, params={"MPC_XY_VEL_MAX": 2.0})
+    net, meta = load_model(JNN3D_MODEL)
+    said, log = [], io.StringIO()
+    with Bridge(cfg):
+        link = VehicleLink(f"udpin://127.0.0.1:{cfg.offboard_port}")
+        cam = DepthCamera(f"udp://127.0.0.1:{cfg.camera_port}")
+        try:
+            flight = Flight(replace(resolve_mission(cfg.mission), time_limit_steps=12), net, meta, link, cam,
+                            FlyConfig(land=False, settle_alt_m=0.001, settle_speed_mps=0.001), log=said.append,
+                            flight_log=log)
+            result = flight.run()
+        finally:
+            link.close()
+            cam.close()
+    assert result.outcome == "timeout" and result.steps == 12
+    assert flight.pilot.decoder.loop.MPC_XY_VEL_MAX == 2.0 and flight.pilot.decoder.loop.MPC_Z_VEL_MAX_UP == 3.0
+    assert any("MPC_XY_VEL_MAX is 2 m/s, the network was trained at 5 m/s" in line for line in said)
+    setpoints = [json.loads(line)["setpoint"] for line in log.getvalue().splitlines()]
+    speeds = [math.hypot(sp[0], sp[1]) for sp in setpoints if sp is not None]
+    assert speeds and max(speeds) <= 2.0 + 1e-6

@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from agent.reproduce import BEYOND_PAPER, NETS, QUICK, reproduce, train_job
+from agent.train import flat_config, train_config
 from sim.config import ConfigError
 
 
@@ -25,7 +26,8 @@ def test_quick_protocol_writes_results_and_resumes(tmp_path):
     assert "195.39 [196.69, 193.74], 100 %" in text  # the paper's JNN-2D on D1, beside ours
     assert (tmp_path / "learning_curves.png").stat().st_size > 10_000
     assert text.count("(paper: 40 h)") == 3
-    held = {net: yaml.safe_load((tmp_path / "runs" / f"{net}_s0" / "config.yaml").read_text()) for net in NETS}
+    held = {net: flat_config(train_config(yaml.safe_load((tmp_path / "runs" / f"{net}_s0" / "config.yaml").read_text())))
+            for net in NETS}
     assert {k: held["jnn3d"][k] for k in BEYOND_PAPER["jnn3d"]} == BEYOND_PAPER["jnn3d"]  # what is not the paper's
     assert held["jnn2d"]["observe_setpoint"] is False and held["jnn2d"]["n_step"] == 1 and "cnn" not in BEYOND_PAPER
     assert "Not in the paper: jnn3d learns with the body velocity setpoint in the state" in text
