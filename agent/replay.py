@@ -25,7 +25,8 @@ def quantize(image: np.ndarray) -> np.ndarray:
 
 
 class ReplayMemory:
-    def __init__(self, capacity: int, num_envs: int, image_shape: tuple[int, ...], n_scalars: int, seed: int = 0):
+    def __init__(self, capacity: int, num_envs: int, image_shape: tuple[int, ...], n_scalars: int,
+                 seed: int | np.random.SeedSequence = 0):
         self.rows = max(capacity // num_envs, 2)
         self.num_envs = num_envs
         self.image = np.zeros((self.rows, num_envs, *image_shape), dtype=np.uint8)

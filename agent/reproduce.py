@@ -71,6 +71,8 @@ class Protocol:
     learning_starts: int = 1_000
     epsilon_anneal_steps: int = 50_000
     checkpoint_every: int = 25_000
+    seeding: int = 1
+    """``TrainConfig.seeding``: the protocol's runs were made with the first (one stream from the seed)."""
     beyond_paper: dict[str, dict] = field(
         default_factory=lambda: {net: dict(settings) for net, settings in BEYOND_PAPER.items()})
     """Per network, the ``TrainConfig`` settings that are not the paper's (docs/RESULTS.md says why)."""
@@ -93,7 +95,7 @@ def run_config(net: str, seed: int, protocol: Protocol):
     task = TaskSpec(state=net, **{k: v for k, v in settings.items() if k in task_fields})
     return TrainConfig(mission="missions/D1.yaml", task=task, seed=seed, total_steps=protocol.total_steps,
                        learning_starts=protocol.learning_starts, epsilon_anneal_steps=protocol.epsilon_anneal_steps,
-                       checkpoint_every=protocol.checkpoint_every,
+                       checkpoint_every=protocol.checkpoint_every, seeding=protocol.seeding,
                        **{k: v for k, v in settings.items() if k not in task_fields})
 
 
@@ -349,7 +351,7 @@ def _ablations_table(out: Path, protocol: Protocol) -> list[str]:
              "| episodes | steps/s | wall time |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for run in ablations:
         held = yaml.safe_load((run / "config.yaml").read_text())
-        cfg = train_config(held, str(run / "config.yaml"))
+        cfg = train_config(held, str(run / "config.yaml"), record=True)
         summary = yaml.safe_load((run / "summary.yaml").read_text())
         differ = ", ".join(f"{k} {v}" for k, v in
                            config_differences(held, run_config(cfg.net, cfg.seed, protocol)).items())

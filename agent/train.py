@@ -49,7 +49,11 @@ class TrainConfig:
     frame stack and the observation options (``sim.task.TaskSpec``)."""
     seed: int = 0
     total_steps: int = 125_000
-    """Environment steps (all vehicles together), one learning step each after ``learning_starts``."""
+    """Environment steps (all vehicles together), one learning step each after ``learning_starts``. A step is
+    one vehicle's ``env.step``, the autoreset step after an episode's end included (it returns the next
+    episode's first observation and is not stored as a transition): about one step in 35 on D1. The progress
+    bar, ``episodes.csv``'s ``end_step``, the summary's ``steps_per_s`` and ``bench/train_bench.py`` all count
+    steps so."""
     learning_starts: int = 1_000
     epsilon_start: float = 1.0
     epsilon_end: float = 0.1
@@ -68,6 +72,11 @@ class TrainConfig:
     """Torch intra-op threads: one is fastest for these small networks on a CPU."""
     checkpoint_every: int = 25_000
     """Steps between resume checkpoints (network, optimizer and replay)."""
+    seeding: int = 2
+    """How ``seed`` becomes the run's generators (``seed_streams``): 2, independent streams for the agent's
+    exploration, the replay memory's sampling and the environment's episodes (``SeedSequence(seed).spawn``);
+    1, the one stream the runs made before this field used (all three from ``seed`` itself). A run's record
+    without the field is a seeding-1 run."""
 
     def validate(self) -> None:
         for name in ("total_steps", "batch_size", "replay_size", "num_envs", "torch_threads", "checkpoint_every",
@@ -80,21 +89,42 @@ class TrainConfig:
             raise ConfigError("tau", f"must be in (0, 1] (got {self.tau})")
         if not 0.0 <= self.gamma <= 1.0:
             raise ConfigError("gamma", f"must be in [0, 1] (got {self.gamma})")
+        if self.seeding not in SEEDINGS:
+            raise ConfigError("seeding", f"expected one of {SEEDINGS} (got {self.seeding})")
 
     @property
     def net(self) -> str:
         return self.task.state
 
 
+SEEDINGS = (1, 2)
+RECORD_DEFAULTS = {"seeding": 1}
+"""What a run's record (its ``config.yaml``) that lacks a key had: the value runs had before the key existed,
+where that is not the key's default today."""
+
+
+def seed_streams(cfg: TrainConfig) -> tuple[np.random.Generator, np.random.SeedSequence | int, int]:
+    """The run's generators from its seed: (the agent's exploration, the replay memory's seed, the environment's
+    base seed: the first episode's reset seed, vehicle i taking + i)."""
+    if cfg.seeding == 1:
+        return np.random.default_rng(cfg.seed), cfg.seed, cfg.seed
+    explore, replay, env = np.random.SeedSequence(cfg.seed).spawn(3)
+    return np.random.default_rng(explore), replay, int(env.generate_state(1)[0])
+
+
 TASK_KEYS_BEFORE_SPEC = ("net", "actions", "frame_stack", "observe_setpoint", "observe_bearing")
 """The task's fields in a ``config.yaml`` written before ``TaskSpec``: at the top level, the state as ``net``."""
 
 
-def train_config(data: dict, source: str | None = None) -> TrainConfig:
+def train_config(data: dict, source: str | None = None, record: bool = False) -> TrainConfig:
     """A ``TrainConfig`` from YAML data, strictly (an unknown key is an error, a missing one has its
-    default). A config from before ``TaskSpec`` (the task's fields at the top level) is read as well."""
+    default, or with ``record`` -- a run's own ``config.yaml`` -- the value runs had before the key existed,
+    ``RECORD_DEFAULTS``). A config from before ``TaskSpec`` (the task's fields at the top level) is read too."""
     try:
-        return from_dict(TrainConfig, nest_task(data))
+        data = nest_task(data)
+        if record:
+            data = {**RECORD_DEFAULTS, **data}
+        return from_dict(TrainConfig, data)
     except ConfigError as err:
         raise ConfigError(err.field, err.reason, source) from None
 
@@ -124,7 +154,7 @@ def config_differences(held: dict, cfg: TrainConfig, source: str | None = None) 
     """``{field: the run's value}`` where a run's saved ``config.yaml`` (``held``) differs from ``cfg``.
     One rule for every reader of a run's config: a field the run predates has its default; a key
     ``TrainConfig`` does not know is an error (``ConfigError`` naming ``source``)."""
-    theirs, wanted = flat_config(train_config(held, source)), flat_config(cfg)
+    theirs, wanted = flat_config(train_config(held, source, record=True)), flat_config(cfg)
     return {k: theirs[k] for k in wanted if theirs[k] != wanted[k]}
 
 
@@ -145,11 +175,11 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(cfg.torch_threads)
-    rng = np.random.default_rng(cfg.seed)
+    rng, replay_seed, env_seed = seed_streams(cfg)
 
     # ---- environment, networks, optimizer, memory
     env = DeliveryVecEnv(num_envs=cfg.num_envs, mission=cfg.mission, task=cfg.task)
-    online, target, optimizer, memory, meta = _learner(cfg, env)
+    online, target, optimizer, memory, meta = _learner(cfg, env, replay_seed)
 
     step, episodes, best_return, wall_before = 0, [], -np.inf, 0.0
     if resume and (out / "resume.pt").exists():
@@ -158,7 +188,7 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
         _begin(out, cfg, resume)
 
     # the environment restarts at the beginning of an episode (a resumed run drops the unfinished one)
-    obs, _ = env.reset(seed=cfg.seed + 1_000_003 * len(episodes))
+    obs, _ = env.reset(seed=env_seed + 1_000_003 * len(episodes))
     memory.add_observation(quantize(obs["image"]), obs.get("scalars"))
     resetting = np.zeros(cfg.num_envs, dtype=bool)
     t_start = time.time()
@@ -209,7 +239,7 @@ def _show(bar, episodes: list[dict], best_return: float, epsilon: float, loss: f
                     loss=f"{loss:.3f}", refresh=False)
 
 
-def _learner(cfg: TrainConfig, env: DeliveryVecEnv):
+def _learner(cfg: TrainConfig, env: DeliveryVecEnv, replay_seed):
     """The online and target networks (initialised from the run's seed), the optimizer, the replay memory and
     the models' metadata."""
     torch.manual_seed(cfg.seed)
@@ -218,7 +248,7 @@ def _learner(cfg: TrainConfig, env: DeliveryVecEnv):
     target = copy.deepcopy(online)
     optimizer = make_optimizer(online, cfg.learning_rate)
     image_shape = obs_space["image"].shape
-    memory = ReplayMemory(cfg.replay_size, cfg.num_envs, image_shape, cfg.task.n_scalars, seed=cfg.seed)
+    memory = ReplayMemory(cfg.replay_size, cfg.num_envs, image_shape, cfg.task.n_scalars, seed=replay_seed)
     meta = ModelMeta(task=cfg.task, n_actions=cfg.task.n_actions, image_shape=tuple(image_shape),
                      n_scalars=cfg.task.n_scalars, mission=env.mission.name, dueling=cfg.dueling, config=to_dict(cfg),
                      parameters=count_parameters(online))

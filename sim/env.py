@@ -98,7 +98,7 @@ class DeliveryVecEnv(VectorEnv):
         if options and options.get("reset_mask") is not None:
             mask = np.asarray(options["reset_mask"], dtype=bool)
         self._reset_vehicles(mask)
-        self._observe(mask)
+        self._observe(mask, only=None if mask.all() else mask)  # the others' stacks stay: no time passed for them
         self.prev_done[mask] = False
         return self.observer.obs(), self._info(np.zeros(self.num_envs, dtype=np.int8),
                                                np.zeros(self.num_envs, dtype=bool))
@@ -136,13 +136,14 @@ class DeliveryVecEnv(VectorEnv):
         return self.observer.obs(), reward, terminated, truncated, self._info(event, self.prev_done)
 
     # ------------------------------------------------------------------ observations
-    def _observe(self, fresh: np.ndarray) -> None:
-        """Render every camera and push the new frame; ``fresh`` vehicles fill their whole stack."""
+    def _observe(self, fresh: np.ndarray, only: np.ndarray | None = None) -> None:
+        """Render the cameras and push the new frame of every vehicle (of ``only``, if given); ``fresh``
+        vehicles fill their whole stack with it."""
         keys = frame_keys(self.depth_key, self.judge.steps)
         render_depth(self.world, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.camera, keys,
                      self.noise.depth_frac, out=self._depth)
         self.observer.push(self._depth, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.judge.goal_ned, fresh,
-                           self.decoder.vel_sp_frd)
+                           self.decoder.vel_sp_frd, mask=only)
 
     def _info(self, event: np.ndarray, done: np.ndarray) -> dict[str, Any]:
         every = np.ones(self.num_envs, dtype=bool)

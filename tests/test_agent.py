@@ -18,7 +18,7 @@ from agent.evaluate import evaluate
 from agent.networks import QNetwork, count_parameters
 from agent.policy import greedy_actions, linear_epsilon
 from agent.replay import ReplayMemory
-from agent.train import TrainConfig, config_differences, train, train_config
+from agent.train import TrainConfig, config_differences, seed_streams, train, train_config
 from sim.config import ConfigError, from_dict, to_dict
 from sim.env import DeliveryVecEnv
 from sim.mission import resolve_mission
@@ -161,8 +161,9 @@ def test_train_config_is_strict():
 
 def test_configs_and_models_saved_before_the_task_spec_read_as_they_were_made(repo_root):
     flat = {"net": "jnn3d", "observe_setpoint": True, "n_step": 3, "seed": 2}
-    cfg = train_config(flat)
+    cfg = train_config(flat, record=True)  # a run's record from before the spec (and before seeding: 1)
     assert cfg.task == TaskSpec(state="jnn3d", actions="vertical", observe_setpoint=True) and cfg.n_step == 3
+    assert cfg.seeding == 1
     assert train_config(to_dict(cfg)) == cfg
     assert config_differences(flat, replace(cfg, seed=5)) == {"seed": 2}
     assert config_differences(flat, replace(cfg, task=TaskSpec(state="jnn3d"))) == {"observe_setpoint": True}
@@ -195,6 +196,9 @@ def test_same_seed_same_run(tmp_path, short_mission):
     train(cfg, tmp_path / "b", progress=False)
     read = lambda p: [(r["return"], r["outcome"]) for r in csv.DictReader(open(p / "episodes.csv"))]  # noqa: E731
     assert read(tmp_path / "a") == read(tmp_path / "b")
+    rows = list(csv.DictReader(open(tmp_path / "a" / "episodes.csv")))
+    lengths = [int(r["length"]) for r in rows]  # a step is an env.step, each episode's autoreset step included
+    assert [int(r["end_step"]) for r in rows] == [sum(lengths[:k + 1]) + k for k in range(len(rows))]
     a, _ = load_model(tmp_path / "a" / "last.pt")
     b, _ = load_model(tmp_path / "b" / "last.pt")
     for pa, pb in zip(a.parameters(), b.parameters()):
@@ -246,3 +250,21 @@ def test_a_run_saved_before_a_setting_existed_resumes_with_its_default(tmp_path,
     (out / "config.yaml").write_text(yaml.safe_dump(saved))
     with pytest.raises(ConfigError, match="n_step: differs from the run being resumed"):
         train(cfg, out, resume=True, progress=False)
+
+
+def test_a_runs_generators_are_independent_streams_and_its_record_says_which():
+    explore, replay, env_seed = seed_streams(TrainConfig(seed=3))
+    first = [explore.random(), np.random.default_rng(replay).random(), np.random.default_rng(env_seed).random()]
+    assert len(set(first)) == 3  # exploration, replay sampling and vehicle 0's episodes: three streams
+    explore, replay, env_seed = seed_streams(TrainConfig(seed=3, seeding=1))  # the runs made before
+    assert explore.random() == np.random.default_rng(replay).random() == np.random.default_rng(env_seed).random()
+    assert train_config({"seed": 3}).seeding == 2 and train_config({"seed": 3}, record=True).seeding == 1
+    assert config_differences({"seed": 3}, TrainConfig(seed=3, seeding=1)) == {}  # an old record: seeding 1
+    with pytest.raises(ConfigError, match="seeding: expected one of"):
+        TrainConfig(seeding=3).validate()
+
+
+def test_every_reader_of_a_runs_config_refuses_a_key_it_does_not_know():
+    with pytest.raises(ConfigError, match="run/config.yaml: learning_rat: unknown key"):
+        config_differences({"learning_rat": 0.1}, TrainConfig(), "run/config.yaml")
+

@@ -234,3 +234,27 @@ def test_observe_bearing_appends_the_goals_direction():
                                atol=1e-5)
     with pytest.raises(ValueError, match="observe_bearing needs a state with scalars"):
         DeliveryVecEnv(mission=mission, state="cnn", observe_bearing=True)
+
+
+def test_a_partial_reset_leaves_the_other_vehicles_stacks_alone():
+    """reset(options={"reset_mask": ...}) with frame stacks: a vehicle that was not reset sees exactly what it
+    would have seen had the other never been reset (its stack does not shift at the other's reset)."""
+    runs = []
+    for partial in (False, True):
+        env = DeliveryVecEnv(num_envs=2, mission="missions/D1.yaml", state="jnn2d", frame_stack=3)
+        obs, _ = env.reset(seed=4)
+        seen = []
+        for t in range(6):
+            if partial and t == 3:
+                obs, _ = env.reset(options={"reset_mask": np.array([False, True])})
+                seen.append({k: v[0].copy() for k, v in obs.items()})
+            obs, *_ = env.step(np.array([1, t % 3]))
+            seen.append({k: v[0].copy() for k, v in obs.items()})
+        runs.append(seen)
+    plain, partial = runs
+    assert len(partial) == len(plain) + 1
+    for key in plain[0]:
+        np.testing.assert_array_equal(partial[3][key], plain[2][key])  # the reset's own return: vehicle 0 as it was
+        for a, b in zip(plain, partial[:3] + partial[4:]):
+            np.testing.assert_array_equal(a[key], b[key])
+

@@ -44,6 +44,11 @@ def test_quick_protocol_writes_results_and_resumes(tmp_path):
     assert (f"| `ablations/jnn3d_other_s0` | jnn3d, seed 0 | nothing | {100 * best_d1['success_rate']:.0f} % "
             f"({best_d1['mean_return']:.1f}) |") in text
 
+    # a run folder whose config has a key TrainConfig does not know is refused, as a resume refuses it
+    record = tmp_path / "runs" / "cnn_s0" / "config.yaml"
+    record.write_text(record.read_text() + "learning_rat: 0.1\n")
+    with pytest.raises(ConfigError, match=r"cnn_s0/config.yaml: learning_rat: unknown key"):
+        train_job(str(tmp_path), "cnn", 0, QUICK, progress=False)
     # a run folder made with another configuration is refused, naming the file and the field
     other = dataclasses.replace(QUICK, total_steps=QUICK.total_steps + 1)
     with pytest.raises(ConfigError, match=r"jnn2d_s0/config.yaml: total_steps: this run was made with 1500"):

@@ -11,6 +11,7 @@ nets:
 learning_starts: 1000
 epsilon_anneal_steps: 50000
 checkpoint_every: 25000
+seeding: 1
 beyond_paper:
   jnn3d:
     observe_setpoint: true
