@@ -9,6 +9,7 @@ import pytest
 
 from sitl_bridge import Bridge
 from sitl_bridge.fence import POLYGON_INCLUSION, box_items
+from sitl_bridge.fuzz import wait_msg
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.mavlink import common as M
 from sitl_bridge.mavlink import mavutil
@@ -30,12 +31,10 @@ def connect(port: int, timeout_s: float = 10.0, **kwargs):
 
 def wait_for(m, msg_type: str, cond=lambda msg: True, timeout_s: float = 10.0):
     """The first message of ``msg_type`` for which ``cond`` holds, or an AssertionError."""
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        msg = m.recv_match(type=msg_type, blocking=True, timeout=max(0.0, end - time.monotonic()))
-        if msg is not None and cond(msg):
-            return msg
-    raise AssertionError(f"no {msg_type} satisfying the condition within {timeout_s} s")
+    msg = wait_msg(m, msg_type, cond, timeout_s)
+    if msg is None:
+        raise AssertionError(f"no {msg_type} satisfying the condition within {timeout_s} s")
+    return msg
 
 
 def command(m, cmd: int, *params, timeout_s: float = 5.0):
