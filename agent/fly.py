@@ -91,6 +91,8 @@ class FlightResult:
     path_length_m: float = 0.0
     wall_s: float = 0.0
     landed: bool = False
+    resends: int = 0
+    """Commands the autopilot did not answer in time, sent again (a flight with resends may not repeat)."""
     path_ned: list = field(default_factory=list)
     decisions: list = field(default_factory=list)
 
@@ -103,7 +105,7 @@ class FlightResult:
         timing = f", decisions {np.median(lat):.1f} ms (max {max(lat):.1f}) after their frames" if lat else ""
         return (f"{mission}: {self.outcome} ({self.reason}) in {self.steps} steps, {self.flight_time_s:.1f} s of flight, "
                 f"path {self.path_length_m:.1f} m, return {self.episode_return:.2f}, wall {self.wall_s:.1f} s"
-                f"{timing}{', landed' if self.landed else ''}")
+                f"{timing}{', landed' if self.landed else ''}{f', {self.resends} resends' if self.resends else ''}")
 
 
 class FlightEnded(Exception):
@@ -272,6 +274,7 @@ class Flight:
             if self.pilot is not None:
                 self.result.episode_return = self.pilot.episode_return
             self._safe_end()
+            self.result.resends = self.link.resends
             self.result.wall_s = time.monotonic() - wall0
             p = np.asarray(self.result.path_ned)
             if len(p) > 1:

@@ -80,6 +80,8 @@ class VehicleLink:
         self._acks: list = []
         self._mission: list = []
         self._params: dict = {}
+        self.resends = 0
+        """Commands and parameter reads sent again because their answer did not come in time."""
         self.camera: DepthCamera | None = None
         self.answer = None
         self.pending: list[DepthFrame] = []
@@ -196,6 +198,10 @@ class VehicleLink:
                 return got
             left = end - time.monotonic()
             if left <= 0:
+                self.pump()  # a process that stalled past the deadline may have the answer waiting unread:
+                got = cond()  # timing out then would resend a command the autopilot has already obeyed
+                if got:
+                    return got
                 raise LinkError(f"timed out after {timeout_s:g} s waiting for {what}")
             self.wait(left if self.camera is not None else min(left, 0.05))
 
@@ -239,6 +245,7 @@ class VehicleLink:
                 ack = self.until(lambda: next((a for a in self._acks if a.command == cmd), None), timeout_s,
                                   f"the COMMAND_ACK of {command_name(cmd)}")
             except LinkError:
+                self.resends += 1
                 continue
             if ack.result == M.MAV_RESULT_IN_PROGRESS:
                 continue
@@ -259,6 +266,7 @@ class VehicleLink:
             try:
                 msg = self.until(lambda: self._params.get(name), timeout_s, f"the PARAM_VALUE of {name}")
             except LinkError:
+                self.resends += 1
                 continue
             if msg.param_type != M.MAV_PARAM_TYPE_REAL32:
                 raise LinkError(f"parameter {name}: expected a REAL32, the autopilot says type {msg.param_type}")

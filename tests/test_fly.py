@@ -78,7 +78,7 @@ def test_same_seed_same_flight_over_mavlink():
     a, b = (fly("missions/D1.yaml", speed=math.inf, seed=3, noise=True, log=quiet, plot=False) for _ in range(2))
     assert a.outcome == b.outcome
     strip = lambda f: [{k: v for k, v in d.items() if k != "latency_ms"} for d in f.decisions]
-    assert strip(a) == strip(b)  # bit for bit: the lockstep bridge makes the flight repeatable
+    assert strip(a) == strip(b), (a.resends, b.resends)  # bit for bit: the lockstep bridge makes it repeatable
     assert a.episode_return == b.episode_return
 
 
@@ -157,7 +157,7 @@ def test_speed_changes_wall_time_not_the_flight():
     slow, fast = flights[1.0], flights[20.0]
     assert slow.outcome == fast.outcome  # seed 1 on D2 ends in a collision: fine, the point is that both do
     strip = lambda f: [{k: v for k, v in d.items() if k != "latency_ms"} for d in f.decisions]
-    assert strip(slow) == strip(fast) and slow.episode_return == fast.episode_return
+    assert strip(slow) == strip(fast) and slow.episode_return == fast.episode_return, (slow.resends, fast.resends)
 
 
 def test_ctrl_c_lands_the_vehicle(tmp_path):
