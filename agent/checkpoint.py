@@ -20,7 +20,7 @@ from gymnasium import spaces
 
 from agent.networks import QNetwork
 from sim.config import ConfigError, from_dict, to_dict
-from sim.task import TaskSpec
+from sim.task import TaskSpec, nest_task
 
 
 def atomic_write(path: str | Path, write) -> Path:
@@ -66,11 +66,8 @@ class ModelMeta:
     def from_saved(cls, saved: dict[str, Any], source: str = "") -> "ModelMeta":
         """From a model file's metadata; a file from before the task spec (flat ``net``, ``actions``, ...
         keys) is read with the defaults it had then. Raises ``ConfigError`` naming ``source``."""
-        if "task" not in saved and "net" in saved:
-            legacy = {"net", "actions", "frame_stack", "observe_setpoint", "observe_bearing"}
-            saved = {k: v for k, v in saved.items() if k not in legacy} | {"task": to_dict(TaskSpec.from_legacy(saved))}
         try:
-            return from_dict(cls, saved)
+            return from_dict(cls, nest_task(saved))
         except ConfigError as err:
             raise ConfigError(err.field, err.reason, source) from None
 

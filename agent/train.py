@@ -34,7 +34,7 @@ from agent.replay import ReplayMemory, quantize
 from sim.config import ConfigError, from_dict, to_dict
 from sim.env import DeliveryVecEnv
 from sim.mission import resolve_mission
-from sim.task import TaskSpec
+from sim.task import TaskSpec, nest_task
 
 EPISODE_FIELDS = ("episode", "end_step", "return", "length", "outcome", "epsilon", "wall_s")
 
@@ -112,10 +112,6 @@ def seed_streams(cfg: TrainConfig) -> tuple[np.random.Generator, np.random.SeedS
     return np.random.default_rng(explore), replay, int(env.generate_state(1)[0])
 
 
-TASK_KEYS_BEFORE_SPEC = ("net", "actions", "frame_stack", "observe_setpoint", "observe_bearing")
-"""The task's fields in a ``config.yaml`` written before ``TaskSpec``: at the top level, the state as ``net``."""
-
-
 def train_config(data: dict, source: str | None = None, record: bool = False) -> TrainConfig:
     """A ``TrainConfig`` from YAML data, strictly (an unknown key is an error, a missing one has its
     default, or with ``record`` -- a run's own ``config.yaml`` -- the value runs had before the key existed,
@@ -127,20 +123,6 @@ def train_config(data: dict, source: str | None = None, record: bool = False) ->
         return from_dict(TrainConfig, data)
     except ConfigError as err:
         raise ConfigError(err.field, err.reason, source) from None
-
-
-def nest_task(data: dict) -> dict:
-    """YAML data of a ``TrainConfig`` with the task's fields under ``task:``, moved there from the top level
-    in a config written before ``TaskSpec`` (``net`` becoming ``state``)."""
-    if not isinstance(data, dict):
-        raise ConfigError("", "expected a mapping of TrainConfig fields")
-    flat = {k: data[k] for k in TASK_KEYS_BEFORE_SPEC if k in data}
-    if not flat:
-        return data
-    if "task" in data:
-        raise ConfigError(next(iter(flat)), "belongs under task: (or give no task: at all)")
-    task = {("state" if k == "net" else k): v for k, v in flat.items()}
-    return {k: v for k, v in data.items() if k not in flat} | {"task": task}
 
 
 def flat_config(cfg: TrainConfig) -> dict:

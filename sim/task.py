@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, NamedTuple, Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -93,14 +93,25 @@ class TaskSpec:
         """(frame_stack, height, width) of the observation's image."""
         return (self.frame_stack, *image_shape(self.state, band_rows, width))
 
-    @classmethod
-    def from_legacy(cls, saved: dict[str, Any]) -> "TaskSpec":
-        """The spec of a config or model metadata saved before the spec existed (flat keys: ``net``,
-        ``actions``, ``frame_stack``, ``observe_setpoint``, ``observe_bearing``; a key a file predates has
-        the default it had then)."""
-        return cls(state=saved["net"], actions=saved.get("actions", ""), frame_stack=saved.get("frame_stack", 1),
-                   observe_setpoint=saved.get("observe_setpoint", False),
-                   observe_bearing=saved.get("observe_bearing", False))
+
+
+TASK_KEYS_BEFORE_SPEC = ("net", "actions", "frame_stack", "observe_setpoint", "observe_bearing")
+"""The task's fields in a config or model file written before ``TaskSpec``: at the top level, the state as ``net``."""
+
+
+def nest_task(saved: dict) -> dict:
+    """Saved data (a training config, a model's metadata) with the task's fields under ``task:``, moved there
+    from the top level where the data was written before ``TaskSpec`` (``net`` becoming ``state``; a field
+    the file predates then has its default)."""
+    if not isinstance(saved, dict):
+        raise ConfigError("", "expected a mapping")
+    flat = {k: saved[k] for k in TASK_KEYS_BEFORE_SPEC if k in saved}
+    if not flat:
+        return saved
+    if "task" in saved:
+        raise ConfigError(next(iter(flat)), "belongs under task: (or give no task: at all)")
+    task = {("state" if k == "net" else k): v for k, v in flat.items()}
+    return {k: v for k, v in saved.items() if k not in flat} | {"task": task}
 
 
 # ---------------------------------------------------------------------- where an episode starts
