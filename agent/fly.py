@@ -61,6 +61,8 @@ EMBEDDED_SETTLE_QUIET_M = 0.001
 """... and with the noise off within 1 mm and 1 mm/s, so that offboard starts where the environment's
 reset does: with the vertical actions nothing holds the altitude, and a 2 cm residual changed a
 near-tied decision after 7 steps."""
+EMBEDDED_LOCKSTEP_TIMEOUT_S = 30.0
+"""Wall seconds the embedded bridge holds its clock for the agent's answer to a frame (see ``bridge_config``)."""
 
 
 @dataclass(frozen=True)
@@ -93,6 +95,8 @@ class FlightResult:
     landed: bool = False
     resends: int = 0
     """Commands the autopilot did not answer in time, sent again (a flight with resends may not repeat)."""
+    lockstep_misses: int = 0
+    """Frames an embedded bridge stopped waiting for the agent's answer (a flight with misses may not repeat)."""
     path_ned: list = field(default_factory=list)
     decisions: list = field(default_factory=list)
 
@@ -105,7 +109,8 @@ class FlightResult:
         timing = f", decisions {np.median(lat):.1f} ms (max {max(lat):.1f}) after their frames" if lat else ""
         return (f"{mission}: {self.outcome} ({self.reason}) in {self.steps} steps, {self.flight_time_s:.1f} s of flight, "
                 f"path {self.path_length_m:.1f} m, return {self.episode_return:.2f}, wall {self.wall_s:.1f} s"
-                f"{timing}{', landed' if self.landed else ''}{f', {self.resends} resends' if self.resends else ''}")
+                f"{timing}{', landed' if self.landed else ''}{f', {self.resends} resends' if self.resends else ''}"
+                f"{f', {self.lockstep_misses} lockstep frames missed (not repeatable)' if self.lockstep_misses else ''}")
 
 
 class FlightEnded(Exception):
@@ -427,15 +432,18 @@ class Flight:
 # ---------------------------------------------------------------------- the embedded bridge
 def bridge_config(mission: str, speed: float = math.inf, seed: int = 0, noise: bool = True, vehicles: int = 1,
                   dynamics: str = "reduced", lockstep: bool = True):
-    """A bridge on free loopback ports, in lockstep with its companion by default."""
+    """A bridge on free loopback ports, in lockstep with its companion by default. It waits up to
+    ``EMBEDDED_LOCKSTEP_TIMEOUT_S`` for an answer: it lives and dies with this process, so a long wait
+    hangs nobody, and a loaded machine that stalls the agent for a second must not change the flight."""
     from sitl_bridge.server import BridgeConfig
     off, off_bind, gcs, gcs_bind, cam = free_port_blocks(5, vehicles)
     return BridgeConfig(mission=mission, speed=speed, seed=seed, noise=noise, vehicles=vehicles,
-                        dynamics=dynamics, lockstep=lockstep, offboard_port=off, offboard_bind_port=off_bind,
-                        gcs_port=gcs, gcs_bind_port=gcs_bind, camera_port=cam)
+                        dynamics=dynamics, lockstep=lockstep, lockstep_timeout_s=EMBEDDED_LOCKSTEP_TIMEOUT_S,
+                        offboard_port=off, offboard_bind_port=off_bind, gcs_port=gcs, gcs_bind_port=gcs_bind,
+                        camera_port=cam)
 
 
-def _bridge_child(config, ready, stop) -> None:
+def _bridge_child(config, ready, stop, misses) -> None:
     import threading
 
     from sitl_bridge.server import Bridge
@@ -443,9 +451,7 @@ def _bridge_child(config, ready, stop) -> None:
     bridge = Bridge(config, stop_event=stop)
     threading.Thread(target=lambda: (bridge.ready.wait(), ready.set()), daemon=True).start()
     bridge.run()
-    if bridge.lockstep_timeouts:
-        print(f"sitl_bridge: the companion missed {bridge.lockstep_timeouts} lockstep frame(s); those flights "
-              f"are not repeatable", file=sys.stderr)
+    misses[:] = bridge.lockstep_misses
 
 
 class EmbeddedBridge:
@@ -456,8 +462,9 @@ class EmbeddedBridge:
         ctx = mp.get_context("spawn")
         self.config = config
         self._ready, self._stop = ctx.Event(), ctx.Event()
-        self.proc = ctx.Process(target=_bridge_child, args=(config, self._ready, self._stop), daemon=True,
-                                name="sitl_bridge")
+        self._misses = ctx.Array("q", config.vehicles, lock=False)
+        self.proc = ctx.Process(target=_bridge_child, args=(config, self._ready, self._stop, self._misses),
+                                daemon=True, name="sitl_bridge")
 
     def __enter__(self) -> "EmbeddedBridge":
         self.proc.start()
@@ -472,6 +479,11 @@ class EmbeddedBridge:
         if self.proc.is_alive():
             self.proc.terminate()
             self.proc.join(5.0)
+
+    @property
+    def lockstep_misses(self) -> list[int]:
+        """Per vehicle, the frames the bridge stopped waiting for its companion (read after the ``with``)."""
+        return list(self._misses)
 
     @property
     def connect_url(self) -> str:
@@ -528,6 +540,7 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
                 closer.close()
         if bridge is not None:
             bridge.__exit__()
+            result.lockstep_misses = bridge.lockstep_misses[0]
     if out:
         world = None
         if plot:
@@ -560,7 +573,10 @@ def fly_many(mission: Mission, net, meta: ModelMeta, first_seed: int, count: int
             t.start()
         for t in threads:
             t.join()
-    return [r if r is not None else FlightResult("error", "the flight thread failed") for r in results]
+    results = [r if r is not None else FlightResult("error", "the flight thread failed") for r in results]
+    for r, misses in zip(results, b.lockstep_misses):
+        r.lockstep_misses = misses
+    return results
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -137,7 +137,8 @@ class Bridge:
         self.now_us = 0
         self.ticks = 0
         self.overruns = 0
-        self.lockstep_timeouts = 0
+        self.lockstep_misses = [0] * n
+        """Per vehicle: frames the held clock stopped waiting for its companion (lockstep): its flight may not repeat."""
         self._stop = stop_event if stop_event is not None else threading.Event()
         """Set to stop: ``stop_event`` (e.g. a multiprocessing Event shared with a parent) or our own."""
         self._thread: threading.Thread | None = None
@@ -234,11 +235,11 @@ class Bridge:
             while not self._stop.is_set():
                 if math.isfinite(speed):
                     target = wall0 + (self.now_us - sim0) / 1e6 / speed
-                    while True:
+                    while True:  # at least one poll a tick: a loop running behind still hears its clients
                         wait = target - time.perf_counter()
+                        self._poll(max(wait, 0.0))
                         if wait <= 0:
                             break
-                        self._poll(wait)
                     if time.perf_counter() - target > 0.25:  # overloaded: do not burst to catch up
                         self.overruns += 1
                         wall0, sim0 = time.perf_counter(), self.now_us
@@ -395,7 +396,7 @@ class Bridge:
             if left <= 0:
                 for ap in waiting():
                     ap.companion_attached = False
-                    self.lockstep_timeouts += 1
+                    self.lockstep_misses[ap.index] += 1
                 return True
             self._poll(min(left, 0.05))
         return True
@@ -405,7 +406,7 @@ class Bridge:
         wall = time.perf_counter() - self._wall_started if self._wall_started else 0.0
         return {
             "sim_time_s": self.now_us / 1e6, "ticks": self.ticks, "overruns": self.overruns,
-            "lockstep_timeouts": self.lockstep_timeouts,
+            "lockstep_misses": list(self.lockstep_misses),
             "realtime_factor": (self.now_us / 1e6) / wall if wall > 0 else 0.0,
             "links": [{link.name: vars(link.stats).copy() for link in pair} for pair in self.links],
         }

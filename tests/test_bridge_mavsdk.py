@@ -36,6 +36,9 @@ from sitl_bridge.ports import free_udp_ports, loopback_config  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "examples" / "mavsdk_offboard_velocity.py"
 SPEED = 5.0
+SLOW_HOST_LOSS_T_S = 10.0
+"""COM_OF_LOSS_T in these flights (PX4's default is 1 s): at 5x that is 0.2 s of wall time, and on a loaded
+machine MAVSDK's setpoint stream stalls for longer. The offboard-loss failsafe has its own test."""
 BAD_TEXTS = ("terminated", "Failsafe", "Geofence breached", "denied", "rejected")
 
 
@@ -58,7 +61,7 @@ def ned(telemetry: Telemetry) -> tuple[float, float, float]:
 
 def test_mavsdk_flight_health_params_fence_offboard_land():
     texts: list[str] = []
-    cfg = loopback_config(speed=SPEED, noise=False)
+    cfg = loopback_config(speed=SPEED, noise=False, params={"COM_OF_LOSS_T": SLOW_HOST_LOSS_T_S})
     with Bridge(cfg, log=texts.append) as bridge:
         ap = bridge.autopilots[0]
         cruise = bridge.mission.cruise_alt_m
@@ -227,7 +230,7 @@ class _Serve:
 def test_example_offboard_velocity_against_serve(frame):
     off, gcs, cam = _serve_ports()
     serve = _Serve("--speed", f"{SPEED:g}", "--no-noise", "--offboard-port", str(off), "--gcs-port", str(gcs),
-                   "--camera-port", str(cam))
+                   "--camera-port", str(cam), "--param", f"COM_OF_LOSS_T={SLOW_HOST_LOSS_T_S:g}")
     try:
         assert serve.ready.wait(60.0), "bridge not ready:\n" + "\n".join(serve.lines)
         run = subprocess.run([sys.executable, str(EXAMPLE), "--connect", f"udpin://0.0.0.0:{off}", "--speed",

@@ -17,6 +17,9 @@ from sitl_bridge.ports import loopback_config
 from sitl_bridge.px4 import CAPABILITIES, VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode, decode_custom_mode
 
 FAST = dict(speed=8.0, noise=False)
+SLOW_HOST_LOSS_T_S = 10.0
+"""COM_OF_LOSS_T for the tests that are not about it: at 8x the default 1 s is 0.125 s of wall time, and a
+loaded machine stalls a Python client for longer than that (PX4 would fail safe just the same)."""
 
 
 # ----------------------------------------------------------------------------- a companion client, by hand
@@ -29,8 +32,8 @@ def connect(port: int, timeout_s: float = 10.0, **kwargs):
     return m
 
 
-def wait_for(m, msg_type: str, cond=lambda msg: True, timeout_s: float = 10.0):
-    """The first message of ``msg_type`` for which ``cond`` holds, or an AssertionError."""
+def wait_for(m, msg_type: str | list[str], cond=lambda msg: True, timeout_s: float = 10.0):
+    """The first message of ``msg_type`` (a name, or a list of them) for which ``cond`` holds, or an AssertionError."""
     msg = wait_msg(m, msg_type, cond, timeout_s)
     if msg is None:
         raise AssertionError(f"no {msg_type} satisfying the condition within {timeout_s} s")
@@ -60,6 +63,12 @@ def take_off(m, timeout_s: float = 30.0):
     return wait_for(m, "LOCAL_POSITION_NED", timeout_s=timeout_s)
 
 
+def set_param(m, name: str, value: float) -> float:
+    """PARAM_SET of a REAL32 and the autopilot's PARAM_VALUE echo; returns the value it now holds."""
+    m.mav.param_set_send(1, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32)
+    return wait_for(m, "PARAM_VALUE", lambda p: p.param_id == name).param_value
+
+
 def send_velocity(m, vn: float, ve: float, z_ned: float, yaw_rate: float = 0.0, time_boot_ms: int = 0) -> None:
     """The agent's horizontal setpoint: north/east velocity, altitude held at ``z_ned``, a yaw rate."""
     m.mav.set_position_target_local_ned_send(time_boot_ms, m.target_system, m.target_component, M.MAV_FRAME_LOCAL_NED,
@@ -71,11 +80,13 @@ def send_velocity(m, vn: float, ve: float, z_ned: float, yaw_rate: float = 0.0, 
 
 
 @pytest.fixture
-def flying():
-    """A bridge and a companion client (offboard link), the vehicle holding at the take-off altitude."""
-    cfg = loopback_config(**FAST)
+def flying(request):
+    """A bridge and a companion client (offboard link), the vehicle holding at the take-off altitude, with
+    COM_OF_LOSS_T at ``SLOW_HOST_LOSS_T_S``; a test's indirect parameter overrides the bridge's config."""
+    cfg = loopback_config(**{**FAST, **getattr(request, "param", {})})
     with Bridge(cfg) as bridge:
         m = connect(cfg.offboard_port)
+        assert set_param(m, "COM_OF_LOSS_T", SLOW_HOST_LOSS_T_S) == SLOW_HOST_LOSS_T_S
         take_off(m)
         yield bridge, m
         m.close()
@@ -118,6 +129,27 @@ def test_identity_modes_version_and_streams():
         assert command(m, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == M.MAV_RESULT_ACCEPTED
 
 
+def test_a_bridge_running_behind_still_hears_its_client_every_tick():
+    """At a speed it cannot keep (every tick late), a setpoint is read within a few ticks of its arrival:
+    the loop polls its sockets once a tick even when it has no time to wait (it used to read them only
+    when it gave up catching up, 0.25 s of wall time later, and a mission upload timed out meanwhile)."""
+    cfg = loopback_config(speed=1e6, noise=False)
+    with Bridge(cfg) as bridge:
+        m = connect(cfg.offboard_port)
+        ap = bridge.autopilots[0]
+        lags_ticks = []
+        for stamp_ms in range(1, 6):
+            sent_us = bridge.now_us
+            send_velocity(m, 0.0, 0.0, -5.0, time_boot_ms=stamp_ms)
+            end = time.monotonic() + 5.0
+            while (ap.target is None or ap.target.time_boot_ms != stamp_ms) and time.monotonic() < end:
+                time.sleep(0.001)
+            assert ap.target is not None and ap.target.time_boot_ms == stamp_ms, "the setpoint never arrived"
+            lags_ticks.append((ap.target.received_us - sent_us) // bridge.tick_us)
+        assert bridge.stats()["realtime_factor"] < cfg.speed / 100  # far behind the clock it was asked for
+        assert min(lags_ticks) <= 50, lags_ticks  # a thread switch (5 ms) is tens of ticks; 0.25 s was thousands
+
+
 def test_parameters_bytewise():
     cfg = loopback_config(**FAST)
     with Bridge(cfg) as bridge:
@@ -157,11 +189,10 @@ def test_offboard_flow_and_refusal(flying):
     z = -bridge.mission.cruise_alt_m
     send_velocity(m, 2.0, 0.0, z)  # one setpoint is enough to switch, as MAVSDK does
     assert set_mode(m, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
-    t_end = time.monotonic() + 1.5
-    while time.monotonic() < t_end:
-        send_velocity(m, 2.0, 0.0, z)
-        time.sleep(0.02)
-    lp = wait_for(m, "LOCAL_POSITION_NED", lambda p: p.vx > 1.8, 5.0)
+    t_end = time.monotonic() + 5.0
+    while (lp := wait_msg(m, "LOCAL_POSITION_NED", lambda p: p.vx > 1.8 and p.x > 2.0, 0.02)) is None:
+        assert time.monotonic() < t_end, "offboard at 2 m/s north: not reached within 5 s"
+        send_velocity(m, 2.0, 0.0, z)  # streamed, as a companion does, until the vehicle flies it
     assert wait_for(m, "HEARTBEAT").custom_mode == FlightMode.OFFBOARD
     assert lp.x > 2.0 and abs(lp.y) < 0.05
     assert command(m, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
@@ -170,15 +201,18 @@ def test_offboard_flow_and_refusal(flying):
     assert hb.custom_mode == FlightMode.HOLD
 
 
+@pytest.mark.parametrize("flying", [{"speed": 4.0}], indirect=True)
 def test_offboard_loss_failsafe_within_timeout(flying):
     bridge, m = flying
+    # 5 s of sim time is 1.25 s of wall time at 4x: a stall of the sending loop below must not trip it
+    assert set_param(m, "COM_OF_LOSS_T", 5.0) == 5.0
     z = -bridge.mission.cruise_alt_m
     send_velocity(m, 0.0, 0.0, z)
     assert set_mode(m, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
     for _ in range(10):
         send_velocity(m, 1.0, 0.0, z)
         time.sleep(0.02)
-    wait_for(m, "STATUSTEXT", lambda s: "offboard" in s.text, 5)
+    wait_for(m, "STATUSTEXT", lambda s: "offboard" in s.text, 10)
     t_failsafe = m.messages["LOCAL_POSITION_NED"].time_boot_ms  # the sim clock when the failsafe was announced
     last_sp = bridge.autopilots[0].target.received_us // 1000  # when the autopilot got the last setpoint
     loss_t = bridge.autopilots[0].params["COM_OF_LOSS_T"]
@@ -190,13 +224,16 @@ def test_offboard_loss_failsafe_within_timeout(flying):
 
 
 def _upload_fence(m, items, mission_type=M.MAV_MISSION_TYPE_FENCE):
+    """The upload as a ground station does it: every request answered (the autopilot asks again for an item
+    it waited for too long, so a slow client sees repeats), until the MISSION_ACK; returns its result."""
     m.mav.mission_count_send(1, 1, len(items), mission_type)
-    for _ in items:
-        req = wait_for(m, "MISSION_REQUEST_INT")
-        it = items[req.seq]
-        m.mav.mission_item_int_send(1, 1, req.seq, it.frame, it.command, 0, 1, it.param1, 0, 0, 0, it.x, it.y, it.z,
+    while True:
+        msg = wait_for(m, ["MISSION_REQUEST_INT", "MISSION_ACK"])
+        if msg.get_type() == "MISSION_ACK":
+            return msg.type
+        it = items[msg.seq]
+        m.mav.mission_item_int_send(1, 1, msg.seq, it.frame, it.command, 0, 1, it.param1, 0, 0, 0, it.x, it.y, it.z,
                                     mission_type)
-    return wait_for(m, "MISSION_ACK").type
 
 
 def _download_fence(m):

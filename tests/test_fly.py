@@ -78,7 +78,8 @@ def test_same_seed_same_flight_over_mavlink():
     a, b = (fly("missions/D1.yaml", speed=math.inf, seed=3, noise=True, log=quiet, plot=False) for _ in range(2))
     assert a.outcome == b.outcome
     strip = lambda f: [{k: v for k, v in d.items() if k != "latency_ms"} for d in f.decisions]
-    assert strip(a) == strip(b), (a.resends, b.resends)  # bit for bit: the lockstep bridge makes it repeatable
+    # bit for bit: the lockstep bridge makes it repeatable (unless a command was resent or a frame missed)
+    assert strip(a) == strip(b), [(f.resends, f.lockstep_misses) for f in (a, b)]
     assert a.episode_return == b.episode_return
 
 
@@ -101,7 +102,9 @@ def test_readme_command_writes_the_record(tmp_path, capsys):
 
 
 def test_lost_camera_holds_lands_and_reports():
-    cfg = loopback_config(speed=5.0, noise=False)
+    # COM_OF_LOSS_T 10 s (2 s of wall time at 5x): the agent's own camera timeout (1 s) must come first,
+    # however long a loaded machine stalls its first decisions
+    cfg = loopback_config(speed=5.0, noise=False, params={"COM_OF_LOSS_T": 10.0})
     net, meta = load_model(SHIPPED_MODEL)
     with Bridge(cfg) as bridge:
         ap = bridge.autopilots[0]
@@ -151,13 +154,14 @@ def test_evaluation_over_mavlink_matches_in_process():
 
 
 def test_speed_changes_wall_time_not_the_flight():
-    """--speed 20 against --speed 1: the same physics and the same outcome."""
+    """--speed 20 against --speed 2 (a flight of ~80 s in ~40 s): the same physics and the same outcome."""
     flights = {s: fly("missions/D2.yaml", speed=s, seed=1, noise=True, log=quiet, plot=False,
-                      config=FlyConfig(land=False)) for s in (1.0, 20.0)}
-    slow, fast = flights[1.0], flights[20.0]
+                      config=FlyConfig(land=False)) for s in (2.0, 20.0)}
+    slow, fast = flights[2.0], flights[20.0]
     assert slow.outcome == fast.outcome  # seed 1 on D2 ends in a collision: fine, the point is that both do
     strip = lambda f: [{k: v for k, v in d.items() if k != "latency_ms"} for d in f.decisions]
-    assert strip(slow) == strip(fast) and slow.episode_return == fast.episode_return, (slow.resends, fast.resends)
+    assert strip(slow) == strip(fast) and slow.episode_return == fast.episode_return, \
+        [(f.resends, f.lockstep_misses) for f in (slow, fast)]
 
 
 def test_ctrl_c_lands_the_vehicle(tmp_path):
