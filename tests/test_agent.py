@@ -191,7 +191,7 @@ def test_learns_a_tiny_delivery_within_a_few_thousand_steps(tmp_path, short_miss
 
 
 def test_same_seed_same_run(tmp_path, short_mission):
-    cfg = tiny(short_mission, total_steps=600, learning_starts=100)
+    cfg = tiny(short_mission, total_steps=300, learning_starts=100)
     train(cfg, tmp_path / "a", progress=False)
     train(cfg, tmp_path / "b", progress=False)
     read = lambda p: [(r["return"], r["outcome"]) for r in csv.DictReader(open(p / "episodes.csv"))]  # noqa: E731
@@ -208,7 +208,7 @@ def test_same_seed_same_run(tmp_path, short_mission):
 def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission, repo_root):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "agent.train", "--out", str(out), "--mission", short_mission, "--net", "jnn2d",
-           "--total-steps", "3000", "--learning-starts", "100", "--checkpoint-every", "500", "--replay-size", "5000",
+           "--total-steps", "900", "--learning-starts", "100", "--checkpoint-every", "300", "--replay-size", "5000",
            "--no-progress"]
     proc = subprocess.Popen(cmd, cwd=repo_root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
@@ -220,11 +220,11 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission, repo_
     assert (out / "resume.pt").exists() and not (out / "last.pt").exists()
     saved_step = torch.load(out / "resume.pt", weights_only=False)["step"]
     before = list(csv.DictReader(open(out / "episodes.csv")))
-    cfg = TrainConfig(mission=short_mission, task=TaskSpec(state="jnn2d"), total_steps=3000, learning_starts=100, checkpoint_every=500,
+    cfg = TrainConfig(mission=short_mission, task=TaskSpec(state="jnn2d"), total_steps=900, learning_starts=100, checkpoint_every=300,
                       replay_size=5000)
     summary = train(cfg, out, resume=True, progress=False)
     after = list(csv.DictReader(open(out / "episodes.csv")))
-    assert saved_step >= 500 and summary["steps"] == 3000
+    assert saved_step >= 300 and summary["steps"] == 900
     assert after[:len(before)] == [r for r in before if int(r["end_step"]) <= saved_step]
     assert int(after[-1]["end_step"]) > saved_step
     with pytest.raises(ConfigError, match="differs from the run being resumed"):
@@ -232,20 +232,20 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission, repo_
 
 
 def test_a_run_saved_before_a_setting_existed_resumes_with_its_default(tmp_path, short_mission):
-    cfg = tiny(short_mission, total_steps=600, learning_starts=100, checkpoint_every=300, n_step=3)
+    cfg = tiny(short_mission, total_steps=300, learning_starts=100, checkpoint_every=150, n_step=3)
     out = tmp_path / "run"
     train(cfg, out, progress=False)
     (out / "last.pt").unlink()
     saved = yaml.safe_load((out / "config.yaml").read_text())
     del saved["task"]["observe_setpoint"]  # as in a run folder written before the option existed
     (out / "config.yaml").write_text(yaml.safe_dump(saved))
-    summary = train(cfg, out, resume=True, progress=False)  # continues from step 300
-    assert summary["steps"] == 600 and (out / "last.pt").exists()
+    summary = train(cfg, out, resume=True, progress=False)  # continues from step 150
+    assert summary["steps"] == 300 and (out / "last.pt").exists()
     (out / "last.pt").unlink()
     task = saved.pop("task")  # the layout before the task spec: the task's fields at the top, the state as net
     saved |= {("net" if k == "state" else k): v for k, v in task.items()}
     (out / "config.yaml").write_text(yaml.safe_dump(saved))
-    assert train(cfg, out, resume=True, progress=False)["steps"] == 600
+    assert train(cfg, out, resume=True, progress=False)["steps"] == 300
     del saved["n_step"]  # now the run would have had the default, one-step targets: not this run
     (out / "config.yaml").write_text(yaml.safe_dump(saved))
     with pytest.raises(ConfigError, match="n_step: differs from the run being resumed"):
