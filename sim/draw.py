@@ -62,6 +62,14 @@ def draw_points(ax, points: dict[str, tuple[float, float]], goal_radius_m: float
         ax.annotate(name, (e, n), xytext=(4, 4), textcoords="offset points", fontsize=9, weight="bold")
 
 
+def draw_addresses(ax, addresses) -> None:
+    """The world's delivery points (``sim.addresses.Address``): a dot each, labelled with its number."""
+    for a in addresses:
+        ax.plot(a.east_m, a.north_m, marker="o", color="#1f5fbf", ms=3.5)
+        ax.annotate(a.name.split(" ", 1)[0], (a.east_m, a.north_m), xytext=(2, -7), textcoords="offset points",
+                    fontsize=6, color="#1f5fbf")
+
+
 def draw_trajectories(ax, paths: Iterable[np.ndarray], outcomes: Sequence[str | None] | None = None,
                       alpha: float = 0.8) -> None:
     """Paths (each (T, 2+) north, east[, down]) coloured by outcome."""
@@ -84,13 +92,14 @@ def draw_depth(ax, image: np.ndarray, title: str = "", vmax: float | None = None
 
 
 def map_figure(world: World, mission=None, points=None, paths=(), outcomes=None, depth: np.ndarray | None = None,
-               title: str | None = None):
-    """The standard map: top view with fence, points and paths; the depth band below if given."""
+               title: str | None = None, addresses=()):
+    """The standard map: top view with fence, addresses, points and paths; the depth band below if given."""
     rows = 2 if depth is not None else 1
     fig = plt.figure(figsize=(9, 11 if rows == 2 else 9.5))
     grid = fig.add_gridspec(rows, 1, height_ratios=[5, 1] if rows == 2 else [1])
     ax = fig.add_subplot(grid[0])
     draw_world(ax, world, mission.geofence if mission is not None else None)
+    draw_addresses(ax, addresses)
     if points:
         draw_points(ax, points, mission.goal_radius_m if mission is not None else 3.0)
     draw_trajectories(ax, paths, outcomes)
@@ -101,6 +110,8 @@ def map_figure(world: World, mission=None, points=None, paths=(), outcomes=None,
     ax.set_title(title or (f"{world.name}" + (f" - mission {mission.name}" if mission is not None else "")))
     handles = [patches.Patch(color=c, label=n) for n, c in COLORS.items() if n != "roof"]
     handles.append(patches.Patch(fill=False, ec="#22aa22", ls="--", label="geofence"))
+    if addresses:
+        handles.append(plt.Line2D([], [], marker="o", color="#1f5fbf", ls="", ms=3.5, label="address (number)"))
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     if depth is not None:
         draw_depth(fig.add_subplot(grid[1]), depth, "depth at the start pose (m)",

@@ -51,10 +51,22 @@ class Start:
 
 @dataclass(frozen=True)
 class Destination:
-    """The delivery point on the ground (in front of a house)."""
+    """The delivery point on the ground (in front of a house): by coordinates, or by the name of one of
+    the world's addresses (``World.addresses``; ``python -m sim.show`` draws them), which the loader
+    turns into that address's coordinates."""
 
-    north_m: float
-    east_m: float
+    north_m: float | None = None
+    east_m: float | None = None
+    address: str | None = None
+
+    @property
+    def resolved(self) -> bool:
+        return self.north_m is not None and self.east_m is not None
+
+    def validate(self) -> None:
+        if self.address is None and not self.resolved:
+            raise ConfigError("north_m" if self.north_m is None else "east_m",
+                              "expected north_m and east_m, or an address")
 
 
 @dataclass(frozen=True)
@@ -175,7 +187,7 @@ class Mission:
 
     def validate(self) -> None:
         fence = self.geofence
-        if not fence.contains(self.destination.north_m, self.destination.east_m):
+        if self.destination.resolved and not fence.contains(self.destination.north_m, self.destination.east_m):
             raise ConfigError(
                 "destination",
                 f"must lie inside the geofence box north [{fence.north_min_m}, {fence.north_max_m}], "
@@ -201,6 +213,8 @@ class Mission:
             raise ConfigError("depth_max_m", f"must be > 0 (got {self.depth_max_m})")
         if not self.world:
             raise ConfigError("world", "must name a world")
+        if not self.destination.resolved:
+            return  # an address: checked once the loader has placed it
         start_to_goal = math.hypot(
             self.destination.north_m - self.start.north_m, self.destination.east_m - self.start.east_m
         )
@@ -215,7 +229,34 @@ def load_mission(path: str | Path) -> Mission:
     if world.endswith((".yaml", ".yml")) and not Path(world).is_absolute():
         world = str(Path(path).parent / world)
         mission = dataclasses.replace(mission, world=world)
-    return mission
+    d = mission.destination
+    if d.address is not None and (d.north_m is not None or d.east_m is not None):
+        raise MissionError("destination.address", "give an address or north_m and east_m, not both", str(path))
+    try:
+        return place_destination(mission)
+    except ConfigError as err:
+        raise MissionError(err.field, err.reason, str(path)) from None
+
+
+def place_destination(mission: Mission) -> Mission:
+    """``mission`` with a destination given by address at that address's coordinates (validated again);
+    unchanged if it has coordinates. Raises ConfigError (``destination.address``) for an unknown address."""
+    d = mission.destination
+    if d.resolved:
+        return mission
+    from sim.addresses import address_named
+    from sim.world import load_world
+    try:
+        a = address_named(load_world(mission.world), d.address)
+    except KeyError as err:
+        raise ConfigError("destination.address", err.args[0]) from None
+    placed = dataclasses.replace(mission, destination=Destination(a.north_m, a.east_m, a.name))
+    try:
+        placed.validate()
+    except ConfigError as err:
+        raise ConfigError(err.field, f"{err.reason} (the address {a.name!r} is at north {a.north_m:g}, "
+                                     f"east {a.east_m:g})") from None
+    return placed
 
 
 REPO_MISSIONS = Path(__file__).resolve().parent.parent / "missions"
@@ -224,7 +265,7 @@ REPO_MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 def resolve_mission(mission: "str | Path | Mission") -> Mission:
     """A Mission, a path to a mission YAML, or the name of a shipped one (``D1``)."""
     if isinstance(mission, Mission):
-        return mission
+        return place_destination(mission)
     path = Path(mission)
     if not path.exists() and (REPO_MISSIONS / path.name).exists():
         path = REPO_MISSIONS / path.name

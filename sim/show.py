@@ -1,8 +1,10 @@
 """Draw a mission: ``python -m sim.show --mission missions/D1.yaml --out map.png``.
 
-The top view of the world (obstacles, geofence, start, the paper's destinations D1-D3 and the
-mission's own), optionally a trajectory (CSV with ``north_m,east_m`` columns, e.g. a flight log),
-and the depth band the camera sees at the start pose.
+The top view of the world (obstacles, geofence, its addresses by number, start, the paper's
+destinations D1-D3 and the mission's own), optionally a trajectory (CSV with ``north_m,east_m``
+columns, e.g. a flight log), and the depth band the camera sees at the start pose.
+``--addresses`` lists the world's addresses instead (the names a mission's ``destination: {address:}``
+takes).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from sim.camera import CameraModel, render_depth
 from sim.config import ConfigError
 from sim.draw import map_figure, save
 from sim.mission import resolve_mission
-from sim.world import load_mission_world
+from sim.world import load_mission_world, load_world
 
 PAPER_DESTINATIONS = {"D1": (137.0, -48.0), "D2": (60.0, -15.0), "D3": (137.0, -5.0)}
 
@@ -48,8 +50,18 @@ def show(mission_path: str, out: str, trajectories: list[str] = ()) -> Path:
         points.update(PAPER_DESTINATIONS)
     points[mission.name] = (mission.destination.north_m, mission.destination.east_m)
     paths = [read_trajectory(p) for p in trajectories]
-    fig = map_figure(world, mission, points, paths=paths, depth=depth)
+    fig = map_figure(world, mission, points, paths=paths, depth=depth, addresses=world.addresses)
     return save(fig, out)
+
+
+def address_lines(mission_path: str, world_ref: str | None = None) -> list[str]:
+    """One line per address of the mission's world (or of ``world_ref``): name, north, east."""
+    mission = resolve_mission(mission_path)
+    world = load_world(world_ref or mission.world)
+    lines = [f"{a.name:<24} north {a.north_m:8.2f}  east {a.east_m:8.2f}" for a in world.addresses]
+    missing = len(world.spec.houses) - len(world.addresses)
+    return lines + [f"{world.name}: {len(world.addresses)} addresses"
+                    + (f" ({missing} houses without a clear approach)" if missing else "")]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,8 +69,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mission", default="missions/D1.yaml", help="mission YAML (default: %(default)s)")
     parser.add_argument("--out", default="map.png", help="output PNG (default: %(default)s)")
     parser.add_argument("--trajectory", action="append", default=[], help="CSV with north_m,east_m columns (repeatable)")
+    parser.add_argument("--addresses", action="store_true", help="list the world's addresses instead of drawing")
+    parser.add_argument("--world", default=None, help="another world than the mission's (neighborhood, procedural:SEED, "
+                                                      "a file), for --addresses")
     args = parser.parse_args(argv)
     try:
+        if args.addresses:
+            print("\n".join(address_lines(args.mission, args.world)))
+            return 0
         path = show(args.mission, args.out, args.trajectory)
     except (ConfigError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)

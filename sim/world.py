@@ -18,6 +18,7 @@ The ground is the plane z = 0 and is not a primitive.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -149,10 +150,30 @@ class GardenFence:
 
 
 @dataclass(frozen=True)
-class WorldSpec:
-    """A world file: its objects, by kind."""
+class Street:
+    """A straight street: its centre line from [north_m, east_m] to [north_m, east_m], and its width.
+    Houses face the nearest street along one of their walls; their addresses are numbered along it."""
 
     name: str
+    from_m: tuple[float, float]
+    to_m: tuple[float, float]
+    width_m: float = 8.0
+
+    def validate(self) -> None:
+        _positive(self, "width_m")
+        if not self.name.strip():
+            raise ConfigError("name", "must name the street")
+        if (self.from_m[0] != self.to_m[0]) == (self.from_m[1] != self.to_m[1]):
+            raise ConfigError("to_m", f"a street must run along north or along east (got {self.from_m} -> {self.to_m})")
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """A world file: its objects, by kind, and its streets (they hold no object: they give the houses
+    their addresses)."""
+
+    name: str
+    streets: tuple[Street, ...] = ()
     houses: tuple[House, ...] = ()
     trees: tuple[Tree, ...] = ()
     poles: tuple[Pole, ...] = ()
@@ -189,6 +210,12 @@ class World:
     @property
     def size(self) -> int:
         return int(self.kind.shape[0])
+
+    @functools.cached_property
+    def addresses(self) -> tuple:
+        """The delivery points (``sim.addresses.Address``), one per house with a clear approach from its street."""
+        from sim.addresses import find_addresses
+        return find_addresses(self)[0]
 
 
 def _box_ned(n0: float, e0: float, a0: float, n1: float, e1: float, a1: float) -> list[float]:
@@ -303,7 +330,7 @@ def load_mission_world(mission, ref: str | None = None) -> World:
 def dump_world_spec(spec: WorldSpec) -> str:
     """World spec -> YAML text, one object per line (flow style)."""
     lines = [f"name: {spec.name}"]
-    for key in ("houses", "trees", "poles", "cables", "cars", "fences"):
+    for key in ("streets", "houses", "trees", "poles", "cables", "cars", "fences"):
         items = getattr(spec, key)
         if not items:
             continue

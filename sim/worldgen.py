@@ -18,13 +18,17 @@ import math
 
 import numpy as np
 
-from sim.world import Cable, Car, GardenFence, House, Pole, Tree, WorldSpec
+from sim.world import Cable, Car, GardenFence, House, Pole, Street, Tree, WorldSpec
 
 STREET_A_EAST_M = (-9.0, -1.0)
 STREET_B_EAST_M = (-50.0, -43.0)
 W1_FRONT_EAST_M = -17.0
 W2_FRONT_EAST_M = -41.0
 ROWS_NORTH_M = (8.0, 124.0)
+STREETS = (Street("Main Street", (-10.0, -5.0), (175.0, -5.0), 8.0),
+           Street("West Street", (-10.0, -46.5), (175.0, -46.5), 7.0),
+           Street("Cross Street", (136.0, -65.0), (136.0, 15.0), 20.0))
+"""The plan's streets (the built-in neighbourhood has the same): street A, street B and the cross street."""
 
 
 def _row(rng, front_east_m: float, facing: int, north_range=ROWS_NORTH_M):
@@ -95,7 +99,7 @@ def generate_neighborhood(seed: int, keep_clear_ne_m=((0.0, 0.0),), clear_radius
         fences.append(GardenFence(from_m=(round(n0, 2), -11.0), to_m=(round(n1, 2), -11.0), height_m=1.2))
     fences.append(GardenFence(from_m=(ROWS_NORTH_M[0], -29.0), to_m=(ROWS_NORTH_M[1], -29.0), height_m=1.8))
 
-    spec = WorldSpec(name=name or f"procedural:{seed}", houses=tuple(houses), trees=tuple(trees),
+    spec = WorldSpec(name=name or f"procedural:{seed}", streets=STREETS, houses=tuple(houses), trees=tuple(trees),
                      poles=tuple(poles), cables=tuple(cables), cars=tuple(cars), fences=tuple(fences))
     return clear_columns(spec, keep_clear_ne_m, clear_radius_m)
 
@@ -145,5 +149,5 @@ def clear_columns(spec: WorldSpec, points_ne_m, radius_m: float) -> WorldSpec:
         return all(math.hypot(max(n0 - p[0], 0, p[0] - n1), max(e0 - p[1], 0, p[1] - e1)) > radius_m
                    for p in points_ne_m)
 
-    return WorldSpec(name=spec.name, **{key: tuple(o for o in getattr(spec, key) if clear(o))
+    return WorldSpec(name=spec.name, streets=spec.streets, **{key: tuple(o for o in getattr(spec, key) if clear(o))
                                         for key in ("houses", "trees", "poles", "cables", "cars", "fences")})

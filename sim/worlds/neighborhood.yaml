@@ -1,6 +1,10 @@
 # The built-in neighbourhood (north/east metres from the take-off point, altitudes above the ground).
 # Edit freely: `python -m sim.show` draws it and the tests check the layout rules of SPEC.
 name: neighborhood
+streets:  # centre lines; they hold nothing, they give the houses their addresses
+  - {name: Main Street, from_m: [-10, -5], to_m: [175, -5], width_m: 8}
+  - {name: West Street, from_m: [-10, -46.5], to_m: [175, -46.5], width_m: 7}
+  - {name: Cross Street, from_m: [136, -65], to_m: [136, 15], width_m: 20}
 houses:
   - {north_m: 13.463, east_m: 7.34, length_m: 9.769, width_m: 8.681, height_m: 5.82, roof_m: 2.5}
   - {north_m: 30.553, east_m: 7.652, length_m: 9.826, width_m: 9.304, height_m: 6.02, roof_m: 2}

@@ -1,0 +1,145 @@
+"""Addresses: a world's delivery points, one per house, in front of its door on the street side.
+
+A house's door faces the nearest street that runs along one of its walls (``WorldSpec.streets``).
+Its delivery point lies on the ground ``SETBACK_M`` out from that wall, at the middle of the wall or,
+where something is in the way, slid along it; a point counts only if its approach is clear: nothing
+within ``CLEARANCE_M`` of the vertical column from the ground to the cruise altitude, nor of the
+straight line at the cruise altitude from above it to the street's centre line. A house with no such
+point along its front has no address (``unaddressed``).
+
+Numbers run along each street from its ``from_m`` end: odd on the left-hand side, even on the right
+(looking from ``from_m`` to ``to_m``), so a name reads ``"3 Main Street"``. Pure functions of the
+world: the same world gives the same addresses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.geometry import segment_clearance
+from sim.world import House, Street, World
+
+SETBACK_M = 2.0
+"""How far in front of the front wall the delivery point lies, metres."""
+CLEARANCE_M = 1.5
+"""Nothing comes closer than this to the point's column or its approach from the street, metres."""
+CRUISE_ALT_M = 5.0
+"""The altitude the approach is checked at (the missions' cruise altitude), metres above the ground."""
+SLIDE_STEP_M = 0.5
+WALL_MARGIN_M = 1.0
+"""A point slides along the front wall at most to this far from its corners."""
+MAX_STREET_GAP_M = 25.0
+"""A wall farther than this from a street's centre line does not face it."""
+SAMPLE_M = 0.25
+
+
+@dataclass(frozen=True)
+class Address:
+    """A delivery point: its name, where it is (north/east metres, on the ground) and what it belongs to."""
+
+    name: str
+    north_m: float
+    east_m: float
+    street: str
+    house: int
+    """Index of the house in ``WorldSpec.houses``."""
+
+
+@dataclass(frozen=True)
+class _Front:
+    """A house's wall facing a street: the wall's line, the outward normal, how far the street is."""
+
+    house: int
+    street: int
+    outward_ne: tuple[float, float]
+    wall_mid_ne: tuple[float, float]
+    half_length_m: float
+    gap_m: float
+    along_m: float
+    """Position along the street from its ``from_m`` end (for the numbering)."""
+    left: bool
+
+
+def _walls(h: House):
+    """(outward normal, wall midpoint, half length) of the four walls of an axis-aligned house."""
+    hl, hw = h.length_m / 2, h.width_m / 2
+    return (((1.0, 0.0), (h.north_m + hl, h.east_m), hw), ((-1.0, 0.0), (h.north_m - hl, h.east_m), hw),
+            ((0.0, 1.0), (h.north_m, h.east_m + hw), hl), ((0.0, -1.0), (h.north_m, h.east_m - hw), hl))
+
+
+def _front(index: int, h: House, streets: tuple[Street, ...]) -> _Front | None:
+    """The wall of ``h`` that faces the nearest street, if any street runs along one of its walls."""
+    best = None
+    for s_index, s in enumerate(streets):
+        a, b = np.asarray(s.from_m, float), np.asarray(s.to_m, float)
+        direction = (b - a) / np.linalg.norm(b - a)
+        for outward, mid, half in _walls(h):
+            normal = np.asarray(outward)
+            if abs(float(direction @ normal)) > 1e-9:
+                continue  # the street does not run along this wall
+            along = float((np.asarray(mid) - a) @ direction)
+            if not 0.0 <= along <= float(np.linalg.norm(b - a)):
+                continue
+            gap = float((a + along * direction - np.asarray(mid)) @ normal)  # from the wall out to the centre line
+            if not s.width_m / 2 < gap <= MAX_STREET_GAP_M:
+                continue
+            if best is None or gap < best.gap_m:
+                d = np.asarray(mid) - a
+                left = direction[0] * d[1] - direction[1] * d[0] < 0.0  # NE is left-handed: west of north
+                best = _Front(index, s_index, outward, mid, half, gap, along, left)
+    return best
+
+
+def _clear_point(world: World, front: _Front, cruise_alt_m: float) -> tuple[float, float] | None:
+    """The first clear delivery point along ``front``, from the middle of the wall outwards."""
+    normal = np.asarray(front.outward_ne)
+    tangent = np.array([-normal[1], normal[0]])
+    reach = max(front.half_length_m - WALL_MARGIN_M, 0.0)
+    offsets = [0.0]
+    for k in range(1, int(reach / SLIDE_STEP_M) + 1):
+        offsets += [k * SLIDE_STEP_M, -k * SLIDE_STEP_M]
+    for offset in offsets:
+        ne = np.asarray(front.wall_mid_ne) + SETBACK_M * normal + offset * tangent
+        ground = np.array([ne[0], ne[1], 0.0])
+        above = np.array([ne[0], ne[1], -cruise_alt_m])
+        street = above.copy()
+        street[:2] += (front.gap_m - SETBACK_M) * normal
+        column, _ = segment_clearance(world.kind, world.params, ground, above, SAMPLE_M)
+        if column <= CLEARANCE_M:
+            continue
+        approach, _ = segment_clearance(world.kind, world.params, above, street, SAMPLE_M)
+        if approach > CLEARANCE_M:
+            return float(round(ne[0], 3)), float(round(ne[1], 3))
+    return None
+
+
+def find_addresses(world: World, cruise_alt_m: float = CRUISE_ALT_M) -> tuple[tuple[Address, ...], tuple[int, ...]]:
+    """(the world's addresses in street and number order, the indices of houses without one)."""
+    spec = world.spec
+    fronts = [_front(i, h, spec.streets) for i, h in enumerate(spec.houses)]
+    addresses, unaddressed = [], []
+    for s_index, street in enumerate(spec.streets):
+        for left in (True, False):
+            side = sorted((f for f in fronts if f is not None and f.street == s_index and f.left == left),
+                          key=lambda f: f.along_m)
+            for k, f in enumerate(side):
+                point = _clear_point(world, f, cruise_alt_m)
+                if point is None:
+                    unaddressed.append(f.house)
+                    continue
+                number = 2 * k + (1 if left else 2)
+                addresses.append(Address(f"{number} {street.name}", point[0], point[1], street.name, f.house))
+    unaddressed += [i for i, f in enumerate(fronts) if f is None]
+    return tuple(addresses), tuple(sorted(unaddressed))
+
+
+def address_named(world: World, name: str) -> Address:
+    """The address called ``name``; KeyError listing a few valid names if there is none."""
+    found = world.addresses
+    for a in found:
+        if a.name.casefold() == name.casefold():
+            return a
+    few = ", ".join(repr(a.name) for a in found[:5])
+    raise KeyError(f"no address {name!r} in world {world.name!r} ({len(found)} addresses, e.g. {few})")

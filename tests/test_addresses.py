@@ -1,0 +1,126 @@
+"""Every world lists its delivery points: in front of a door, on the street side, with a clear approach."""
+
+import textwrap
+
+import numpy as np
+import pytest
+
+from sim import MissionError, load_mission
+from sim.addresses import CLEARANCE_M, CRUISE_ALT_M, SETBACK_M
+from sim.env import DeliveryVecEnv
+from sim.geometry import signed_distance
+from sim.show import address_lines
+from sim.world import House, Street, WorldSpec, compile_world, load_world
+
+MISSION = """\
+name: A
+world: {world}
+destination: {destination}
+geofence: {{north_min_m: -10.0, north_max_m: 175.0, east_min_m: -65.0, east_max_m: 15.0, alt_min_m: 1.0, alt_max_m: 12.0}}
+"""
+
+
+def nearest_m(world, points: np.ndarray, within_m: float = 3.0) -> float:
+    """The smallest distance from any of ``points`` (K, 3) NED to any object whose bounds come within
+    ``within_m`` of them, point by point (``within_m`` where none does)."""
+    lo, hi = points.min(axis=0) - within_m, points.max(axis=0) + within_m
+    near = np.flatnonzero(((world.aabb[:, :3] <= hi) & (world.aabb[:, 3:] >= lo)).all(axis=1))
+    return min([within_m] + [signed_distance(world.kind[i], world.params[i], *p) for i in near for p in points])
+
+
+def assert_deliverable(world, a) -> None:
+    """``a`` lies in front of its house's street-side wall (to the millimetre it is given in), and nothing
+    comes near its column or its approach from the street."""
+    spec = world.spec
+    h = spec.houses[a.house]
+    street = next(s for s in spec.streets if s.name == a.street)
+    runs_north = street.from_m[1] == street.to_m[1]
+    if runs_north:  # the point is between the house's front wall and the street, SETBACK_M out from the wall
+        wall = h.east_m + np.sign(street.from_m[1] - h.east_m) * h.width_m / 2
+        assert abs(abs(a.east_m - wall) - SETBACK_M) < 1e-3 and abs(a.north_m - h.north_m) < h.length_m / 2
+        assert min(wall, street.from_m[1]) < a.east_m < max(wall, street.from_m[1])
+        to_street = np.array([a.north_m, street.from_m[1]])
+    else:
+        wall = h.north_m + np.sign(street.from_m[0] - h.north_m) * h.length_m / 2
+        assert abs(abs(a.north_m - wall) - SETBACK_M) < 1e-3 and abs(a.east_m - h.east_m) < h.width_m / 2
+        to_street = np.array([street.from_m[0], a.east_m])
+    column = np.array([[a.north_m, a.east_m, -z] for z in np.arange(0.0, CRUISE_ALT_M + 1e-9, 0.1)])
+    s = np.linspace(0.0, 1.0, 200)[:, None]
+    approach = np.c_[(1 - s) * np.array([a.north_m, a.east_m]) + s * to_street, np.full(len(s), -CRUISE_ALT_M)]
+    assert nearest_m(world, column) > CLEARANCE_M - 0.05, a
+    assert nearest_m(world, approach) > CLEARANCE_M - 0.05, a
+
+
+def test_the_builtin_neighbourhood_has_named_numbered_addresses(neighborhood):
+    found = neighborhood.addresses
+    names = [a.name for a in found]
+    assert len(found) >= 0.85 * len(neighborhood.spec.houses) and len(set(names)) == len(names)
+    assert len({a.house for a in found}) == len(found)  # one per house
+    for a in found:
+        assert_deliverable(neighborhood, a)
+    # numbered along each street from its start: odd on the left (west of a street running north), even on the right
+    main = sorted((a for a in found if a.street == "Main Street"), key=lambda a: int(a.name.split()[0]))
+    west_side = [a for a in main if a.east_m < -5.0]
+    assert all(int(a.name.split()[0]) % 2 == 1 for a in west_side)
+    assert all(int(a.name.split()[0]) % 2 == 0 for a in main if a.east_m > -5.0)
+    assert [a.north_m for a in west_side] == sorted(a.north_m for a in west_side)
+
+
+@pytest.mark.parametrize("seed", range(0, 40, 4))
+def test_generated_worlds_have_deliverable_addresses(seed):
+    world = load_world(f"procedural:{seed}")
+    assert len(world.addresses) >= 0.8 * len(world.spec.houses)
+    for a in world.addresses:
+        assert_deliverable(world, a)
+    again = load_world(f"procedural:{seed}")
+    assert again.addresses == world.addresses  # same seed, same world, same addresses
+
+
+def test_a_blocked_front_slides_along_the_wall_or_has_no_address():
+    street = Street("High Street", (0.0, 0.0), (100.0, 0.0), 8.0)
+    house = House(north_m=20.0, east_m=12.0, length_m=10.0, width_m=8.0, height_m=6.0)
+    clear = compile_world(WorldSpec("one", streets=(street,), houses=(house,)))
+    (a,) = clear.addresses
+    assert (a.name, a.north_m, a.east_m) == ("2 High Street", 20.0, 6.0)  # east of the street: even; mid-wall
+    from sim.world import Pole
+    poled = compile_world(WorldSpec("pole", streets=(street,), houses=(house,), poles=(Pole(20.0, 5.0),)))
+    (b,) = poled.addresses
+    assert b.east_m == 6.0 and abs(b.north_m - 20.0) > CLEARANCE_M  # slid past the pole on the approach
+    assert_deliverable(poled, b)
+    walled = compile_world(WorldSpec("fence", streets=(street,), houses=(house,), poles=tuple(
+        Pole(n, 5.0) for n in np.arange(14.0, 27.0, 1.0))))
+    assert walled.addresses == ()  # a row of poles along the whole front: no clear approach, no address
+
+
+def test_a_mission_names_its_destination_by_address(tmp_path, neighborhood):
+    target = neighborhood.addresses[3]
+    path = tmp_path / "m.yaml"
+    path.write_text(MISSION.format(world="neighborhood", destination=f"{{address: {target.name!r}}}"))
+    mission = load_mission(path)
+    d = mission.destination
+    assert (d.north_m, d.east_m, d.address) == (target.north_m, target.east_m, target.name)
+    env = DeliveryVecEnv(num_envs=2, mission=mission)
+    env.reset(seed=0)
+    np.testing.assert_allclose(env.judge.goal_ned[:, :2], [[target.north_m, target.east_m]] * 2)
+
+
+@pytest.mark.parametrize("destination, field, expected", [
+    ("{address: '99 Nowhere Road'}", "destination.address", "no address '99 Nowhere Road' in world 'neighborhood'"),
+    ("{address: '2 Main Street', north_m: 3.0}", "destination.address", "not both"),
+    ("{east_m: 3.0}", "destination.north_m", "expected north_m and east_m, or an address"),
+])
+def test_a_bad_address_names_the_file_the_field_and_valid_names(tmp_path, destination, field, expected):
+    path = tmp_path / "m.yaml"
+    path.write_text(textwrap.dedent(MISSION.format(world="neighborhood", destination=destination)))
+    with pytest.raises(MissionError) as err:
+        load_mission(path)
+    assert str(err.value).startswith(f"{path}: {field}: ") and expected in str(err.value)
+    if "Nowhere" in destination:
+        assert "e.g. '1 Main Street'" in str(err.value)
+
+
+def test_show_lists_a_worlds_addresses():
+    lines = address_lines("missions/D1.yaml", "procedural:7")
+    world = load_world("procedural:7")
+    assert len(lines) == len(world.addresses) + 1 and lines[0].startswith(world.addresses[0].name)
+    assert lines[-1].startswith(f"procedural:7: {len(world.addresses)} addresses")
