@@ -188,16 +188,18 @@ def mavlink_setpoint(sp: Setpoint, offset_z_m: float) -> tuple[int, float, np.nd
     return VELOCITY_YAW_RATE_MASK, 0.0, sp.vel_ned[0], float(sp.yaw_rate_rps[0])
 
 
-def _autopilot_event(text: str) -> tuple[str, str] | None:
-    """The end of the flight an autopilot's STATUSTEXT announces, if any: (outcome, reason)."""
-    low = text.lower()
-    if "geofence" in low:
-        return ("geofence", f"autopilot: {text}")
-    if "collision" in low or "terminated" in low:
-        return ("collision", f"autopilot: {text}")
-    if "failsafe" in low:
-        return ("failsafe", f"autopilot: {text}")
-    return None
+FENCE_NEAR_M = 5.0
+"""An autopilot that leaves offboard for hold, return or land with the vehicle this close to the mission's
+fence (or beyond it) is taken to act on its geofence (PX4's GF_ACTION), not on a failsafe: a predicted
+breach holds the vehicle short of the line, and braking from 5 m/s takes about 4 m."""
+FENCE_ACTIONS = (FlightMode.HOLD, FlightMode.RETURN, FlightMode.LAND)
+
+
+def fence_margin_m(fence, pos_ned: np.ndarray) -> float:
+    """How far inside ``fence`` (``sim.mission.Geofence``) the mission-frame position is, metres (< 0 outside)."""
+    n, e, alt = float(pos_ned[0]), float(pos_ned[1]), -float(pos_ned[2])
+    return min(n - fence.north_min_m, fence.north_max_m - n, e - fence.east_min_m, fence.east_max_m - e,
+               alt - fence.alt_min_m, fence.alt_max_m - alt)
 
 
 class Flight:
@@ -226,11 +228,11 @@ class Flight:
         return np.array([local.x, local.y, local.z], dtype=np.float64) + self.offset_ned
 
     def _on_message(self, msg) -> None:
+        """Decisions from standard MAVLink only: positions (the task's own checks), HEARTBEAT (armed, mode);
+        STATUSTEXT is logged, never read for a decision (its wording is the autopilot's, and changes)."""
         t = msg.get_type()
         if t == "STATUSTEXT":
             self.log(f"autopilot: {msg.text}")
-            if self.in_offboard and self.event is None:
-                self.event = _autopilot_event(msg.text)
         elif t == "LOCAL_POSITION_NED" and self.in_offboard:
             pos = self.mission_pos(msg)
             self.result.path_ned.append(pos.tolist())
@@ -238,11 +240,27 @@ class Flight:
                 self.event = self._check(pos)
             if self.flight_log:
                 self._log_position(msg, pos)
+        elif t == "SYS_STATUS" and self.in_offboard and self.event is None:
+            fence = M.MAV_SYS_STATUS_GEOFENCE
+            if msg.onboard_control_sensors_present & fence and not msg.onboard_control_sensors_health & fence:
+                self.event = ("geofence", "the autopilot reports its geofence breached (SYS_STATUS)")
         elif t == "HEARTBEAT" and self.in_offboard and self.event is None and msg.get_srcComponent() == 1:
             if not msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED:
                 self.event = ("collision", "the vehicle disarmed in flight")
             elif msg.custom_mode != FlightMode.OFFBOARD:
-                self.event = ("failsafe", f"the autopilot left offboard for {mode_name(msg.custom_mode)}")
+                self.event = self._left_offboard(msg.custom_mode)
+
+    def _left_offboard(self, mode: int) -> tuple[str, str]:
+        """The autopilot took the vehicle out of offboard: its geofence, if it is at the fence, else a failsafe."""
+        where = ""
+        local = self.link.telemetry.local
+        if local is not None:
+            margin = fence_margin_m(self.m.geofence, self.mission_pos(local))
+            if mode in FENCE_ACTIONS and margin < FENCE_NEAR_M:
+                return ("geofence", f"the autopilot switched to {mode_name(mode)} {abs(margin):.1f} m "
+                                    f"{'inside' if margin >= 0 else 'outside'} the fence")
+            where = f", {margin:.1f} m inside the fence"
+        return ("failsafe", f"the autopilot left offboard for {mode_name(mode)}{where}")
 
     def _check(self, pos: np.ndarray):
         """The task's terminal events (the judge's), on every position the autopilot reports."""
@@ -374,6 +392,8 @@ class Flight:
                 raise FlightEnded("error", f"no depth frame for {cfg.camera_timeout_s:g} s")
             for frame in link.pending:
                 t_ms = frame.time_boot_us // 1000
+                if frame.collided and self.event is None:
+                    self.event = ("collision", "the camera stream reports a collision")
                 if self.event is not None:
                     self._finish()
                 if next_ms is None and t_ms >= start_ms:

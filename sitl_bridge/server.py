@@ -28,7 +28,7 @@ from sim.mission import Mission, resolve_mission
 from sim.task import DRONE_RADIUS_M, QUIET, draw_starts
 from sim.world import LABELS, World, load_mission_world
 from sitl_bridge.autopilot import Autopilot
-from sitl_bridge.camera_stream import encode_frame
+from sitl_bridge.camera_stream import FLAG_COLLIDED, encode_frame
 from sitl_bridge.fence import Geofence, box_items, parse_items
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.link import UdpLink, signing_key
@@ -354,7 +354,8 @@ class Bridge:
         for i, ap in enumerate(self.autopilots):
             roll, pitch, yaw = ap.attitude()
             pose = (*map(float, self.state.pos_ned[i]), roll, pitch, yaw)
-            for datagram in encode_frame(i, int(self.frame_counter[i]), self.now_us, self._depth[i], pose):
+            flags = FLAG_COLLIDED if ap.crashed else 0
+            for datagram in encode_frame(i, int(self.frame_counter[i]), self.now_us, self._depth[i], pose, flags=flags):
                 try:
                     self.camera_sock.sendto(datagram, self.camera_peers[i])
                 except OSError:

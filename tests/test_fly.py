@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+import torch
 
 from agent.checkpoint import load_model
 from agent.evaluate import evaluate, evaluate_over_mavlink
@@ -214,3 +215,64 @@ def test_actions_are_decoded_within_the_autopilots_speed_limits():
     setpoints = [json.loads(line)["setpoint"] for line in log.getvalue().splitlines()]
     speeds = [math.hypot(sp[0], sp[1]) for sp in setpoints if sp is not None]
     assert speeds and max(speeds) <= 2.0 + 1e-6
+
+
+class _Forward(torch.nn.Module):
+    """A network that always flies forward (the horizontal set's action 1), whatever it sees."""
+
+    def forward(self, image, scalars):
+        return torch.tensor([[0.0, 1.0, 0.0]]).expand(image.shape[0], 3)
+
+
+SYS_STATUS = mavutil.mavlink.MAVLINK_MSG_ID_SYS_STATUS
+
+
+def _fence_always_healthy(encode):
+    """A SYS_STATUS encoder that never reports the geofence breached (as an autopilot that does not say)."""
+    def sys_status(mav):
+        msg = encode(mav)
+        msg.onboard_control_sensors_health |= mavutil.mavlink.MAV_SYS_STATUS_GEOFENCE
+        return msg
+    return sys_status
+
+
+HOUSE_AHEAD = "houses: [{north_m: 16, east_m: 0, length_m: 4, width_m: 12, height_m: 10}]"
+FENCE_AHEAD = "geofence: {north_min_m: -10, north_max_m: 12, east_min_m: -20, east_max_m: 20, alt_min_m: 1, alt_max_m: 12}"
+
+
+@pytest.mark.parametrize("world, fence, outcome, fence_health", [
+    ("", FENCE_AHEAD, "geofence", True), ("", FENCE_AHEAD, "geofence", False), (HOUSE_AHEAD, "", "collision", True)])
+def test_the_flight_ends_on_mavlink_and_the_camera_stream_alone(tmp_path, world, fence, outcome, fence_health):
+    """Flying straight north into the fence (north 12 m) or into a house (its wall at 14 m) with every
+    STATUSTEXT of the autopilot suppressed: the outcome comes from standard MAVLink (positions, SYS_STATUS's
+    geofence health, modes) or the camera stream's collision flag, never from the autopilot's wording.
+    Without the geofence health bit (``fence_health`` False, as an autopilot that does not report it), the
+    switch to hold at the fence is the autopilot's geofence."""
+    (tmp_path / "w.yaml").write_text(f"name: w\n{world}\n")
+    (tmp_path / "m.yaml").write_text("name: N\nworld: w.yaml\ndestination: {north_m: 8.0, east_m: -8.0}\n"
+                                     f"time_limit_steps: 15\n{fence}\n")
+    cfg = loopback_config(mission=str(tmp_path / "m.yaml"), speed=math.inf, lockstep=True, noise=False)
+    _, meta = load_model(SHIPPED_MODEL)
+    with Bridge(cfg) as bridge:
+        texts = []
+        for ap in bridge.autopilots:
+            ap.statustext = lambda severity, text: texts.append(text)  # said, but never sent
+            if not fence_health:
+                encoders = ap.telemetry.encoders
+                encoders[SYS_STATUS] = _fence_always_healthy(encoders[SYS_STATUS])
+        link = VehicleLink(f"udpin://127.0.0.1:{cfg.offboard_port}")
+        cam = DepthCamera(f"udp://127.0.0.1:{cfg.camera_port}")
+        try:
+            result = Flight(resolve_mission(cfg.mission), _Forward(), meta, link, cam, FlyConfig(land=False),
+                            log=quiet).run()
+        finally:
+            link.close()
+            cam.close()
+    assert result.outcome == outcome, result.reason
+    if outcome == "geofence":
+        assert ("SYS_STATUS" in result.reason) == fence_health, result.reason
+    assert any(("Geofence" if outcome == "geofence" else "Collision") in t for t in texts), texts  # the bridge did say it
+    assert not link.telemetry.statustexts  # and none of it reached the agent
+    north = max(p[0] for p in result.path_ned)
+    # towards the line and held short of it (the autopilot predicts the breach), or up to the wall at 14 m
+    assert (6.0 < north < 12.0) if outcome == "geofence" else (12.0 < north < 14.0), north
