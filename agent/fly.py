@@ -43,6 +43,7 @@ from sim.dynamics import EVENT_NONE, Setpoint, VelocityLoop
 from sim.mission import Mission, resolve_mission
 from sim.observe import Observer
 from sim.task import EVENT_OUTCOMES, ActionDecoder, Judge, TaskSpec, compile_kernels
+from sim.world import load_mission_world
 from sitl_bridge.fence import box_items
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.ports import free_port_blocks
@@ -119,6 +120,8 @@ class FlightEnded(Exception):
         self.outcome, self.reason = outcome, reason
 
 
+VIRTUAL_CAMERA = "virtual"
+"""``--camera virtual``: ``agent.virtual_camera.VirtualCamera`` instead of a depth stream."""
 SPEED_LIMITS = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN")
 """The autopilot's velocity limits the action decoder clips to (PX4 parameters, m/s)."""
 
@@ -315,6 +318,7 @@ class Flight:
         o = link.telemetry.origin
         n, e = self.projection.project(o.latitude * 1e-7, o.longitude * 1e-7)
         self.offset_ned = np.array([n, e, -(o.altitude * 1e-3 - m.home.alt_m)])
+        self.camera.align(self.offset_ned)
         self.pilot = Pilot(m, self.net, self.meta.task, self._speed_limits())
         # 2. the geo-fence: upload, read back
         f = m.geofence
@@ -393,7 +397,7 @@ class Flight:
             for frame in link.pending:
                 t_ms = frame.time_boot_us // 1000
                 if frame.collided and self.event is None:
-                    self.event = ("collision", "the camera stream reports a collision")
+                    self.event = ("collision", self.camera.collision_reason)
                 if self.event is not None:
                     self._finish()
                 if next_ms is None and t_ms >= start_ms:
@@ -451,7 +455,7 @@ class Flight:
 
 # ---------------------------------------------------------------------- the embedded bridge
 def bridge_config(mission: str, speed: float = math.inf, seed: int = 0, noise: bool = True, vehicles: int = 1,
-                  dynamics: str = "reduced", lockstep: bool = True):
+                  dynamics: str = "reduced", lockstep: bool = True, camera_stream: bool = True):
     """A bridge on free loopback ports, in lockstep with its companion by default. It waits up to
     ``EMBEDDED_LOCKSTEP_TIMEOUT_S`` for an answer: it lives and dies with this process, so a long wait
     hangs nobody, and a loaded machine that stalls the agent for a second must not change the flight."""
@@ -459,6 +463,7 @@ def bridge_config(mission: str, speed: float = math.inf, seed: int = 0, noise: b
     off, off_bind, gcs, gcs_bind, cam = free_port_blocks(5, vehicles)
     return BridgeConfig(mission=mission, speed=speed, seed=seed, noise=noise, vehicles=vehicles,
                         dynamics=dynamics, lockstep=lockstep, lockstep_timeout_s=EMBEDDED_LOCKSTEP_TIMEOUT_S,
+                        camera_stream=camera_stream,
                         offboard_port=off, offboard_bind_port=off_bind, gcs_port=gcs, gcs_bind_port=gcs_bind,
                         camera_port=cam)
 
@@ -532,8 +537,11 @@ def write_record(out: Path, mission: Mission, result: FlightResult, world=None) 
 def fly(mission, model: str | Path | None = None, connect: str | None = None, camera: str | None = None,
         out: str | Path | None = None, speed: float = math.inf, seed: int = 0, noise: bool = True,
         dynamics: str = "reduced", config: FlyConfig = FlyConfig(), log=print, plot: bool = True) -> FlightResult:
-    """Fly one delivery; with no ``connect`` against an embedded bridge. Writes the record into ``out``."""
+    """Fly one delivery; with no ``connect`` against an embedded bridge. Writes the record into ``out``.
+    ``camera``: the depth stream's URL, or ``virtual`` to render the depth from the mission's world at the pose
+    the autopilot reports (``agent.virtual_camera``; the embedded bridge then sends no stream)."""
     m = resolve_mission(mission)
+    virtual = camera is not None and camera.strip().lower() == VIRTUAL_CAMERA
     torch.set_num_threads(1)
     net, meta = load_model(model or SHIPPED_MODEL)
     out = Path(out) if out else None
@@ -541,7 +549,7 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
         out.mkdir(parents=True, exist_ok=True)
     bridge = None
     if connect is None:
-        bridge = EmbeddedBridge(bridge_config(m, speed, seed, noise, dynamics=dynamics))
+        bridge = EmbeddedBridge(bridge_config(m, speed, seed, noise, dynamics=dynamics, camera_stream=not virtual))
         bridge.__enter__()
         connect, camera = bridge.connect_url, camera or bridge.camera_url
         settle = EMBEDDED_SETTLE_M if noise else EMBEDDED_SETTLE_QUIET_M
@@ -550,9 +558,14 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
         log(f"embedded sitl_bridge: {connect}, camera {camera}, speed {speed_label(speed)}, lockstep")
     flight_log = open(out / "flight.jsonl", "w") if out else None
     link = cam = None
+    world = load_mission_world(m) if virtual or (out and plot) else None
     try:
         link = VehicleLink(connect, tlog=str(out / "flight.tlog") if out else None)
-        cam = DepthCamera(camera or "udp://0.0.0.0:5600")
+        if virtual:
+            from agent.virtual_camera import VirtualCamera
+            cam = VirtualCamera(link, world, CameraModel(max_range_m=m.depth_max_m))
+        else:
+            cam = DepthCamera(camera or "udp://0.0.0.0:5600")
         result = Flight(m, net, meta, link, cam, config, log=log, flight_log=flight_log).run()
     finally:
         for closer in (flight_log, link, cam):
@@ -560,13 +573,10 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
                 closer.close()
         if bridge is not None:
             bridge.__exit__()
-            result.lockstep_misses = bridge.lockstep_misses[0]
+    if bridge is not None:
+        result.lockstep_misses = bridge.lockstep_misses[0]
     if out:
-        world = None
-        if plot:
-            from sim.world import load_mission_world
-            world = load_mission_world(m)
-        write_record(out, m, result, world)
+        write_record(out, m, result, world if plot else None)
     return result
 
 
@@ -605,7 +615,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mission", default="missions/D1.yaml", help="mission YAML (default %(default)s)")
     p.add_argument("--connect", default=None,
                    help="autopilot MAVLink URL, e.g. udpin://0.0.0.0:14540; default: start an embedded sitl_bridge")
-    p.add_argument("--camera", default=None, help="depth stream URL (default: the bridge's, udp://0.0.0.0:5600)")
+    p.add_argument("--camera", default=None, help="depth stream URL (default: the bridge's, udp://0.0.0.0:5600), or "
+                                                  "'virtual': rendered here from the mission's world at the pose the "
+                                                  "autopilot reports (for an autopilot with no depth stream)")
     p.add_argument("--model", default=None, help="network file (default: the shipped model for the mission)")
     p.add_argument("--out", default=None, help="folder for the flight record (default runs/fly/MISSION)")
     p.add_argument("--speed", default="max", help="embedded bridge: sim-time factor or 'max' (default max)")

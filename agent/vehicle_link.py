@@ -182,13 +182,19 @@ class VehicleLink:
                 select.select([self.conn.fd, self.camera.fileno()], [], [], max(end - time.monotonic(), 0.0))
             except (OSError, ValueError):
                 pass
-            for frame in self.camera.frames():  # first: a frame's telemetry was sent before it
-                if frame.time_boot_us > self._last_frame_us:
-                    self.pending.append(frame)  # repeats of a frame already seen (the bridge's boot) are not new
-                    self._last_frame_us = frame.time_boot_us
+            if not self.camera.after_telemetry:
+                self._take_frames()  # first: a streamed frame's telemetry was sent before it
             self.pump()
+            if self.camera.after_telemetry:
+                self._take_frames()  # a frame rendered from that telemetry
             if self.pending or time.monotonic() >= end:
                 return
+
+    def _take_frames(self) -> None:
+        for frame in self.camera.frames():
+            if frame.time_boot_us > self._last_frame_us:
+                self.pending.append(frame)  # repeats of a frame already seen (the bridge's boot) are not new
+                self._last_frame_us = frame.time_boot_us
 
     def until(self, cond, timeout_s: float, what: str):
         end = time.monotonic() + timeout_s
@@ -338,6 +344,10 @@ class VehicleLink:
 class DepthCamera:
     """The depth stream's receiving end (a camera driver on the companion): ``udp://0.0.0.0:5600``."""
 
+    after_telemetry = False
+    """Its frames come on their own socket, after the telemetry they go with (``VehicleLink.wait``)."""
+    collision_reason = "the camera stream reports a collision"
+
     def __init__(self, url: str):
         host, port = _host_port(url, default_host="0.0.0.0")
         self.url = url
@@ -350,6 +360,9 @@ class DepthCamera:
 
     def fileno(self) -> int:
         return self.sock.fileno()
+
+    def align(self, offset_ned) -> None:
+        """Nothing to do: the stream's frames are rendered where the vehicle really is."""
 
     def frames(self) -> list[DepthFrame]:
         """Every complete frame that is waiting, oldest first (non-blocking)."""

@@ -44,6 +44,8 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--gcs-port", type=int, default=d.gcs_port)
     s.add_argument("--camera-port", type=int, default=d.camera_port)
     s.add_argument("--camera-hz", type=float, default=d.camera_hz)
+    s.add_argument("--no-camera-stream", dest="camera_stream", action="store_false",
+                   help="send no depth stream (a companion with its own camera: agent.fly --camera virtual)")
     s.add_argument("--seed", type=int, default=d.seed)
     s.add_argument("--no-noise", dest="noise", action="store_false", help="no start jitter, motion or depth noise")
     s.add_argument("--lockstep", action="store_true",
@@ -61,7 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     config = BridgeConfig(mission=args.mission, world=args.world, speed=args.speed, dynamics=args.dynamics,
                           vehicles=args.vehicles, host=args.host, offboard_port=args.offboard_port,
                           offboard_bind_port=offboard_bind, gcs_port=args.gcs_port, gcs_bind_port=gcs_bind,
-                          camera_port=args.camera_port, camera_hz=args.camera_hz, signing_key=args.signing_key,
+                          camera_port=args.camera_port, camera_hz=args.camera_hz, camera_stream=args.camera_stream,
+                          signing_key=args.signing_key,
                           seed=args.seed, noise=args.noise, lockstep=args.lockstep, params=dict(args.param))
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -75,6 +75,9 @@ class BridgeConfig:
     camera_port: int = 5600
     """Where the depth stream goes (a companion's camera driver listens here)."""
     camera_hz: float = 10.0
+    camera_stream: bool = True
+    """Send the depth stream; off, the camera's frame times still pace the lockstep (for a companion that
+    renders its own depth, ``agent.fly --camera virtual``, as against an autopilot with no such stream)."""
     signing_key: str | None = None
     seed: int = 0
     noise: bool = True
@@ -348,6 +351,9 @@ class Bridge:
         return collided
 
     def _camera(self, advance: bool = True) -> None:
+        if not self.config.camera_stream:
+            self.frame_counter += advance
+            return
         keys = frame_keys(self.depth_key, self.frame_counter)
         render_depth(self.world, self.state.pos_ned, self.state.yaw_rad, self.camera, keys, self.depth_noise,
                      out=self._depth)

@@ -16,8 +16,11 @@ from agent.evaluate import evaluate, evaluate_over_mavlink
 from agent.fly import SHIPPED_MODEL, Flight, FlyConfig, fly, main
 from agent.policy import greedy_actions
 from agent.vehicle_link import CommandRefused, DepthCamera, VehicleLink
+from agent.virtual_camera import VirtualCamera
 from sim.env import DeliveryEnv
+from sim.camera import CameraModel
 from sim.mission import resolve_mission
+from sim.world import load_mission_world
 from sitl_bridge import Bridge
 from sitl_bridge.mavlink import mavutil
 from sitl_bridge.ports import loopback_config
@@ -276,3 +279,41 @@ def test_the_flight_ends_on_mavlink_and_the_camera_stream_alone(tmp_path, world,
     north = max(p[0] for p in result.path_ned)
     # towards the line and held short of it (the autopilot predicts the breach), or up to the wall at 14 m
     assert (6.0 < north < 12.0) if outcome == "geofence" else (12.0 < north < 14.0), north
+
+
+def test_a_virtual_camera_delivers_as_the_stream_does():
+    """D1 with the depth rendered by the agent from the pose the autopilot reports, against a bridge that
+    sends no stream (as a real PX4 has none): the in-process episode's actions and outcome, as the stream's
+    flight has them (``test_same_model_mission_seed_in_process_and_over_mavlink``)."""
+    outcome, actions, path, ret = in_process("missions/D1.yaml", seed=0, noise=False)
+    flight = fly("missions/D1.yaml", camera="virtual", speed=math.inf, seed=0, noise=False, log=quiet, plot=False,
+                 config=FlyConfig(land=False))
+    assert flight.outcome == outcome == "success", flight.reason
+    assert [d["action"] for d in flight.decisions] == actions and flight.lockstep_misses == 0
+    gap = np.linalg.norm(np.array([d["pos_ned"] for d in flight.decisions]) - path[:len(actions)], axis=1)
+    assert gap.max() < 1.0, gap
+    assert flight.episode_return == pytest.approx(ret, abs=1.0)
+
+
+def test_a_virtual_house_over_an_empty_field_ends_the_flight_as_a_collision(tmp_path):
+    """The autopilot flies over an empty field; the agent's camera sees (and meets) a house that only its
+    virtual world has: the flight ends as a collision there, with the vehicle unharmed."""
+    (tmp_path / "field.yaml").write_text("name: field\n")
+    (tmp_path / "street.yaml").write_text(f"name: street\n{HOUSE_AHEAD}\n")
+    mission = "name: N\nworld: {}\ndestination: {{north_m: 8.0, east_m: -8.0}}\ntime_limit_steps: 15\n"
+    (tmp_path / "field_m.yaml").write_text(mission.format("field.yaml"))
+    (tmp_path / "street_m.yaml").write_text(mission.format("street.yaml"))
+    cfg = loopback_config(mission=str(tmp_path / "field_m.yaml"), speed=math.inf, lockstep=True, noise=False,
+                          camera_stream=False)
+    street = resolve_mission(tmp_path / "street_m.yaml")
+    _, meta = load_model(SHIPPED_MODEL)
+    with Bridge(cfg) as bridge:
+        link = VehicleLink(f"udpin://127.0.0.1:{cfg.offboard_port}")
+        cam = VirtualCamera(link, load_mission_world(street), CameraModel(max_range_m=street.depth_max_m))
+        try:
+            result = Flight(street, _Forward(), meta, link, cam, FlyConfig(land=False), log=quiet).run()
+        finally:
+            link.close()
+        assert not bridge.autopilots[0].crashed and bridge.autopilots[0].armed  # nothing real was hit
+    assert result.outcome == "collision" and "virtual world" in result.reason, result.reason
+    assert 12.5 < max(p[0] for p in result.path_ned) < 14.5  # at the virtual wall (14 m)
