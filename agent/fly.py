@@ -16,6 +16,9 @@ unchanged. The flight, top to bottom:
 
 Any other end -- fence breach, collision, autopilot failsafe, time limit, lost telemetry or camera,
 Ctrl-C, an error -- commands hold then land where possible, reports the reason and exits non-zero.
+Ends are told from standard MAVLink (positions, SYS_STATUS, HEARTBEAT) and the depth frames' collision
+flag, never from STATUSTEXT. ``--camera virtual`` renders the depth here (``agent.virtual_camera``), for
+an autopilot that has no depth stream.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ import torch
 from agent.checkpoint import ModelMeta, atomic_write, load_model
 from agent.policy import greedy_actions
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
+from agent.virtual_camera import VirtualCamera
 from pymavlink.dialects.v20 import common as M
 from sim.camera import CameraModel
 from sim.config import ConfigError
@@ -111,7 +115,7 @@ class FlightResult:
         return (f"{mission}: {self.outcome} ({self.reason}) in {self.steps} steps, {self.flight_time_s:.1f} s of flight, "
                 f"path {self.path_length_m:.1f} m, return {self.episode_return:.2f}, wall {self.wall_s:.1f} s"
                 f"{timing}{', landed' if self.landed else ''}{f', {self.resends} resends' if self.resends else ''}"
-                f"{f', {self.lockstep_misses} lockstep frames missed (not repeatable)' if self.lockstep_misses else ''}")
+                + (f", {self.lockstep_misses} lockstep frames missed (not repeatable)" if self.lockstep_misses else ""))
 
 
 class FlightEnded(Exception):
@@ -208,7 +212,7 @@ def fence_margin_m(fence, pos_ned: np.ndarray) -> float:
 class Flight:
     """One delivery flight of ``net`` on ``mission`` through ``link`` and ``camera``."""
 
-    def __init__(self, mission: Mission, net, meta: ModelMeta, link: VehicleLink, camera: DepthCamera,
+    def __init__(self, mission: Mission, net, meta: ModelMeta, link: VehicleLink, camera: DepthCamera | VirtualCamera,
                  config: FlyConfig = FlyConfig(), log=print, flight_log=None):
         self.m, self.net, self.meta = mission, net, meta
         self.link, self.camera, self.cfg, self.log = link, camera, config, log
@@ -562,7 +566,6 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
     try:
         link = VehicleLink(connect, tlog=str(out / "flight.tlog") if out else None)
         if virtual:
-            from agent.virtual_camera import VirtualCamera
             cam = VirtualCamera(link, world, CameraModel(max_range_m=m.depth_max_m))
         else:
             cam = DepthCamera(camera or "udp://0.0.0.0:5600")

@@ -70,8 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="map.png", help="output PNG (default: %(default)s)")
     parser.add_argument("--trajectory", action="append", default=[], help="CSV with north_m,east_m columns (repeatable)")
     parser.add_argument("--addresses", action="store_true", help="list the world's addresses instead of drawing")
-    parser.add_argument("--world", default=None, help="another world than the mission's (neighborhood, procedural:SEED, "
-                                                      "a file), for --addresses")
+    parser.add_argument("--world", default=None,
+                        help="another world than the mission's (neighborhood, procedural:SEED, a file), for --addresses")
     args = parser.parse_args(argv)
     try:
         if args.addresses:

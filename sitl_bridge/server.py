@@ -141,7 +141,8 @@ class Bridge:
         self.ticks = 0
         self.overruns = 0
         self.lockstep_misses = [0] * n
-        """Per vehicle: frames the held clock stopped waiting for its companion (lockstep): its flight may not repeat."""
+        """Per vehicle: frames the held clock stopped waiting for its companion (lockstep); its flight may not
+        repeat."""
         self._stop = stop_event if stop_event is not None else threading.Event()
         """Set to stop: ``stop_event`` (e.g. a multiprocessing Event shared with a parent) or our own."""
         self._thread: threading.Thread | None = None

@@ -274,7 +274,8 @@ def test_the_flight_ends_on_mavlink_and_the_camera_stream_alone(tmp_path, world,
     assert result.outcome == outcome, result.reason
     if outcome == "geofence":
         assert ("SYS_STATUS" in result.reason) == fence_health, result.reason
-    assert any(("Geofence" if outcome == "geofence" else "Collision") in t for t in texts), texts  # the bridge did say it
+    said = "Geofence" if outcome == "geofence" else "Collision"
+    assert any(said in t for t in texts), texts  # the bridge did say it
     assert not link.telemetry.statustexts  # and none of it reached the agent
     north = max(p[0] for p in result.path_ned)
     # towards the line and held short of it (the autopilot predicts the breach), or up to the wall at 14 m
