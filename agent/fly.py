@@ -228,6 +228,7 @@ class Flight:
         self.action, self.setpoint_log = None, None
         compile_kernels()  # before the link: a lockstepped bridge would wait on us (and give up) meanwhile
         link.on_message = self._on_message
+        link.on_statustext = lambda severity, text: self.log(f"autopilot: {text}")  # logged, never decided on
         link.attach_camera(camera, self._answer)
 
     # ------------------------------------------------------------------ telemetry watch
@@ -235,12 +236,10 @@ class Flight:
         return np.array([local.x, local.y, local.z], dtype=np.float64) + self.offset_ned
 
     def _on_message(self, msg) -> None:
-        """Decisions from standard MAVLink only: positions (the task's own checks), HEARTBEAT (armed, mode);
-        STATUSTEXT is logged, never read for a decision (its wording is the autopilot's, and changes)."""
+        """Decisions from standard MAVLink only: positions (the task's own checks), SYS_STATUS, HEARTBEAT (armed,
+        mode). STATUSTEXT is logged (``on_statustext``), never read for a decision: its wording is the autopilot's."""
         t = msg.get_type()
-        if t == "STATUSTEXT":
-            self.log(f"autopilot: {msg.text}")
-        elif t == "LOCAL_POSITION_NED" and self.in_offboard:
+        if t == "LOCAL_POSITION_NED" and self.in_offboard:
             pos = self.mission_pos(msg)
             self.result.path_ned.append(pos.tolist())
             if self.event is None:

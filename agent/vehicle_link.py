@@ -67,7 +67,9 @@ class Telemetry:
 class VehicleLink:
     """One autopilot over a MAVLink URL (``udpin://0.0.0.0:14540``, ``udpout://host:port``, a serial port)."""
 
-    def __init__(self, url: str, tlog: str | None = None, on_message=None):
+    def __init__(self, url: str, tlog: str | None = None, on_message=None, on_statustext=None):
+        """``on_message(msg)`` sees every message of the autopilot; ``on_statustext(severity, text)`` each
+        STATUSTEXT whole (MAVLink 2 sends a long one in chunks)."""
         self.url = url
         self.conn = mavutil.mavlink_connection(_pymavlink_url(url), source_system=COMPANION_SYSID,
                                                source_component=COMPANION_COMPID, dialect="common",
@@ -75,6 +77,8 @@ class VehicleLink:
         self.mav = self.conn.mav
         self.telemetry = Telemetry()
         self.on_message = on_message
+        self.on_statustext = on_statustext
+        self._chunks: dict[int, list[str]] = {}
         self.target_system = 0
         self.target_component = M.MAV_COMP_ID_AUTOPILOT1
         self._acks: list = []
@@ -144,7 +148,7 @@ class VehicleLink:
         elif t == "HOME_POSITION":
             tel.home = msg
         elif t == "STATUSTEXT":
-            tel.statustexts.append((msg.severity, msg.text))
+            self._statustext(msg)
         elif t == "COMMAND_ACK":
             self._acks.append(msg)
         elif t.startswith("MISSION_"):
@@ -153,6 +157,23 @@ class VehicleLink:
             self._params[msg.param_id] = msg
         if self.on_message:
             self.on_message(msg)
+
+    def _statustext(self, msg) -> None:
+        """A STATUSTEXT, or a chunk of one (``id`` > 0): a text is complete at a chunk shorter than 50 bytes."""
+        text_id = getattr(msg, "id", 0)
+        if text_id:
+            parts = self._chunks.setdefault(text_id, [])
+            if msg.chunk_seq != len(parts):  # a chunk lost or out of order: start again from this one
+                parts.clear()
+            parts.append(msg.text)
+            if len(msg.text.encode()) >= 50:
+                return
+            text = "".join(self._chunks.pop(text_id))
+        else:
+            text = msg.text
+        self.telemetry.statustexts.append((msg.severity, text))
+        if self.on_statustext:
+            self.on_statustext(msg.severity, text)
 
     def attach_camera(self, camera: "DepthCamera", answer) -> None:
         """Read ``camera`` in every ``wait``; ``answer(frames)`` is called with the frames read by the

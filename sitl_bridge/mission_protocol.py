@@ -117,7 +117,7 @@ class MissionProtocol:
             self.set_fence(tr.items)
             result = M.MAV_MISSION_ACCEPTED
         except FenceError as e:
-            self.vehicle.statustext(M.MAV_SEVERITY_CRITICAL, f"Geofence upload rejected: {e}"[:50])
+            self.vehicle.statustext(M.MAV_SEVERITY_CRITICAL, f"Geofence upload rejected: {e}")
             result = e.result
         self._ack(link, tr.peer, result, FENCE)
 

@@ -53,6 +53,6 @@ class ParamProtocol:
         try:
             self.params.set(name, decode(msg.param_value, self.params.mav_type(name)))
         except ParamError as e:
-            self.vehicle.statustext(mavlink.MAV_SEVERITY_WARNING, f"param {e}"[:50])
+            self.vehicle.statustext(mavlink.MAV_SEVERITY_WARNING, f"param {e}")
         self.on_set()
         self.vehicle.send(link, self.params.param_value(link.mav, name))

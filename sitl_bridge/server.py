@@ -100,6 +100,19 @@ class BridgeConfig:
             raise ValueError(f"camera_hz must divide the tick rate {self.tick_hz} Hz, got {self.camera_hz}")
 
 
+STATUSTEXT_CHUNK = 50
+"""STATUSTEXT's text field, bytes: a longer text goes in chunks (MAVLink 2's ``id`` and ``chunk_seq``)."""
+
+
+def statustext_chunks(text: bytes) -> list[bytes]:
+    """``text`` as STATUSTEXT chunks: one if it fits, else 50-byte pieces ending with a shorter one (an empty
+    one when the length is a multiple of 50: a chunk with a NUL in it is the last, for the receiver)."""
+    if len(text) <= STATUSTEXT_CHUNK:
+        return [text]
+    chunks = [text[i:i + STATUSTEXT_CHUNK] for i in range(0, len(text), STATUSTEXT_CHUNK)]
+    return chunks + [b""] if len(chunks[-1]) == STATUSTEXT_CHUNK else chunks
+
+
 def speed_label(speed: float) -> str:
     """``--speed`` as people read it: ``max`` (as fast as it goes) or ``4x``."""
     return "max" if math.isinf(speed) else f"{speed:g}x"
@@ -140,6 +153,7 @@ class Bridge:
         self.now_us = 0
         self.ticks = 0
         self.overruns = 0
+        self._statustext_id = 0  # the id of the last chunked STATUSTEXT (1-65535)
         self.lockstep_misses = [0] * n
         """Per vehicle: frames the held clock stopped waiting for its companion (lockstep); its flight may not
         repeat."""
@@ -285,8 +299,14 @@ class Bridge:
                 link.send(message)
         ap.outbox.clear()
         for severity, text in ap.statustexts:
-            for link in pair:
-                link.send(link.mav.statustext_encode(severity, text.encode()))
+            chunks = statustext_chunks(text.encode())
+            text_id = 0  # a text in one message
+            if len(chunks) > 1:  # one id per long text, for the receiver to put it together
+                self._statustext_id = self._statustext_id % 0xFFFF + 1
+                text_id = self._statustext_id
+            for seq, chunk in enumerate(chunks):
+                for link in pair:
+                    link.send(link.mav.statustext_encode(severity, chunk, text_id, seq))
         ap.statustexts.clear()
 
     def tick(self) -> bool:

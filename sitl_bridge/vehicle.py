@@ -83,6 +83,6 @@ class Vehicle:
         self.outbox.append((link, message))
 
     def statustext(self, severity: int, text: str) -> None:
-        """Queue a STATUSTEXT for every link (the server encodes it per link)."""
-        self.statustexts.append((severity, text[:50]))
+        """Queue a STATUSTEXT for every link (the server encodes it per link, in chunks if it is long)."""
+        self.statustexts.append((severity, text))
         self.log(f"vehicle {self.index}: {text}")

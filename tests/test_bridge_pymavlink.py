@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 import time
 
@@ -347,3 +348,36 @@ def test_signing_obeys_signed_refuses_unsigned_wrong_key_and_replay():
                 if attempt == 2:
                     raise
         assert ap.armed
+
+
+def test_a_long_statustext_goes_in_chunks_and_is_put_together():
+    """MAVLink 2: a text over 50 bytes goes as chunks sharing a non-zero ``id``, ``chunk_seq`` from 0, the last
+    one shorter than 50 (an empty one if the text fills the chunks exactly); the agent's link joins them."""
+    from agent.vehicle_link import LinkError, VehicleLink
+    from sitl_bridge.server import statustext_chunks
+
+    assert statustext_chunks(b"short") == [b"short"] and statustext_chunks(b"x" * 50) == [b"x" * 50]
+    assert statustext_chunks(b"x" * 120) == [b"x" * 50, b"x" * 50, b"x" * 20]
+    assert statustext_chunks(b"x" * 100) == [b"x" * 50, b"x" * 50, b""]
+    cfg = loopback_config(**FAST)
+    with Bridge(cfg) as bridge:
+        m = connect(cfg.offboard_port)
+        proj = MapProjection(bridge.mission.home.lat_deg, bridge.mission.home.lon_deg)
+        items = box_items(proj, -20.0, 20.0, -20.0, 20.0)
+        bad = [dataclasses.replace(items[0], param1=2.5)] + items[1:]
+        assert _upload_fence(m, bad) != M.MAV_MISSION_ACCEPTED  # a polygon of 2.5 vertices
+        first = wait_for(m, "STATUSTEXT", lambda s: s.text.startswith("Geofence upload rejected"))
+        second = wait_for(m, "STATUSTEXT", lambda s: s.id == first.id)
+        assert first.id > 0 and (first.chunk_seq, second.chunk_seq) == (0, 1) and len(first.text) == 50
+        m.close()
+        link = VehicleLink(f"udpin://127.0.0.1:{cfg.offboard_port}")
+        said = []
+        link.on_statustext = lambda severity, text: said.append(text)
+        try:
+            link.wait_autopilot(10.0)
+            with pytest.raises(LinkError, match="fence upload refused"):
+                link.upload_fence(bad)
+            link.until(lambda: said, 5.0, "the STATUSTEXT")
+        finally:
+            link.close()
+    assert said[0] == "Geofence upload rejected: fence item 0: polygon vertex count 2.5 must be an integer in [3, 1024]"
