@@ -91,6 +91,8 @@ class VehicleLink:
         self.pending: list[DepthFrame] = []
         self._last_frame_us = -1
         self._tlog = open(tlog, "wb") if tlog else None
+        self._tlog_epoch_us = int(time.time() * 1e6)
+        self._vehicle_us = 0
         if self._tlog:
             self.mav.set_send_callback(self._log_out)
 
@@ -99,7 +101,15 @@ class VehicleLink:
         return self.conn.fd
 
     def _log(self, buf: bytes) -> None:
-        self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
+        """A .tlog record, stamped in vehicle time: the wall clock when the link opened plus the autopilot's
+        ``time_boot_ms`` so far (so log tools read a flight at ``--speed max`` as long as it flew)."""
+        self._tlog.write(struct.pack(">Q", self._tlog_epoch_us + self._vehicle_us) + bytes(buf))
+
+    def _clock(self, msg) -> None:
+        """Keep the autopilot's clock (the latest ``time_boot_ms`` it sent) for the .tlog stamps."""
+        t_ms = getattr(msg, "time_boot_ms", None)
+        if t_ms is not None and (not self.target_system or msg.get_srcSystem() == self.target_system):
+            self._vehicle_us = max(self._vehicle_us, int(t_ms) * 1000)
 
     def _log_out(self, msg) -> None:
         self._log(msg.get_msgbuf())
@@ -123,6 +133,7 @@ class VehicleLink:
                 continue
             count += 1
             if self._tlog:
+                self._clock(msg)
                 self._log(msg.get_msgbuf())
             self._on(msg)
 

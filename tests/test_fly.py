@@ -98,9 +98,12 @@ def test_readme_command_writes_the_record(tmp_path, capsys):
     assert rows[-1]["mode"] == "OFFBOARD" and rows[0]["time_boot_ms"] < rows[-1]["time_boot_ms"]
     assert (tmp_path / "trajectory.png").stat().st_size > 10_000
     log = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"))
-    seen = set()
+    seen, stamps = set(), []
     while (msg := log.recv_match()) is not None:
         seen.add(msg.get_type())
+        stamps.append(msg._timestamp)
+    # stamped in vehicle time: the log spans the flight (tens of seconds), not the wall time it took at max speed
+    assert stamps == sorted(stamps) and stamps[-1] - stamps[0] >= result["flight_time_s"] > 20.0
     assert {"HEARTBEAT", "LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG", "COMMAND_ACK",
             "MISSION_ITEM_INT"} <= seen  # both directions
 
