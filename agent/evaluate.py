@@ -29,9 +29,10 @@ from sim.world import load_mission_world
 
 
 def evaluate_over_mavlink(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, batch: int = 10,
-                          speed: float = float("inf"), progress: bool = True) -> dict:
+                          speed: float = float("inf"), progress: bool = True, virtual_camera: bool = False) -> dict:
     """The same protocol flown through the bridge over MAVLink: ``batch`` vehicles per bridge, episode
-    e flown by a vehicle seeded ``seed + e``, each agent as ``agent.fly`` flies (ending at the outcome)."""
+    e flown by a vehicle seeded ``seed + e``, each agent as ``agent.fly`` flies (ending at the outcome);
+    with ``virtual_camera`` each agent renders its own depth (``agent.fly --camera virtual``)."""
     from tqdm import tqdm
 
     from agent.fly import fly_many
@@ -41,7 +42,7 @@ def evaluate_over_mavlink(net, meta: ModelMeta, mission, episodes: int = 100, se
     bar = tqdm(total=episodes, unit="episode", desc=f"{meta.task.state} on {mission.name} over MAVLink", disable=not progress)
     for first in range(0, episodes, batch):
         n = min(batch, episodes - first)
-        flights += fly_many(mission, net, meta, seed + first, n, speed)
+        flights += fly_many(mission, net, meta, seed + first, n, speed, virtual_camera=virtual_camera)
         bar.update(n)
     bar.close()
     paths = [np.asarray(f.path_ned)[::10] if f.path_ned else np.zeros((1, 3)) for f in flights]
@@ -133,13 +134,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--over-mavlink", action="store_true",
                         help="fly the episodes through sitl_bridge over MAVLink (agent.fly's path) instead of in-process")
     parser.add_argument("--batch", type=int, default=10, help="--over-mavlink: vehicles per bridge (default 10)")
+    parser.add_argument("--camera", choices=("stream", "virtual"), default="stream",
+                        help="--over-mavlink: the bridge's depth stream, or each agent's own rendering from the "
+                             "mission's world at the pose its autopilot reports (as against a real PX4)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     try:
         net, meta = load_model(args.model)
         mission = resolve_mission(args.mission)
         if args.over_mavlink:
-            result = evaluate_over_mavlink(net, meta, mission, args.episodes, args.seed, args.batch)
+            result = evaluate_over_mavlink(net, meta, mission, args.episodes, args.seed, args.batch,
+                                           virtual_camera=args.camera == "virtual")
         else:
             result = evaluate(net, meta, mission, args.episodes, args.seed)
         path = write_outputs(result, Path(args.model), Path(args.out or Path(args.model).parent), mission,

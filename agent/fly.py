@@ -584,17 +584,22 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
 
 def fly_many(mission: Mission, net, meta: ModelMeta, first_seed: int, count: int, speed: float = math.inf,
              noise: bool = True, dynamics: str = "reduced",
-             config: FlyConfig = FlyConfig(land=False, settle_alt_m=0.02, settle_speed_mps=0.02)) -> list[FlightResult]:
+             config: FlyConfig = FlyConfig(land=False, settle_alt_m=0.02, settle_speed_mps=0.02),
+             virtual_camera: bool = False) -> list[FlightResult]:
     """``count`` flights at once: one embedded bridge with ``count`` vehicles (vehicle i seeded
-    ``first_seed + i``), one agent thread per vehicle, all in lockstep with the bridge's clock."""
+    ``first_seed + i``), one agent thread per vehicle, all in lockstep with the bridge's clock; with
+    ``virtual_camera`` each agent renders its own depth and the bridge sends no stream."""
     import threading
     results: list[FlightResult | None] = [None] * count
-    with EmbeddedBridge(bridge_config(mission, speed, first_seed, noise, vehicles=count, dynamics=dynamics)) as b:
+    world = load_mission_world(mission) if virtual_camera else None
+    with EmbeddedBridge(bridge_config(mission, speed, first_seed, noise, vehicles=count, dynamics=dynamics,
+                                      camera_stream=not virtual_camera)) as b:
         c = b.config
 
         def one(i: int) -> None:
             link = VehicleLink(f"udpin://127.0.0.1:{c.offboard_port + i}")
-            cam = DepthCamera(f"udp://127.0.0.1:{c.camera_port + i}")
+            cam = (VirtualCamera(link, world, CameraModel(max_range_m=mission.depth_max_m)) if virtual_camera
+                   else DepthCamera(f"udp://127.0.0.1:{c.camera_port + i}"))
             try:
                 results[i] = Flight(mission, net, meta, link, cam, config, log=lambda text: None).run()
             finally:

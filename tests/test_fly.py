@@ -160,6 +160,17 @@ def test_evaluation_over_mavlink_matches_in_process():
     assert abs(remote["success_rate"] - local["success_rate"]) <= 0.25
 
 
+def test_evaluation_over_mavlink_with_virtual_cameras():
+    """``agent.evaluate --over-mavlink --camera virtual``: the vehicles' agents render their own depth, the
+    bridge sends none; on D3 (seeds 10 and 11) the episodes end as in-process."""
+    net, meta = load_model(SHIPPED_MODEL)
+    mission = resolve_mission("missions/D3.yaml")
+    local = evaluate(net, meta, mission, episodes=2, seed=10)
+    remote = evaluate_over_mavlink(net, meta, mission, episodes=2, seed=10, batch=2, progress=False,
+                                   virtual_camera=True)
+    assert remote["outcome_per_episode"] == local["outcome_per_episode"], remote["reasons"]
+
+
 def test_speed_changes_wall_time_not_the_flight():
     """--speed 20 against --speed 2 (a flight of ~80 s in ~40 s): the same physics and the same outcome."""
     flights = {s: fly("missions/D2.yaml", speed=s, seed=1, noise=True, log=quiet, plot=False,
