@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from sitl_bridge.camera_stream import DepthFrame, FrameAssembler
 from sitl_bridge.fence import FenceItem
 from sitl_bridge.mavlink import common as M  # pymavlink with MAVLink 2 switched on (mission types, extensions)
-from sitl_bridge.mavlink import mavutil
+from sitl_bridge.mavlink import STATUSTEXT_CHUNK, mavutil
 from sitl_bridge.px4 import decode_custom_mode, mode_name
 
 COMPANION_SYSID = 1
@@ -170,14 +170,14 @@ class VehicleLink:
             self.on_message(msg)
 
     def _statustext(self, msg) -> None:
-        """A STATUSTEXT, or a chunk of one (``id`` > 0): a text is complete at a chunk shorter than 50 bytes."""
+        """A STATUSTEXT, or a chunk of one (``id`` > 0): a text is complete at a chunk shorter than the field."""
         text_id = getattr(msg, "id", 0)
         if text_id:
             parts = self._chunks.setdefault(text_id, [])
             if msg.chunk_seq != len(parts):  # a chunk lost or out of order: start again from this one
                 parts.clear()
             parts.append(msg.text)
-            if len(msg.text.encode()) >= 50:
+            if len(msg.text.encode()) >= STATUSTEXT_CHUNK:
                 return
             text = "".join(self._chunks.pop(text_id))
         else:

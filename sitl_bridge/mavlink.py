@@ -21,4 +21,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common  # noqa: E402
 
-__all__ = ["common", "mavutil"]
+STATUSTEXT_CHUNK = 50
+"""STATUSTEXT's text field, bytes: a longer text goes in chunks (MAVLink 2's ``id`` and ``chunk_seq``)."""
+
+__all__ = ["STATUSTEXT_CHUNK", "common", "mavutil"]

@@ -32,6 +32,7 @@ from sitl_bridge.camera_stream import FLAG_COLLIDED, encode_frame
 from sitl_bridge.fence import Geofence, box_items, parse_items
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.link import UdpLink, signing_key
+from sitl_bridge.mavlink import STATUSTEXT_CHUNK
 from sitl_bridge.params import Params
 
 M = mavlink
@@ -98,10 +99,6 @@ class BridgeConfig:
             raise ValueError(f"vehicles must be an integer in [1, 64], got {self.vehicles!r}")
         if not (0 < self.camera_hz <= self.tick_hz) or abs(self.tick_hz / self.camera_hz - round(self.tick_hz / self.camera_hz)) > 1e-9:
             raise ValueError(f"camera_hz must divide the tick rate {self.tick_hz} Hz, got {self.camera_hz}")
-
-
-STATUSTEXT_CHUNK = 50
-"""STATUSTEXT's text field, bytes: a longer text goes in chunks (MAVLink 2's ``id`` and ``chunk_seq``)."""
 
 
 def statustext_chunks(text: bytes) -> list[bytes]:

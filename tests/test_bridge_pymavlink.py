@@ -10,7 +10,7 @@ import pytest
 
 from sitl_bridge import Bridge
 from sitl_bridge.fence import POLYGON_INCLUSION, box_items
-from sitl_bridge.fuzz import wait_msg
+from sitl_bridge.fuzz import upload_fence, wait_msg
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.mavlink import common as M
 from sitl_bridge.mavlink import mavutil
@@ -224,19 +224,6 @@ def test_offboard_loss_failsafe_within_timeout(flying):
     wait_for(m, "HEARTBEAT", lambda h: h.custom_mode == FlightMode.LAND, 10)
 
 
-def _upload_fence(m, items, mission_type=M.MAV_MISSION_TYPE_FENCE):
-    """The upload as a ground station does it: every request answered (the autopilot asks again for an item
-    it waited for too long, so a slow client sees repeats), until the MISSION_ACK; returns its result."""
-    m.mav.mission_count_send(1, 1, len(items), mission_type)
-    while True:
-        msg = wait_for(m, ["MISSION_REQUEST_INT", "MISSION_ACK"])
-        if msg.get_type() == "MISSION_ACK":
-            return msg.type
-        it = items[msg.seq]
-        m.mav.mission_item_int_send(1, 1, msg.seq, it.frame, it.command, 0, 1, it.param1, 0, 0, 0, it.x, it.y, it.z,
-                                    mission_type)
-
-
 def _download_fence(m):
     m.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_FENCE)
     count = wait_for(m, "MISSION_COUNT").count
@@ -260,13 +247,13 @@ def test_fence_upload_download_clear_and_reject():
         assert min(north) == pytest.approx(g.north_min_m, abs=0.02) and max(east) == pytest.approx(g.east_max_m, abs=0.02)
 
         items = box_items(proj, -20.0, 20.0, -20.0, 20.0)
-        assert _upload_fence(m, items) == M.MAV_MISSION_ACCEPTED
+        assert upload_fence(m, items) == M.MAV_MISSION_ACCEPTED
         back = _download_fence(m)
         assert [(i.x, i.y, i.command) for i in back] == [(i.x, i.y, i.command) for i in items]
         assert bridge.autopilots[0].geofence.contains([25.0, 0.0, -5.0], [0, 0, 0]) is False
 
         # a polygon that claims 4 vertices but has 3: rejected, and the old fence stays
-        assert _upload_fence(m, items[:3]) != M.MAV_MISSION_ACCEPTED
+        assert upload_fence(m, items[:3]) != M.MAV_MISSION_ACCEPTED
         assert len(_download_fence(m)) == 4
 
         m.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_FENCE)
@@ -278,7 +265,7 @@ def test_commanded_flight_through_the_fence_stops_inside(flying):
     bridge, m = flying
     ap = bridge.autopilots[0]
     proj = MapProjection(bridge.mission.home.lat_deg, bridge.mission.home.lon_deg)
-    assert _upload_fence(m, box_items(proj, -10.0, 15.0, -10.0, 10.0)) == M.MAV_MISSION_ACCEPTED
+    assert upload_fence(m, box_items(proj, -10.0, 15.0, -10.0, 10.0)) == M.MAV_MISSION_ACCEPTED
     z = -bridge.mission.cruise_alt_m
     send_velocity(m, 5.0, 0.0, z)
     assert set_mode(m, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
@@ -365,7 +352,7 @@ def test_a_long_statustext_goes_in_chunks_and_is_put_together():
         proj = MapProjection(bridge.mission.home.lat_deg, bridge.mission.home.lon_deg)
         items = box_items(proj, -20.0, 20.0, -20.0, 20.0)
         bad = [dataclasses.replace(items[0], param1=2.5)] + items[1:]
-        assert _upload_fence(m, bad) != M.MAV_MISSION_ACCEPTED  # a polygon of 2.5 vertices
+        assert upload_fence(m, bad) != M.MAV_MISSION_ACCEPTED  # a polygon of 2.5 vertices
         first = wait_for(m, "STATUSTEXT", lambda s: s.text.startswith("Geofence upload rejected"))
         second = wait_for(m, "STATUSTEXT", lambda s: s.id == first.id)
         assert first.id > 0 and (first.chunk_seq, second.chunk_seq) == (0, 1) and len(first.text) == 50
