@@ -55,6 +55,9 @@ class ModelMeta:
     """The training step the weights are from."""
     episode_return: float | None = None
     """``best.pt``: the training episode's return that made it the best so far."""
+    success_rate: float | None = None
+    """``best.pt`` of a run over a task pool: the share of successes in the last 100 training episodes that made
+    it the best so far (returns of different tasks do not compare)."""
 
     def observation_space(self) -> spaces.Dict:
         obs = {"image": spaces.Box(0.0, 1.0, tuple(self.image_shape), np.float32)}

@@ -54,14 +54,19 @@ def evaluate_over_mavlink(net, meta: ModelMeta, mission, episodes: int = 100, se
 
 
 def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, batch: int = 100) -> dict:
-    """Run ``episodes`` greedy episodes; returns the result dict (with per-episode lists and paths)."""
+    """Run ``episodes`` greedy episodes; returns the result dict (with per-episode lists and paths). ``mission``
+    may be a list of missions sharing their rules (``sim.tasks.mission_rules``), one episode each
+    (``episodes`` is then their number)."""
+    several = isinstance(mission, (list, tuple))
+    if several:
+        episodes = len(mission)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1 (got {episodes})")
     returns, outcomes, lengths, paths = [], [], [], []
     best_possible = None
     for first in range(0, episodes, batch):
         n = min(batch, episodes - first)
-        env = DeliveryVecEnv(num_envs=n, mission=mission, task=meta.task)
+        env = DeliveryVecEnv(num_envs=n, mission=list(mission[first:first + n]) if several else mission, task=meta.task)
         best_possible = env.best_possible_return
         obs, info = env.reset(seed=seed + first)
         track = [[p.copy()] for p in info["pos_ned"]]
@@ -88,13 +93,15 @@ def summarize(meta: ModelMeta, mission, seed: int, returns, outcomes, lengths, p
     counts = Counter(outcomes)
     mean = float(np.mean(returns))
     return {
-        "mission": mission.name if hasattr(mission, "name") else str(mission), "net": meta.task.state,
+        "mission": (f"{len(mission)} missions" if isinstance(mission, (list, tuple)) else
+                    mission.name if hasattr(mission, "name") else str(mission)), "net": meta.task.state,
         "actions": meta.task.actions, "episodes": episodes, "seed": seed,
         "success_rate": counts["success"] / episodes, "mean_return": mean,
         "max_return": float(np.max(returns)), "min_return": float(np.min(returns)),
         "outcomes": {**{k: counts.get(k, 0) for k in OUTCOMES}, **{k: v for k, v in counts.items() if k not in OUTCOMES}},
         "best_possible_return": best_possible, "mean_share_of_best": mean / best_possible if best_possible else None,
         "mean_steps": float(np.mean(lengths)), "returns": returns, "outcome_per_episode": outcomes,
+        "steps_per_episode": list(lengths),
         "_paths": paths,
     }
 

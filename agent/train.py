@@ -4,8 +4,11 @@ The paper's schedule by default (Table 4): 125,000 steps, epsilon 1.0 -> 0.1 ove
 32, replay 100,000, tau 0.01, gamma 0.99, Adam 0.00025, one learning step per environment step,
 one-step Double DQN targets. The options beyond the paper (``--observe-setpoint``, ``--observe-bearing``,
 ``--n-step``, ``--dueling``) are off by default.
+With a ``tasks:`` block (``sim.tasks.TaskPool``, not in the paper) each episode draws its own task -- a
+procedural world of the pool, a start on its streets, an address -- and ``mission`` gives the rules alone.
 Writes into the run folder: ``config.yaml``, ``episodes.csv``, ``learning_curve.png``, ``best.pt``
-(each time a training episode beats the best return so far), ``last.pt`` (the end) and, every
+(each time a training episode beats the best return so far; over a task pool, each time the share of
+successes in the last 100 episodes beats the best so far), ``last.pt`` (the end) and, every
 ``checkpoint_every`` steps, ``resume.pt`` + ``replay.npz`` so that ``--resume`` continues a killed
 run from the last saved step (network, target, optimizer, replay, RNG states, counters, episode log).
 """
@@ -35,8 +38,11 @@ from sim.config import ConfigError, from_dict, to_dict
 from sim.env import DeliveryVecEnv
 from sim.mission import resolve_mission
 from sim.task import TaskSpec, nest_task
+from sim.tasks import TaskPool
 
-EPISODE_FIELDS = ("episode", "end_step", "return", "length", "outcome", "epsilon", "wall_s")
+EPISODE_FIELDS = ("episode", "end_step", "return", "length", "outcome", "epsilon", "wall_s", "task")
+SUCCESS_WINDOW = 100
+"""Over a task pool, ``best.pt`` is chosen by the share of successes in this many last training episodes."""
 
 
 @dataclass(frozen=True)
@@ -47,6 +53,10 @@ class TrainConfig:
     task: TaskSpec = field(default_factory=TaskSpec)
     """What the agent observes and does: the state and network (cnn, jnn2d, jnn3d), the action set, the
     frame stack and the observation options (``sim.task.TaskSpec``)."""
+    tasks: TaskPool | None = None
+    """Not in the paper: train over a pool of tasks (``sim.tasks.TaskPool``: procedural worlds, starts on their
+    streets, their addresses), each episode its own; ``mission`` then gives the rules alone (step, cruise
+    altitude, goal radius, time limit, wind, noise). None: every episode flies ``mission``."""
     seed: int = 0
     total_steps: int = 125_000
     """Environment steps (all vehicles together), one learning step each after ``learning_starts``. A step is
@@ -160,9 +170,10 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
     rng, replay_seed, env_seed = seed_streams(cfg)
 
     # ---- environment, networks, optimizer, memory
-    env = DeliveryVecEnv(num_envs=cfg.num_envs, mission=cfg.mission, task=cfg.task)
+    env = DeliveryVecEnv(num_envs=cfg.num_envs, mission=cfg.mission, task=cfg.task, tasks=cfg.tasks)
     online, target, optimizer, memory, meta = _learner(cfg, env, replay_seed)
 
+    # best_return: what best.pt was chosen by -- an episode's return, or over a task pool a success rate
     step, episodes, best_return, wall_before = 0, [], -np.inf, 0.0
     if resume and (out / "resume.pt").exists():
         step, episodes, best_return, wall_before, rng = _load_resume(out, cfg, online, target, optimizer, memory)
@@ -175,7 +186,7 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
     resetting = np.zeros(cfg.num_envs, dtype=bool)
     t_start = time.time()
     bar = tqdm(total=cfg.total_steps, initial=step, disable=not progress, unit="step", dynamic_ncols=True,
-               desc=f"{cfg.net} {env.mission.name}")
+               desc=f"{cfg.net} {_trained_on(cfg, env.mission.name)}")
     loss = float("nan")
     while step < cfg.total_steps:
         # ---- act
@@ -192,10 +203,16 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
             ep_return = float(info["episode_return"][i])
             episodes.append({"episode": len(episodes) + 1, "end_step": step, "return": round(ep_return, 4),
                              "length": int(info["episode_steps"][i]), "outcome": info["outcome"][i],
-                             "epsilon": round(epsilon, 4), "wall_s": round(wall_before + time.time() - t_start, 2)})
-            if ep_return > best_return:  # the paper's checkpoint: the best training episode so far
+                             "epsilon": round(epsilon, 4), "wall_s": round(wall_before + time.time() - t_start, 2),
+                             "task": info["task"][i]})
+            if cfg.tasks is None and ep_return > best_return:  # the paper's checkpoint: the best training episode so far
                 best_return = ep_return
                 save_model(out / "best.pt", online, replace(meta, step=step, episode_return=best_return))
+            elif cfg.tasks is not None and len(episodes) >= SUCCESS_WINDOW:
+                rate = _success_rate(episodes[-SUCCESS_WINDOW:])
+                if rate > best_return:
+                    best_return = rate
+                    save_model(out / "best.pt", online, replace(meta, step=step, success_rate=rate))
         resetting = done
 
         # ---- learn
@@ -215,9 +232,19 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
     return _finish(out, cfg, episodes, step, best_return, wall_before + time.time() - t_start)
 
 
+def _trained_on(cfg: TrainConfig, mission_name: str) -> str:
+    """What a run trains on, in words: the mission's name, or its task pool."""
+    return mission_name if cfg.tasks is None else f"tasks {cfg.tasks.worlds}"
+
+
+def _success_rate(episodes: list[dict]) -> float:
+    return sum(e["outcome"] == "success" for e in episodes) / len(episodes)
+
+
 def _show(bar, episodes: list[dict], best_return: float, epsilon: float, loss: float) -> None:
     recent = [e["return"] for e in episodes[-100:]]
-    bar.set_postfix(ep=len(episodes), mean100=f"{np.mean(recent):.1f}", best=f"{best_return:.1f}", eps=f"{epsilon:.2f}",
+    bar.set_postfix(ep=len(episodes), mean100=f"{np.mean(recent):.1f}", success100=f"{_success_rate(episodes[-100:]):.2f}",
+                    best=f"{best_return:.2f}", eps=f"{epsilon:.2f}",
                     loss=f"{loss:.3f}", refresh=False)
 
 
@@ -232,7 +259,8 @@ def _learner(cfg: TrainConfig, env: DeliveryVecEnv, replay_seed):
     image_shape = obs_space["image"].shape
     memory = ReplayMemory(cfg.replay_size, cfg.num_envs, image_shape, cfg.task.n_scalars, seed=replay_seed)
     meta = ModelMeta(task=cfg.task, n_actions=cfg.task.n_actions, image_shape=tuple(image_shape),
-                     n_scalars=cfg.task.n_scalars, mission=env.mission.name, dueling=cfg.dueling, config=to_dict(cfg),
+                     n_scalars=cfg.task.n_scalars, mission=_trained_on(cfg, env.mission.name), dueling=cfg.dueling,
+                     config=to_dict(cfg),
                      parameters=count_parameters(online))
     return online, target, optimizer, memory, meta
 
@@ -251,9 +279,10 @@ def _finish(out: Path, cfg: TrainConfig, episodes: list[dict], step: int, best_r
     """The episode log, the learning curve and the summary of a finished run; returns the summary."""
     from agent.plots import learning_curve
     _write_episodes(out, episodes)
-    mission = resolve_mission(cfg.mission).name
-    learning_curve(episodes, cfg, out / "learning_curve.png", title=f"{cfg.net} on {mission}, seed {cfg.seed}")
-    summary = {"steps": step, "episodes": len(episodes), "best_return": best_return, "wall_s": round(wall_s, 1),
+    trained_on = _trained_on(cfg, resolve_mission(cfg.mission).name)
+    learning_curve(episodes, cfg, out / "learning_curve.png", title=f"{cfg.net} on {trained_on}, seed {cfg.seed}")
+    best_key = "best_return" if cfg.tasks is None else f"best_success_rate_{SUCCESS_WINDOW}"
+    summary = {"steps": step, "episodes": len(episodes), best_key: best_return, "wall_s": round(wall_s, 1),
                "steps_per_s": round(step / max(wall_s, 1e-9), 1),
                "successes_last_100": sum(e["outcome"] == "success" for e in episodes[-100:])}
     atomic_write(out / "summary.yaml", lambda tmp: Path(tmp).write_text(yaml.safe_dump(summary, sort_keys=False)))
@@ -302,7 +331,8 @@ def _load_resume(out, cfg, online, target, optimizer, memory):
     memory.valid[(memory.ptr - 1) % memory.rows] = False
     best_return = state["best_return"]
     if (out / "best.pt").exists():  # best.pt may be newer than the checkpoint
-        best_return = max(best_return, torch.load(out / "best.pt", weights_only=True)["meta"]["episode_return"])
+        best_meta = torch.load(out / "best.pt", weights_only=True)["meta"]
+        best_return = max(best_return, best_meta["episode_return" if cfg.tasks is None else "success_rate"])
     rng = np.random.default_rng()
     rng.bit_generator.state = state["rng"]
     with open(out / "episodes.csv", newline="") as f:
@@ -318,6 +348,8 @@ def _add_flags(parser: argparse.ArgumentParser, cls, prefix: str = "") -> list[s
     """One flag per field of dataclass ``cls`` (a nested dataclass's fields too); returns the dests."""
     dests = []
     for f in dataclasses.fields(cls):
+        if f.default is None:
+            continue  # an optional block (tasks:): its own flag or the config file
         if dataclasses.is_dataclass(f.default_factory if f.default is dataclasses.MISSING else f.default):
             dests += _add_flags(parser, f.default_factory, f"{prefix}{f.name}.")
             continue
@@ -337,6 +369,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--config", help="TrainConfig YAML; command-line options override it")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--tasks", metavar="WORLDS", help="train over a task pool in these procedural worlds, "
+                        "procedural:A-B (the config's tasks.worlds; its other fields from the config or their defaults)")
     dests = _add_flags(parser, TrainConfig)  # --net (or --state), --frame-stack, --observe-bearing: the task's
     args = parser.parse_args(argv)
     try:
@@ -353,6 +387,8 @@ def main(argv: list[str] | None = None) -> int:
                 for parent in parents:
                     node = node.setdefault(parent, {})
                 node[name] = value
+        if args.tasks:
+            data["tasks"] = {**(data.get("tasks") or {}), "worlds": args.tasks}
         cfg = train_config(data)
         summary = train(cfg, args.out, resume=args.resume, progress=not args.no_progress)
     except (ConfigError, OSError) as err:

@@ -100,16 +100,24 @@ def _clear_point(world: World, front: _Front, cruise_alt_m: float) -> tuple[floa
     offsets = [0.0]
     for k in range(1, int(reach / SLIDE_STEP_M) + 1):
         offsets += [k * SLIDE_STEP_M, -k * SLIDE_STEP_M]
+    # the primitives that can come within CLEARANCE_M of any point and approach along this front
+    mid = np.asarray(front.wall_mid_ne)
+    corners = np.array([mid + SETBACK_M * normal + reach * tangent, mid + SETBACK_M * normal - reach * tangent,
+                        mid + front.gap_m * normal + reach * tangent, mid + front.gap_m * normal - reach * tangent])
+    lo, hi = corners.min(axis=0) - CLEARANCE_M - SAMPLE_M, corners.max(axis=0) + CLEARANCE_M + SAMPLE_M
+    box = world.aabb
+    near = (box[:, 0] <= hi[0]) & (box[:, 3] >= lo[0]) & (box[:, 1] <= hi[1]) & (box[:, 4] >= lo[1])
+    kind, params = world.kind[near], np.ascontiguousarray(world.params[near])
     for offset in offsets:
-        ne = np.asarray(front.wall_mid_ne) + SETBACK_M * normal + offset * tangent
+        ne = mid + SETBACK_M * normal + offset * tangent
         ground = np.array([ne[0], ne[1], 0.0])
         above = np.array([ne[0], ne[1], -cruise_alt_m])
         street = above.copy()
         street[:2] += (front.gap_m - SETBACK_M) * normal
-        column, _ = segment_clearance(world.kind, world.params, ground, above, SAMPLE_M)
+        column, _ = segment_clearance(kind, params, ground, above, SAMPLE_M)
         if column <= CLEARANCE_M:
             continue
-        approach, _ = segment_clearance(world.kind, world.params, above, street, SAMPLE_M)
+        approach, _ = segment_clearance(kind, params, above, street, SAMPLE_M)
         if approach > CLEARANCE_M:
             return float(round(ne[0], 3)), float(round(ne[1], 3))
     return None

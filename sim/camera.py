@@ -21,7 +21,7 @@ import numba as nb
 import numpy as np
 
 from sim.geometry import _JIT, SERIAL_BELOW, aabb_distance, ray_hit
-from sim.world import CAPSULE, World
+from sim.world import CAPSULE, World, vehicle_spans
 
 
 CABLE_WIDEN_PX = 0.75
@@ -64,7 +64,7 @@ class CameraModel:
 
 
 @nb.njit(**_JIT)
-def _render_one(n, pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_key, noise_frac, out):
+def _render_one(n, pos, yaw, kind, params, aabb, span, u, v, max_range, widen_per_m, noise_key, noise_frac, out):
     """Camera ``n``'s image into ``out[n]`` (the body of both render kernels)."""
     H = v.shape[0]
     W = u.shape[0]
@@ -88,7 +88,7 @@ def _render_one(n, pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, n
             d = 0.0
         for c in range(W):
             img[r, c] = d
-    for i in range(kind.shape[0]):
+    for i in range(span[n, 0], span[n, 1]):
         box = aabb[i]
         pad = cap_pad if kind[i] == CAPSULE else 0.0
         if aabb_distance(box, ox, oy, oz) - pad > reach:  # beyond the longest ray's clip distance
@@ -145,17 +145,17 @@ def _render_one(n, pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, n
 
 
 @nb.njit(parallel=True, **_JIT)
-def _render(pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_key, noise_frac, out):
+def _render(pos, yaw, kind, params, aabb, span, u, v, max_range, widen_per_m, noise_key, noise_frac, out):
     for n in nb.prange(pos.shape[0]):
-        _render_one(n, pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_key, noise_frac, out)
+        _render_one(n, pos, yaw, kind, params, aabb, span, u, v, max_range, widen_per_m, noise_key, noise_frac, out)
 
 
 @nb.njit(**_JIT)
-def _render_serial(pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_key, noise_frac, out):
+def _render_serial(pos, yaw, kind, params, aabb, span, u, v, max_range, widen_per_m, noise_key, noise_frac, out):
     """The same kernel without the thread pool: for a few cameras, handing work to worker threads costs
     more than the work (and waits for a free core on a busy machine)."""
     for n in range(pos.shape[0]):
-        _render_one(n, pos, yaw, kind, params, aabb, u, v, max_range, widen_per_m, noise_key, noise_frac, out)
+        _render_one(n, pos, yaw, kind, params, aabb, span, u, v, max_range, widen_per_m, noise_key, noise_frac, out)
 
 
 @nb.njit(**_JIT)
@@ -191,7 +191,7 @@ def frame_keys(depth_key: np.ndarray, counter: np.ndarray) -> np.ndarray:
 
 def render_depth(world: World, pos_ned: np.ndarray, yaw_rad: np.ndarray, camera: CameraModel = CameraModel(),
                  noise_key: np.ndarray | None = None, noise_frac: float = 0.0,
-                 out: np.ndarray | None = None) -> np.ndarray:
+                 out: np.ndarray | None = None, span: np.ndarray | None = None) -> np.ndarray:
     """Render the depth band of N cameras.
 
     Args:
@@ -203,6 +203,8 @@ def render_depth(world: World, pos_ned: np.ndarray, yaw_rad: np.ndarray, camera:
         key); None for no noise.
       noise_frac: depth noise, std dev as a fraction of depth (uniformly distributed).
       out: optional (N, band_rows, width) float32 buffer to write into.
+      span: optional (N, 2) int, the rows [lo, hi) of ``world``'s primitives camera n sees (its own world
+        in a stack of worlds, ``sim.world.stack_worlds``); None: all of them, for every camera.
 
     Returns:
       (N, band_rows, width) float32, planar depth in metres, in [0, max_range_m].
@@ -223,6 +225,6 @@ def render_depth(world: World, pos_ned: np.ndarray, yaw_rad: np.ndarray, camera:
         noise_frac = 0.0
     u, v = camera.ray_offsets()
     kernel = _render_serial if pos.shape[0] < SERIAL_BELOW else _render
-    kernel(pos, yaw, world.kind, world.params, world.aabb, u, v, float(camera.max_range_m),
+    kernel(pos, yaw, world.kind, world.params, world.aabb, vehicle_spans(world, span, pos.shape[0]), u, v, float(camera.max_range_m),
             CABLE_WIDEN_PX * camera.pixel_angle_rad, np.ascontiguousarray(noise_key, dtype=np.uint64), float(noise_frac), out)
     return out

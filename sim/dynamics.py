@@ -30,6 +30,7 @@ import numpy as np
 from sim.camera import _uniform
 from sim.geometry import _JIT, SERIAL_BELOW, aabb_distance, signed_distance
 from sim.px4_params import DEFAULTS
+from sim.world import vehicle_spans
 
 GRAVITY_MPS2 = 9.80665
 
@@ -192,20 +193,28 @@ def fence_goal_event(x, y, z, fence, goal_n, goal_e, goal_radius, check_goal):
 @nb.njit(**_JIT)
 def _fence_goal_events(pos, fence, goal, goal_radius, out):
     for n in range(pos.shape[0]):
-        out[n] = fence_goal_event(pos[n, 0], pos[n, 1], pos[n, 2], fence, goal[n, 0], goal[n, 1], goal_radius, True)
+        out[n] = fence_goal_event(pos[n, 0], pos[n, 1], pos[n, 2], fence[n], goal[n, 0], goal[n, 1], goal_radius, True)
+
+
+def vehicle_fences(fence_ned: np.ndarray, n: int) -> np.ndarray:
+    """(n, 6) float64, contiguous: one fence box (6,) for every vehicle, or each vehicle's own (n, 6)."""
+    fence = np.asarray(fence_ned, dtype=np.float64)
+    if fence.shape not in ((6,), (n, 6)):
+        raise ValueError(f"fence_ned must be (6,) or ({n}, 6), got {fence.shape}")
+    return np.ascontiguousarray(np.broadcast_to(fence, (n, 6)))
 
 
 def fence_goal_events(pos_ned: np.ndarray, fence_ned: np.ndarray, goal_ne: np.ndarray, goal_radius_m: float) -> np.ndarray:
-    """``fence_goal_event`` for N positions (N, 3) NED and goals (N, 2): (N,) int8 EVENT_*."""
+    """``fence_goal_event`` for N positions (N, 3) NED, fences (6,) or (N, 6) and goals (N, 2): (N,) int8 EVENT_*."""
     out = np.zeros(pos_ned.shape[0], dtype=np.int8)
-    _fence_goal_events(np.ascontiguousarray(pos_ned, dtype=np.float64), np.asarray(fence_ned, dtype=np.float64),
+    _fence_goal_events(np.ascontiguousarray(pos_ned, dtype=np.float64), vehicle_fences(fence_ned, pos_ned.shape[0]),
                        np.ascontiguousarray(goal_ne, dtype=np.float64), float(goal_radius_m), out)
     return out
 
 
 @nb.njit(**_JIT)
 def _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt,
-             kind, params, aabb, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
+             kind, params, aabb, span, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
              ground_check, event, event_sub, clearance):
     """Vehicle ``n``'s flight (the body of both kernels)."""
     reach = (n_sub * dt) * 20.0 + radius + 1.0  # generous bound on travel in one call (<= 20 m/s)
@@ -215,9 +224,9 @@ def _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold,
     if not active[n]:
         return
     # broad phase: primitives whose bounds are within reach of the start of the step
-    near = np.empty(kind.shape[0], dtype=np.int64)
+    near = np.empty(span[n, 1] - span[n, 0], dtype=np.int64)
     m = 0
-    for i in range(kind.shape[0]):
+    for i in range(span[n, 0], span[n, 1]):
         if aabb_distance(aabb[i], pos[n, 0], pos[n, 1], pos[n, 2]) < reach:
             near[m] = i
             m += 1
@@ -240,7 +249,7 @@ def _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold,
         if dmin <= radius:
             event[n] = EVENT_COLLISION
         else:
-            event[n] = fence_goal_event(x, y, z, fence, goal[n, 0], goal[n, 1], goal_radius, check_goal)
+            event[n] = fence_goal_event(x, y, z, fence[n], goal[n, 0], goal[n, 1], goal_radius, check_goal)
         if event[n] != EVENT_NONE:
             event_sub[n] = s
             break
@@ -248,22 +257,22 @@ def _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold,
 
 @nb.njit(parallel=True, **_JIT)
 def _fly(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt,
-         kind, params, aabb, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
+         kind, params, aabb, span, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
          ground_check, event, event_sub, clearance):
     for n in nb.prange(pos.shape[0]):
         _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt, kind,
-                 params, aabb, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
+                 params, aabb, span, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
                  ground_check, event, event_sub, clearance)
 
 
 @nb.njit(**_JIT)
 def _fly_serial(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt,
-                kind, params, aabb, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
+                kind, params, aabb, span, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
                 ground_check, event, event_sub, clearance):
     """The same kernel without the thread pool, for a few vehicles."""
     for n in range(pos.shape[0]):
         _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt, kind,
-                 params, aabb, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
+                 params, aabb, span, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
                  ground_check, event, event_sub, clearance)
 
 
@@ -271,7 +280,7 @@ def fly(state: VehicleState, setpoint: Setpoint, duration_s: float, loop: Veloci
         active: np.ndarray, wind_ned: np.ndarray, radius_m: float, fence_ned: np.ndarray,
         goal_ne: np.ndarray | None = None, goal_radius_m: float = 0.0,
         noise_key: np.ndarray | None = None, noise_step: np.ndarray | None = None, noise_std_mps2: float = 0.0,
-        ground_check: np.ndarray | None = None):
+        ground_check: np.ndarray | None = None, span: np.ndarray | None = None):
     """Fly N vehicles for ``duration_s`` under constant setpoints, in place. Pure apart from ``state``.
 
     Args:
@@ -283,12 +292,15 @@ def fly(state: VehicleState, setpoint: Setpoint, duration_s: float, loop: Veloci
       active: (N,) bool, vehicles to simulate (others untouched).
       wind_ned: (3,) m/s.
       radius_m: collision sphere radius.
-      fence_ned: (6,) x_min, y_min, z_min, x_max, y_max, z_max of the geofence box, NED metres.
+      fence_ned: (6,) x_min, y_min, z_min, x_max, y_max, z_max of the geofence box, NED metres, or (N, 6)
+        each vehicle's own.
       goal_ne: (N, 2) goal north/east, or None to skip the goal check.
       noise_key, noise_step: (N,) uint64 / int64 -- counter-based noise (the same key and step give the
         same noise), None for none.
       ground_check: (N,) bool, whether touching the ground is a collision (default: for every vehicle).
         An autopilot taking off or landing turns it off and handles ground contact itself.
+      span: (N, 2) int, the rows [lo, hi) of ``world``'s primitives vehicle n flies among (its own world in
+        a stack, ``sim.world.stack_worlds``); None: all of them.
 
     Returns:
       (event (N,) int8: EVENT_*, event_substep (N,) int64 or -1, min clearance (N,) float64, metres).
@@ -311,8 +323,8 @@ def fly(state: VehicleState, setpoint: Setpoint, duration_s: float, loop: Veloci
          np.ascontiguousarray(setpoint.yaw_rate_rps, dtype=np.float64),
          np.ascontiguousarray(setpoint.z_ned, dtype=np.float64), np.ascontiguousarray(setpoint.z_hold, dtype=np.bool_),
          np.ascontiguousarray(active, dtype=np.bool_), np.asarray(wind_ned, dtype=np.float64), n_sub,
-         1.0 / loop.physics_hz, world.kind, world.params, world.aabb, float(radius_m),
-         np.asarray(fence_ned, dtype=np.float64), goal, float(goal_radius_m), goal_ne is not None,
+         1.0 / loop.physics_hz, world.kind, world.params, world.aabb, vehicle_spans(world, span, n), float(radius_m),
+         vehicle_fences(fence_ned, n), goal, float(goal_radius_m), goal_ne is not None,
          np.ascontiguousarray(noise_key, dtype=np.uint64), np.ascontiguousarray(noise_step, dtype=np.int64),
          float(noise_std_mps2),
          np.ones(n, dtype=np.bool_) if ground_check is None else np.ascontiguousarray(ground_check, dtype=np.bool_),

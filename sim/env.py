@@ -9,11 +9,22 @@ truncated (the time limit).
 
 Seeding: ``reset(seed=s)`` gives vehicle i its own generator seeded ``s + i``, so vehicle 0 of a
 batch replays the single environment seeded ``s``. All of the simulator's randomness (start jitter,
-velocity-tracking noise, depth noise) comes from those generators.
+velocity-tracking noise, depth noise; with a task pool, each episode's task) comes from those generators.
+
+Tasks: by default every vehicle flies ``mission``; given a list of N missions, vehicle i flies the i-th
+in every episode (their rules -- step, cruise altitude, goal radius, time limit, depth range, wind, noise
+-- must agree: they are the batch's). With ``tasks=TaskPool(...)`` (``sim.tasks``) each
+episode of each vehicle draws its own task -- a world of the pool, a start on its streets, an address --
+and ``mission`` gives the rules alone (step, cruise altitude, goal radius, time limit, wind, noise). The
+vehicles' worlds are stacked into one primitive array (``sim.world.stack_worlds``), each vehicle seeing
+its own rows, so the physics and the cameras stay one kernel call for the batch. ``env.missions`` holds
+what each vehicle flies now, and ``info["task"]`` names it.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +40,8 @@ from sim.mission import Mission, resolve_mission
 from sim.observe import SCALAR_BOUND, Observer
 from sim.task import (DRONE_RADIUS_M, QUIET, ActionDecoder, Judge, TaskSpec, draw_starts, mission_best_return,
                       outcomes)
-from sim.world import World, load_mission_world
+from sim.tasks import TaskPool, mission_rules
+from sim.world import World, load_mission_world, stack_worlds
 
 __all__ = ["DeliveryEnv", "DeliveryVecEnv"]
 
@@ -39,18 +51,36 @@ class DeliveryVecEnv(VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, mission: str | Path | Mission = "missions/D1.yaml",
+    def __init__(self, num_envs: int = 1, mission: str | Path | Mission | Sequence[str | Path | Mission] = "missions/D1.yaml",
                  task: TaskSpec | None = None, *, world: World | None = None, loop: VelocityLoop | None = None,
-                 noise: bool = True, render_mode: str | None = None, **task_options):
+                 noise: bool = True, render_mode: str | None = None, tasks: TaskPool | None = None, **task_options):
         """``task`` says what the agent observes and does; or give its fields as keywords (``state="jnn2d"``,
-        ``frame_stack=4``, ``observe_bearing=True``, ...: ``sim.task.TaskSpec``), as ``gymnasium.make`` does."""
+        ``frame_stack=4``, ``observe_bearing=True``, ...: ``sim.task.TaskSpec``), as ``gymnasium.make`` does.
+        ``tasks``: a pool to draw each episode's task from (module docstring)."""
         if task is not None and task_options:
             raise TypeError(f"give either task= or its fields, not both (got {sorted(task_options)})")
+        if tasks is not None and world is not None:
+            raise TypeError("give either tasks= (each task has its own world) or world=, not both")
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.task = task if task is not None else TaskSpec(**task_options)
-        self.mission = m = resolve_mission(mission)
-        self.world = world if world is not None else load_mission_world(m)
+        each = [resolve_mission(x) for x in mission] if isinstance(mission, (list, tuple)) else None
+        if each is not None and (len(each) != num_envs or tasks is not None or world is not None):
+            raise TypeError(f"a list of missions needs one per vehicle ({num_envs}, got {len(each)}), and no "
+                            "tasks= or world=")
+        self.mission = m = each[0] if each else resolve_mission(mission)
+        """The mission, or the batch's rules (with a list of missions, the first; with a task pool, its base)."""
+        for other in each or ():
+            if mission_rules(other) != mission_rules(m):
+                raise ValueError(f"missions {m.name!r} and {other.name!r} fly by different rules "
+                                 f"({mission_rules(m)} and {mission_rules(other)}): one batch has one set")
+        self.tasks = tasks
+        self.missions = each or [m] * num_envs
+        """What each vehicle flies now: ``mission``, its own of a list, or with a task pool its episode's task."""
+        self._worlds = [load_mission_world(x) for x in each] if each else [world if world is not None else load_mission_world(m)] * num_envs
+        self.world, self.world_span = (stack_worlds(self._worlds) if each else (self._worlds[0], None))
+        """``world``: the primitives the kernels see -- the mission's world, or the vehicles' worlds stacked;
+        ``world_span``: (N, 2) each vehicle's rows of it, or None when every vehicle sees all of it."""
         self.num_envs, self.render_mode = num_envs, render_mode
         self.loop = loop or VelocityLoop()
         self.camera = CameraModel(max_range_m=m.depth_max_m)
@@ -59,10 +89,15 @@ class DeliveryVecEnv(VectorEnv):
         self.observer = Observer(self.task, self.camera, m.geofence, num_envs, self.loop.MPC_XY_VEL_MAX)
         self.decoder = ActionDecoder(self.task.actions, num_envs, m.step_s, m.cruise_alt_m, self.loop)
         self.judge = Judge(m, num_envs)
+        for i, own in enumerate(each or ()):
+            self.judge.assign(i, own)
+            self.observer.fence_ned[i] = own.geofence.box_ned()
         self.last_setpoint = self.decoder.current()
         """The setpoint the last step flew (``sim.dynamics.Setpoint``, mission frame)."""
         self.wind_ned = np.array([m.wind.north_mps, m.wind.east_mps, m.wind.down_mps])
-        self.best_possible_return = mission_best_return(m, self.task.actions, self.loop)
+        self.best_possible_return = (mission_best_return(m, self.task.actions, self.loop) if tasks is None and not each
+                                     else math.nan)
+        """The mission's ``sim.task.mission_best_return`` (nan with several: each has its own)."""
         self._spaces()
 
         n = num_envs
@@ -105,13 +140,24 @@ class DeliveryVecEnv(VectorEnv):
 
     def _reset_vehicles(self, mask: np.ndarray) -> None:
         idx = np.flatnonzero(mask)
-        start = draw_starts(self.mission, self.noise, [self._rngs[i] for i in idx])
+        if self.tasks is not None:
+            self._draw_tasks(idx)
+        start = draw_starts([self.missions[i] for i in idx], self.noise, [self._rngs[i] for i in idx])
         pos = np.column_stack([start.north_east_m, np.full(idx.size, -self.mission.cruise_alt_m)])
         self.motion_key[idx], self.depth_key[idx] = start.motion_key, start.depth_key
         self.vehicle.copy_from(VehicleState.hovering(pos, start.yaw_rad), mask)
         self.decoder.reset(mask, self.vehicle.yaw_rad)
         self.judge.reset(mask, self.vehicle.pos_ned)
         self.episode_return[mask] = 0.0
+
+    def _draw_tasks(self, idx: np.ndarray) -> None:
+        """A new task for each vehicle in ``idx`` from its generator, and its world into the stack."""
+        for i in idx:
+            task = self.missions[i] = self.tasks.draw(self.mission, self._rngs[i])
+            self._worlds[i] = load_mission_world(task)
+            self.judge.assign(i, task)
+            self.observer.fence_ned[i] = task.geofence.box_ned()
+        self.world, self.world_span = stack_worlds(self._worlds)
 
     # ------------------------------------------------------------------ step
     def step(self, actions):
@@ -127,7 +173,8 @@ class DeliveryVecEnv(VectorEnv):
         event, _, _ = fly(self.vehicle, setpoint, self.step_s, self.loop, self.world, active=active,
                           wind_ned=self.wind_ned, radius_m=DRONE_RADIUS_M, fence_ned=self.judge.fence_ned,
                           goal_ne=self.judge.goal_ned[:, :2], goal_radius_m=self.mission.goal_radius_m,
-                          noise_key=self.motion_key, noise_step=self.judge.steps, noise_std_mps2=self.noise.accel_mps2)
+                          noise_key=self.motion_key, noise_step=self.judge.steps, noise_std_mps2=self.noise.accel_mps2,
+                          span=self.world_span)
         reward, terminated, truncated = self.judge.step(self.vehicle.pos_ned, event, active)
         self.episode_return += reward
 
@@ -141,7 +188,7 @@ class DeliveryVecEnv(VectorEnv):
         vehicles fill their whole stack with it."""
         keys = frame_keys(self.depth_key, self.judge.steps)
         render_depth(self.world, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.camera, keys,
-                     self.noise.depth_frac, out=self._depth)
+                     self.noise.depth_frac, out=self._depth, span=self.world_span)
         self.observer.push(self._depth, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.judge.goal_ned, fresh,
                            self.decoder.vel_sp_frd, mask=only)
 
@@ -153,6 +200,7 @@ class DeliveryVecEnv(VectorEnv):
             "episode_steps": self.judge.steps.copy(), "_episode_steps": done.copy(),
             "pos_ned": self.vehicle.pos_ned.copy(), "_pos_ned": every,
             "yaw_rad": self.vehicle.yaw_rad.copy(), "_yaw_rad": every,
+            "task": np.array([m.name for m in self.missions], dtype=object), "_task": every,
         }
 
 
@@ -167,8 +215,12 @@ class DeliveryEnv(gym.Env):
         self.vec = DeliveryVecEnv(num_envs=1, **kwargs)
         self.observation_space = self.vec.single_observation_space
         self.action_space = self.vec.single_action_space
-        self.mission, self.world = self.vec.mission, self.vec.world
-        self.best_possible_return = self.vec.best_possible_return
+        self.mission, self.best_possible_return = self.vec.mission, self.vec.best_possible_return
+
+    @property
+    def world(self) -> World:
+        """The world the vehicle flies in (with a task pool, its episode's task's)."""
+        return self.vec.world
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)

@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from sim.config import ConfigError, load_yaml
 
 BUILTIN_WORLDS_DIR = Path(__file__).resolve().parent / "worlds"
@@ -88,6 +90,11 @@ class Geofence:
                 raise ConfigError(hi, f"must be > {lo} (got {getattr(self, hi)} <= {getattr(self, lo)})")
         if self.alt_min_m < 0.0:
             raise ConfigError("alt_min_m", f"must be >= 0 (got {self.alt_min_m})")
+
+    def box_ned(self) -> np.ndarray:
+        """The box as the physics checks it: (6,) north_min, east_min, z_min, north_max, east_max, z_max (NED, m)."""
+        return np.array([self.north_min_m, self.east_min_m, -self.alt_max_m,
+                         self.north_max_m, self.east_max_m, -self.alt_min_m])
 
     def contains(self, north_m: float, east_m: float, alt_m: float | None = None) -> bool:
         inside = self.north_min_m <= north_m <= self.north_max_m and self.east_min_m <= east_m <= self.east_max_m

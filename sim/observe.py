@@ -64,14 +64,17 @@ def build_image(state: str, depth_m: np.ndarray, max_range_m: float, goal_column
     return out
 
 
-def build_scalars(state: str, pos_ned: np.ndarray, yaw_rad: np.ndarray, goal_ned: np.ndarray, fence) -> np.ndarray:
-    """Scalars of ``state`` (N, 9 or 10) float32; ``goal_ned`` (N, 3); ``fence`` a ``Geofence``."""
+def build_scalars(state: str, pos_ned: np.ndarray, yaw_rad: np.ndarray, goal_ned: np.ndarray,
+                  fence_ned: np.ndarray) -> np.ndarray:
+    """Scalars of ``state`` (N, 9 or 10) float32; ``goal_ned`` (N, 3); ``fence_ned`` the fence box, (6,) or each
+    vehicle's (N, 6): north_min, east_min, z_min, north_max, east_max, z_max, NED (``Geofence.box_ned``)."""
     off = goal_ned - pos_ned
     c, s = np.cos(yaw_rad), np.sin(yaw_rad)
     fwd = c * off[:, 0] + s * off[:, 1]
     right = -s * off[:, 0] + c * off[:, 1]
     x, y, alt = pos_ned[:, 0], pos_ned[:, 1], -pos_ned[:, 2]
-    fences = [x - fence.north_min_m, fence.north_max_m - x, y - fence.east_min_m, fence.east_max_m - y]
+    f = np.broadcast_to(fence_ned, (pos_ned.shape[0], 6))
+    fences = [x - f[:, 0], f[:, 3] - x, y - f[:, 1], f[:, 4] - y]
     if state == "jnn2d":
         cols = [x, y, fwd, right, np.hypot(off[:, 0], off[:, 1])] + fences
         out = np.stack(cols, axis=1) / XY_SCALE_M
@@ -80,7 +83,7 @@ def build_scalars(state: str, pos_ned: np.ndarray, yaw_rad: np.ndarray, goal_ned
         dz = off[:, 2:3] / Z_SCALE_M
         dt = np.linalg.norm(off, axis=1, keepdims=True) / XY_SCALE_M
         f_xy = np.stack(fences, axis=1) / XY_SCALE_M
-        f_z = np.stack([alt - fence.alt_min_m, fence.alt_max_m - alt], axis=1) / Z_SCALE_M
+        f_z = np.stack([alt + f[:, 5], -f[:, 2] - alt], axis=1) / Z_SCALE_M
         out = np.concatenate([xy, dz, dt, f_xy, f_z], axis=1)
     else:
         raise ValueError(f"state {state!r} has no scalars")
@@ -96,7 +99,10 @@ class Observer:
     """
 
     def __init__(self, task, camera, fence, num: int = 1, xy_max_mps: float = 5.0):
-        self.task, self.camera, self.fence, self.xy_max_mps = task, camera, fence, xy_max_mps
+        """``fence``: the ``Geofence`` of every vehicle (``fence_ned`` holds each one's box, to change per vehicle)."""
+        self.task, self.camera, self.xy_max_mps = task, camera, xy_max_mps
+        self.fence_ned = np.tile(fence.box_ned(), (num, 1))
+        """(N, 6) each vehicle's fence box, NED (``Geofence.box_ned``)."""
         self.image = np.zeros((num, *task.image_shape(camera.band_rows, camera.width)), dtype=np.float32)
         self.scalars = np.zeros((num, task.n_scalars), dtype=np.float32) if task.n_scalars else None
 
@@ -118,7 +124,7 @@ class Observer:
         if mask is not None:
             self.image[rows] = image
         if task.state in SCALAR_NAMES:
-            parts = [build_scalars(task.state, pos_ned, yaw_rad, goal_ned, self.fence)]
+            parts = [build_scalars(task.state, pos_ned, yaw_rad, goal_ned, self.fence_ned[rows])]
             if task.observe_setpoint:
                 parts.append((vel_sp_frd[rows] / self.xy_max_mps).astype(np.float32))
             if task.observe_bearing:

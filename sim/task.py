@@ -27,7 +27,7 @@ from sim.actions import (ACTION_SETS, DELTA_V_MPS, FORWARD_MPS, N_ACTIONS, frd_t
 from sim.config import ConfigError
 from sim.dynamics import (EVENT_COLLISION, EVENT_GEOFENCE, EVENT_SUCCESS, Setpoint, VelocityLoop,
                           fence_goal_events)
-from sim.mission import Geofence, Mission, Noise
+from sim.mission import Mission, Noise
 from sim.observe import SCALAR_NAMES, STATES, image_shape
 
 SUCCESS_REWARD = 100.0
@@ -124,8 +124,9 @@ class Starts(NamedTuple):
     depth_key: np.ndarray  # (K,) uint64: the depth noise (``sim.camera.frame_keys``)
 
 
-def draw_starts(mission: Mission, noise: Noise, rngs: Sequence[np.random.Generator]) -> Starts:
-    """One start per generator: the mission's start with its jitter, then the two noise keys.
+def draw_starts(mission: Mission | Sequence[Mission], noise: Noise, rngs: Sequence[np.random.Generator]) -> Starts:
+    """One start per generator: the mission's start (or generator j's own mission's) with its jitter, then the
+    two noise keys.
 
     The draw order is fixed -- north and east jitter (only when ``noise.start_pos_m`` > 0), the heading
     jitter, the keys -- so an episode is the same wherever it is flown (environment or bridge).
@@ -134,11 +135,14 @@ def draw_starts(mission: Mission, noise: Noise, rngs: Sequence[np.random.Generat
     ne, yaw = np.zeros((k, 2)), np.zeros(k)
     keys = np.zeros((k, 2), dtype=np.uint64)
     jit = noise.start_pos_m
-    for j, rng in enumerate(rngs):
+    missions = [mission] * k if isinstance(mission, Mission) else list(mission)
+    if len(missions) != k:
+        raise ValueError(f"expected one mission or {k}, got {len(missions)}")
+    for j, (m, rng) in enumerate(zip(missions, rngs)):
         dn, de = rng.uniform(-jit, jit, size=2) if jit > 0 else (0.0, 0.0)
         dyaw = rng.uniform(-1.0, 1.0) * math.radians(noise.start_yaw_deg)
-        ne[j] = (mission.start.north_m + dn, mission.start.east_m + de)
-        yaw[j] = math.radians(mission.start.yaw_deg) + dyaw
+        ne[j] = (m.start.north_m + dn, m.start.east_m + de)
+        yaw[j] = math.radians(m.start.yaw_deg) + dyaw
         keys[j] = rng.integers(0, 2**63, size=2, dtype=np.uint64)
     return Starts(ne, yaw, keys[:, 0].copy(), keys[:, 1].copy())
 
@@ -193,12 +197,6 @@ class ActionDecoder:
 
 
 # ---------------------------------------------------------------------- reward and outcome
-def fence_box_ned(fence: Geofence) -> np.ndarray:
-    """The fence as the physics checks it: (6,) north_min, east_min, z_min, north_max, east_max, z_max (NED)."""
-    return np.array([fence.north_min_m, fence.east_min_m, -fence.alt_max_m,
-                     fence.north_max_m, fence.east_max_m, -fence.alt_min_m])
-
-
 def step_reward(d_prev_m: np.ndarray, d_now_m: np.ndarray, success: np.ndarray, failure: np.ndarray) -> np.ndarray:
     """+100 on success, -100 on collision or geofence breach, else -1 + (d_prev - d_now). (N,) float32."""
     r = STEP_PENALTY + (d_prev_m - d_now_m)
@@ -223,10 +221,17 @@ class Judge:
         self.goal_ned = np.tile([mission.destination.north_m, mission.destination.east_m, -mission.cruise_alt_m],
                                 (num, 1))
         """(N, 3) the goal: the cruise altitude above the destination."""
-        self.fence_ned = fence_box_ned(mission.geofence)
+        self.fence_ned = np.tile(mission.geofence.box_ned(), (num, 1))
+        """(N, 6) each vehicle's fence box, NED (``Geofence.box_ned``)."""
         self.d_prev = np.zeros(num)
         self.steps = np.zeros(num, dtype=np.int64)
         """(N,) steps taken in the current episode."""
+
+    def assign(self, index: int, task: Mission) -> None:
+        """Vehicle ``index`` flies ``task`` from its next episode (its destination and fence; the rules -- goal
+        radius, time limit -- stay the judge's mission's)."""
+        self.goal_ned[index] = (task.destination.north_m, task.destination.east_m, -task.cruise_alt_m)
+        self.fence_ned[index] = task.geofence.box_ned()
 
     def goal_distance(self, pos_ned: np.ndarray) -> np.ndarray:
         """(N,) horizontal distance to the destination, m."""

@@ -218,6 +218,39 @@ class World:
         return find_addresses(self)[0]
 
 
+def stack_worlds(worlds) -> tuple[World, np.ndarray]:
+    """Several worlds in one primitive array, for a batch whose vehicles fly in different worlds: (the stack,
+    (K, 2) int64 rows [lo, hi) of world k's primitives). Pass a vehicle's row of spans to the kernels
+    (``sim.camera.render_depth``, ``sim.dynamics.fly``) and it sees its own world alone. One world is its own
+    stack."""
+    worlds = list(worlds)
+    if not worlds:
+        raise ValueError("stack_worlds needs at least one world")
+    sizes = np.array([w.size for w in worlds], dtype=np.int64)
+    hi = np.cumsum(sizes)
+    spans = np.stack([hi - sizes, hi], axis=1)
+    if len(worlds) == 1:
+        return worlds[0], spans
+    name = "+".join(dict.fromkeys(w.name for w in worlds))
+    stack = World(name, np.concatenate([w.kind for w in worlds]), np.concatenate([w.params for w in worlds]),
+                  np.concatenate([w.aabb for w in worlds]), np.concatenate([w.label for w in worlds]),
+                  WorldSpec(name=name))  # no one world's objects: the stack is for the kernels
+    return stack, spans
+
+
+def vehicle_spans(world: World, span: np.ndarray | None, n: int) -> np.ndarray:
+    """(n, 2) int64, contiguous: the primitive rows [lo, hi) each of n vehicles sees -- ``span`` checked against
+    ``world``, or (None) all of them for every vehicle."""
+    if span is None:
+        return np.tile(np.array([[0, world.size]], dtype=np.int64), (n, 1))
+    span = np.ascontiguousarray(span, dtype=np.int64)
+    if span.shape != (n, 2):
+        raise ValueError(f"span must be ({n}, 2), got {span.shape}")
+    if n and (span.min() < 0 or span.max() > world.size or np.any(span[:, 0] > span[:, 1])):
+        raise ValueError(f"span rows must be 0 <= lo <= hi <= {world.size} (the world's primitives)")
+    return span
+
+
 def _box_ned(n0: float, e0: float, a0: float, n1: float, e1: float, a1: float) -> list[float]:
     return [min(n0, n1), min(e0, e1), -max(a0, a1), max(n0, n1), max(e0, e1), -min(a0, a1), 0.0]
 
@@ -304,12 +337,12 @@ def load_world(ref: str, keep_clear_ne_m: tuple[tuple[float, float], ...] = ()) 
     (start and destination); they are ignored for files, which are taken as written.
     """
     if ref.startswith("procedural:"):
-        from sim.worldgen import generate_neighborhood
+        from sim.worldgen import CLEAR_RADIUS_M, clear_columns
 
         seed = ref.split(":", 1)[1]
         if not seed.isdigit():
             raise WorldError("world", f"expected procedural:<seed, an integer >= 0>, got {ref!r}")
-        return compile_world(generate_neighborhood(int(seed), keep_clear_ne_m=keep_clear_ne_m or ((0.0, 0.0),)))
+        return compile_world(clear_columns(procedural_spec(int(seed)), keep_clear_ne_m or ((0.0, 0.0),), CLEAR_RADIUS_M))
     path = Path(ref)
     if not ref.endswith((".yaml", ".yml")):
         path = BUILTIN_DIR / f"{ref}.yaml"
@@ -320,10 +353,22 @@ def load_world(ref: str, keep_clear_ne_m: tuple[tuple[float, float], ...] = ()) 
     return compile_world(load_world_spec(path))
 
 
+@functools.lru_cache(maxsize=4096)
+def procedural_spec(seed: int) -> WorldSpec:
+    """The procedural neighbourhood ``seed`` as generated, nothing cleared (``sim.worldgen``; kept, as a world
+    is drawn again and again in training)."""
+    from sim.worldgen import generate_neighborhood
+    return generate_neighborhood(seed, keep_clear_ne_m=())
+
+
 def load_mission_world(mission, ref: str | None = None) -> World:
     """The world of ``mission`` (``ref`` instead of its own ``world`` entry if given), with the mission's
-    start and destination kept clear of objects in a procedural world."""
-    keep = ((mission.start.north_m, mission.start.east_m), (mission.destination.north_m, mission.destination.east_m))
+    start and destination kept clear of objects in a procedural world -- but for a destination that is one
+    of the world's addresses: those are clear by construction, and clearing there would take away the house
+    (its delivery point lies ``SETBACK_M`` = the clear radius in front of it)."""
+    keep = ((mission.start.north_m, mission.start.east_m),)
+    if mission.destination.address is None:
+        keep += ((mission.destination.north_m, mission.destination.east_m),)
     return load_world(ref or mission.world, keep_clear_ne_m=keep)
 
 

@@ -49,7 +49,11 @@ def _row(rng, front_east_m: float, facing: int, north_range=ROWS_NORTH_M):
     return houses
 
 
-def generate_neighborhood(seed: int, keep_clear_ne_m=((0.0, 0.0),), clear_radius_m: float = 2.0,
+CLEAR_RADIUS_M = 2.0
+"""The radius of the columns kept clear at a mission's start and destination, metres."""
+
+
+def generate_neighborhood(seed: int, keep_clear_ne_m=((0.0, 0.0),), clear_radius_m: float = CLEAR_RADIUS_M,
                           name: str | None = None) -> WorldSpec:
     """A neighbourhood drawn from ``seed`` (same seed, same world)."""
     rng = np.random.default_rng(seed)

@@ -104,6 +104,16 @@ def test_a_mission_names_its_destination_by_address(tmp_path, neighborhood):
     np.testing.assert_allclose(env.judge.goal_ned[:, :2], [[target.north_m, target.east_m]] * 2)
 
 
+def test_a_mission_to_an_address_in_a_generated_world_flies_to_the_house_still_standing(tmp_path):
+    world = load_world("procedural:0")
+    target = world.addresses[4]
+    path = tmp_path / "m.yaml"
+    path.write_text(MISSION.format(world="procedural:0", destination=f"{{address: {target.name!r}}}"))
+    flown = DeliveryVecEnv(num_envs=1, mission=load_mission(path)).world
+    assert world.spec.houses[target.house] in flown.spec.houses  # not cleared away as a destination's column
+    assert target in flown.addresses
+
+
 @pytest.mark.parametrize("destination, field, expected", [
     ("{address: '99 Nowhere Road'}", "destination.address", "no address '99 Nowhere Road' in world 'neighborhood'"),
     ("{address: '2 Main Street', north_m: 3.0}", "destination.address", "not both"),

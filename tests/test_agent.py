@@ -23,6 +23,7 @@ from sim.config import ConfigError, from_dict, to_dict
 from sim.env import DeliveryVecEnv
 from sim.mission import resolve_mission
 from sim.task import TaskSpec
+from sim.tasks import TaskPool
 
 SHORT_MISSION = """\
 name: S
@@ -178,22 +179,45 @@ def tiny(mission, **kw):
     return TrainConfig(**(base | kw))
 
 
-def test_learns_a_tiny_delivery_within_a_few_thousand_steps(tmp_path, short_mission):
-    summary = train(tiny(short_mission), tmp_path / "run", progress=False)
-    assert summary["steps"] == 2500
-    for name in ("best.pt", "last.pt", "episodes.csv", "learning_curve.png", "config.yaml"):
+def test_learns_to_deliver_in_worlds_it_never_saw(tmp_path):
+    """Double DQN over a pool of ten procedural worlds, short deliveries; then greedy flights to addresses of
+    ten other worlds, against the same network untrained."""
+    pool = TaskPool(worlds="procedural:0-9", distance_m=(10.0, 30.0))
+    cfg = TrainConfig(task=TaskSpec(state="jnn2d", observe_bearing=True), tasks=pool, total_steps=1000, learning_rate=1e-3,
+                      learning_starts=200, epsilon_anneal_steps=600, num_envs=4, replay_size=5000,
+                      checkpoint_every=1000, seed=0)
+    summary = train(cfg, tmp_path / "run", progress=False)
+    with open(tmp_path / "run" / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert {int(r["task"].split()[0].split(":")[1]) for r in rows} <= set(range(10))  # the pool's worlds only
+    assert len({r["task"] for r in rows}) > 20
+    assert summary["steps"] == 1000
+    for name in ("last.pt", "episodes.csv", "learning_curve.png", "config.yaml", "summary.yaml"):
         assert (tmp_path / "run" / name).exists(), name
-    net, meta = load_model(tmp_path / "run" / "last.pt")
-    result = evaluate(net, meta, resolve_mission(short_mission), episodes=20, seed=100)
-    assert result["success_rate"] >= 0.9, result["outcomes"]
     with pytest.raises(ConfigError, match="holds a run already"):  # nothing of a finished run is overwritten
-        train(tiny(short_mission), tmp_path / "run", progress=False)
+        train(cfg, tmp_path / "run", progress=False)
+    assert yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())["tasks"]["worlds"] == "procedural:0-9"
+
+    rng = np.random.default_rng(5)
+    unseen = [replace(pool, worlds="procedural:100-109").draw(resolve_mission("D1"), rng) for _ in range(20)]
+    trained, meta = load_model(tmp_path / "run" / "last.pt")
+    torch.manual_seed(cfg.seed)
+    untrained = QNetwork(meta.observation_space(), meta.n_actions)
+
+    def success(net) -> float:
+        return evaluate(net, meta, unseen, seed=0)["success_rate"]
+
+    before, after = success(untrained), success(trained)
+    print(f"success in unseen worlds: untrained {before:.2f}, trained {after:.2f}")
+    assert after >= 0.75 and after >= before + 0.3, (before, after)
 
 
 def test_same_seed_same_run(tmp_path, short_mission):
     cfg = tiny(short_mission, total_steps=300, learning_starts=100)
     train(cfg, tmp_path / "a", progress=False)
     train(cfg, tmp_path / "b", progress=False)
+    for name in ("best.pt", "last.pt", "episodes.csv", "learning_curve.png", "config.yaml"):
+        assert (tmp_path / "a" / name).exists(), name
     read = lambda p: [(r["return"], r["outcome"]) for r in csv.DictReader(open(p / "episodes.csv"))]  # noqa: E731
     assert read(tmp_path / "a") == read(tmp_path / "b")
     rows = list(csv.DictReader(open(tmp_path / "a" / "episodes.csv")))

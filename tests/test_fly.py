@@ -152,12 +152,12 @@ def test_refused_command_names_the_autopilots_result():
 def test_evaluation_over_mavlink_matches_in_process():
     net, meta = load_model(SHIPPED_MODEL)
     mission = resolve_mission("missions/D2.yaml")
-    local = evaluate(net, meta, mission, episodes=4, seed=10)
-    remote = evaluate_over_mavlink(net, meta, mission, episodes=4, seed=10, batch=4, progress=False)
-    assert remote["episodes"] == 4 and set(remote) >= {"success_rate", "mean_return", "max_return", "min_return",
+    local = evaluate(net, meta, mission, episodes=2, seed=10)
+    remote = evaluate_over_mavlink(net, meta, mission, episodes=2, seed=10, batch=2, progress=False)
+    assert remote["episodes"] == 2 and set(remote) >= {"success_rate", "mean_return", "max_return", "min_return",
                                                          "outcomes", "best_possible_return"}
     assert remote["best_possible_return"] == local["best_possible_return"]
-    assert abs(remote["success_rate"] - local["success_rate"]) <= 0.25
+    assert remote["outcome_per_episode"] == local["outcome_per_episode"], remote["reasons"]
 
 
 def test_evaluation_over_mavlink_with_virtual_cameras():
@@ -176,7 +176,8 @@ def test_speed_changes_wall_time_not_the_flight():
     flights = {s: fly("missions/D2.yaml", speed=s, seed=1, noise=True, log=quiet, plot=False,
                       config=FlyConfig(land=False)) for s in (2.0, 20.0)}
     slow, fast = flights[2.0], flights[20.0]
-    assert slow.outcome == fast.outcome  # seed 1 on D2 ends in a collision: fine, the point is that both do
+    assert slow.outcome == fast.outcome, [(f.outcome, f.reason, f.resends, f.lockstep_misses) for f in (slow, fast)]
+    # seed 1 on D2 ends in a collision: fine, the point is that both do
     strip = lambda f: [{k: v for k, v in d.items() if k != "latency_ms"} for d in f.decisions]
     assert strip(slow) == strip(fast) and slow.episode_return == fast.episode_return, \
         [(f.resends, f.lockstep_misses) for f in (slow, fast)]

@@ -1,0 +1,182 @@
+"""Tasks drawn from a pool of worlds: where a generalist's episode starts and where it delivers.
+
+A ``TaskPool`` (a training config's ``tasks:`` block) declares procedural world seeds and the
+distances to deliver over. An episode's task is drawn from the vehicle's own generator, in one fixed
+order (``TaskPool.draw``): a world seed of the pool; a pair of a start -- a point on one of the world's
+streets, clear of every object at the cruise altitude -- and a destination -- one of the world's
+addresses (``sim.addresses``) -- whose horizontal distance lies within ``distance_m``; and a heading,
+uniform over the circle. The fence is the world's bounds (its houses and streets) widened by
+``fence_margin_m``, between the base mission's fence altitudes.
+
+A task is a ``Mission``: the base mission (its rules: step, cruise altitude, goal radius, time limit,
+wind, noise) with the task's world, start, destination and fence, so the environment, the judge and
+the bridge fly it as they fly any mission. Worlds are generated on first use and kept
+(``pool_world``, a bounded cache): the same seed gives the same world.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from sim.addresses import Address
+from sim.config import ConfigError
+from sim.geometry import nearest_obstacle
+from sim.mission import Destination, Geofence, Mission, Start
+from sim.world import World, compile_world, procedural_spec
+
+PROCEDURAL = "procedural:"
+START_SPACING_M = 2.0
+"""Start candidates lie every this many metres along each street's centre line and its two lanes."""
+START_CLEARANCE_M = 2.0
+"""A start is this far at least from every object at the cruise altitude (the start jitter, 0.5 m by
+default, and the drone's 0.4 m radius fit well inside)."""
+WORLD_CACHE = 2048
+"""Pool worlds kept generated (about 20 ms to make one again)."""
+
+
+def parse_world_range(text: str, field: str = "worlds") -> range:
+    """``procedural:A-B`` (A <= B, both included) or ``procedural:A`` -> the seeds; ConfigError naming
+    ``field`` otherwise."""
+    expected = f"expected procedural:A-B (world seeds A to B, integers, A <= B) or procedural:A, got {text!r}"
+    if not isinstance(text, str) or not text.startswith(PROCEDURAL):
+        raise ConfigError(field, expected)
+    lo, sep, hi = text[len(PROCEDURAL):].partition("-")
+    if not lo.isdigit() or (sep and not hi.isdigit()):
+        raise ConfigError(field, expected)
+    first, last = int(lo), int(hi) if sep else int(lo)
+    if last < first:
+        raise ConfigError(field, expected)
+    return range(first, last + 1)
+
+
+@dataclass(frozen=True)
+class TaskPool:
+    """Where a generalist trains: a pool of procedural worlds, starts on their streets, destinations at their
+    addresses. Valid on construction."""
+
+    worlds: str = "procedural:0-999"
+    """The world seeds, ``procedural:A-B`` (both included)."""
+    distance_m: tuple[float, float] = (20.0, 150.0)
+    """[min, max] horizontal distance from the start to the destination, metres."""
+    fence_margin_m: float = 5.0
+    """The fence is the world's bounds widened by this, metres."""
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        parse_world_range(self.worlds)
+        lo, hi = self.distance_m
+        if not 0.0 <= lo < hi:
+            raise ConfigError("distance_m", f"expected [min, max] with 0 <= min < max, got {list(self.distance_m)}")
+        if self.fence_margin_m < 0.0:
+            raise ConfigError("fence_margin_m", f"must be >= 0 (got {self.fence_margin_m})")
+
+    @property
+    def seeds(self) -> range:
+        return parse_world_range(self.worlds)
+
+    def draw(self, base: Mission, rng: np.random.Generator) -> Mission:
+        """One task from ``rng`` (see the module docstring for the order of the draws)."""
+        seeds = self.seeds
+        seed = seeds[int(rng.integers(len(seeds)))]
+        return task_in_world(base, seed, self, rng)
+
+
+class PoolWorld(NamedTuple):
+    """A pool world and what tasks need of it, made once."""
+
+    world: World
+    addresses: tuple[Address, ...]
+    starts_ne: np.ndarray
+    """(K, 2) start candidates, north/east metres: on the streets, clear at the cruise altitude."""
+    bounds_ne: tuple[float, float, float, float]
+    """north_min, east_min, north_max, east_max of the houses and streets, metres."""
+
+
+@functools.lru_cache(maxsize=WORLD_CACHE)
+def pool_world(seed: int, cruise_alt_m: float = 5.0) -> PoolWorld:
+    """The procedural world ``seed`` as generated (``sim.worldgen``, nothing cleared) with its addresses and street
+    starts. A task's flight clears the columns at its start and destination (``load_mission_world``): that
+    only removes objects, so its addresses and starts stay clear."""
+    world = compile_world(procedural_spec(seed))
+    bounds = world_bounds(world)
+    return PoolWorld(world, world.addresses, street_starts(world, cruise_alt_m, bounds), bounds)
+
+
+def world_bounds(world: World) -> tuple[float, float, float, float]:
+    """(north_min, east_min, north_max, east_max) of a world's houses and streets, metres."""
+    spec = world.spec
+    n = [h.north_m + s * h.length_m / 2 for h in spec.houses for s in (-1, 1)]
+    e = [h.east_m + s * h.width_m / 2 for h in spec.houses for s in (-1, 1)]
+    for street in spec.streets:
+        n += [street.from_m[0], street.to_m[0]]
+        e += [street.from_m[1], street.to_m[1]]
+    if not n:
+        raise ValueError(f"world {world.name!r} has no houses or streets to bound it")
+    return min(n), min(e), max(n), max(e)
+
+
+def street_starts(world: World, cruise_alt_m: float, bounds_ne) -> np.ndarray:
+    """(K, 2) points along the streets (centre line and the middle of each half), every ``START_SPACING_M``,
+    within ``bounds_ne``, farther than ``START_CLEARANCE_M`` from every object at the cruise altitude."""
+    n0, e0, n1, e1 = bounds_ne
+    points = []
+    for street in world.spec.streets:
+        a, b = np.asarray(street.from_m, float), np.asarray(street.to_m, float)
+        length = float(np.linalg.norm(b - a))
+        along = (b - a) / length
+        across = np.array([-along[1], along[0]])
+        for s in np.arange(0.0, length + 1e-9, START_SPACING_M):
+            for lane in (-street.width_m / 4, 0.0, street.width_m / 4):
+                points.append(a + s * along + lane * across)
+    pts = np.asarray(points).reshape(-1, 2)
+    inside = (pts[:, 0] >= n0) & (pts[:, 0] <= n1) & (pts[:, 1] >= e0) & (pts[:, 1] <= e1)
+    clear = np.array([nearest_obstacle(world.kind, world.params, p[0], p[1], -cruise_alt_m)[0] > START_CLEARANCE_M
+                      for p in pts])
+    return np.unique(np.round(pts[inside & clear], 3), axis=0)
+
+
+def task_in_world(base: Mission, seed: int, pool: TaskPool, rng: np.random.Generator) -> Mission:
+    """A task in procedural world ``seed``: a (start, address) pair within ``pool.distance_m``, then a heading,
+    from ``rng``. ValueError if the world has no such pair."""
+    pw = pool_world(seed, base.cruise_alt_m)
+    ne = np.array([[a.north_m, a.east_m] for a in pw.addresses]).reshape(-1, 2)
+    d = np.hypot(pw.starts_ne[:, None, 0] - ne[None, :, 0], pw.starts_ne[:, None, 1] - ne[None, :, 1])
+    lo, hi = pool.distance_m
+    pairs = np.argwhere((d >= max(lo, base.goal_radius_m + 1.0)) & (d <= hi))
+    if not len(pairs):
+        raise ValueError(f"world procedural:{seed} has no start and address {lo:g}-{hi:g} m apart")
+    s, k = pairs[int(rng.integers(len(pairs)))]
+    yaw_deg = float(rng.uniform(-180.0, 180.0))
+    return task_mission(base, seed, pw, pw.starts_ne[s], yaw_deg, pw.addresses[k], pool.fence_margin_m)
+
+
+def task_mission(base: Mission, seed: int, pw: PoolWorld, start_ne, yaw_deg: float, address: Address,
+                 fence_margin_m: float) -> Mission:
+    """``base`` flying from ``start_ne`` (north, east) with heading ``yaw_deg`` to ``address`` in world ``seed``,
+    inside the world's bounds widened by ``fence_margin_m``."""
+    n0, e0, n1, e1 = pw.bounds_ne
+    m = fence_margin_m
+    fence = Geofence(north_min_m=n0 - m, north_max_m=n1 + m, east_min_m=e0 - m, east_max_m=e1 + m,
+                     alt_min_m=base.geofence.alt_min_m, alt_max_m=base.geofence.alt_max_m)
+    mission = dataclasses.replace(
+        base, name=f"{PROCEDURAL}{seed} {address.name}", world=f"{PROCEDURAL}{seed}",
+        start=Start(float(start_ne[0]), float(start_ne[1]), round(yaw_deg, 3)),
+        destination=Destination(address.north_m, address.east_m, address.name), geofence=fence)
+    mission.validate()
+    return mission
+
+
+RULES = ("step_s", "cruise_alt_m", "goal_radius_m", "time_limit_steps", "depth_max_m", "wind", "noise")
+"""The fields of a mission that are a batch's rules rather than a task's."""
+
+
+def mission_rules(mission: Mission) -> tuple:
+    """What a batch of vehicles must share: the mission's ``RULES``."""
+    return tuple(getattr(mission, name) for name in RULES)
