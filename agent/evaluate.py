@@ -144,8 +144,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--camera", choices=("stream", "virtual"), default="stream",
                         help="--over-mavlink: the bridge's depth stream, or each agent's own rendering from the "
                              "mission's world at the pose its autopilot reports (as against a real PX4)")
+    parser.add_argument("--suite", metavar="procedural:A-B",
+                        help="the held-out suite instead of --mission: procedural worlds A to B (none of them in the "
+                             "model's training pool), --addresses-per-world each, drawn with --seed; writes "
+                             "OUT/suite.json and a map per world (agent.suite). --mission then gives the rules alone")
+    parser.add_argument("--addresses-per-world", type=int, default=4, metavar="K")
+    parser.add_argument("--distance", type=float, nargs=2, metavar=("MIN_M", "MAX_M"),
+                        help="--suite: start-to-address distances (default: the task pool's, 20 150)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
+    if args.suite:
+        return suite_main(args)
     try:
         net, meta = load_model(args.model)
         mission = resolve_mission(args.mission)
@@ -161,6 +170,40 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(row(result, f"{meta.task.state} {Path(args.model).stem}{' MAVLink' if args.over_mavlink else ''}"))
     print(f"wrote {path}")
+    return 0
+
+
+def suite_main(args) -> int:
+    """``--suite``: the held-out suite's episodes, its record and its maps."""
+    from agent import suite
+    try:
+        net, meta = load_model(args.model)
+        worlds = suite.parse_world_range(args.suite, "suite")
+        suite.check_held_out(worlds, meta, args.model)
+        base = resolve_mission(args.mission)
+        tasks = suite.suite_tasks(base, worlds, args.addresses_per_world, args.seed,
+                                  tuple(args.distance) if args.distance else suite.DEFAULT_DISTANCE_M)
+        result, paths = suite.run_suite(net, meta, tasks, args.seed, args.over_mavlink, args.camera == "virtual")
+        record = {"model": str(args.model), "suite": args.suite, "addresses_per_world": args.addresses_per_world,
+                  "seed": args.seed, "rules": base.name, "over_mavlink": args.over_mavlink,
+                  **suite.suite_result(tasks, result, paths, args.seed)}
+        if args.over_mavlink:
+            for row_, reason in zip(record["rows"], result["reasons"]):
+                row_["reason"] = reason
+        out = Path(args.out or Path(args.model).parent / f"suite_{args.suite.replace(':', '_')}")
+        out.mkdir(parents=True, exist_ok=True)
+        path = atomic_write(out / "suite.json", lambda tmp: Path(tmp).write_text(json.dumps(record, indent=1)))
+        suite.world_plots(tasks, paths, result["outcome_per_episode"], out,
+                          f"{meta.task.state} {Path(args.model).stem}")
+    except (ConfigError, ValueError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    o = record["outcomes"]
+    print(f"{meta.task.state} {Path(args.model).stem} on {args.suite} x {args.addresses_per_world} addresses"
+          f"{' over MAVLink' if args.over_mavlink else ''}: success {100 * record['success_rate']:.1f} % "
+          f"({record['episodes']} episodes), SPL {record['spl']:.3f}, mean return {record['mean_return']:.2f}; "
+          f"success {o['success']} collision {o['collision']} geofence {o['geofence']} timeout {o['timeout']}")
+    print(f"wrote {path} and {len(record['worlds'])} maps")
     return 0
 
 
