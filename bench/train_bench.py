@@ -24,6 +24,12 @@ and 3-step returns):
    that learned: ``1 - (steps - learning_starts) / updates_per_s / wall_s``, i.e. the fraction of
    the loop's wall time not spent in learning steps.
 
+4. The generalist (issue 13): the same training loop over a task pool (``GENERALIST``: JNN-3D with the
+   horizontal actions, the goal's bearing, 3-step returns, 8 vehicles, ``procedural:0-999``), its env
+   steps/s and learner updates/s, and the projected wall time of its ``total_steps``; and the
+   environment alone, random actions, 8 vehicles, stepping D1 and stepping the pool (each episode a
+   new task: a world drawn, its columns cleared, the stack rebuilt), with their ratio.
+
 Each update rate is the best of 3 repeats of >= 1 s (``--quick``: best of 2, >= 0.3 s), after a
 warm-up. Timings are wall-clock; the CPU time other processes took during the run is printed,
 since a busy machine lowers every figure.
@@ -56,6 +62,8 @@ from agent.reproduce import Protocol, run_config
 from agent.train import TrainConfig, train
 from machine import LoadMeter  # bench/machine.py, next to this script
 from sim.env import DeliveryVecEnv
+from sim.task import TaskSpec
+from sim.tasks import TaskPool
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -98,10 +106,11 @@ def baseline_update(online: nn.Module, target: nn.Module, optimizer: torch.optim
 # ---------------------------------------------------------------------------------------------
 
 
-def filled_memory(net: str, transitions: int, seed: int) -> tuple[ReplayMemory, DeliveryVecEnv]:
-    """A ReplayMemory holding about ``transitions`` real transitions of ``net``'s state (random actions)."""
-    cfg = protocol_config(net, seed)
-    env = DeliveryVecEnv(num_envs=FILL_ENVS, mission=MISSION, task=cfg.task)
+def filled_memory(net: str, transitions: int, seed: int, task: TaskSpec | None = None
+                  ) -> tuple[ReplayMemory, DeliveryVecEnv]:
+    """A ReplayMemory holding about ``transitions`` real transitions of ``net``'s state as the protocol trains
+    it, or of ``task`` (random actions on D1)."""
+    env = DeliveryVecEnv(num_envs=FILL_ENVS, mission=MISSION, task=task or protocol_config(net, seed).task)
     space = env.single_observation_space
     n_scalars = space["scalars"].shape[0] if "scalars" in space.spaces else 0
     memory = ReplayMemory(transitions + 2 * FILL_ENVS, FILL_ENVS, space["image"].shape, n_scalars, seed=seed)
@@ -188,6 +197,31 @@ def bench_train(net: str, total_steps: int, learning_starts: int, seed: int) -> 
         return train(cfg, out, progress=False)
 
 
+GENERALIST = TrainConfig(task=TaskSpec(state="jnn3d", actions="horizontal", observe_bearing=True), n_step=3,
+                         num_envs=8, tasks=TaskPool(worlds="procedural:0-999"), total_steps=100_000, torch_threads=THREADS)
+"""The generalist's training configuration under study (issue 13)."""
+
+
+def bench_generalist_train(total_steps: int, learning_starts: int, seed: int) -> dict:
+    cfg = dataclasses.replace(GENERALIST, mission=MISSION, total_steps=total_steps, learning_starts=learning_starts,
+                              replay_size=10_000, checkpoint_every=total_steps + 1, seed=seed)
+    with tempfile.TemporaryDirectory(prefix="train_bench_generalist_") as out:
+        return train(cfg, out, progress=False)
+
+
+def env_steps_per_s(tasks: TaskPool | None, steps: int, seed: int) -> float:
+    """Random-action env steps/s (all vehicles) of GENERALIST's task on D1, or over ``tasks``."""
+    env = DeliveryVecEnv(GENERALIST.num_envs, MISSION, task=GENERALIST.task, tasks=tasks)
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    for _ in range(20):  # warm-up: compiled kernels, the first worlds
+        env.step(rng.integers(0, 3, env.num_envs))
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        env.step(rng.integers(0, 3, env.num_envs))
+    return steps * env.num_envs / (time.perf_counter() - t0)
+
+
 def env_share_corrected(summary: dict, learning_starts: int, updates_per_s: float) -> float:
     """Fraction of the training loop's wall time not spent in learning steps (env, acting, bookkeeping)."""
     learn_s = max(summary["steps"] - learning_starts, 0) / updates_per_s
@@ -251,6 +285,22 @@ def main() -> None:
         print(f"env + acting   {net:<6s} {100 * overhead:8.1f} % of a step (1 - train_sps / updates_per_s); "
               f"{100 * overhead_corrected:.1f} % counting only the {summary['steps'] - learning_starts} "
               f"steps that learned")
+
+    summary = bench_generalist_train(total_steps, learning_starts, args.seed)
+    gen_sps = float(summary["steps_per_s"])
+    memory, env = filled_memory("jnn3d", fill_transitions, args.seed, task=GENERALIST.task)
+    gen_ups = bench_updates("jnn3d", memory, env, min_s, repeats, args.seed)["ours"]
+    env.close()
+    result.update(generalist_train_sps=gen_sps, generalist_updates_per_s=gen_ups,
+                  generalist_projected_min=GENERALIST.total_steps / gen_sps / 60.0)
+    print(f"generalist     {gen_sps:9,.1f} env steps/s in the train loop ({summary['episodes']} episodes), learner "
+          f"{gen_ups:,.1f} updates/s  -> its {GENERALIST.total_steps:,} steps in "
+          f"{result['generalist_projected_min']:,.1f} min")
+    env_steps = 30 if args.quick else 150
+    d1_sps, pool_sps = env_steps_per_s(None, env_steps, args.seed), env_steps_per_s(GENERALIST.tasks, env_steps, args.seed)
+    result.update(env_sps_d1=d1_sps, env_sps_pool=pool_sps, ratio_env_pool_vs_d1=pool_sps / d1_sps)
+    print(f"env alone      {d1_sps:9,.1f} steps/s on D1, {pool_sps:,.1f} over the task pool  ratio pool/D1 "
+          f"{pool_sps / d1_sps:5.2f} x  ({GENERALIST.num_envs} vehicles, random actions)")
 
     for net in NETS:
         print(f"ratio          ours/baseline updates/s {net:<6s} {result[f'ratio_vs_baseline_{net}']:6.2f} x")
