@@ -276,6 +276,21 @@ def test_a_run_saved_before_a_setting_existed_resumes_with_its_default(tmp_path,
         train(cfg, out, resume=True, progress=False)
 
 
+def test_a_run_over_a_task_pool_resumes_and_refuses_another_pool(tmp_path):
+    pool = TaskPool(worlds="procedural:0-4", distance_m=(10.0, 30.0))
+    cfg = TrainConfig(task=TaskSpec(state="jnn3d", actions="horizontal", observe_bearing=True), tasks=pool,
+                      total_steps=300, learning_starts=50, checkpoint_every=150, num_envs=2, replay_size=2000, seed=0)
+    out = tmp_path / "run"
+    train(cfg, out, progress=False)
+    (out / "last.pt").unlink()
+    summary = train(cfg, out, resume=True, progress=False)  # continues from step 150
+    assert summary["steps"] == 300 and (out / "last.pt").exists()
+    with open(out / "episodes.csv") as f:
+        assert {r["task"].split()[0] for r in csv.DictReader(f)} <= {f"procedural:{w}" for w in range(5)}
+    with pytest.raises(ConfigError, match="tasks: differs from the run being resumed"):
+        train(replace(cfg, tasks=replace(pool, worlds="procedural:5-9")), out, resume=True, progress=False)
+
+
 def test_a_runs_generators_are_independent_streams_and_its_record_says_which():
     explore, replay, env_seed = seed_streams(TrainConfig(seed=3))
     first = [explore.random(), np.random.default_rng(replay).random(), np.random.default_rng(env_seed).random()]
