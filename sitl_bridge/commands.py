@@ -7,6 +7,7 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl_bridge.mission_protocol import set_current_item
 from sitl_bridge.modes import FlightModes
 from sitl_bridge.offboard import offboard_fresh
 from sitl_bridge.px4 import FORCE_MAGIC, FlightMode, LandedState, MainMode, custom_mode
@@ -73,9 +74,17 @@ class Commands:
         if cmd == M.MAV_CMD_GET_HOME_POSITION:
             return self.request_message(M.MAVLINK_MSG_ID_HOME_POSITION, link)
         if cmd == M.MAV_CMD_MISSION_START:
-            self.vehicle.statustext(M.MAV_SEVERITY_CRITICAL, "Mission rejected: no mission")
-            return M.MAV_RESULT_DENIED
+            return self.mission_start(p[0])
+        if cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
+            return M.MAV_RESULT_ACCEPTED if set_current_item(self.vehicle, int(p[0])) else M.MAV_RESULT_DENIED
         return M.MAV_RESULT_UNSUPPORTED
+
+    def mission_start(self, first_item: float) -> int:
+        """MAV_CMD_MISSION_START: mission mode from item ``first_item`` (the current one if not a valid index)."""
+        v = self.vehicle
+        if math.isfinite(first_item) and 0 <= first_item < len(v.plan):
+            set_current_item(v, int(first_item))
+        return self.mode_request(FlightMode.MISSION)
 
     def _set_mode_command(self, p) -> int:
         """MAV_CMD_DO_SET_MODE: base mode (custom mode flag required), PX4 main mode, sub mode."""
@@ -183,8 +192,11 @@ class Commands:
             v.statustext(M.MAV_SEVERITY_CRITICAL, "Switching denied: no manual control")
             return M.MAV_RESULT_DENIED
         elif mode == FlightMode.MISSION:
-            v.statustext(M.MAV_SEVERITY_CRITICAL, "Switching denied: no mission")
-            return M.MAV_RESULT_DENIED
+            if not v.plan:
+                v.statustext(M.MAV_SEVERITY_CRITICAL, "Switching denied: no mission")
+                return M.MAV_RESULT_DENIED
+            if v.plan_complete:
+                set_current_item(v, 0)  # a finished mission starts over
         else:
             return M.MAV_RESULT_UNSUPPORTED
         v.failsafe_land_us = None

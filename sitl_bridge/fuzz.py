@@ -533,9 +533,24 @@ def command(conn, cmd: int, *params, timeout_s: float = 2.0, attempts: int = 3):
 
 
 def upload_fence(conn, items, timeout_s: float = 5.0):
-    """The mission protocol, as a ground station runs it; returns the MISSION_ACK type or None."""
+    """The mission protocol for the fence (``FenceItem``s), as a ground station runs it; returns the MISSION_ACK
+    type or None."""
+    return upload_items(conn, M.MAV_MISSION_TYPE_FENCE, [(it.frame, it.command, 1, it.param1, 0.0, 0.0, 0.0, it.x,
+                                                          it.y, it.z) for it in items], timeout_s)
+
+
+def upload_mission(conn, items, timeout_s: float = 5.0):
+    """The mission protocol for the mission (``flight_plan.PlanItem``s); returns the MISSION_ACK type or None."""
+    return upload_items(conn, M.MAV_MISSION_TYPE_MISSION, [(it.frame, it.command, it.autocontinue, it.param1, it.param2,
+                                                            it.param3, it.param4, it.x, it.y, it.z) for it in items],
+                        timeout_s)
+
+
+def upload_items(conn, mission_type: int, rows, timeout_s: float = 5.0):
+    """Upload ``rows`` (frame, command, autocontinue, param1-4, x, y, z) as list ``mission_type``: every
+    MISSION_REQUEST(_INT) answered until the MISSION_ACK, whose type it returns (None on a timeout)."""
     drain(conn)
-    conn.mav.mission_count_send(conn.target_system, conn.target_component, len(items), M.MAV_MISSION_TYPE_FENCE)
+    conn.mav.mission_count_send(conn.target_system, conn.target_component, len(rows), mission_type)
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         m = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True, timeout=0.5)
@@ -543,9 +558,9 @@ def upload_fence(conn, items, timeout_s: float = 5.0):
             continue
         if m.get_type() == "MISSION_ACK":
             return m.type
-        it = items[m.seq]
-        conn.mav.mission_item_int_send(conn.target_system, conn.target_component, m.seq, it.frame, it.command, 0, 1,
-                                       it.param1, 0, 0, 0, it.x, it.y, it.z, M.MAV_MISSION_TYPE_FENCE)
+        frame, command, auto, p1, p2, p3, p4, x, y, z = rows[m.seq]
+        conn.mav.mission_item_int_send(conn.target_system, conn.target_component, m.seq, frame, command, 0, auto,
+                                       p1, p2, p3, p4, x, y, z, mission_type)
     return None
 
 

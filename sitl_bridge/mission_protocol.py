@@ -1,9 +1,11 @@
-"""MAVLink's mission protocol for the geofence: upload (with retries), download and clear.
+"""MAVLink's mission protocol for the mission and the geofence: upload (with retries), download, clear, and
+the current item.
 
-Only the fence list (MAV_MISSION_TYPE_FENCE) holds items; the mission and rally lists are empty and
-read-only. An upload is a ``Transfer`` per link: each item is asked for with MISSION_REQUEST_INT, again
-after ``MISSION_RETRY_S`` without an answer, and the upload is cancelled after ``MISSION_RETRIES``.
-The fence is replaced only when every item has arrived and the zones parse.
+The mission list (MAV_MISSION_TYPE_MISSION, ``flight_plan``) and the fence list (MAV_MISSION_TYPE_FENCE)
+hold items; the rally list is not supported. An upload is a ``Transfer`` per link: each item is asked for
+with MISSION_REQUEST_INT, again after ``MISSION_RETRY_S`` without an answer, and the upload is cancelled
+after ``MISSION_RETRIES``. A list is replaced only when every item has arrived and the whole list is
+accepted (the fence's zones parse; the mission's commands and frames are ones this autopilot flies).
 """
 
 from __future__ import annotations
@@ -14,10 +16,13 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_bridge.fence import FenceError, FenceItem, parse_items
+from sitl_bridge.flight_plan import MAX_MISSION_ITEMS, PlanError, PlanItem, check_plan
 from sitl_bridge.vehicle import Vehicle
 
 M = mavlink
 FENCE = M.MAV_MISSION_TYPE_FENCE
+MISSION = M.MAV_MISSION_TYPE_MISSION
+TYPES = (MISSION, FENCE)
 MISSION_RETRY_S = 0.5
 MISSION_RETRIES = 10
 MAX_FENCE_ITEMS = 1024
@@ -31,6 +36,7 @@ class Transfer:
 
     link: object
     peer: tuple[int, int]
+    mtype: int
     count: int
     items: list = field(default_factory=list)
     deadline_us: int = 0
@@ -46,7 +52,7 @@ def _mission_type(msg) -> int:
 
 
 class MissionProtocol:
-    """The fence's mission protocol for ``vehicle`` (its ``geofence``), one upload at a time per link."""
+    """The mission protocol for ``vehicle`` (its ``plan`` and its ``geofence``), one upload at a time per link."""
 
     def __init__(self, vehicle: Vehicle):
         self.vehicle = vehicle
@@ -56,10 +62,26 @@ class MissionProtocol:
         return {"MISSION_COUNT": self.on_mission_count, "MISSION_ITEM_INT": self.on_mission_item_int,
                 "MISSION_ITEM": self.on_mission_item, "MISSION_REQUEST_LIST": self.on_mission_request_list,
                 "MISSION_REQUEST_INT": self.on_mission_request_int, "MISSION_REQUEST": self.on_mission_request,
-                "MISSION_CLEAR_ALL": self.on_mission_clear_all, "MISSION_ACK": self.on_mission_ack}
+                "MISSION_CLEAR_ALL": self.on_mission_clear_all, "MISSION_ACK": self.on_mission_ack,
+                "MISSION_SET_CURRENT": self.on_mission_set_current}
 
     def _ack(self, link, peer: tuple[int, int], result: int, mtype: int) -> None:
         self.vehicle.send(link, link.mav.mission_ack_encode(*peer, result, mtype))
+
+    def set_plan(self, items: list[PlanItem]) -> None:
+        """Replace the mission (raises PlanError, leaving it as it was, for an item this autopilot cannot fly);
+        it starts again from its first item."""
+        check_plan(items)
+        v = self.vehicle
+        v.plan, v.plan_seq, v.plan_started, v.plan_reached = list(items), 0, False, -1
+        v.plan_target, v.plan_hold_until_us, v.plan_speed_mps = None, None, math.nan
+        v.announce(M.MAVLINK_MSG_ID_MISSION_CURRENT)
+
+    def _items(self, mtype: int) -> list:
+        return self.vehicle.plan if mtype == MISSION else self.vehicle.geofence.items
+
+    def _store(self, mtype: int, items: list) -> None:
+        (self.set_plan if mtype == MISSION else self.set_fence)(items)
 
     def set_fence(self, items: list[FenceItem]) -> None:
         """Replace the fence (raises FenceError, leaving it as it was, if the items do not parse)."""
@@ -71,22 +93,22 @@ class MissionProtocol:
     # ------------------------------------------------------------------ upload
     def on_mission_count(self, msg, link) -> None:
         peer, mtype = _peer(msg), _mission_type(msg)
-        if mtype != FENCE:
+        if mtype not in TYPES:
             self._ack(link, peer, M.MAV_MISSION_UNSUPPORTED, mtype)
             return
         if msg.count == 0:
-            self.set_fence([])
+            self._store(mtype, [])
             self._ack(link, peer, M.MAV_MISSION_ACCEPTED, mtype)
             return
-        if msg.count > MAX_FENCE_ITEMS:
+        if msg.count > (MAX_MISSION_ITEMS if mtype == MISSION else MAX_FENCE_ITEMS):
             self._ack(link, peer, M.MAV_MISSION_NO_SPACE, mtype)
             return
-        self.transfers[id(link)] = Transfer(link, peer, int(msg.count))
+        self.transfers[id(link)] = Transfer(link, peer, mtype, int(msg.count))
         self._request_next(self.transfers[id(link)])
 
     def _request_next(self, tr: Transfer) -> None:
         tr.deadline_us = self.vehicle.now_us + int(MISSION_RETRY_S * 1e6)
-        self.vehicle.send(tr.link, tr.link.mav.mission_request_int_encode(*tr.peer, len(tr.items), FENCE))
+        self.vehicle.send(tr.link, tr.link.mav.mission_request_int_encode(*tr.peer, len(tr.items), tr.mtype))
 
     def on_mission_item_int(self, msg, link) -> None:
         self._mission_item(msg, link, int(msg.x), int(msg.y))
@@ -100,26 +122,31 @@ class MissionProtocol:
 
     def _mission_item(self, msg, link, x: int, y: int) -> None:
         tr = self.transfers.get(id(link))
-        if tr is None or _mission_type(msg) != FENCE:
+        if tr is None or _mission_type(msg) != tr.mtype:
             return
         if msg.seq != len(tr.items):
             if msg.seq > len(tr.items):
                 self._request_next(tr)
             return
-        tr.items.append(FenceItem(int(msg.command), int(msg.frame), float(msg.param1), x, y,
-                                  float(msg.z) if math.isfinite(msg.z) else 0.0))
+        if tr.mtype == MISSION:
+            tr.items.append(PlanItem(int(msg.command), int(msg.frame), float(msg.param1), float(msg.param2),
+                                     float(msg.param3), float(msg.param4), x, y, float(msg.z), int(msg.autocontinue)))
+        else:
+            tr.items.append(FenceItem(int(msg.command), int(msg.frame), float(msg.param1), x, y,
+                                      float(msg.z) if math.isfinite(msg.z) else 0.0))
         tr.retries = 0
         if len(tr.items) < tr.count:
             self._request_next(tr)
             return
         del self.transfers[id(link)]
         try:
-            self.set_fence(tr.items)
+            self._store(tr.mtype, tr.items)
             result = M.MAV_MISSION_ACCEPTED
-        except FenceError as e:
-            self.vehicle.statustext(M.MAV_SEVERITY_CRITICAL, f"Geofence upload rejected: {e}")
+        except (FenceError, PlanError) as e:
+            what = "Mission" if tr.mtype == MISSION else "Geofence"
+            self.vehicle.statustext(M.MAV_SEVERITY_CRITICAL, f"{what} upload rejected: {e}")
             result = e.result
-        self._ack(link, tr.peer, result, FENCE)
+        self._ack(link, tr.peer, result, tr.mtype)
 
     def service_transfers(self) -> None:
         """Ask again for an item not answered in time; cancel an upload after MISSION_RETRIES."""
@@ -128,14 +155,14 @@ class MissionProtocol:
                 tr.retries += 1
                 if tr.retries > MISSION_RETRIES:
                     del self.transfers[key]
-                    self._ack(tr.link, tr.peer, M.MAV_MISSION_OPERATION_CANCELLED, FENCE)
+                    self._ack(tr.link, tr.peer, M.MAV_MISSION_OPERATION_CANCELLED, tr.mtype)
                 else:
                     self._request_next(tr)
 
     # ------------------------------------------------------------------ download and clear
     def on_mission_request_list(self, msg, link) -> None:
         mtype = _mission_type(msg)
-        count = len(self.vehicle.geofence.items) if mtype == FENCE else 0
+        count = len(self._items(mtype)) if mtype in TYPES else 0
         self.vehicle.send(link, link.mav.mission_count_encode(*_peer(msg), count, mtype))
 
     def on_mission_request_int(self, msg, link) -> None:
@@ -146,12 +173,20 @@ class MissionProtocol:
 
     def _send_item(self, msg, link, as_int: bool) -> None:
         peer, mtype = _peer(msg), _mission_type(msg)
-        items = self.vehicle.geofence.items
-        if mtype != FENCE or not 0 <= msg.seq < len(items):
+        items = self._items(mtype) if mtype in TYPES else []
+        if not 0 <= msg.seq < len(items):
             self._ack(link, peer, M.MAV_MISSION_INVALID_SEQUENCE, mtype)
             return
         item = items[msg.seq]
-        if as_int:
+        if mtype == MISSION:
+            current = msg.seq == self.vehicle.plan_seq
+            message = item.message(link.mav, msg.seq, *peer, current)
+            if not as_int:
+                message = link.mav.mission_item_encode(*peer, msg.seq, item.frame, item.command, int(current),
+                                                       item.autocontinue, item.param1, item.param2, item.param3,
+                                                       item.param4, item.x * 1e-7, item.y * 1e-7, item.z, mtype)
+            self.vehicle.send(link, message)
+        elif as_int:
             self.vehicle.send(link, item.message(link.mav, msg.seq, *peer))
         else:
             self.vehicle.send(link, link.mav.mission_item_encode(*peer, msg.seq, item.frame, item.command, 0, 1,
@@ -162,7 +197,26 @@ class MissionProtocol:
         mtype = _mission_type(msg)
         if mtype in (FENCE, M.MAV_MISSION_TYPE_ALL):
             self.set_fence([])
+        if mtype in (MISSION, M.MAV_MISSION_TYPE_ALL):
+            self.set_plan([])
         self._ack(link, _peer(msg), M.MAV_MISSION_ACCEPTED, mtype)
+
+    def on_mission_set_current(self, msg, link) -> None:
+        """MISSION_SET_CURRENT (deprecated for MAV_CMD_DO_SET_MISSION_CURRENT): answered with MISSION_CURRENT."""
+        if set_current_item(self.vehicle, int(msg.seq)):
+            self.vehicle.send(link, self.vehicle.build(M.MAVLINK_MSG_ID_MISSION_CURRENT, link.mav))
+        else:
+            self._ack(link, _peer(msg), M.MAV_MISSION_INVALID_SEQUENCE, MISSION)
 
     def on_mission_ack(self, msg, link) -> None:
         pass  # the end of a download; nothing to do
+
+
+def set_current_item(vehicle: Vehicle, seq: int) -> bool:
+    """Make mission item ``seq`` the current one (the vehicle flies to it next in mission mode); False if there
+    is no such item."""
+    if not 0 <= seq < len(vehicle.plan):
+        return False
+    vehicle.plan_seq, vehicle.plan_target, vehicle.plan_hold_until_us = seq, None, None
+    vehicle.announce(M.MAVLINK_MSG_ID_MISSION_CURRENT)
+    return True

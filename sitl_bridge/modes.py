@@ -13,6 +13,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_bridge.fence import stopping_point
+from sitl_bridge.flight_plan import item_target_ned
 from sitl_bridge.guidance import Control, hold_position, idle, track_offboard
 from sitl_bridge.offboard import offboard_fresh
 from sitl_bridge.px4 import FlightMode, GeofenceAction, LandedState, mode_name
@@ -32,7 +33,11 @@ RTL_HEADING_MIN_M = 2.0
 """Return cruise: farther than this from home, head for it; nearer, keep the heading."""
 RTL_ARRIVED_SPEED_MPS = 0.5
 ARMABLE = (FlightMode.HOLD, FlightMode.OFFBOARD, FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.POSCTL,
-           FlightMode.ALTCTL)
+           FlightMode.ALTCTL, FlightMode.MISSION)
+MISSION_ALT_REACHED_M = 0.8
+"""A mission position is reached within this height of it (PX4's NAV_MC_ALT_RAD default)."""
+MISSION_HEADING_MIN_M = 2.0
+"""Farther than this from a mission position, head for it."""
 
 
 class FlightModes:
@@ -41,7 +46,8 @@ class FlightModes:
     def __init__(self, vehicle: Vehicle):
         self.vehicle = vehicle
         self._fly = {FlightMode.TAKEOFF: self._fly_takeoff, FlightMode.LAND: self._fly_land,
-                     FlightMode.RETURN: self._fly_return, FlightMode.OFFBOARD: self._fly_offboard}
+                     FlightMode.RETURN: self._fly_return, FlightMode.OFFBOARD: self._fly_offboard,
+                     FlightMode.MISSION: self._fly_mission}
 
     # ------------------------------------------------------------------ transitions
     def set_mode(self, mode: int, reason: str | None = None) -> None:
@@ -52,6 +58,10 @@ class FlightModes:
             v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
         if mode == FlightMode.RETURN and v.mode != FlightMode.RETURN:
             v.rtl_phase = "climb"
+        if mode == FlightMode.MISSION and v.mode != FlightMode.MISSION:
+            v.plan_started, v.plan_target, v.plan_hold_until_us = True, None, None
+        if (mode == FlightMode.MISSION) != (v.mode == FlightMode.MISSION):
+            v.announce(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
         v.mode = int(mode)
 
     def disarm(self, reason: str) -> None:
@@ -183,6 +193,93 @@ class FlightModes:
             v.rtl_phase = "land"
         return ctl
 
+    def _fly_mission(self) -> Control:
+        """AUTO.MISSION: the current item's law (``flight_plan``); when the last is done, hold there. From the
+        ground, a position item first climbs to its altitude where the vehicle stands, as PX4's take-off does."""
+        v = self.vehicle
+        while not v.plan_complete and not v.plan[v.plan_seq].is_nav:  # DO items act at once
+            item = v.plan[v.plan_seq]
+            if item.command == mavlink.MAV_CMD_DO_CHANGE_SPEED and item.param2 > 0:
+                v.plan_speed_mps = item.param2
+            self._next_item(reached=False)
+        if v.plan_complete:
+            return self._fly_hold()
+        item = v.plan[v.plan_seq]
+        if item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._next_item(reached=True)
+            self.set_mode(FlightMode.RETURN)
+            return self._fly_return()
+        if v.plan_target is None:
+            v.plan_target = item_target_ned(item, v.projection, v.origin_alt_amsl_m, v.home_ned, v.pos)
+            if item.command == mavlink.MAV_CMD_NAV_TAKEOFF:
+                v.plan_target[:2] = v.pos[:2]
+        target = v.plan_target
+        if item.command == mavlink.MAV_CMD_NAV_LAND:
+            return self._mission_land(target)
+        if v.landed != LandedState.IN_AIR or item.command == mavlink.MAV_CMD_NAV_TAKEOFF:
+            return self._mission_climb(target, item)
+        return self._mission_waypoint(target, item)
+
+    def _mission_climb(self, target: np.ndarray, item) -> Control:
+        v = self.vehicle
+        if v.landed == LandedState.ON_GROUND:
+            v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
+        ctl = self._hold(v.hold_pos, v.hold_yaw)
+        ctl.vel_ned[2] = max(v.params["MPC_Z_P"] * (target[2] - v.pos[2]), -v.params["MPC_TKO_SPEED"])
+        ctl.z_hold, ctl.ground_check = False, False
+        if abs(v.pos[2] - target[2]) < MISSION_ALT_REACHED_M / 2:
+            v.landed = LandedState.IN_AIR
+            if item.command == mavlink.MAV_CMD_NAV_TAKEOFF:
+                self._next_item(reached=True)
+        return ctl
+
+    def _mission_waypoint(self, target: np.ndarray, item) -> Control:
+        v = self.vehicle
+        off = target[:2] - v.pos[:2]
+        far = math.hypot(off[0], off[1])
+        heading = math.atan2(off[1], off[0]) if far > MISSION_HEADING_MIN_M else v.yaw
+        ctl = self._hold(target, heading)
+        if math.isfinite(v.plan_speed_mps):
+            speed = math.hypot(ctl.vel_ned[0], ctl.vel_ned[1])
+            if speed > v.plan_speed_mps:
+                ctl.vel_ned[:2] *= v.plan_speed_mps / speed
+        accept = item.param2 if math.isfinite(item.param2) and item.param2 > 0 else v.params["NAV_ACC_RAD"]
+        if v.plan_hold_until_us is None and far <= accept and abs(v.pos[2] - target[2]) < MISSION_ALT_REACHED_M:
+            hold_s = item.param1 if math.isfinite(item.param1) and item.param1 > 0 else 0.0
+            v.plan_hold_until_us = v.now_us + int(hold_s * 1e6)
+            v.hold_pos, v.hold_yaw = target.copy(), v.yaw
+        if v.plan_hold_until_us is not None and v.now_us >= v.plan_hold_until_us:
+            self._next_item(reached=True)
+        return ctl
+
+    def _mission_land(self, target: np.ndarray) -> Control:
+        v = self.vehicle
+        if v.landed == LandedState.ON_GROUND:
+            self._next_item(reached=True)
+            return self._fly_hold()
+        if v.landed != LandedState.LANDING and math.hypot(*(target[:2] - v.pos[:2])) > v.params["NAV_ACC_RAD"]:
+            return self._hold(np.array([target[0], target[1], v.pos[2]]), v.yaw)
+        if v.landed != LandedState.LANDING:
+            v.hold_pos, v.hold_yaw = np.array([target[0], target[1], v.pos[2]]), v.yaw
+            v.landed = LandedState.LANDING
+        ctl = self._hold(v.hold_pos, v.hold_yaw)
+        ctl.vel_ned[2] = v.params["MPC_LAND_SPEED"]
+        ctl.z_hold, ctl.ground_check = False, False
+        return ctl
+
+    def _next_item(self, reached: bool) -> None:
+        """The current mission item is done: MISSION_ITEM_REACHED for a position item, then the next one."""
+        v = self.vehicle
+        if reached:
+            v.plan_reached = v.plan_seq
+            v.announce(mavlink.MAVLINK_MSG_ID_MISSION_ITEM_REACHED)
+        v.plan_seq += 1
+        v.plan_target, v.plan_hold_until_us = None, None
+        v.announce(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
+        if v.plan_complete:
+            v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
+            v.statustext(mavlink.MAV_SEVERITY_INFO, "Mission finished, loitering")
+
     # ------------------------------------------------------------------ after physics
     def after_physics(self, collided: bool, obstacle: str, ctl: Control) -> None:
         """Crash, ground contact, landed state, auto-disarm and the geofence, once per tick."""
@@ -198,7 +295,7 @@ class FlightModes:
                 return
             self._touch_down()
         elif ctl.active and v.pos[2] < -LIFTOFF_M and v.landed == LandedState.ON_GROUND:
-            v.landed = (LandedState.TAKEOFF if v.mode in (FlightMode.TAKEOFF, FlightMode.OFFBOARD)
+            v.landed = (LandedState.TAKEOFF if v.mode in (FlightMode.TAKEOFF, FlightMode.OFFBOARD, FlightMode.MISSION)
                         else LandedState.IN_AIR)
         self._end_takeoff()
         self._auto_disarm()
@@ -225,7 +322,7 @@ class FlightModes:
             v.landed = LandedState.IN_AIR
             self.set_mode(FlightMode.HOLD)
             v.hold_pos = np.array([v.hold_pos[0], v.hold_pos[1], v.takeoff_z])
-        if v.landed == LandedState.TAKEOFF and v.mode != FlightMode.TAKEOFF and not (
+        if v.landed == LandedState.TAKEOFF and v.mode not in (FlightMode.TAKEOFF, FlightMode.MISSION) and not (
                 v.mode == FlightMode.OFFBOARD and v.pos[2] > -OFFBOARD_CLIMB_OUT_M):
             v.landed = LandedState.IN_AIR
 

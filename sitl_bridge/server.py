@@ -42,7 +42,7 @@ ONBOARD_RATES_HZ = {
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
     M.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5, M.MAVLINK_MSG_ID_VFR_HUD: 10.0,
     M.MAVLINK_MSG_ID_ALTITUDE: 10.0, M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
-    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.2,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.2, M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
 }
 """Streams of the offboard link (PX4's "onboard" MAVLink mode), Hz; at most the 50 Hz tick rate."""
 GCS_RATES_HZ = {
@@ -50,6 +50,7 @@ GCS_RATES_HZ = {
     M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_ATTITUDE: 10.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5, M.MAVLINK_MSG_ID_VFR_HUD: 4.0, M.MAVLINK_MSG_ID_ALTITUDE: 1.0,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
 }
 """Streams of the ground-station link (PX4's "normal" mode), Hz."""
 DYNAMICS = ("reduced", "jsbsim")
@@ -295,6 +296,12 @@ class Bridge:
             if message is not None:
                 link.send(message)
         ap.outbox.clear()
+        for msg_id in ap.announcements:
+            for link in pair:
+                message = ap.build(msg_id, link.mav)
+                if message is not None:
+                    link.send(message)
+        ap.announcements.clear()
         for severity, text in ap.statustexts:
             chunks = statustext_chunks(text.encode())
             text_id = 0  # a text in one message

@@ -29,7 +29,7 @@ STREAMABLE = {
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
     M.MAVLINK_MSG_ID_VFR_HUD, M.MAVLINK_MSG_ID_ALTITUDE, M.MAVLINK_MSG_ID_BATTERY_STATUS,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_HOME_POSITION,
-    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, M.MAVLINK_MSG_ID_MISSION_CURRENT,
 }
 """Messages a link may stream (MAV_CMD_SET_MESSAGE_INTERVAL)."""
 REQUESTABLE = STREAMABLE | {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
@@ -69,7 +69,27 @@ class Telemetry:
             M.MAVLINK_MSG_ID_ALTITUDE: self.altitude,
             M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self.position_target_local_ned,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: self.mission_current,
+            M.MAVLINK_MSG_ID_MISSION_ITEM_REACHED: self.mission_item_reached,
         }
+
+    def mission_current(self, mav):
+        """MISSION_CURRENT: the current item, the count, and the mission's state (MAVLink's MISSION_STATE)."""
+        v = self.vehicle
+        if not v.plan:
+            state = M.MISSION_STATE_NO_MISSION
+        elif v.plan_complete:
+            state = M.MISSION_STATE_COMPLETE
+        elif not v.plan_started:
+            state = M.MISSION_STATE_NOT_STARTED
+        else:
+            state = M.MISSION_STATE_ACTIVE if v.mode == FlightMode.MISSION else M.MISSION_STATE_PAUSED
+        seq = min(v.plan_seq, max(len(v.plan) - 1, 0))
+        return mav.mission_current_encode(seq, len(v.plan), state, int(v.mode == FlightMode.MISSION))
+
+    def mission_item_reached(self, mav):
+        v = self.vehicle
+        return None if v.plan_reached < 0 else mav.mission_item_reached_encode(v.plan_reached)
 
     def build(self, msg_id: int, mav):
         """The message ``msg_id`` as it is now, or None if this autopilot has no such message."""

@@ -7,6 +7,8 @@ them holds flight state of its own apart from what its protocol needs (a fence u
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -52,6 +54,20 @@ class Vehicle:
         self.last_safe_pos = self.pos.copy()
         self.rtl_phase = ""
         self.rtl_z = 0.0
+        self.plan: list = []
+        """The mission (``flight_plan.PlanItem``s) as uploaded and accepted."""
+        self.plan_seq = 0
+        """The current mission item."""
+        self.plan_started = False
+        self.plan_reached = -1
+        """The last mission item reached (MISSION_ITEM_REACHED)."""
+        self.plan_target = None
+        """Local NED target of the current position item, set when it becomes current."""
+        self.plan_hold_until_us: int | None = None
+        self.plan_speed_mps = math.nan
+        """DO_CHANGE_SPEED's ground speed for the mission (NaN: the speed limit)."""
+        self.announcements: list[int] = []
+        """Message ids to send on every link after this tick (built by the telemetry encoders)."""
         self.outbox: list[tuple[object | None, object]] = []  # (link or None for all, message)
         self.statustexts: list[tuple[int, str]] = []
         self.companion_attached = False
@@ -81,6 +97,15 @@ class Vehicle:
     def send(self, link, message) -> None:
         """Queue ``message`` for ``link`` (the server sends the outbox after each step)."""
         self.outbox.append((link, message))
+
+    def announce(self, msg_id: int) -> None:
+        """Send message ``msg_id`` as it is after this tick on every link (MISSION_CURRENT on a change, ...)."""
+        if msg_id not in self.announcements:
+            self.announcements.append(msg_id)
+
+    @property
+    def plan_complete(self) -> bool:
+        return bool(self.plan) and self.plan_seq >= len(self.plan)
 
     def statustext(self, severity: int, text: str) -> None:
         """Queue a STATUSTEXT for every link (the server encodes it per link, in chunks if it is long)."""

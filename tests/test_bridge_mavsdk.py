@@ -248,3 +248,51 @@ def test_example_offboard_velocity_against_serve(frame):
         assert text in bridge_out, f"{text!r} missing:\n{bridge_out}"
     assert not [t for t in serve.lines if any(bad in t for bad in BAD_TEXTS)], bridge_out
     assert rc == 0 and "sitl_bridge stopped after" in bridge_out, bridge_out
+
+
+def test_mavsdk_mission_upload_start_progress_and_return():
+    """MAVSDK's mission example's flow: two waypoints (fly-through, 5 m/s) with return to launch after the
+    mission, uploaded and read back, armed, started; progress to the end, then home and disarmed."""
+    from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
+
+    texts: list[str] = []
+    cfg = loopback_config(speed=SPEED, noise=False)
+    with Bridge(cfg, log=texts.append) as bridge:
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.gcs_port}") == ConnectionResult.SUCCESS
+            system = sdk.first_autopilot(10.0)
+            assert system is not None, "MAVSDK found no autopilot"
+            tel, action, mission = Telemetry(system), Action(system), Mission(system)
+            wait_until(lambda: (h := tel.health()).is_armable and h.is_global_position_ok, 10.0, "health ok")
+            home = tel.home()
+            nan = float("nan")
+
+            def waypoint(north_m: float, east_m: float) -> MissionItem:
+                lat = home.latitude_deg + math.degrees(north_m / 6371000.0)
+                lon = home.longitude_deg + math.degrees(east_m / 6371000.0 / math.cos(math.radians(home.latitude_deg)))
+                return MissionItem(lat, lon, 6.0, 5.0, True, nan, nan, MissionItem.CameraAction.NONE, nan, nan,
+                                   nan, nan, nan, MissionItem.VehicleAction.NONE)
+
+            plan = MissionPlan([waypoint(15.0, 0.0), waypoint(15.0, -10.0)])
+            mission.set_return_to_launch_after_mission(True)
+            mission.upload_mission(plan)
+            back = mission.download_mission()
+            assert len(back.mission_items) == 2
+            assert abs(back.mission_items[1].latitude_deg - plan.mission_items[1].latitude_deg) < 2e-7
+            assert len(bridge.autopilots[0].plan) == 5  # waypoint, speed, waypoint, speed, return
+
+            progress: list[tuple[int, int]] = []
+            mission.subscribe_mission_progress(lambda p, _ud: progress.append((p.current, p.total)))
+            action.arm()
+            wait_until(tel.armed, 5.0, "armed")
+            mission.start_mission()
+            wait_until(lambda: tel.flight_mode() == FlightMode.MISSION, 5.0, "mission mode")
+            wait_until(mission.is_mission_finished, 60.0, "the mission finished")
+            wait_until(lambda: not tel.armed(), 60.0, "back home, landed and disarmed")
+            n, e, _ = ned(tel)
+            assert math.hypot(n, e) < 1.0, (n, e)
+            assert progress[-1] == (2, 2) and (1, 2) in progress, progress
+            assert not [t for t in texts if any(b in t for b in BAD_TEXTS)], texts
+        finally:
+            del sdk
