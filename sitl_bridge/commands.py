@@ -160,9 +160,10 @@ class Commands:
 
     def reposition(self, p, is_int: bool) -> int:
         """MAV_CMD_DO_REPOSITION: hold at latitude p[4], longitude p[5] (each kept if NaN or both 0), altitude
-        AMSL p[6] (kept if NaN)."""
+        AMSL p[6] (kept if NaN), heading p[3] in radians (kept if NaN): PX4 takes param 4 as radians, not the
+        degrees MAVLink's spec says, and MAVSDK's goto_location sends radians."""
         v = self.vehicle
-        if not v.armed or v.landed == LandedState.ON_GROUND:
+        if not v.armed or v.crashed or v.landed == LandedState.ON_GROUND:
             return M.MAV_RESULT_DENIED
         lat, lon, alt = p[4], p[5], p[6]
         target = v.pos.copy()
@@ -176,11 +177,17 @@ class Commands:
             target[2] = v.origin_alt_amsl_m - alt
         self.modes.set_mode(FlightMode.HOLD)
         v.hold_pos = target
+        if math.isfinite(p[3]):
+            v.hold_yaw = float(p[3])  # param 4: the heading, radians as PX4's navigator reads it (MAVSDK sends it so)
         return M.MAV_RESULT_ACCEPTED
 
     def mode_request(self, mode: int) -> int:
-        """A mode change asked for by a client: accepted where PX4 would switch (without RC or a mission)."""
+        """A mode change asked for by a client: accepted where PX4 would switch (without RC); none after a flight
+        termination."""
         v = self.vehicle
+        if v.crashed:
+            v.statustext(M.MAV_SEVERITY_CRITICAL, "Switching denied: flight terminated")
+            return M.MAV_RESULT_DENIED
         if mode == FlightMode.OFFBOARD:
             if not offboard_fresh(v):
                 return M.MAV_RESULT_TEMPORARILY_REJECTED

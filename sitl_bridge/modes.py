@@ -19,6 +19,7 @@ from sitl_bridge.offboard import offboard_fresh
 from sitl_bridge.px4 import FlightMode, GeofenceAction, LandedState, mode_name
 from sitl_bridge.vehicle import Vehicle
 
+GRAVITY_MPS2 = 9.80665
 LAND_SPEED_TOUCHDOWN_MPS = 2.0
 """Ground contact slower than this while landing is a touchdown; faster (or outside take-off/land) a crash."""
 TAKEOFF_REACHED_M = 0.1
@@ -71,9 +72,11 @@ class FlightModes:
         v.statustext(mavlink.MAV_SEVERITY_INFO, reason)
 
     def crash(self, reason: str) -> None:
+        """Flight termination: disarmed, motors off (the vehicle falls, ``_fall``), no mode accepted again."""
         v = self.vehicle
         v.crashed = True
         v.armed = False
+        v.fall_us = v.now_us
         v.state.vel_ned[v.index] = 0.0
         v.statustext(mavlink.MAV_SEVERITY_EMERGENCY, f"{reason}: flight terminated")
 
@@ -284,7 +287,10 @@ class FlightModes:
     def after_physics(self, collided: bool, obstacle: str, ctl: Control) -> None:
         """Crash, ground contact, landed state, auto-disarm and the geofence, once per tick."""
         v = self.vehicle
-        if v.crashed or not v.armed:
+        if v.crashed:
+            self._fall()
+            return
+        if not v.armed:
             return
         if collided:
             self.crash(f"Collision with {obstacle}")
@@ -300,6 +306,22 @@ class FlightModes:
         self._end_takeoff()
         self._auto_disarm()
         self._geofence()
+
+    def _fall(self) -> None:
+        """A crashed vehicle's motors are off: it falls freely (no drag, straight down) until it lies on the
+        ground, where it stays."""
+        v = self.vehicle
+        i = v.index
+        dt = 0.0 if v.fall_us is None else (v.now_us - v.fall_us) / 1e6
+        v.fall_us = v.now_us
+        if v.pos[2] >= 0.0:
+            return
+        v.state.vel_ned[i, :2] = 0.0
+        v.state.vel_ned[i, 2] += GRAVITY_MPS2 * dt
+        v.pos[2] = min(v.pos[2] + v.state.vel_ned[i, 2] * dt, 0.0)
+        if v.pos[2] >= 0.0:
+            v.state.vel_ned[i] = 0.0
+            v.landed = LandedState.ON_GROUND
 
     def _touch_down(self) -> None:
         """On the ground, at rest; the first tick of it is the touchdown."""

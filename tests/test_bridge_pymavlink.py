@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import struct
 import time
 
@@ -368,3 +369,38 @@ def test_a_long_statustext_goes_in_chunks_and_is_put_together():
         finally:
             link.close()
     assert said[0] == "Geofence upload rejected: fence item 0: polygon vertex count 2.5 must be an integer in [3, 1024]"
+
+
+def test_reposition_turns_to_its_heading(flying):
+    _, m = flying
+    nan = float("nan")
+    assert command(m, M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.radians(90.0), nan, nan, nan) == M.MAV_RESULT_ACCEPTED
+    att = wait_for(m, "ATTITUDE", lambda a: abs(a.yaw - math.radians(90.0)) < math.radians(2.0), timeout_s=15.0)
+    assert abs(att.yawspeed) < 0.5
+
+
+def test_a_vehicle_that_crashes_in_the_air_falls_and_takes_no_more_modes(tmp_path):
+    world = tmp_path / "wall.yaml"
+    world.write_text("name: wall\nhouses:\n  - {north_m: 12.0, east_m: 0.0, length_m: 4.0, width_m: 20.0, height_m: 15.0}\n")
+    cfg = loopback_config(**FAST, world=str(world))
+    with Bridge(cfg) as bridge:
+        m = connect(cfg.offboard_port)
+        assert set_param(m, "COM_OF_LOSS_T", SLOW_HOST_LOSS_T_S) == SLOW_HOST_LOSS_T_S
+        z = take_off(m).z
+        for _ in range(3):
+            send_velocity(m, 3.0, 0.0, z)
+        assert set_mode(m, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+        end = time.monotonic() + 20.0
+        while not bridge.autopilots[0].crashed and time.monotonic() < end:
+            send_velocity(m, 3.0, 0.0, z)  # north into the wall
+            time.sleep(0.02)
+        assert bridge.autopilots[0].crashed
+        hit_alt = -bridge.autopilots[0].pos[2]
+        assert hit_alt > 2.0
+        wait_for(m, "EXTENDED_SYS_STATE", lambda s: s.landed_state == M.MAV_LANDED_STATE_ON_GROUND, timeout_s=10.0)
+        pos = wait_for(m, "LOCAL_POSITION_NED")
+        assert abs(pos.z) < 0.05 and pos.x < 10.0  # on the ground at the foot of the wall
+        assert wait_for(m, "HEARTBEAT").system_status == M.MAV_STATE_EMERGENCY
+        for mode in (FlightMode.LAND, FlightMode.RETURN, FlightMode.HOLD):
+            assert set_mode(m, mode) == M.MAV_RESULT_DENIED
+        assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_DENIED
