@@ -20,6 +20,10 @@ from sitl_bridge.px4 import FlightMode, GeofenceAction, LandedState, mode_name
 from sitl_bridge.vehicle import Vehicle
 
 GRAVITY_MPS2 = 9.80665
+LAND_DETECT_HEIGHT_M = 0.1
+LAND_DETECT_SPEED_MPS = 0.25
+LAND_DETECT_S = 1.0
+"""A vehicle lower than LAND_DETECT_HEIGHT_M and slower than LAND_DETECT_SPEED_MPS for LAND_DETECT_S has landed."""
 LAND_SPEED_TOUCHDOWN_MPS = 2.0
 """Ground contact slower than this while landing is a touchdown; faster (or outside take-off/land) a crash."""
 TAKEOFF_REACHED_M = 0.1
@@ -300,12 +304,28 @@ class FlightModes:
                 self.crash("Hard landing")
                 return
             self._touch_down()
+        elif self._resting_on_ground():
+            self._touch_down()
         elif ctl.active and v.pos[2] < -LIFTOFF_M and v.landed == LandedState.ON_GROUND:
             v.landed = (LandedState.TAKEOFF if v.mode in (FlightMode.TAKEOFF, FlightMode.OFFBOARD, FlightMode.MISSION)
                         else LandedState.IN_AIR)
         self._end_takeoff()
         self._auto_disarm()
         self._geofence()
+
+    def _resting_on_ground(self) -> bool:
+        """The land detector for a vehicle held at the ground without touching it (a position setpoint at
+        ground level, in any mode): within ``LAND_DETECT_HEIGHT_M`` of the ground and slower than
+        ``LAND_DETECT_SPEED_MPS`` for ``LAND_DETECT_S``, as PX4's land detector sees low, still flight."""
+        v = self.vehicle
+        near = (v.landed in (LandedState.IN_AIR, LandedState.LANDING) and -v.pos[2] < LAND_DETECT_HEIGHT_M
+                and float(np.linalg.norm(v.vel)) < LAND_DETECT_SPEED_MPS)
+        if not near:
+            v.resting_since_us = None
+            return False
+        if v.resting_since_us is None:
+            v.resting_since_us = v.now_us
+        return v.now_us - v.resting_since_us >= LAND_DETECT_S * 1e6
 
     def _fall(self) -> None:
         """A crashed vehicle's motors are off: it falls freely (no drag, straight down) until it lies on the

@@ -41,6 +41,8 @@ class Vehicle:
         self.mode = int(FlightMode.HOLD)
         self.landed = LandedState.ON_GROUND
         self.crashed = False
+        self.resting_since_us: int | None = None
+        """Since when the vehicle has been low and still (the land detector)."""
         self.fall_us: int | None = None
         """When a crashed vehicle's fall was last stepped (sim clock)."""
         self.home_ned = self.pos.copy()

@@ -16,7 +16,7 @@ from sitl_bridge.geo import MapProjection
 from sitl_bridge.mavlink import common as M
 from sitl_bridge.mavlink import mavutil
 from sitl_bridge.ports import loopback_config
-from sitl_bridge.px4 import CAPABILITIES, VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode, decode_custom_mode
+from sitl_bridge.px4 import CAPABILITIES, VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode, TypeMask, decode_custom_mode
 
 FAST = dict(speed=8.0, noise=False)
 SLOW_HOST_LOSS_T_S = 10.0
@@ -404,3 +404,27 @@ def test_a_vehicle_that_crashes_in_the_air_falls_and_takes_no_more_modes(tmp_pat
         for mode in (FlightMode.LAND, FlightMode.RETURN, FlightMode.HOLD):
             assert set_mode(m, mode) == M.MAV_RESULT_DENIED
         assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_DENIED
+
+
+def test_landing_is_detected_in_offboard_when_held_at_the_ground(flying):
+    """A position setpoint at ground level never quite touches: the land detector sees low, still flight."""
+    _, m = flying
+    mask = int(TypeMask.VELOCITY_IGNORE | TypeMask.ACCEL_IGNORE | TypeMask.YAW_IGNORE | TypeMask.YAW_RATE_IGNORE)
+
+    def at_ground() -> None:
+        m.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, mask, 0.0, 0.0, 0.0,
+                                                 0, 0, 0, 0, 0, 0, 0, 0)
+    for _ in range(3):
+        at_ground()
+    assert set_mode(m, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+    end = time.monotonic() + 20.0
+    landed = None
+    while landed is None and time.monotonic() < end:
+        at_ground()
+        landed = wait_msg(m, "EXTENDED_SYS_STATE", lambda s: s.landed_state == M.MAV_LANDED_STATE_ON_GROUND, 0.05)
+    assert landed is not None, "no landing detected"
+    while time.monotonic() < end:
+        at_ground()
+        if wait_msg(m, "HEARTBEAT", lambda h: not h.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 0.05) is not None:
+            return
+    raise AssertionError("not disarmed after the landing")
