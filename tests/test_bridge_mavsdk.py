@@ -264,8 +264,9 @@ def test_mavsdk_mission_upload_start_progress_and_return():
             system = sdk.first_autopilot(10.0)
             assert system is not None, "MAVSDK found no autopilot"
             tel, action, mission = Telemetry(system), Action(system), Mission(system)
-            wait_until(lambda: (h := tel.health()).is_armable and h.is_global_position_ok, 10.0, "health ok")
-            home = tel.home()
+            wait_until(lambda: (h := tel.health()).is_armable and h.is_global_position_ok and h.is_home_position_ok,
+                       10.0, "health ok")
+            home = wait_until(lambda: h if math.isfinite((h := tel.home()).latitude_deg) else None, 10.0, "home")
             nan = float("nan")
 
             def waypoint(north_m: float, east_m: float) -> MissionItem:
