@@ -28,14 +28,20 @@ from sim.config import ConfigError
 from sim.mission import Mission
 from sim.planner import occupancy, shortest_path
 from sim.task import DRONE_RADIUS_M, OUTCOMES
-from sim.tasks import TaskPool, parse_world_range, pool_world, task_mission
+from sim.tasks import (
+    TaskPool,
+    pairs_within,
+    parse_world_range,
+    pool_world,
+    task_mission,
+)
 
 DEFAULT_DISTANCE_M = TaskPool().distance_m
 
 
 def training_pool(meta: ModelMeta) -> range | None:
     """The world seeds a model trained in (its config's ``tasks.worlds``), None for a model of one mission."""
-    tasks = (meta.config or {}).get("tasks") if isinstance(meta.config, dict) else None
+    tasks = meta.config.get("tasks") if isinstance(meta.config, dict) else None
     return parse_world_range(tasks["worlds"], "tasks.worlds") if tasks else None
 
 
@@ -62,9 +68,7 @@ def suite_tasks(base: Mission, worlds: range, addresses_per_world: int, seed: in
     for w in worlds:
         rng = np.random.default_rng([seed, w])
         pw = pool_world(w, base.cruise_alt_m)
-        ne = np.array([[a.north_m, a.east_m] for a in pw.addresses]).reshape(-1, 2)
-        d = np.hypot(pw.starts_ne[:, None, 0] - ne[None, :, 0], pw.starts_ne[:, None, 1] - ne[None, :, 1])
-        ok = (d >= max(lo, base.goal_radius_m + 1.0)) & (d <= hi)
+        ok = pairs_within(pw, base, distance_m)
         reachable = np.flatnonzero(ok.any(axis=0))
         if len(reachable) < addresses_per_world:
             raise ConfigError("addresses_per_world", f"world procedural:{w} has {len(reachable)} addresses with a start "
@@ -101,7 +105,8 @@ def spl(success, shortest_m, flown_m) -> float:
     s, l, p = (np.asarray(x, float) for x in (success, shortest_m, flown_m))
     if not (s.shape == l.shape == p.shape) or s.size == 0:
         raise ValueError("spl needs one success, shortest and flown length per episode")
-    ratio = np.where(np.maximum(p, l) > 0.0, l / np.where(np.maximum(p, l) > 0.0, np.maximum(p, l), 1.0), 1.0)
+    longer = np.maximum(p, l)
+    ratio = np.divide(l, longer, out=np.ones_like(l), where=longer > 0.0)
     return float(np.mean(s * ratio))
 
 

@@ -142,14 +142,21 @@ def street_starts(world: World, cruise_alt_m: float, bounds_ne) -> np.ndarray:
     return np.unique(np.round(pts[inside & clear], 3), axis=0)
 
 
+def pairs_within(pw: PoolWorld, base: Mission, distance_m: tuple[float, float]) -> np.ndarray:
+    """(starts, addresses) bool: which start candidates of ``pw`` lie within ``distance_m`` of which addresses
+    (and farther than the goal radius plus 1 m, so the episode does not begin delivered)."""
+    ne = np.array([[a.north_m, a.east_m] for a in pw.addresses]).reshape(-1, 2)
+    d = np.hypot(pw.starts_ne[:, None, 0] - ne[None, :, 0], pw.starts_ne[:, None, 1] - ne[None, :, 1])
+    lo, hi = distance_m
+    return (d >= max(lo, base.goal_radius_m + 1.0)) & (d <= hi)
+
+
 def task_in_world(base: Mission, seed: int, pool: TaskPool, rng: np.random.Generator) -> Mission:
     """A task in procedural world ``seed``: a (start, address) pair within ``pool.distance_m``, then a heading,
     from ``rng``. ValueError if the world has no such pair."""
     pw = pool_world(seed, base.cruise_alt_m)
-    ne = np.array([[a.north_m, a.east_m] for a in pw.addresses]).reshape(-1, 2)
-    d = np.hypot(pw.starts_ne[:, None, 0] - ne[None, :, 0], pw.starts_ne[:, None, 1] - ne[None, :, 1])
     lo, hi = pool.distance_m
-    pairs = np.argwhere((d >= max(lo, base.goal_radius_m + 1.0)) & (d <= hi))
+    pairs = np.argwhere(pairs_within(pw, base, pool.distance_m))
     if not len(pairs):
         raise ValueError(f"world procedural:{seed} has no start and address {lo:g}-{hi:g} m apart")
     s, k = pairs[int(rng.integers(len(pairs)))]

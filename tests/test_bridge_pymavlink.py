@@ -232,15 +232,20 @@ def test_offboard_loss_failsafe_within_timeout(flying):
     wait_for(m, "HEARTBEAT", lambda h: h.custom_mode == FlightMode.LAND, 10)
 
 
-def _download_fence(m):
-    m.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_FENCE)
-    count = wait_for(m, "MISSION_COUNT").count
+def _download_items(m, mission_type: int) -> list:
+    """Download list ``mission_type`` as a ground station does: its count, each item, then the ack."""
+    m.mav.mission_request_list_send(1, 1, mission_type)
+    count = wait_for(m, "MISSION_COUNT", lambda c: c.mission_type == mission_type).count
     out = []
     for seq in range(count):
-        m.mav.mission_request_int_send(1, 1, seq, M.MAV_MISSION_TYPE_FENCE)
-        out.append(wait_for(m, "MISSION_ITEM_INT", lambda i: i.seq == seq))
-    m.mav.mission_ack_send(1, 1, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_FENCE)
+        m.mav.mission_request_int_send(1, 1, seq, mission_type)
+        out.append(wait_for(m, "MISSION_ITEM_INT", lambda i, s=seq: i.seq == s))
+    m.mav.mission_ack_send(1, 1, M.MAV_MISSION_ACCEPTED, mission_type)
     return out
+
+
+def _download_fence(m):
+    return _download_items(m, M.MAV_MISSION_TYPE_FENCE)
 
 
 def test_fence_upload_download_clear_and_reject():
@@ -455,14 +460,7 @@ def _plan(proj: MapProjection) -> list[PlanItem]:
 
 
 def _download(m) -> list:
-    m.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
-    count = wait_for(m, "MISSION_COUNT", lambda c: c.mission_type == M.MAV_MISSION_TYPE_MISSION).count
-    items = []
-    for seq in range(count):
-        m.mav.mission_request_int_send(1, 1, seq, M.MAV_MISSION_TYPE_MISSION)
-        items.append(wait_for(m, "MISSION_ITEM_INT", lambda i, s=seq: i.seq == s))
-    m.mav.mission_ack_send(1, 1, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_MISSION)
-    return items
+    return _download_items(m, M.MAV_MISSION_TYPE_MISSION)
 
 
 def test_a_mission_uploads_downloads_clears_and_refuses_what_it_cannot_fly():
