@@ -12,10 +12,12 @@ Every time is the sim clock's ``now_us`` (time since boot); nothing reads the wa
 from __future__ import annotations
 
 from sim.dynamics import VelocityLoop
+from sitl_bridge.calibration import Calibration
 from sitl_bridge.commands import Commands
 from sitl_bridge.fence import Geofence
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.guidance import Control
+from sitl_bridge.log_protocol import LogProtocol
 from sitl_bridge.mission_protocol import MissionProtocol
 from sitl_bridge.modes import FlightModes
 from sitl_bridge.offboard import OffboardSetpoints
@@ -36,8 +38,9 @@ class Autopilot(Vehicle):
         self.modes = FlightModes(self)
         self.telemetry = Telemetry(self, self.modes.prearm_failure)
         self.mission = MissionProtocol(self)
-        parts = (Commands(self, self.modes, self.telemetry), OffboardSetpoints(self, self.telemetry),
-                 ParamProtocol(self, on_set=self._apply_params), self.mission)
+        self.calibration = Calibration(self)
+        parts = (Commands(self, self.modes, self.telemetry, self.calibration), OffboardSetpoints(self, self.telemetry),
+                 ParamProtocol(self, on_set=self._apply_params), self.mission, LogProtocol(self))
         self._handlers = {}
         for part in parts:
             self._handlers.update(part.handlers())
@@ -67,6 +70,7 @@ class Autopilot(Vehicle):
         """The velocity-loop setpoint for the coming tick (after fence-upload retries and failsafes)."""
         self.now_us = now_us
         self.mission.service_transfers()
+        self.calibration.service()
         return self.modes.control()
 
     def service_transfers(self) -> None:

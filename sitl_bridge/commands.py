@@ -1,5 +1,6 @@
-"""COMMAND_LONG / COMMAND_INT: arm and disarm, take-off, land, return, hold, mode changes, reposition, and
-requests for messages and streams; every command is answered with a COMMAND_ACK (MAV_RESULT)."""
+"""COMMAND_LONG / COMMAND_INT: arm and disarm, take-off, land, return, hold, mode changes, reposition,
+calibrations (``sitl_bridge.calibration``), and requests for messages and streams; every command is
+answered with a COMMAND_ACK (MAV_RESULT)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl_bridge.calibration import Calibration
 from sitl_bridge.mission_protocol import set_current_item
 from sitl_bridge.modes import FlightModes
 from sitl_bridge.offboard import offboard_fresh
@@ -24,10 +26,11 @@ MANUAL_MODES = (FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.MANUAL, FlightM
 class Commands:
     """The command handler of ``vehicle``: changes go through ``modes``, requested messages come from ``telemetry``."""
 
-    def __init__(self, vehicle: Vehicle, modes: FlightModes, telemetry: Telemetry):
+    def __init__(self, vehicle: Vehicle, modes: FlightModes, telemetry: Telemetry, calibration: Calibration):
         self.vehicle = vehicle
         self.modes = modes
         self.telemetry = telemetry
+        self.calibration = calibration
 
     def handlers(self) -> dict:
         return {"COMMAND_LONG": self.on_command_long, "COMMAND_INT": self.on_command_int}
@@ -66,7 +69,7 @@ class Commands:
         if cmd == M.MAV_CMD_DO_REPOSITION:
             return self.reposition(p, is_int)
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return link.set_interval(int(p[0]), p[1]) if int(p[0]) in STREAMABLE else M.MAV_RESULT_DENIED
+            return link.set_interval(int(p[0]), p[1]) if int(p[0]) in STREAMABLE else M.MAV_RESULT_FAILED  # as PX4
         if cmd == M.MAV_CMD_REQUEST_MESSAGE:
             return self.request_message(int(p[0]), link)
         if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
@@ -75,6 +78,8 @@ class Commands:
             return self.request_message(M.MAVLINK_MSG_ID_HOME_POSITION, link)
         if cmd == M.MAV_CMD_MISSION_START:
             return self.mission_start(p[0])
+        if cmd == M.MAV_CMD_PREFLIGHT_CALIBRATION:
+            return self.calibration.command(p)
         if cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
             return M.MAV_RESULT_ACCEPTED if set_current_item(self.vehicle, int(p[0])) else M.MAV_RESULT_DENIED
         return M.MAV_RESULT_UNSUPPORTED

@@ -101,12 +101,25 @@ def parse_items(items: list[FenceItem], projection: MapProjection) -> Zones:
             i += count
             continue
         if it.command in (CIRCLE_INCLUSION, CIRCLE_EXCLUSION):
-            if not (math.isfinite(it.param1) and it.param1 > 0):
-                raise FenceError(i, f"circle radius {it.param1} must be positive", mavlink.MAV_MISSION_INVALID_PARAM1)
+            if not (math.isfinite(it.param1) and it.param1 >= 0):
+                raise FenceError(i, f"circle radius {it.param1} must be a number >= 0",
+                                 mavlink.MAV_MISSION_INVALID_PARAM1)
             n, e = projection.project(it.x * 1e-7, it.y * 1e-7)
             circles.append((it.command == CIRCLE_INCLUSION, n, e, float(it.param1)))
         i += 1
     return Zones(tuple(polygons), tuple(circles))
+
+
+def without_areas_missing_home(zones: Zones, home_ne) -> tuple[Zones, int]:
+    """The zones less the inclusion areas that do not contain home, and how many those were: PX4's navigator
+    (geofence.cpp) drops them when it loads a fence with a valid home ("Geofence invalid, doesn't contain Home
+    position"). A circle of radius 0 -- MAVSDK's geofence example sends one, as a placeholder -- contains
+    nothing, so it goes."""
+    n, e = float(home_ne[0]), float(home_ne[1])
+    polygons = tuple(p for p in zones.polygons if not p[0] or _in_polygon(p[1], n, e))
+    circles = tuple(c for c in zones.circles if not c[0] or math.hypot(n - c[1], e - c[2]) < c[3])
+    dropped = len(zones.polygons) + len(zones.circles) - len(polygons) - len(circles)
+    return Zones(polygons, circles), dropped
 
 
 def _in_polygon(vertices: np.ndarray, north: float, east: float) -> bool:

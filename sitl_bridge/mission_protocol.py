@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl_bridge.fence import FenceError, FenceItem, parse_items
+from sitl_bridge.fence import FenceError, FenceItem, parse_items, without_areas_missing_home
 from sitl_bridge.flight_plan import MAX_MISSION_ITEMS, PlanError, PlanItem, check_plan
 from sitl_bridge.vehicle import Vehicle
 
@@ -86,7 +86,9 @@ class MissionProtocol:
     def set_fence(self, items: list[FenceItem]) -> None:
         """Replace the fence (raises FenceError, leaving it as it was, if the items do not parse)."""
         v = self.vehicle
-        zones = parse_items(items, v.projection)
+        zones, dropped = without_areas_missing_home(parse_items(items, v.projection), v.home_ned)
+        if dropped:
+            v.statustext(M.MAV_SEVERITY_CRITICAL, "Geofence invalid, doesn't contain Home position")
         v.geofence.zones, v.geofence.items = zones, list(items)
         v.fence_breached = False
 

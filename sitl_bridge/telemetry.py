@@ -22,6 +22,12 @@ if TYPE_CHECKING:
 M = mavlink
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF  # 1.15.0 release, PX4's encoding
 GRAVITY_MPS2 = 9.80665
+EARTH_FIELD_NED_GAUSS = (0.258, 0.007, 0.369)
+"""The geomagnetic field the magnetometer reads (NED, gauss): about the world magnetic model's near the
+built-in neighbourhood (41.3 N, 2.0 E: 0.45 G, inclination 55 deg, declination 1.5 deg)."""
+HIGHRES_IMU_FIELDS = 0x1BFF
+"""HIGHRES_IMU.fields_updated as PX4 sets it with new magnetometer and air data each message: accel and gyro
+(bits 0-5), mag (6-8), abs pressure, pressure altitude and temperature (9, 11, 12); no airspeed sensor (10)."""
 
 STREAMABLE = {
     M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT,
@@ -30,6 +36,7 @@ STREAMABLE = {
     M.MAVLINK_MSG_ID_VFR_HUD, M.MAVLINK_MSG_ID_ALTITUDE, M.MAVLINK_MSG_ID_BATTERY_STATUS,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_HOME_POSITION,
     M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, M.MAVLINK_MSG_ID_MISSION_CURRENT,
+    M.MAVLINK_MSG_ID_HIGHRES_IMU,
 }
 """Messages a link may stream (MAV_CMD_SET_MESSAGE_INTERVAL)."""
 REQUESTABLE = STREAMABLE | {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
@@ -45,6 +52,15 @@ def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, fl
                               math.cos(yaw / 2), math.sin(yaw / 2))
     return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
             cr * cp * sy - sr * sp * cy)
+
+
+def _body_from_ned(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """The rotation (3, 3) taking NED vectors into the body frame (FRD) of ZYX Euler angles, rad."""
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array([[cp * cy, cp * sy, -sp],
+                     [sr * sp * cy - cr * sy, sr * sp * sy + cr * cy, sr * cp],
+                     [cr * sp * cy + sr * sy, cr * sp * sy - sr * cy, cr * cp]])
 
 
 class Telemetry:
@@ -71,6 +87,7 @@ class Telemetry:
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
             M.MAVLINK_MSG_ID_MISSION_CURRENT: self.mission_current,
             M.MAVLINK_MSG_ID_MISSION_ITEM_REACHED: self.mission_item_reached,
+            M.MAVLINK_MSG_ID_HIGHRES_IMU: self.highres_imu,
         }
 
     def mission_current(self, mav):
@@ -218,6 +235,22 @@ class Telemetry:
         return mav.position_target_local_ned_encode(t_ms, M.MAV_FRAME_LOCAL_NED, t.mask, *f, 0.0, 0.0, 0.0,
                                                     t.yaw_rad if math.isfinite(t.yaw_rad) else 0.0,
                                                     t.yaw_rate_rps if math.isfinite(t.yaw_rate_rps) else 0.0)
+
+    def highres_imu(self, mav):
+        """HIGHRES_IMU as PX4 streams it: specific force (m/s^2) and rates (rad/s) in the body frame (FRD), the
+        magnetic field (gauss), the barometer's static pressure in Pa (PX4 sends Pa where MAVLink's spec says
+        hPa), its pressure altitude (ISA) and temperature."""
+        v = self.vehicle
+        roll, pitch, yaw = self.attitude()
+        to_body = _body_from_ned(roll, pitch, yaw)
+        acc = v.state.acc_ned[v.index]
+        force = to_body @ np.array([acc[0], acc[1], acc[2] - GRAVITY_MPS2])
+        mag = to_body @ np.asarray(EARTH_FIELD_NED_GAUSS)
+        gyro = to_body @ np.array([0.0, 0.0, self._yaw_rate_rps()])
+        alt_amsl = float(v.origin_alt_amsl_m - v.pos[2])
+        pressure_pa = 101325.0 * (1.0 - 2.25577e-5 * alt_amsl) ** 5.25588
+        return mav.highres_imu_encode(v.now_us, *map(float, force), *map(float, gyro), *map(float, mag), pressure_pa,
+                                      0.0, alt_amsl, 15.0 - 0.0065 * alt_amsl, HIGHRES_IMU_FIELDS, 0)
 
     def autopilot_version(self, mav):
         return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, FLIGHT_SW_VERSION, 0, 0,

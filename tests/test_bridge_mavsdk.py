@@ -297,3 +297,65 @@ def test_mavsdk_mission_upload_start_progress_and_return():
             assert not [t for t in texts if any(b in t for b in BAD_TEXTS)], texts
         finally:
             del sdk
+
+
+def test_mavsdk_calibration_log_list_highres_imu_and_fence_examples():
+    """The flows of MAVSDK's calibration, logfile_download, highres_imu and geofence examples: the four
+    calibrations of the Python example in its order, each to SUCCESS through the '[cal]' texts; the log
+    list an immediate 'no log files'; HIGHRES_IMU at the rate asked; the example's fence -- a square about
+    home and a placeholder circle far from it -- uploaded, the circle then dropped as PX4 drops it."""
+    from mavsdk.plugins.calibration import Calibration, CalibrationResult
+    from mavsdk.plugins.geofence import Circle
+    from mavsdk.plugins.log_files import LogFiles, LogFilesError, LogFilesResult
+
+    texts: list[str] = []
+    cfg = loopback_config(speed=SPEED, noise=False)
+    with Bridge(cfg, log=texts.append) as bridge:
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.gcs_port}") == ConnectionResult.SUCCESS
+            system = sdk.first_autopilot(10.0)
+            assert system is not None, "MAVSDK found no autopilot"
+            tel, calibration = Telemetry(system), Calibration(system)
+
+            for name in ("gyro", "accelerometer", "magnetometer", "level_horizon"):
+                updates: list = []
+                getattr(calibration, f"calibrate_{name}_async")(lambda r, p, _ud, u=updates: u.append((r, p)))
+                last = wait_until(lambda u=updates: u and u[-1][0] != CalibrationResult.NEXT and u[-1], 30.0,
+                                  f"the {name} calibration's end")
+                assert last[0] == CalibrationResult.SUCCESS, (name, last[0], [p.status_text for _, p in updates])
+                progress = [p.progress for r, p in updates if p.has_progress]
+                assert progress and progress == sorted(progress) and progress[-1] <= 1.0, (name, progress)
+                if name in ("accelerometer", "magnetometer"):  # the six sides' instructions reach the user
+                    instructions = [p.status_text for _, p in updates if p.has_status_text]
+                    assert sum("side done" in t for t in instructions) >= 6, instructions
+
+            started = time.monotonic()
+            with pytest.raises(LogFilesError) as err:
+                LogFiles(system).get_entries()
+            assert err.value.result == LogFilesResult.NO_LOGFILES
+            assert time.monotonic() - started < 4.0  # an answer, not MAVSDK's 7.5 s timeout
+
+            tel.set_rate_imu(200.0)
+            imu = wait_until(lambda: (i := tel.imu()).timestamp_us > 0 and i, 10.0, "HIGHRES_IMU")
+            a = imu.acceleration_frd
+            assert abs(a.forward_m_s2) < 0.1 and abs(a.right_m_s2) < 0.1
+            assert a.down_m_s2 == pytest.approx(-9.81, abs=0.05)
+            m = imu.magnetic_field_frd
+            assert math.hypot(m.forward_gauss, m.right_gauss, m.down_gauss) == pytest.approx(0.45, abs=0.01)
+
+            home = wait_until(lambda: h if math.isfinite((h := tel.home()).latitude_deg) else None, 10.0, "home")
+            d = 0.0001
+            square = Polygon([Point(home.latitude_deg - d, home.longitude_deg - d),
+                              Point(home.latitude_deg + d, home.longitude_deg - d),
+                              Point(home.latitude_deg + d, home.longitude_deg + d),
+                              Point(home.latitude_deg - d, home.longitude_deg + d)], FenceType.INCLUSION)
+            # the example's placeholder circle at (0, 0) has radius 0, which MAVSDK 4.x refuses itself
+            # (INVALID_ARGUMENT, nothing sent); one of 5 m reaches the autopilot (radius 0: the pymavlink tests)
+            placeholder = Circle(Point(0.0, 0.0), 5.0, FenceType.INCLUSION)
+            Geofence(system).upload_geofence(GeofenceData([square], [placeholder]))
+            fence = bridge.autopilots[0].geofence
+            assert len(fence.items) == 5 and len(fence.zones.polygons) == 1 and fence.zones.circles == ()
+            wait_until(lambda: any("doesn't contain Home" in t for t in texts), 5.0, "the dropped circle's text")
+        finally:
+            del sdk

@@ -520,3 +520,81 @@ def test_mission_start_flies_the_items_in_order_and_lands_at_the_end():
         assert command(m, M.MAV_CMD_DO_SET_MISSION_CURRENT, 1) == M.MAV_RESULT_ACCEPTED
         assert wait_for(m, "MISSION_CURRENT", lambda c: c.seq == 1).mission_state == M.MISSION_STATE_PAUSED
         assert command(m, M.MAV_CMD_DO_SET_MISSION_CURRENT, 9) == M.MAV_RESULT_DENIED
+
+
+def _texts_until(m, last: str, timeout_s: float = 20.0) -> list[str]:
+    """STATUSTEXTs received until one starting with ``last`` (included)."""
+    texts: list[str] = []
+    end = time.monotonic() + timeout_s
+    while not (texts and texts[-1].startswith(last)):
+        msg = m.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
+        if msg is not None:
+            texts.append(msg.text)
+        assert time.monotonic() < end, f"no {last!r} in {texts}"
+    return texts
+
+
+def test_calibration_answers_and_reports_as_px4_commander():
+    """MAV_CMD_PREFLIGHT_CALIBRATION: ACCEPTED once, then the '[cal]' texts to 'done'; a second one while it
+    runs TEMPORARILY_REJECTED; all zeros cancel it; armed, TEMPORARILY_REJECTED; no radio calibration here."""
+    cfg = loopback_config(**FAST)
+    with Bridge(cfg):
+        m = connect(cfg.offboard_port)
+        cal = M.MAV_CMD_PREFLIGHT_CALIBRATION
+        assert command(m, cal, 1, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_ACCEPTED  # gyro
+        texts = _texts_until(m, "[cal] calibration done: gyro")
+        texts = texts[next(i for i, t in enumerate(texts) if t.startswith("[cal] calibration started")):]
+        assert texts[0] == "[cal] calibration started: 2 gyro"
+        progress = [int(t[len("[cal] progress <"):-1]) for t in texts if t.startswith("[cal] progress <")]
+        assert progress == sorted(progress) and progress[-1] == 100
+
+        assert command(m, cal, 0, 0, 0, 0, 1, 0, 0) == M.MAV_RESULT_ACCEPTED  # accelerometer, six sides
+        assert command(m, cal, 1, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED
+        texts = _texts_until(m, "[cal] down side done")
+        assert "[cal] pending: back front left right up down" in texts
+        assert "[cal] down side result: [0.00, 0.00, -9.81]" in texts
+        assert command(m, cal, 0, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_ACCEPTED  # cancel
+        _texts_until(m, "[cal] calibration cancelled", timeout_s=5.0)
+        assert command(m, cal, 0, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_ACCEPTED  # nothing to cancel: nothing done
+        assert command(m, cal, 0, 0, 0, 1, 0, 0, 0) == M.MAV_RESULT_UNSUPPORTED  # radio: none here
+
+        assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        assert command(m, cal, 1, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+def test_log_list_highres_imu_and_a_fence_circle_of_radius_zero():
+    cfg = loopback_config(**FAST)
+    with Bridge(cfg) as bridge:
+        m = connect(cfg.offboard_port)
+        wait_for(m, "HEARTBEAT")
+        # no logs: one LOG_ENTRY that says so (PX4 v1.14's answer)
+        m.mav.log_request_list_send(1, 1, 0, 0xFFFF)
+        entry = wait_for(m, "LOG_ENTRY", timeout_s=5.0)
+        assert (entry.id, entry.num_logs, entry.last_log_num, entry.size) == (0, 0, 0, 0)
+
+        # HIGHRES_IMU streams on request: at rest the accelerometer reads -g on z, body FRD; ISA pressure in Pa
+        assert command(m, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HIGHRES_IMU, 20_000) == M.MAV_RESULT_ACCEPTED
+        a, b = wait_for(m, "HIGHRES_IMU"), wait_for(m, "HIGHRES_IMU")
+        assert b.time_usec - a.time_usec == 20_000
+        assert (b.xacc, b.yacc) == pytest.approx((0.0, 0.0), abs=1e-6) and b.zacc == pytest.approx(-9.80665, abs=1e-4)
+        alt = bridge.mission.home.alt_m
+        assert b.pressure_alt == pytest.approx(alt, abs=0.01)
+        assert b.abs_pressure == pytest.approx(101325.0 * (1 - 2.25577e-5 * alt) ** 5.25588, rel=1e-5)
+        assert b.fields_updated & 0x3F == 0x3F
+        assert command(m, M.MAV_CMD_SET_MESSAGE_INTERVAL, 31999, 20_000) == M.MAV_RESULT_FAILED  # no such stream
+
+        # a circle of radius 0 is stored (PX4 stores it) and, not containing home, left out of the check
+        proj = MapProjection(bridge.mission.home.lat_deg, bridge.mission.home.lon_deg)
+        lat, lon = proj.reproject(0.0, 0.0)
+        square = box_items(proj, -20.0, 20.0, -20.0, 20.0)
+        circle = dataclasses.replace(square[0], command=M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, param1=0.0,
+                                     x=round(lat * 1e7), y=round(lon * 1e7))
+        items = [*square, circle]
+        assert upload_fence(m, items) == M.MAV_MISSION_ACCEPTED
+        wait_for(m, "STATUSTEXT", lambda t: "doesn't contain Home" in t.text, timeout_s=5.0)
+        assert [i.command for i in _download_fence(m)][-1] == M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+        fence = bridge.autopilots[0].geofence
+        assert len(fence.zones.polygons) == 1 and fence.zones.circles == ()
+        assert fence.contains([0.0, 0.0, -5.0], [0, 0, 0]) and not fence.contains([25.0, 0.0, -5.0], [0, 0, 0])
+        bad = dataclasses.replace(circle, param1=-1.0)
+        assert upload_fence(m, [bad]) == M.MAV_MISSION_INVALID_PARAM1
