@@ -18,6 +18,7 @@ from sitl_bridge.fence import Geofence
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.guidance import Control
 from sitl_bridge.log_protocol import LogProtocol
+from sitl_bridge.manual_control import ManualControlInput
 from sitl_bridge.mission_protocol import MissionProtocol
 from sitl_bridge.modes import FlightModes
 from sitl_bridge.offboard import OffboardSetpoints
@@ -40,7 +41,8 @@ class Autopilot(Vehicle):
         self.mission = MissionProtocol(self)
         self.calibration = Calibration(self)
         parts = (Commands(self, self.modes, self.telemetry, self.calibration), OffboardSetpoints(self, self.telemetry),
-                 ParamProtocol(self, on_set=self._apply_params), self.mission, LogProtocol(self))
+                 ParamProtocol(self, on_set=self._apply_params), self.mission, LogProtocol(self),
+                 ManualControlInput(self))
         self._handlers = {}
         for part in parts:
             self._handlers.update(part.handlers())

@@ -9,8 +9,9 @@ import math
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_bridge.calibration import Calibration
+from sitl_bridge.manual_control import manual_fresh
 from sitl_bridge.mission_protocol import set_current_item
-from sitl_bridge.modes import FlightModes
+from sitl_bridge.modes import MANUAL_CONTROL_MODES, FlightModes
 from sitl_bridge.offboard import offboard_fresh
 from sitl_bridge.px4 import FORCE_MAGIC, FlightMode, LandedState, MainMode, custom_mode
 from sitl_bridge.telemetry import REQUESTABLE, STREAMABLE, Telemetry
@@ -20,7 +21,8 @@ M = mavlink
 TAKEOFF_ALT_MIN_M = 0.5
 TAKEOFF_ALT_MAX_M = 1000.0
 """Take-off altitudes above home that are accepted, m."""
-MANUAL_MODES = (FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.MANUAL, FlightMode.STABILIZED)
+ATTITUDE_MODES = (FlightMode.MANUAL, FlightMode.STABILIZED)
+"""Stick-to-attitude modes: this autopilot flies velocity setpoints, so they are DENIED."""
 
 
 class Commands:
@@ -159,7 +161,7 @@ class Commands:
             return M.MAV_RESULT_DENIED
         v.takeoff_z = v.home_ned[2] - alt_rel
         v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
-        v.failsafe_land_us = None
+        v.failsafe_at_us = None
         v.mode = int(FlightMode.TAKEOFF)
         return M.MAV_RESULT_ACCEPTED
 
@@ -200,8 +202,12 @@ class Commands:
             return self.takeoff(math.nan)
         elif mode in (FlightMode.LAND, FlightMode.RETURN, FlightMode.HOLD):
             pass
-        elif mode in MANUAL_MODES:
-            v.statustext(M.MAV_SEVERITY_CRITICAL, "Switching denied: no manual control")
+        elif mode in MANUAL_CONTROL_MODES:
+            if not manual_fresh(v):  # PX4: "No manual control input", the switch TEMPORARILY_REJECTED
+                v.statustext(M.MAV_SEVERITY_CRITICAL, "Switching denied: no manual control input")
+                return M.MAV_RESULT_TEMPORARILY_REJECTED
+        elif mode in ATTITUDE_MODES:
+            v.statustext(M.MAV_SEVERITY_CRITICAL, "Switching denied: attitude modes are not emulated")
             return M.MAV_RESULT_DENIED
         elif mode == FlightMode.MISSION:
             if not v.plan:
@@ -211,6 +217,6 @@ class Commands:
                 set_current_item(v, 0)  # a finished mission starts over
         else:
             return M.MAV_RESULT_UNSUPPORTED
-        v.failsafe_land_us = None
+        v.failsafe_at_us = None
         self.modes.set_mode(mode)
         return M.MAV_RESULT_ACCEPTED

@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_bridge.fence import stopping_point
 from sitl_bridge.flight_plan import item_target_ned
 from sitl_bridge.guidance import Control, hold_position, idle, track_offboard
+from sitl_bridge.manual_control import TAKEOFF_THROTTLE, manual_control, manual_fresh
 from sitl_bridge.offboard import offboard_fresh
 from sitl_bridge.px4 import FlightMode, GeofenceAction, LandedState, mode_name
 from sitl_bridge.vehicle import Vehicle
@@ -37,6 +38,10 @@ RTL_CLIMB_REACHED_M = 0.3
 RTL_HEADING_MIN_M = 2.0
 """Return cruise: farther than this from home, head for it; nearer, keep the heading."""
 RTL_ARRIVED_SPEED_MPS = 0.5
+MANUAL_CONTROL_MODES = (FlightMode.POSCTL, FlightMode.ALTCTL)
+"""Modes flown from the sticks (``sitl_bridge.manual_control``): they need manual control to be chosen."""
+RC_LOSS_ACTIONS = {2: FlightMode.RETURN, 3: FlightMode.LAND}
+"""NAV_RCL_ACT -> the mode after the hold (1 and the others: keep holding)."""
 ARMABLE = (FlightMode.HOLD, FlightMode.OFFBOARD, FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.POSCTL,
            FlightMode.ALTCTL, FlightMode.MISSION)
 MISSION_ALT_REACHED_M = 0.8
@@ -52,7 +57,8 @@ class FlightModes:
         self.vehicle = vehicle
         self._fly = {FlightMode.TAKEOFF: self._fly_takeoff, FlightMode.LAND: self._fly_land,
                      FlightMode.RETURN: self._fly_return, FlightMode.OFFBOARD: self._fly_offboard,
-                     FlightMode.MISSION: self._fly_mission}
+                     FlightMode.MISSION: self._fly_mission, FlightMode.POSCTL: self._fly_posctl,
+                     FlightMode.ALTCTL: self._fly_altctl}
 
     # ------------------------------------------------------------------ transitions
     def set_mode(self, mode: int, reason: str | None = None) -> None:
@@ -65,6 +71,8 @@ class FlightModes:
             v.rtl_phase = "climb"
         if mode == FlightMode.MISSION and v.mode != FlightMode.MISSION:
             v.plan_started, v.plan_target, v.plan_hold_until_us = True, None, None
+        if mode != v.mode:
+            v.manual_lock_xy = v.manual_lock_z = v.manual_vel_sp = None
         if (mode == FlightMode.MISSION) != (v.mode == FlightMode.MISSION):
             v.announce(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
         v.mode = int(mode)
@@ -72,7 +80,7 @@ class FlightModes:
     def disarm(self, reason: str) -> None:
         v = self.vehicle
         v.armed = False
-        v.failsafe_land_us = None
+        v.failsafe_at_us = None
         v.statustext(mavlink.MAV_SEVERITY_INFO, reason)
 
     def crash(self, reason: str) -> None:
@@ -95,6 +103,8 @@ class FlightModes:
             return f"mode {mode_name(v.mode)} not armable"
         if v.mode == FlightMode.OFFBOARD and not offboard_fresh(v):
             return "no offboard setpoints"
+        if v.mode in MANUAL_CONTROL_MODES and not manual_fresh(v):
+            return "no manual control input"
         if v.geofence.active and not v.geofence.contains(v.pos, v.pos):
             return "vehicle outside geofence"
         return None
@@ -117,14 +127,21 @@ class FlightModes:
         if not v.armed or v.crashed:
             return
         if v.mode == FlightMode.OFFBOARD and not offboard_fresh(v):
-            self.set_mode(FlightMode.HOLD)
-            v.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe activated: no offboard, holding")
-            if v.landed != LandedState.ON_GROUND:
-                v.failsafe_land_us = v.now_us + int(v.params["COM_FAIL_ACT_T"] * 1e6)
-        if v.failsafe_land_us is not None and v.now_us >= v.failsafe_land_us:
-            v.failsafe_land_us = None
-            self.set_mode(FlightMode.LAND)
-            v.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: landing")
+            self._failsafe_hold("no offboard", FlightMode.LAND)
+        if v.mode in MANUAL_CONTROL_MODES and not manual_fresh(v):
+            self._failsafe_hold("manual control lost", RC_LOSS_ACTIONS.get(int(v.params["NAV_RCL_ACT"])))
+        if v.failsafe_at_us is not None and v.now_us >= v.failsafe_at_us:
+            v.failsafe_at_us = None
+            self.set_mode(v.failsafe_mode)
+            v.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"Failsafe: {mode_name(v.failsafe_mode)}")
+
+    def _failsafe_hold(self, why: str, then: int | None) -> None:
+        """Hold now; in the air, ``then`` (a mode; None: keep holding) after COM_FAIL_ACT_T, as PX4's failsafe."""
+        v = self.vehicle
+        self.set_mode(FlightMode.HOLD)
+        v.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"Failsafe activated: {why}, holding")
+        if then is not None and v.landed != LandedState.ON_GROUND:
+            v.failsafe_at_us, v.failsafe_mode = v.now_us + int(v.params["COM_FAIL_ACT_T"] * 1e6), then
 
     def _hold(self, target_ned: np.ndarray, target_yaw_rad: float) -> Control:
         v = self.vehicle
@@ -159,6 +176,25 @@ class FlightModes:
         on_ground = v.landed == LandedState.ON_GROUND
         ctl = track_offboard(v.pos, v.yaw, v.target, v.params)
         ctl.ground_check = not on_ground and v.landed != LandedState.TAKEOFF
+        return ctl
+
+    def _fly_posctl(self) -> Control:
+        return self._fly_sticks(position=True)
+
+    def _fly_altctl(self) -> Control:
+        return self._fly_sticks(position=False)
+
+    def _fly_sticks(self, position: bool) -> Control:
+        """POSCTL / ALTCTL from the sticks; on the ground, stay there until the throttle takes off."""
+        v = self.vehicle
+        dt_s = 0.0 if v.manual_tick_us is None else min(max(v.now_us - v.manual_tick_us, 0) / 1e6, 0.1)
+        v.manual_tick_us = v.now_us
+        if v.landed == LandedState.LANDING:
+            v.landed = LandedState.IN_AIR
+        ctl = manual_control(v, dt_s, position)
+        if v.landed == LandedState.ON_GROUND:
+            ctl.active = v.sticks.throttle > TAKEOFF_THROTTLE
+            ctl.z_hold = False
         return ctl
 
     def _fly_hold(self) -> Control:

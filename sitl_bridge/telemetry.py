@@ -150,7 +150,7 @@ class Telemetry:
             base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
         if v.crashed:
             status = M.MAV_STATE_EMERGENCY
-        elif v.failsafe_land_us is not None:
+        elif v.failsafe_at_us is not None:
             status = M.MAV_STATE_CRITICAL
         else:
             status = M.MAV_STATE_ACTIVE if v.armed else M.MAV_STATE_STANDBY

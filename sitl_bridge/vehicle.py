@@ -14,6 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_bridge.fence import Geofence
 from sitl_bridge.geo import MapProjection
+from sitl_bridge.manual_control import Sticks
 from sitl_bridge.offboard import OffboardTarget
 from sitl_bridge.params import Params
 from sitl_bridge.px4 import FlightMode, LandedState
@@ -53,7 +54,18 @@ class Vehicle:
         self.takeoff_z = 0.0
         self.armed_us = 0
         self.touchdown_us: int | None = None
-        self.failsafe_land_us: int | None = None
+        self.failsafe_at_us: int | None = None
+        """When a failsafe's hold ends in its final action ``failsafe_mode`` (None: no failsafe pending)."""
+        self.failsafe_mode = FlightMode.LAND
+        self.sticks = Sticks()
+        """The latest MANUAL_CONTROL (``sitl_bridge.manual_control``), received at ``sticks_us``."""
+        self.sticks_us: int | None = None
+        self.manual_lock_xy: np.ndarray | None = None
+        """POSCTL/ALTCTL: the held position (north, east) and altitude (NED z), when the sticks are centred."""
+        self.manual_lock_z: float | None = None
+        self.manual_vel_sp: np.ndarray | None = None
+        """ALTCTL: the horizontal velocity setpoint the tilt sticks integrate into."""
+        self.manual_tick_us: int | None = None
         self.fence_breached = False
         self.last_safe_pos = self.pos.copy()
         self.rtl_phase = ""

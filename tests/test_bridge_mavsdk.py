@@ -359,3 +359,50 @@ def test_mavsdk_calibration_log_list_highres_imu_and_fence_examples():
             wait_until(lambda: any("doesn't contain Home" in t for t in texts), 5.0, "the dropped circle's text")
         finally:
             del sdk
+
+
+def test_mavsdk_manual_control_example_flow():
+    """MAVSDK's manual_control example (Python): an input, arm, take off, an input, position control, then the
+    sticks at 10 Hz: forward flies along the heading, throttle up climbs, centred holds; and land."""
+    from mavsdk.plugins.manual_control import ManualControl
+
+    texts: list[str] = []
+    cfg = loopback_config(speed=SPEED, noise=False, params={"COM_RC_LOSS_T": SLOW_HOST_LOSS_T_S})
+    with Bridge(cfg, log=texts.append) as bridge:
+        ap = bridge.autopilots[0]
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.offboard_port}") == ConnectionResult.SUCCESS
+            system = sdk.first_autopilot(10.0)
+            assert system is not None, "MAVSDK found no autopilot"
+            tel, action, manual = Telemetry(system), Action(system), ManualControl(system)
+            wait_until(lambda: (h := tel.health()).is_global_position_ok and h.is_home_position_ok, 10.0, "health ok")
+            manual.set_manual_control_input(0.0, 0.0, 0.5, 0.0)
+            action.arm()
+            action.takeoff()
+            wait_until(lambda: ned(tel)[2] < -2.0, 20.0, "the take-off")
+            manual.set_manual_control_input(0.0, 0.0, 0.5, 0.0)
+            manual.start_position_control()
+            wait_until(lambda: tel.flight_mode() == FlightMode.POSCTL, 5.0, "position control")
+
+            def sticks(pitch: float, throttle: float, until, what: str, timeout_s: float = 30.0):
+                end = time.monotonic() + timeout_s
+                while not until():
+                    assert time.monotonic() < end, f"timed out after {timeout_s} s waiting for {what}"
+                    manual.set_manual_control_input(pitch, 0.0, throttle, 0.0)
+                    time.sleep(0.1)
+
+            n0, e0, d0 = ned(tel)
+            sticks(0.6, 0.5, lambda: ned(tel)[0] > n0 + 5.0, "forward flight along the heading (north)")
+            n, e, d = ned(tel)
+            assert abs(e - e0) < 0.5 and abs(d - d0) < 0.3, (n, e, d)
+            sticks(0.0, 0.9, lambda: ned(tel)[2] < d0 - 2.0, "the climb")
+            sticks(0.0, 0.5, lambda: math.hypot(*(lambda v: (v.north_m_s, v.east_m_s, v.down_m_s))(
+                tel.position_velocity_ned().velocity)) < 0.05, "the hold")
+            assert tel.flight_mode() == FlightMode.POSCTL
+            action.land()
+            wait_until(lambda: not tel.armed(), 60.0, "landed and disarmed")
+            assert not [t for t in texts if any(b in t for b in BAD_TEXTS)], texts
+            assert ap.crashed is False
+        finally:
+            del sdk

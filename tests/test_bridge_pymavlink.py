@@ -598,3 +598,43 @@ def test_log_list_highres_imu_and_a_fence_circle_of_radius_zero():
         assert fence.contains([0.0, 0.0, -5.0], [0, 0, 0]) and not fence.contains([25.0, 0.0, -5.0], [0, 0, 0])
         bad = dataclasses.replace(circle, param1=-1.0)
         assert upload_fence(m, [bad]) == M.MAV_MISSION_INVALID_PARAM1
+
+
+def _sticks_until(m, x: int, z: int, cond, timeout_s: float = 20.0):
+    """Send MANUAL_CONTROL (pitch ``x``, throttle ``z``) with every LOCAL_POSITION_NED received, as a joystick
+    loop would, until ``cond(position)``; returns that position."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        m.mav.manual_control_send(1, x, 0, z, 0, 0)
+        p = m.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.1)
+        if p is not None and cond(p):
+            return p
+    raise AssertionError(f"sticks x={x} z={z}: the condition did not hold within {timeout_s} s")
+
+
+def test_manual_control_flies_posctl_and_its_loss_fails_safe():
+    """POSCTL needs MANUAL_CONTROL (TEMPORARILY_REJECTED without, as PX4); throttle up takes off, the pitch stick
+    flies forward along the heading, centred sticks hold; when the sticks stop, hold, then return (NAV_RCL_ACT)."""
+    cfg = loopback_config(**FAST, params={"COM_RC_LOSS_T": 2.0, "COM_FAIL_ACT_T": 1.0})
+    with Bridge(cfg) as bridge:
+        ap = bridge.autopilots[0]
+        m = connect(cfg.offboard_port)
+        assert set_mode(m, FlightMode.POSCTL) == M.MAV_RESULT_TEMPORARILY_REJECTED
+        m.mav.manual_control_send(1, 0, 0, 500, 0, 0)
+        assert set_mode(m, FlightMode.POSCTL) == M.MAV_RESULT_ACCEPTED
+        m.mav.manual_control_send(1, 0, 0, 500, 0, 0)
+        assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        _sticks_until(m, 0, 900, lambda p: p.z < -4.0)  # throttle 0.8: take off and climb
+        _sticks_until(m, 0, 500, lambda p: abs(p.vz) < 0.05)  # centred: the altitude is held
+        z_held, start_n = float(ap.pos[2]), float(ap.pos[0])
+        _sticks_until(m, 600, 500, lambda p: p.x > start_n + 5.0)  # forward: north at heading 0
+        assert abs(ap.pos[1]) < 0.5 and abs(ap.pos[2] - z_held) < 0.3
+        centred = _sticks_until(m, 0, 500, lambda p: True)  # centred: it brakes and holds where it slowed down
+        held = _sticks_until(m, 0, 500, lambda p, t=centred.time_boot_ms: p.time_boot_ms > t + 4000)
+        p = _sticks_until(m, 0, 500, lambda p, t=held.time_boot_ms: p.time_boot_ms > t + 2000)
+        assert math.hypot(p.x - held.x, p.y - held.y) < 0.05 and math.hypot(p.x - ap.manual_lock_xy[0], p.y) < 0.05
+        assert decode_custom_mode(ap.mode) == (3, 0)
+        # the sticks stop: hold, then return
+        text = wait_for(m, "STATUSTEXT", lambda t: "manual control lost" in t.text, timeout_s=10.0)
+        assert text.severity == M.MAV_SEVERITY_CRITICAL
+        wait_for(m, "HEARTBEAT", lambda hb: hb.custom_mode == FlightMode.RETURN, timeout_s=10.0)
