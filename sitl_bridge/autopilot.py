@@ -11,6 +11,8 @@ Every time is the sim clock's ``now_us`` (time since boot); nothing reads the wa
 
 from __future__ import annotations
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from sim.dynamics import VelocityLoop
 from sitl_bridge.calibration import Calibration
 from sitl_bridge.commands import Commands
@@ -38,6 +40,7 @@ class Autopilot(Vehicle):
         super().__init__(index, sysid, state, projection, home_alt_amsl_m, geofence, params, log=log)
         self.modes = FlightModes(self)
         self.telemetry = Telemetry(self, self.modes.prearm_failure)
+        self.telemetry.encoders[mavlink.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS] = self.modes.orbit.execution_status
         self.mission = MissionProtocol(self)
         self.calibration = Calibration(self)
         parts = (Commands(self, self.modes, self.telemetry, self.calibration), OffboardSetpoints(self, self.telemetry),

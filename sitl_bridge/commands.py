@@ -80,6 +80,9 @@ class Commands:
             return self.request_message(M.MAVLINK_MSG_ID_HOME_POSITION, link)
         if cmd == M.MAV_CMD_MISSION_START:
             return self.mission_start(p[0])
+        if cmd == M.MAV_CMD_DO_ORBIT:
+            result, switch = self.modes.orbit.command(p, is_int)
+            return self.mode_request(FlightMode.ORBIT) if switch else result
         if cmd == M.MAV_CMD_PREFLIGHT_CALIBRATION:
             return self.calibration.command(p)
         if cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
@@ -200,7 +203,7 @@ class Commands:
                 return M.MAV_RESULT_TEMPORARILY_REJECTED
         elif mode == FlightMode.TAKEOFF:
             return self.takeoff(math.nan)
-        elif mode in (FlightMode.LAND, FlightMode.RETURN, FlightMode.HOLD):
+        elif mode in (FlightMode.LAND, FlightMode.RETURN, FlightMode.HOLD, FlightMode.ORBIT):
             pass
         elif mode in MANUAL_CONTROL_MODES:
             if not manual_fresh(v):  # PX4: "No manual control input", the switch TEMPORARILY_REJECTED

@@ -165,6 +165,9 @@ class UdpLink:
         return good
 
     def send(self, message) -> None:
+        """Send ``message`` to the peer (None: nothing, a stream with nothing to say now)."""
+        if message is None:
+            return
         try:
             self.sock.sendto(message.pack(self.mav), self.peer)
             self.stats.sent += 1

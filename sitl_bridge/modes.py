@@ -17,6 +17,7 @@ from sitl_bridge.flight_plan import item_target_ned
 from sitl_bridge.guidance import Control, hold_position, idle, track_offboard
 from sitl_bridge.manual_control import TAKEOFF_THROTTLE, manual_control, manual_fresh
 from sitl_bridge.offboard import offboard_fresh
+from sitl_bridge.orbit import Orbit
 from sitl_bridge.px4 import FlightMode, GeofenceAction, LandedState, mode_name
 from sitl_bridge.vehicle import Vehicle
 
@@ -55,7 +56,8 @@ class FlightModes:
 
     def __init__(self, vehicle: Vehicle):
         self.vehicle = vehicle
-        self._fly = {FlightMode.TAKEOFF: self._fly_takeoff, FlightMode.LAND: self._fly_land,
+        self.orbit = Orbit(vehicle)
+        self._fly = {FlightMode.ORBIT: self.orbit.control, FlightMode.TAKEOFF: self._fly_takeoff, FlightMode.LAND: self._fly_land,
                      FlightMode.RETURN: self._fly_return, FlightMode.OFFBOARD: self._fly_offboard,
                      FlightMode.MISSION: self._fly_mission, FlightMode.POSCTL: self._fly_posctl,
                      FlightMode.ALTCTL: self._fly_altctl}

@@ -30,6 +30,11 @@ class AutoSubMode(IntEnum):
     LAND = 6
 
 
+class PosctlSubMode(IntEnum):
+    POSCTL = 0
+    ORBIT = 1
+
+
 class FlightMode(IntEnum):
     """The modes this autopilot flies, as (main, sub) pairs encoded in one int (``custom_mode``)."""
 
@@ -40,6 +45,7 @@ class FlightMode(IntEnum):
     MISSION = MainMode.AUTO << 16 | AutoSubMode.MISSION << 24
     OFFBOARD = MainMode.OFFBOARD << 16
     POSCTL = MainMode.POSCTL << 16
+    ORBIT = MainMode.POSCTL << 16 | PosctlSubMode.ORBIT << 24
     ALTCTL = MainMode.ALTCTL << 16
     MANUAL = MainMode.MANUAL << 16
     STABILIZED = MainMode.STABILIZED << 16

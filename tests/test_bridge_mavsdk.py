@@ -406,3 +406,47 @@ def test_mavsdk_manual_control_example_flow():
             assert ap.crashed is False
         finally:
             del sdk
+
+
+def test_mavsdk_do_orbit_example_flow(tmp_path):
+    """MAVSDK's do_orbit example (Python): arm, take off, orbit 10 m at 2 m/s about a point 10 m above the
+    take-off, facing the centre (MAVSDK reports PX4's orbit as POSCTL); then return to launch, land, disarm."""
+    from mavsdk.plugins.action import OrbitYawBehavior
+
+    texts: list[str] = []
+    world = tmp_path / "open.yaml"
+    world.write_text("name: open field\n")  # the circle crosses no house or tree
+    cfg = loopback_config(speed=SPEED, noise=False, world=str(world))
+    with Bridge(cfg, log=texts.append) as bridge:
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.gcs_port}") == ConnectionResult.SUCCESS
+            system = sdk.first_autopilot(10.0)
+            assert system is not None, "MAVSDK found no autopilot"
+            tel, action = Telemetry(system), Action(system)
+            wait_until(lambda: (h := tel.health()).is_global_position_ok and h.is_home_position_ok, 10.0, "health ok")
+            position = tel.position()
+            orbit_height = position.absolute_altitude_m + 10.0
+            action.arm()
+            action.takeoff()
+            wait_until(lambda: tel.flight_mode() == FlightMode.HOLD and ned(tel)[2] < -2.0, 30.0, "the take-off")
+            proj = bridge.autopilots[0].projection
+            lat, lon = proj.reproject(30.0, -20.0)  # the circle inside the mission's fence
+            action.do_orbit(10.0, 2.0, OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER, lat, lon, orbit_height)
+            wait_until(lambda: tel.flight_mode() == FlightMode.POSCTL, 5.0, "the orbit (POSCTL to MAVSDK)")
+
+            def on_circle():
+                n, e, d = ned(tel)
+                v = tel.position_velocity_ned().velocity
+                return (abs(math.hypot(n - 30.0, e + 20.0) - 10.0) < 0.5 and abs(d + 10.0) < 0.3
+                        and abs(math.hypot(v.north_m_s, v.east_m_s) - 2.0) < 0.2)
+
+            wait_until(on_circle, 60.0, "circling 10 m about the centre at 2 m/s, 10 m up")
+            n, e, _ = ned(tel)
+            yaw = math.radians(tel.heading().heading_deg)
+            assert abs((yaw - math.atan2(-20.0 - e, 30.0 - n) + math.pi) % (2 * math.pi) - math.pi) < math.radians(10.0)
+            action.return_to_launch()
+            wait_until(lambda: not tel.armed(), 120.0, "home, landed and disarmed")
+            assert not [t for t in texts if any(b in t for b in BAD_TEXTS)], texts
+        finally:
+            del sdk

@@ -12,7 +12,7 @@ import pytest
 from sitl_bridge import Bridge
 from sitl_bridge.fence import POLYGON_INCLUSION, box_items
 from sitl_bridge.flight_plan import PlanItem
-from sitl_bridge.fuzz import upload_fence, upload_mission, wait_msg
+from sitl_bridge.fuzz import drain, upload_fence, upload_mission, wait_msg
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.mavlink import common as M
 from sitl_bridge.mavlink import mavutil
@@ -638,3 +638,52 @@ def test_manual_control_flies_posctl_and_its_loss_fails_safe():
         text = wait_for(m, "STATUSTEXT", lambda t: "manual control lost" in t.text, timeout_s=10.0)
         assert text.severity == M.MAV_SEVERITY_CRITICAL
         wait_for(m, "HEARTBEAT", lambda hb: hb.custom_mode == FlightMode.RETURN, timeout_s=10.0)
+
+
+def test_do_orbit_circles_the_centre_facing_it(tmp_path):
+    """DO_ORBIT (COMMAND_INT, as MAVSDK sends it): PX4's orbit mode (POSCTL / ORBIT), the approach, then the
+    circle at its radius and speed, clockwise for a positive radius, the nose to the centre; its status."""
+    world = tmp_path / "open.yaml"
+    world.write_text("name: open field\n")  # the circle crosses no house
+    cfg = loopback_config(**FAST, world=str(world))
+    with Bridge(cfg) as bridge:
+        m = connect(cfg.offboard_port)
+        assert command(m, M.MAV_CMD_DO_ORBIT, 10.0, 2.0) == M.MAV_RESULT_TEMPORARILY_REJECTED  # on the ground
+        take_off(m)
+        _orbit_flight(bridge, m)
+
+
+def _orbit_flight(bridge, m) -> None:
+    ap = bridge.autopilots[0]
+    proj = MapProjection(bridge.mission.home.lat_deg, bridge.mission.home.lon_deg)
+    lat, lon = proj.reproject(15.0, -20.0)  # the circle inside the mission's fence
+    alt_amsl = bridge.mission.home.alt_m + 4.0
+
+    def orbit(radius: float, speed: float) -> int:
+        m.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_DO_ORBIT, 0, 0, radius, speed,
+                               M.ORBIT_YAW_BEHAVIOUR_HOLD_FRONT_TO_CIRCLE_CENTER, math.nan, round(lat * 1e7),
+                               round(lon * 1e7), alt_amsl)
+        return wait_for(m, "COMMAND_ACK", lambda a: a.command == M.MAV_CMD_DO_ORBIT).result
+
+    assert orbit(0.5, 2.0) == M.MAV_RESULT_DENIED  # below PX4's 1 m
+    assert orbit(10.0, 2.0) == M.MAV_RESULT_ACCEPTED
+    wait_for(m, "HEARTBEAT", lambda hb: decode_custom_mode(hb.custom_mode) == (3, 1))
+    status = wait_for(m, "ORBIT_EXECUTION_STATUS")
+    assert (status.radius, status.x, status.y) == (10.0, round(lat * 1e7), round(lon * 1e7))
+    assert status.z == pytest.approx(alt_amsl, abs=1e-3)
+    wait_for(m, "LOCAL_POSITION_NED", lambda p: abs(math.hypot(p.x - 15.0, p.y + 20.0) - 10.0) < 0.5, timeout_s=30.0)
+    time.sleep(1.0)  # settled on the circle
+    drain(m)  # from now on, not the telemetry that piled up meanwhile
+    angles = []
+    for _ in range(20):
+        p = wait_for(m, "LOCAL_POSITION_NED")
+        a = wait_for(m, "ATTITUDE")
+        assert math.hypot(p.x - 15.0, p.y + 20.0) == pytest.approx(10.0, abs=0.5)
+        assert math.hypot(p.vx, p.vy) == pytest.approx(2.0, abs=0.2)
+        assert p.z == pytest.approx(-4.0, abs=0.3)
+        to_centre = math.atan2(-20.0 - p.y, 15.0 - p.x)
+        assert abs((a.yaw - to_centre + math.pi) % (2 * math.pi) - math.pi) < math.radians(10.0)
+        angles.append(math.atan2(p.y + 20.0, p.x - 15.0))
+    turned = (angles[-1] - angles[0] + math.pi) % (2 * math.pi) - math.pi
+    assert turned > 0.0  # clockwise seen from above: north -> east
+    assert ap.mode == FlightMode.ORBIT
