@@ -12,9 +12,10 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from sim.dynamics import VelocityLoop
 from sitl_bridge.fence import stopping_point
 from sitl_bridge.flight_plan import item_target_ned
-from sitl_bridge.guidance import Control, hold_position, idle, track_offboard
+from sitl_bridge.guidance import Control, hold_position, idle, track_offboard, wrap_pi
 from sitl_bridge.manual_control import TAKEOFF_THROTTLE, manual_control, manual_fresh
 from sitl_bridge.offboard import offboard_fresh
 from sitl_bridge.orbit import Orbit
@@ -176,8 +177,46 @@ class FlightModes:
         if v.target is None:
             return self._fly_hold()
         on_ground = v.landed == LandedState.ON_GROUND
-        ctl = track_offboard(v.pos, v.yaw, v.target, v.params)
+        if v.target.attitude is not None:
+            ctl = self._fly_attitude(v.target.attitude)
+            ctl.active = not (on_ground and ctl.vel_ned[2] >= 0.0)
+        else:
+            ctl = track_offboard(v.pos, v.yaw, v.target, v.params)
         ctl.ground_check = not on_ground and v.landed != LandedState.TAKEOFF
+        return ctl
+
+    def _fly_attitude(self, att) -> Control:
+        """Offboard attitude (SET_ATTITUDE_TARGET): the tilt and thrust give an acceleration -- horizontal
+        g tan(tilt) along the tilt, vertical g (thrust / MPC_THR_HOVER cos(roll) cos(pitch) - 1) -- that
+        integrates into the velocity setpoint (slowed by drag, within PX4's velocity limits); yaw turns to
+        the attitude's heading, or at the body yaw rate."""
+        v, p = self.vehicle, self.vehicle.params
+        dt_s = 0.0 if v.manual_tick_us is None else min(max(v.now_us - v.manual_tick_us, 0) / 1e6, 0.1)
+        v.manual_tick_us = v.now_us
+        roll = att.roll_rad if math.isfinite(att.roll_rad) else 0.0
+        pitch = att.pitch_rad if math.isfinite(att.pitch_rad) else 0.0
+        tilt_max = math.radians(p["MPC_TILTMAX_AIR"])
+        roll, pitch = (min(max(a, -tilt_max), tilt_max) for a in (roll, pitch))
+        c, s = math.cos(v.yaw), math.sin(v.yaw)
+        fwd, right = -GRAVITY_MPS2 * math.tan(pitch), GRAVITY_MPS2 * math.tan(roll)
+        thrust = att.thrust if math.isfinite(att.thrust) else p["MPC_THR_HOVER"]
+        up = GRAVITY_MPS2 * (thrust / p["MPC_THR_HOVER"] * math.cos(roll) * math.cos(pitch) - 1.0)
+        acc = np.array([c * fwd - s * right, s * fwd + c * right, -up])
+        sp = v.attitude_vel_sp if v.attitude_vel_sp is not None else v.vel.copy()
+        sp = (sp + acc * dt_s) * (1.0 - VelocityLoop.drag_per_s * dt_s)
+        h = math.hypot(sp[0], sp[1])
+        if h > p["MPC_XY_VEL_MAX"]:
+            sp[:2] *= p["MPC_XY_VEL_MAX"] / h
+        sp[2] = min(max(sp[2], -p["MPC_Z_VEL_MAX_UP"]), p["MPC_Z_VEL_MAX_DN"])
+        if v.landed == LandedState.ON_GROUND:
+            sp[2] = min(sp[2], 0.0)  # the ground holds it up
+        v.attitude_vel_sp = sp
+        ctl = self._hold(v.pos, v.yaw)
+        ctl.vel_ned[:], ctl.z_hold = sp, False
+        if math.isfinite(att.yaw_rate_rps):
+            ctl.yaw_rate_rps = att.yaw_rate_rps
+        elif math.isfinite(att.yaw_rad):
+            ctl.yaw_rate_rps = p["MC_YAW_P"] * wrap_pi(att.yaw_rad - v.yaw)
         return ctl
 
     def _fly_posctl(self) -> Control:

@@ -1,4 +1,5 @@
-"""Offboard control: SET_POSITION_TARGET_LOCAL_NED to the vehicle's target, and the companion's heartbeat.
+"""Offboard control: SET_POSITION_TARGET_LOCAL_NED and SET_ATTITUDE_TARGET to the vehicle's target, and the
+companion's heartbeat.
 
 A setpoint is resolved to the local NED frame when it arrives (body frames rotate by the heading then;
 offset frames add the position then) and echoed as POSITION_TARGET_LOCAL_NED, as PX4 does. It stays the
@@ -40,6 +41,45 @@ class OffboardTarget:
     frame: int
     time_boot_ms: int
     received_us: int
+    attitude: Attitude | None = None
+    """A SET_ATTITUDE_TARGET's attitude and thrust (then nothing else is given)."""
+
+
+@dataclass(frozen=True)
+class Attitude:
+    """An attitude setpoint: ZYX Euler angles, rad (NaN where the attitude is ignored), the body yaw rate, rad/s
+    (NaN if ignored), and the collective thrust, 0..1 of full (NaN if ignored)."""
+
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    yaw_rate_rps: float
+    thrust: float
+
+
+def resolve_attitude(msg, now_us: int) -> OffboardTarget | None:
+    """A SET_ATTITUDE_TARGET as a target (None where nothing usable is given: no attitude and no thrust)."""
+    mask = int(msg.type_mask)
+    nan = math.nan
+    roll = pitch = yaw = nan
+    if not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+        w, x, y, z = (float(c) for c in msg.q)
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
+        if not math.isfinite(norm) or norm < 1e-6:
+            return None
+        w, x, y, z = w / norm, x / norm, y / norm, z / norm
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    yaw_rate = (float(msg.body_yaw_rate) if not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+                and math.isfinite(msg.body_yaw_rate) else nan)
+    thrust = (min(max(float(msg.thrust), 0.0), 1.0) if not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+              and math.isfinite(msg.thrust) else nan)
+    if math.isnan(roll) and math.isnan(thrust):
+        return None
+    none = np.full(3, nan)
+    return OffboardTarget(0xFFF, none, none.copy(), nan, nan, mavlink.MAV_FRAME_LOCAL_NED, int(msg.time_boot_ms), now_us,
+                          Attitude(roll, pitch, yaw, yaw_rate, thrust))
 
 
 def offboard_fresh(vehicle: Vehicle) -> bool:
@@ -89,7 +129,18 @@ class OffboardSetpoints:
 
     def handlers(self) -> dict:
         return {"SET_POSITION_TARGET_LOCAL_NED": self.on_set_position_target_local_ned,
-                "HEARTBEAT": self.on_heartbeat}
+                "SET_ATTITUDE_TARGET": self.on_set_attitude_target, "HEARTBEAT": self.on_heartbeat}
+
+    def on_set_attitude_target(self, msg, link) -> None:
+        v = self.vehicle
+        v.setpoints_received += 1
+        target = resolve_attitude(msg, v.now_us)
+        if target is None:
+            v.setpoints_rejected += 1
+            return
+        if v.target is None or v.target.attitude is None:
+            v.attitude_vel_sp = None  # from a position or velocity target: start from the velocity flown
+        v.target = target
 
     def on_set_position_target_local_ned(self, msg, link) -> None:
         v = self.vehicle

@@ -66,6 +66,8 @@ class Vehicle:
         self.manual_vel_sp: np.ndarray | None = None
         """ALTCTL: the horizontal velocity setpoint the tilt sticks integrate into."""
         self.manual_tick_us: int | None = None
+        self.attitude_vel_sp: np.ndarray | None = None
+        """Offboard attitude: the velocity setpoint (NED) the attitude's acceleration integrates into."""
         self.fence_breached = False
         self.last_safe_pos = self.pos.copy()
         self.rtl_phase = ""

@@ -450,3 +450,51 @@ def test_mavsdk_do_orbit_example_flow(tmp_path):
             assert not [t for t in texts if any(b in t for b in BAD_TEXTS)], texts
         finally:
             del sdk
+
+
+def test_mavsdk_offboard_attitude_example_flow(tmp_path):
+    """MAVSDK's offboard attitude example (Python): arm, a zero attitude, offboard, 70 % thrust up, roll 30 deg
+    then -30 deg at 60 %, hover at 60 %, stop, land -- each 2 s of vehicle time. Rolling right flies east at
+    heading 0, rolling left brings it back west; thrust above MPC_THR_HOVER (0.5) climbs."""
+    from mavsdk.plugins.offboard import Attitude
+
+    texts: list[str] = []
+    world = tmp_path / "open.yaml"
+    world.write_text("name: open field\n")
+    cfg = loopback_config(speed=SPEED, noise=False, world=str(world),
+                          params={"COM_OF_LOSS_T": SLOW_HOST_LOSS_T_S, "GF_ACTION": 0})  # it climbs past the D1 fence
+    with Bridge(cfg, log=texts.append):
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
+        try:
+            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.offboard_port}") == ConnectionResult.SUCCESS
+            system = sdk.first_autopilot(10.0)
+            assert system is not None, "MAVSDK found no autopilot"
+            tel, action, offboard = Telemetry(system), Action(system), Offboard(system)
+            wait_until(lambda: (h := tel.health()).is_global_position_ok and h.is_home_position_ok, 10.0, "health ok")
+            action.arm()
+            offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.0))
+            offboard.start()
+            wait_until(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 5.0, "offboard")
+
+            def hold(attitude: Attitude, vehicle_s: float = 2.0):
+                end = time.monotonic() + vehicle_s / SPEED
+                while time.monotonic() < end:
+                    offboard.set_attitude(attitude)
+                    time.sleep(0.02)
+
+            hold(Attitude(0.0, 0.0, 0.0, 0.7))
+            _, e0, d_up = ned(tel)
+            assert d_up < -1.0, d_up  # climbing
+            hold(Attitude(30.0, 0.0, 0.0, 0.6))
+            _, e_right, _ = ned(tel)
+            v_east = tel.position_velocity_ned().velocity.east_m_s
+            assert e_right > e0 + 2.0 and v_east > 2.0, (e0, e_right, v_east)
+            hold(Attitude(-30.0, 0.0, 0.0, 0.6))
+            assert tel.position_velocity_ned().velocity.east_m_s < v_east - 5.0  # rolled left: now going west
+            hold(Attitude(0.0, 0.0, 0.0, 0.6))
+            offboard.stop()
+            action.land()
+            wait_until(lambda: not tel.armed(), 120.0, "landed and disarmed")
+            assert not [t for t in texts if any(b in t for b in ("terminated", "Failsafe"))], texts
+        finally:
+            del sdk
