@@ -81,6 +81,15 @@ SPECS = (
     ParamSpec("MPC_YAW_EXPO", REAL32, 0.6, 0.0, 1.0, "yaw stick expo"),
     ParamSpec("MPC_HOLD_MAX_XY", REAL32, 0.8, 0.0, 3.0, "POSCTL: sticks centred and slower than this, hold position, m/s"),
     ParamSpec("MPC_HOLD_MAX_Z", REAL32, 0.6, 0.0, 3.0, "throttle centred and slower than this, hold altitude, m/s"),
+    ParamSpec("FLW_TGT_HT", REAL32, 8.0, 8.0, math.inf, "follow target: height above home (or above the target), m"),
+    ParamSpec("FLW_TGT_DST", REAL32, 8.0, 1.0, math.inf, "follow target: horizontal distance to the target, m"),
+    ParamSpec("FLW_TGT_FA", REAL32, 180.0, -180.0, 180.0, "follow target: angle from the target's course, deg "
+                                                         "(0 in front, 90 right, 180 behind)"),
+    ParamSpec("FLW_TGT_RS", REAL32, 0.1, 0.0, 1.0, "follow target: responsiveness (accepted; the estimate here "
+                                                  "takes each position as it comes)"),
+    ParamSpec("FLW_TGT_ALT_M", INT32, 0, 0, 2, "follow target altitude: 0 above home, 1 above the ground (flat "
+                                              "here: as 0), 2 above the target"),
+    ParamSpec("FLW_TGT_MAX_VEL", REAL32, 5.0, 0.0, 20.0, "follow target: speed limit, m/s"),
 )
 
 BY_NAME = {s.name: s for s in SPECS}

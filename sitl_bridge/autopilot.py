@@ -45,7 +45,7 @@ class Autopilot(Vehicle):
         self.calibration = Calibration(self)
         parts = (Commands(self, self.modes, self.telemetry, self.calibration), OffboardSetpoints(self, self.telemetry),
                  ParamProtocol(self, on_set=self._apply_params), self.mission, LogProtocol(self),
-                 ManualControlInput(self))
+                 ManualControlInput(self), self.modes.follow)
         self._handlers = {}
         for part in parts:
             self._handlers.update(part.handlers())

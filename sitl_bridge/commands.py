@@ -203,7 +203,7 @@ class Commands:
                 return M.MAV_RESULT_TEMPORARILY_REJECTED
         elif mode == FlightMode.TAKEOFF:
             return self.takeoff(math.nan)
-        elif mode in (FlightMode.LAND, FlightMode.RETURN, FlightMode.HOLD, FlightMode.ORBIT):
+        elif mode in (FlightMode.LAND, FlightMode.RETURN, FlightMode.HOLD, FlightMode.ORBIT, FlightMode.FOLLOW_TARGET):
             pass
         elif mode in MANUAL_CONTROL_MODES:
             if not manual_fresh(v):  # PX4: "No manual control input", the switch TEMPORARILY_REJECTED

@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim.dynamics import VelocityLoop
 from sitl_bridge.fence import stopping_point
 from sitl_bridge.flight_plan import item_target_ned
+from sitl_bridge.follow_target import FollowTarget
 from sitl_bridge.guidance import Control, hold_position, idle, track_offboard, wrap_pi
 from sitl_bridge.manual_control import TAKEOFF_THROTTLE, manual_control, manual_fresh
 from sitl_bridge.offboard import offboard_fresh
@@ -58,7 +59,9 @@ class FlightModes:
     def __init__(self, vehicle: Vehicle):
         self.vehicle = vehicle
         self.orbit = Orbit(vehicle)
-        self._fly = {FlightMode.ORBIT: self.orbit.control, FlightMode.TAKEOFF: self._fly_takeoff, FlightMode.LAND: self._fly_land,
+        self.follow = FollowTarget(vehicle)
+        self._fly = {FlightMode.ORBIT: self.orbit.control, FlightMode.FOLLOW_TARGET: self.follow.control,
+                     FlightMode.TAKEOFF: self._fly_takeoff, FlightMode.LAND: self._fly_land,
                      FlightMode.RETURN: self._fly_return, FlightMode.OFFBOARD: self._fly_offboard,
                      FlightMode.MISSION: self._fly_mission, FlightMode.POSCTL: self._fly_posctl,
                      FlightMode.ALTCTL: self._fly_altctl}
@@ -68,7 +71,7 @@ class FlightModes:
         v = self.vehicle
         if mode != v.mode and reason:
             v.statustext(mavlink.MAV_SEVERITY_WARNING, reason)
-        if mode == FlightMode.HOLD and v.mode != FlightMode.HOLD:
+        if mode in (FlightMode.HOLD, FlightMode.FOLLOW_TARGET) and v.mode != mode:
             v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
         if mode == FlightMode.RETURN and v.mode != FlightMode.RETURN:
             v.rtl_phase = "climb"

@@ -28,6 +28,7 @@ class AutoSubMode(IntEnum):
     MISSION = 4
     RTL = 5
     LAND = 6
+    FOLLOW_TARGET = 8
 
 
 class PosctlSubMode(IntEnum):
@@ -43,6 +44,7 @@ class FlightMode(IntEnum):
     LAND = MainMode.AUTO << 16 | AutoSubMode.LAND << 24
     RETURN = MainMode.AUTO << 16 | AutoSubMode.RTL << 24
     MISSION = MainMode.AUTO << 16 | AutoSubMode.MISSION << 24
+    FOLLOW_TARGET = MainMode.AUTO << 16 | AutoSubMode.FOLLOW_TARGET << 24
     OFFBOARD = MainMode.OFFBOARD << 16
     POSCTL = MainMode.POSCTL << 16
     ORBIT = MainMode.POSCTL << 16 | PosctlSubMode.ORBIT << 24

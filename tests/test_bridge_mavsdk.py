@@ -498,3 +498,50 @@ def test_mavsdk_offboard_attitude_example_flow(tmp_path):
             assert not [t for t in texts if any(b in t for b in ("terminated", "Failsafe"))], texts
         finally:
             del sdk
+
+
+def test_mavsdk_follow_me_example_flow(tmp_path):
+    """MAVSDK's follow_me example (Python): arm, its config (8 m above the target, 2 m in front of it, 10 m/s),
+    take off, start (AUTO.FOLLOW_TARGET), three target positions; the vehicle keeps its place to each and
+    faces it; stop (hold) and land."""
+    from mavsdk.plugins.follow_me import Config, FollowMe, TargetLocation
+
+    texts: list[str] = []
+    world = tmp_path / "open.yaml"
+    world.write_text("name: open field\n")
+    cfg = loopback_config(speed=SPEED, noise=False, world=str(world), params={"GF_ACTION": 0})
+    with Bridge(cfg, log=texts.append) as bridge:
+        ap = bridge.autopilots[0]
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.offboard_port}") == ConnectionResult.SUCCESS
+            system = sdk.first_autopilot(10.0)
+            assert system is not None, "MAVSDK found no autopilot"
+            tel, action, follow = Telemetry(system), Action(system), FollowMe(system)
+            wait_until(lambda: (h := tel.health()).is_global_position_ok and h.is_home_position_ok, 10.0, "health ok")
+            home = wait_until(lambda: h if math.isfinite((h := tel.home()).latitude_deg) else None, 10.0, "home")
+            action.arm()
+            follow.set_config(Config(8.0, 2.0, 0.02, Config.FollowAltitudeMode.TARGET_GPS, 10.0, 0.0))
+            assert ap.params["FLW_TGT_DST"] == 2.0 and ap.params["FLW_TGT_ALT_M"] == 2
+            action.takeoff()
+            wait_until(lambda: tel.flight_mode() == FlightMode.HOLD and ned(tel)[2] < -2.0, 30.0, "the take-off")
+            follow.start()
+            wait_until(follow.is_active, 5.0, "follow me active")
+            for north, east in ((10.0, 0.0), (10.0, -20.0), (-5.0, -20.0)):
+                lat, lon = ap.projection.reproject(north, east)
+                follow.set_target_location(TargetLocation(lat, lon, home.absolute_altitude_m, 0.0, 0.0, 0.0))
+
+                def in_place(n0=north, e0=east) -> bool:  # 2 m in front (north: no course yet), 8 m up
+                    n, e, d = ned(tel)
+                    return math.hypot(n - (n0 + 2.0), e - e0) < 0.3 and abs(d + 8.0) < 0.3
+
+                wait_until(in_place, 30.0, f"the vehicle in its place to the target at ({north}, {east})")
+            facing_south = (math.radians(tel.heading().heading_deg) - math.pi + math.pi) % (2 * math.pi) - math.pi
+            assert abs(facing_south) < 0.2  # the target is 2 m south of it
+            follow.stop()
+            wait_until(lambda: tel.flight_mode() == FlightMode.HOLD, 5.0, "hold after stop")
+            action.land()
+            wait_until(lambda: not tel.armed(), 60.0, "landed and disarmed")
+            assert not [t for t in texts if any(b in t for b in ("terminated", "Failsafe", "denied"))], texts
+        finally:
+            del sdk
