@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_bridge.calibration import Calibration
 from sitl_bridge.manual_control import manual_fresh
 from sitl_bridge.mission_protocol import set_current_item
-from sitl_bridge.modes import MANUAL_CONTROL_MODES, FlightModes
+from sitl_bridge.modes import MANUAL_CONTROL_MODES, NO_POSITION_MODES, FlightModes
 from sitl_bridge.offboard import offboard_fresh
 from sitl_bridge.px4 import FORCE_MAGIC, FlightMode, LandedState, MainMode, custom_mode
 from sitl_bridge.telemetry import REQUESTABLE, STREAMABLE, Telemetry
@@ -83,6 +83,8 @@ class Commands:
         if cmd == M.MAV_CMD_DO_ORBIT:
             result, switch = self.modes.orbit.command(p, is_int)
             return self.mode_request(FlightMode.ORBIT) if switch else result
+        if cmd == M.MAV_CMD_INJECT_FAILURE:
+            return self.vehicle.failures.command(p)
         if cmd == M.MAV_CMD_PREFLIGHT_CALIBRATION:
             return self.calibration.command(p)
         if cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
@@ -156,6 +158,8 @@ class Commands:
         if not v.armed or v.crashed:
             v.statustext(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: disarmed")
             return M.MAV_RESULT_DENIED
+        if not v.failures.global_position_valid:
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
         alt_rel = v.params["MIS_TAKEOFF_ALT"]
         if math.isfinite(alt_amsl_m):
             home_amsl = v.origin_alt_amsl_m - v.home_ned[2]
@@ -198,6 +202,9 @@ class Commands:
         if v.crashed:
             v.statustext(M.MAV_SEVERITY_CRITICAL, "Switching denied: flight terminated")
             return M.MAV_RESULT_DENIED
+        if mode not in NO_POSITION_MODES and not v.failures.global_position_valid:
+            v.statustext(M.MAV_SEVERITY_CRITICAL, "Switching denied: no global position")
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
         if mode == FlightMode.OFFBOARD:
             if not offboard_fresh(v):
                 return M.MAV_RESULT_TEMPORARILY_REJECTED

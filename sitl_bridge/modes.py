@@ -45,6 +45,8 @@ MANUAL_CONTROL_MODES = (FlightMode.POSCTL, FlightMode.ALTCTL)
 """Modes flown from the sticks (``sitl_bridge.manual_control``): they need manual control to be chosen."""
 RC_LOSS_ACTIONS = {2: FlightMode.RETURN, 3: FlightMode.LAND}
 """NAV_RCL_ACT -> the mode after the hold (1 and the others: keep holding)."""
+NO_POSITION_MODES = (FlightMode.LAND, FlightMode.ALTCTL)
+"""Modes that fly without a position estimate (LAND descends in place); the others fail safe without one."""
 ARMABLE = (FlightMode.HOLD, FlightMode.OFFBOARD, FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.POSCTL,
            FlightMode.ALTCTL, FlightMode.MISSION)
 MISSION_ALT_REACHED_M = 0.8
@@ -79,6 +81,7 @@ class FlightModes:
             v.plan_started, v.plan_target, v.plan_hold_until_us = True, None, None
         if mode != v.mode:
             v.manual_lock_xy = v.manual_lock_z = v.manual_vel_sp = None
+            v.descending = False
         if (mode == FlightMode.MISSION) != (v.mode == FlightMode.MISSION):
             v.announce(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
         v.mode = int(mode)
@@ -113,6 +116,8 @@ class FlightModes:
             return "no manual control input"
         if v.geofence.active and not v.geofence.contains(v.pos, v.pos):
             return "vehicle outside geofence"
+        if not v.failures.gps_fix:
+            return "no GPS fix"
         return None
 
     # ------------------------------------------------------------------ before physics
@@ -130,8 +135,14 @@ class FlightModes:
 
     def _failsafes(self) -> None:
         v = self.vehicle
+        position_lost = v.failures.service()
         if not v.armed or v.crashed:
             return
+        if position_lost and v.mode not in NO_POSITION_MODES and v.landed != LandedState.ON_GROUND:
+            v.failsafe_at_us = None
+            self.set_mode(FlightMode.LAND)
+            v.descending = True
+            v.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe activated: no position, descending")
         if v.mode == FlightMode.OFFBOARD and not offboard_fresh(v):
             self._failsafe_hold("no offboard", FlightMode.LAND)
         if v.mode in MANUAL_CONTROL_MODES and not manual_fresh(v):
@@ -170,6 +181,8 @@ class FlightModes:
             v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
             if not on_ground:
                 v.landed = LandedState.LANDING
+        if v.descending:  # no position to hold: no horizontal correction, as PX4's Descend
+            ctl.vel_ned[:2] = 0.0
         ctl.vel_ned[2] = v.params["MPC_LAND_SPEED"]
         ctl.z_hold, ctl.ground_check = False, False
         ctl.active = not on_ground

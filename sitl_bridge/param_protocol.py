@@ -1,7 +1,8 @@
 """MAVLink's parameter protocol over a vehicle's ``Params``: PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET.
 
 Every answer is a PARAM_VALUE with PX4's bytewise encoding of integers. A set of an unknown parameter is
-not answered (as PX4); a rejected value is answered with the value kept, and a STATUSTEXT says why.
+not answered (as PX4); a rejected value is answered with the value kept, and a STATUSTEXT says why. A
+value that changed is then sent again on every link, as PX4 announces a changed parameter.
 """
 
 from __future__ import annotations
@@ -50,9 +51,12 @@ class ParamProtocol:
         name = param_name(msg.param_id)
         if name not in self.params.specs:
             return  # PX4 does not answer a set of an unknown parameter
+        before = self.params[name]
         try:
             self.params.set(name, decode(msg.param_value, self.params.mav_type(name)))
         except ParamError as e:
             self.vehicle.statustext(mavlink.MAV_SEVERITY_WARNING, f"param {e}")
         self.on_set()
         self.vehicle.send(link, self.params.param_value(link.mav, name))
+        if self.params[name] != before:  # and, as PX4, the change on every link (MAVSDK's subscriptions hear it)
+            self.vehicle.broadcast(lambda mav, n=name: self.params.param_value(mav, n))

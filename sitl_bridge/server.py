@@ -294,7 +294,10 @@ class Bridge:
     def _flush(self, ap: Autopilot) -> None:
         pair = self.links[ap.index]
         for link, message in ap.outbox:
-            if message is not None:
+            if link is None:
+                for each in pair:
+                    each.send(message(each.mav))
+            elif message is not None:
                 link.send(message)
         ap.outbox.clear()
         for msg_id in ap.announcements:

@@ -170,6 +170,8 @@ class Telemetry:
 
     def global_position_int(self, mav):
         v = self.vehicle
+        if not v.failures.global_position_valid:
+            return None  # no estimate: PX4 stops the stream
         pos, vel = v.pos, v.vel
         lat, lon, alt = self._global(pos)
         rel = round((v.home_ned[2] - pos[2]) * 1000.0)
@@ -179,6 +181,8 @@ class Telemetry:
 
     def gps_raw_int(self, mav):
         v = self.vehicle
+        if not v.failures.gps_fix:  # as PX4 sends it a second after the last sample
+            return mav.gps_raw_int_encode(v.now_us, M.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, 65535, 65535, 65535, 65535, 255)
         vel = v.vel
         lat, lon, alt = self._global(v.pos)
         speed = round(math.hypot(vel[0], vel[1]) * 100.0)
@@ -201,11 +205,12 @@ class Telemetry:
     def sys_status(self, mav):
         v = self.vehicle
         health = SENSORS
+        present = SENSORS if v.failures.gps_fused else SENSORS & ~M.MAV_SYS_STATUS_SENSOR_GPS
         if v.fence_breached:
             health &= ~M.MAV_SYS_STATUS_GEOFENCE
         if self.prearm_failure() is not None and not v.armed:
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
-        return mav.sys_status_encode(SENSORS, SENSORS, health, 200, 16200, 500, 100, 0, 0, 0, 0, 0, 0)
+        return mav.sys_status_encode(present, present, health, 200, 16200, 500, 100, 0, 0, 0, 0, 0, 0)
 
     def battery_status(self, mav):
         return mav.battery_status_encode(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500,

@@ -12,6 +12,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl_bridge.failure_injection import FailureInjection
 from sitl_bridge.fence import Geofence
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.manual_control import Sticks
@@ -66,6 +67,10 @@ class Vehicle:
         self.manual_vel_sp: np.ndarray | None = None
         """ALTCTL: the horizontal velocity setpoint the tilt sticks integrate into."""
         self.manual_tick_us: int | None = None
+        self.failures = FailureInjection(self)
+        """Injected failures (MAV_CMD_INJECT_FAILURE): the GPS."""
+        self.descending = False
+        """Landing without a position (the position-loss failsafe's Descend): no horizontal hold."""
         self.attitude_vel_sp: np.ndarray | None = None
         """Offboard attitude: the velocity setpoint (NED) the attitude's acceleration integrates into."""
         self.fence_breached = False
@@ -86,7 +91,8 @@ class Vehicle:
         """DO_CHANGE_SPEED's ground speed for the mission (NaN: the speed limit)."""
         self.announcements: list[int] = []
         """Message ids to send on every link after this tick (built by the telemetry encoders)."""
-        self.outbox: list[tuple[object | None, object]] = []  # (link or None for all, message)
+        self.outbox: list[tuple[object | None, object]] = []
+        """(link, message), or (None, a function of a link's encoder to its message) for every link."""
         self.statustexts: list[tuple[int, str]] = []
         self.companion_attached = False
         """Lockstep: a companion answers the camera frames (set by its setpoints, cleared by a POWEROFF
@@ -115,6 +121,10 @@ class Vehicle:
     def send(self, link, message) -> None:
         """Queue ``message`` for ``link`` (the server sends the outbox after each step)."""
         self.outbox.append((link, message))
+
+    def broadcast(self, build) -> None:
+        """Send ``build(mav)`` on every link, each encoded by its own ``mav``."""
+        self.outbox.append((None, build))
 
     def announce(self, msg_id: int) -> None:
         """Send message ``msg_id`` as it is after this tick on every link (MISSION_CURRENT on a change, ...)."""

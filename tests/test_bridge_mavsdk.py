@@ -545,3 +545,45 @@ def test_mavsdk_follow_me_example_flow(tmp_path):
             assert not [t for t in texts if any(b in t for b in ("terminated", "Failsafe", "denied"))], texts
         finally:
             del sdk
+
+
+def test_mavsdk_failure_injection_example_flow(tmp_path):
+    """MAVSDK's failure_injection example (Python): disabled until SYS_FAILURE_EN is 1; then arm, take off, go
+    20 m up, GPS off: no fix, and 5 s later (PX4's EKF2_NOAID_TOUT) the position-loss failsafe descends and
+    lands where the vehicle is."""
+    from mavsdk.plugins.failure import Failure, FailureError, FailureResult, FailureType, FailureUnit
+    from mavsdk.plugins.telemetry import FixType
+
+    texts: list[str] = []
+    world = tmp_path / "open.yaml"
+    world.write_text("name: open field\n")
+    cfg = loopback_config(speed=SPEED, noise=False, world=str(world), params={"GF_ACTION": 0})  # 20 m: above D1's fence
+    with Bridge(cfg, log=texts.append) as bridge:
+        ap = bridge.autopilots[0]
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.offboard_port}") == ConnectionResult.SUCCESS
+            system = sdk.first_autopilot(10.0)
+            assert system is not None, "MAVSDK found no autopilot"
+            tel, action, failure, param = Telemetry(system), Action(system), Failure(system), Param(system)
+            wait_until(lambda: (h := tel.health()).is_global_position_ok and h.is_home_position_ok, 10.0, "health ok")
+            with pytest.raises(FailureError) as err:
+                failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
+            assert err.value.result == FailureResult.DISABLED
+            param.set_param_int("SYS_FAILURE_EN", 1)
+            action.arm()
+            action.takeoff()
+            wait_until(lambda: tel.flight_mode() == FlightMode.HOLD and ned(tel)[2] < -2.0, 30.0, "the take-off")
+            position = tel.position()
+            action.goto_location(position.latitude_deg, position.longitude_deg, position.absolute_altitude_m + 20.0, 0.0)
+            wait_until(lambda: ned(tel)[2] < -15.0, 30.0, "20 m up")
+            n0, e0, _ = ned(tel)
+            failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
+            wait_until(lambda: tel.gps_info().fix_type == FixType.NO_GPS, 5.0, "no GPS fix")
+            wait_until(lambda: tel.flight_mode() == FlightMode.LAND, 10.0, "the position-loss failsafe")
+            assert any("no position" in t for t in texts), texts
+            wait_until(lambda: not tel.armed(), 120.0, "descended, landed and disarmed")
+            n, e, d = map(float, ap.pos)
+            assert math.hypot(n - n0, e - e0) < 2.0 and d > -0.2, (n, e, d)
+        finally:
+            del sdk

@@ -687,3 +687,29 @@ def _orbit_flight(bridge, m) -> None:
     turned = (angles[-1] - angles[0] + math.pi) % (2 * math.pi) - math.pi
     assert turned > 0.0  # clockwise seen from above: north -> east
     assert ap.mode == FlightMode.ORBIT
+
+
+def test_failure_injection_answers_and_a_gps_failure_on_the_ground():
+    """INJECT_FAILURE: DENIED while SYS_FAILURE_EN is 0 (PX4's receiver); then the GPS off/on is ACCEPTED, other
+    units UNSUPPORTED; no fix a second later, so no arming; the fix back with the GPS."""
+    cfg = loopback_config(**FAST)
+    with Bridge(cfg):
+        m = connect(cfg.offboard_port)
+        gps, off, ok = M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF, M.FAILURE_TYPE_OK
+        assert command(m, M.MAV_CMD_INJECT_FAILURE, gps, off, 0) == M.MAV_RESULT_DENIED
+        one = struct.unpack("<f", struct.pack("<i", 1))[0]  # an INT32 parameter, bytewise (PX4's encoding)
+        m.mav.param_set_send(1, 1, b"SYS_FAILURE_EN", one, M.MAV_PARAM_TYPE_INT32)
+        echo = wait_for(m, "PARAM_VALUE", lambda p: p.param_id == "SYS_FAILURE_EN")
+        assert struct.unpack("<i", struct.pack("<f", echo.param_value))[0] == 1
+        assert command(m, M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, off, 1) == M.MAV_RESULT_UNSUPPORTED
+        assert command(m, M.MAV_CMD_INJECT_FAILURE, gps, M.FAILURE_TYPE_STUCK, 0) == M.MAV_RESULT_UNSUPPORTED
+        assert command(m, M.MAV_CMD_INJECT_FAILURE, gps, off, 0) == M.MAV_RESULT_ACCEPTED
+        raw = wait_for(m, "GPS_RAW_INT", lambda g: g.fix_type == M.GPS_FIX_TYPE_NO_GPS, timeout_s=5.0)
+        assert (raw.lat, raw.lon, raw.eph, raw.satellites_visible) == (0, 0, 65535, 255)
+        assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_DENIED
+        wait_for(m, "SYS_STATUS", lambda s: not s.onboard_control_sensors_present & M.MAV_SYS_STATUS_SENSOR_GPS,
+                 timeout_s=10.0)
+        assert command(m, M.MAV_CMD_INJECT_FAILURE, gps, ok, 0) == M.MAV_RESULT_ACCEPTED
+        wait_for(m, "GPS_RAW_INT", lambda g: g.fix_type == M.GPS_FIX_TYPE_3D_FIX, timeout_s=5.0)
+        wait_for(m, "GLOBAL_POSITION_INT", timeout_s=5.0)
+        assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
