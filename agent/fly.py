@@ -55,8 +55,10 @@ from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, VELOCITY_YAW_RATE_MASK,
 from sitl_bridge.server import speed_label
 
 REPO = Path(__file__).resolve().parent.parent
-SHIPPED_MODEL = REPO / "models" / "jnn2d" / "best.pt"
-"""The default network: JNN-2D, the one of the three shipped models that delivers on D1, D2 and D3 best."""
+SHIPPED_MODEL = REPO / "models" / "generalist" / "last.pt"
+"""The default network: the generalist (``models/generalist``), trained over procedural neighbourhoods and never
+in the built-in one, which delivers to any address (99-100 % on D1, D2 and D3; the D1 specialists stay in
+``models/`` for the paper's tables)."""
 
 
 EMBEDDED_SETTLE_M = 0.02

@@ -25,7 +25,8 @@ and 3-step returns):
    the loop's wall time not spent in learning steps.
 
 4. The generalist (issue 13): the same training loop over a task pool (``GENERALIST``: JNN-3D with the
-   horizontal actions, the goal's bearing, 3-step returns, 8 vehicles, ``procedural:0-999``), its env
+   horizontal actions, the goal's bearing, a stack of 4 frames, 3-step returns, 8 vehicles,
+   ``procedural:0-999``: the shipped ``models/generalist``), its env
    steps/s and learner updates/s, and the projected wall time of its ``total_steps``; and the
    environment alone, random actions, 8 vehicles, stepping D1 and stepping the pool (each episode a
    new task: a world drawn, its columns cleared, the stack rebuilt), with their ratio.
@@ -197,9 +198,10 @@ def bench_train(net: str, total_steps: int, learning_starts: int, seed: int) -> 
         return train(cfg, out, progress=False)
 
 
-GENERALIST = TrainConfig(task=TaskSpec(state="jnn3d", actions="horizontal", observe_bearing=True), n_step=3,
-                         num_envs=8, tasks=TaskPool(worlds="procedural:0-999"), total_steps=100_000, torch_threads=THREADS)
-"""The generalist's training configuration under study (issue 13)."""
+GENERALIST = TrainConfig(task=TaskSpec(state="jnn3d", actions="horizontal", frame_stack=4, observe_bearing=True),
+                         n_step=3, num_envs=8, tasks=TaskPool(worlds="procedural:0-999"), total_steps=100_000,
+                         torch_threads=THREADS)
+"""The shipped generalist's training configuration (issue 13, ``models/generalist/config.yaml``)."""
 
 
 def bench_generalist_train(total_steps: int, learning_starts: int, seed: int) -> dict:
