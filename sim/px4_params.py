@@ -82,8 +82,8 @@ SPECS = (
     ParamSpec("MPC_HOLD_MAX_XY", REAL32, 0.8, 0.0, 3.0, "POSCTL: sticks centred and slower than this, hold position, m/s"),
     ParamSpec("MPC_HOLD_MAX_Z", REAL32, 0.6, 0.0, 3.0, "throttle centred and slower than this, hold altitude, m/s"),
     ParamSpec("SYS_FAILURE_EN", INT32, 0, 0, 1, "allow MAV_CMD_INJECT_FAILURE (sitl_bridge.failure_injection)"),
-    ParamSpec("FLW_TGT_HT", REAL32, 8.0, 8.0, math.inf, "follow target: height above home (or above the target), m"),
-    ParamSpec("FLW_TGT_DST", REAL32, 8.0, 1.0, math.inf, "follow target: horizontal distance to the target, m"),
+    ParamSpec("FLW_TGT_HT", REAL32, 8.0, 8.0, 1000.0, "follow target: height above home (or above the target), m"),
+    ParamSpec("FLW_TGT_DST", REAL32, 8.0, 1.0, 1000.0, "follow target: horizontal distance to the target, m"),
     ParamSpec("FLW_TGT_FA", REAL32, 180.0, -180.0, 180.0, "follow target: angle from the target's course, deg "
                                                          "(0 in front, 90 right, 180 behind)"),
     ParamSpec("FLW_TGT_RS", REAL32, 0.1, 0.0, 1.0, "follow target: responsiveness (accepted; the estimate here "

@@ -52,6 +52,11 @@ def _is_set(value: float, wanted: int) -> bool:
     return math.isfinite(value) and int(value) == wanted
 
 
+def _asks(value: float) -> bool:
+    """A parameter that asks for something (finite, non-zero); MAVSDK sends NaN for the ones it leaves out."""
+    return math.isfinite(value) and int(value) != 0
+
+
 class Calibration:
     """The calibration worker of ``vehicle``: ``command`` answers MAV_CMD_PREFLIGHT_CALIBRATION, ``service``
     sends its messages as the vehicle's clock reaches them."""
@@ -91,10 +96,10 @@ class Calibration:
         elif _is_set(p[4], 4):
             texts = [(0, INFO, "[cal] calibration started: 2 accel"), (GYRO_PROGRESS_US, INFO, "[cal] progress <100>"),
                      (GYRO_PROGRESS_US, INFO, "[cal] calibration done: accel")]
-        elif idle_request and _is_set(p[3], 0):
-            return M.MAV_RESULT_ACCEPTED
-        else:
+        elif any(_asks(x) for x in p):  # radio, airspeed, ESC, temperature, or a value PX4 has no calibration for
             return M.MAV_RESULT_UNSUPPORTED
+        else:  # nothing asked: nothing done
+            return M.MAV_RESULT_ACCEPTED
         due = v.now_us
         for delay_us, severity, text in texts:
             due += delay_us + TEXT_GAP_US

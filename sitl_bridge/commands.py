@@ -134,6 +134,7 @@ class Commands:
             v.statustext(M.MAV_SEVERITY_CRITICAL, f"Arming denied: {failure}")
             return M.MAV_RESULT_DENIED
         v.armed, v.armed_us = True, v.now_us
+        v.attitude_vel_sp = v.manual_vel_sp = v.manual_tick_us = None
         v.home_ned, v.home_yaw = v.pos.copy(), v.yaw
         v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
         v.last_safe_pos = v.pos.copy()
@@ -179,6 +180,8 @@ class Commands:
         v = self.vehicle
         if not v.armed or v.crashed or v.landed == LandedState.ON_GROUND:
             return M.MAV_RESULT_DENIED
+        if not v.failures.global_position_valid:
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
         lat, lon, alt = p[4], p[5], p[6]
         target = v.pos.copy()
         if is_int:

@@ -11,8 +11,8 @@ fix (fix type 0, no coordinates, accuracies 65535, 255 satellites); after EKF2_N
 reckoning the global position is invalid -- GLOBAL_POSITION_INT stops, and a vehicle in the air in a
 mode that needs a position fails safe to Descend (PX4's land without position: AUTO.LAND, holding no
 position, "Failsafe activated: no position, descending"); after 7 s "GNSS data fusion stopped" and the
-GPS leaves SYS_STATUS's present sensors. The GPS back (type OK): the fix returns at once; the failsafe
-stays until another mode is chosen. Arming needs the global position.
+GPS leaves SYS_STATUS's present sensors (its health bit is off from the loss of the fix). The GPS back
+(type OK): the fix returns at once; the failsafe stays until another mode is chosen. Arming needs a fix.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ class FailureInjection:
 
     @property
     def gps_fix(self) -> bool:
-        return not 0 <= NO_FIX_AFTER_US <= self._off_for_us()
+        return self._off_for_us() < NO_FIX_AFTER_US
 
     @property
     def global_position_valid(self) -> bool:
@@ -65,8 +65,8 @@ class FailureInjection:
         return self._off_for_us() < FUSION_STOPPED_AFTER_US
 
     def service(self) -> bool:
-        """Once per tick: the 'fusion stopped' text when its time comes. Returns whether the vehicle must fail safe
-        (its global position just became invalid)."""
+        """Once per tick: the 'fusion stopped' text when its time comes. Returns whether the global position is
+        invalid (then a vehicle in the air in a mode that needs one fails safe)."""
         v = self.vehicle
         if not self.gps_fused and not self._announced:
             self._announced = True

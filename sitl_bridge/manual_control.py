@@ -123,8 +123,6 @@ def manual_control(v, dt_s: float, position: bool) -> Control:
         v.manual_vel_sp = sp
         ctl = hold_position(v.pos, v.yaw, v.pos, v.yaw, p)
         ctl.vel_ned[:2] = sp
-    if not position:
-        v.manual_lock_xy = None
     _vertical(v, ctl, throttle, float(vel[2]))
     ctl.yaw_rate_rps = shape(s.yaw, dz, p["MPC_YAW_EXPO"]) * math.radians(p["MPC_MAN_Y_MAX"])
     return ctl

@@ -79,8 +79,8 @@ class FlightModes:
             v.rtl_phase = "climb"
         if mode == FlightMode.MISSION and v.mode != FlightMode.MISSION:
             v.plan_started, v.plan_target, v.plan_hold_until_us = True, None, None
-        if mode != v.mode:
-            v.manual_lock_xy = v.manual_lock_z = v.manual_vel_sp = None
+        if mode != v.mode:  # the integrators and locks of the stick and attitude laws start again
+            v.manual_lock_xy = v.manual_lock_z = v.manual_vel_sp = v.attitude_vel_sp = v.manual_tick_us = None
             v.descending = False
         if (mode == FlightMode.MISSION) != (v.mode == FlightMode.MISSION):
             v.announce(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)

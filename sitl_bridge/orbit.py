@@ -40,7 +40,7 @@ class Orbit:
         self.radius_m = RADIUS_MIN_M
         self.speed_mps = 1.0
         self.yaw_behaviour = M.ORBIT_YAW_BEHAVIOUR_HOLD_FRONT_TO_CIRCLE_CENTER
-        self.initial_yaw = 0.0
+        self.initial_yaw_rad = 0.0
         self.circling = False
 
     def command(self, p, is_int: bool) -> tuple[int, bool]:
@@ -70,7 +70,8 @@ class Orbit:
         limit = math.sqrt(CENTRIPETAL_MAX_MPS2 * abs(self.radius_m))
         self.speed_mps = float(np.clip(self.speed_mps, -limit, limit))
         if v.mode != FlightMode.ORBIT:
-            self.initial_yaw, self.circling = v.yaw, False
+            self.initial_yaw_rad = v.yaw
+        self.circling = False  # to the (new) circle first, as PX4's task approaches it again
         return M.MAV_RESULT_ACCEPTED, True
 
     def control(self) -> Control:
@@ -95,7 +96,7 @@ class Orbit:
         if b == M.ORBIT_YAW_BEHAVIOUR_HOLD_FRONT_TO_CIRCLE_CENTER:
             target = math.atan2(-radial[1], -radial[0])
         elif b == M.ORBIT_YAW_BEHAVIOUR_HOLD_INITIAL_HEADING:
-            target = self.initial_yaw
+            target = self.initial_yaw_rad
         elif b == M.ORBIT_YAW_BEHAVIOUR_HOLD_FRONT_TANGENT_TO_CIRCLE:
             target = math.atan2(tangent[1] * speed, tangent[0] * speed)
         else:

@@ -43,7 +43,7 @@ REQUESTABLE = STREAMABLE | {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 """Messages a client may ask for once (MAV_CMD_REQUEST_MESSAGE)."""
 
 GUIDED_MODES = (FlightMode.HOLD, FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.RETURN, FlightMode.OFFBOARD,
-                FlightMode.MISSION, FlightMode.POSCTL)
+                FlightMode.MISSION, FlightMode.POSCTL, FlightMode.ORBIT, FlightMode.FOLLOW_TARGET)
 
 
 def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
@@ -150,7 +150,7 @@ class Telemetry:
             base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
         if v.crashed:
             status = M.MAV_STATE_EMERGENCY
-        elif v.failsafe_at_us is not None:
+        elif v.failsafe_at_us is not None or v.descending:
             status = M.MAV_STATE_CRITICAL
         else:
             status = M.MAV_STATE_ACTIVE if v.armed else M.MAV_STATE_STANDBY
@@ -206,6 +206,8 @@ class Telemetry:
         v = self.vehicle
         health = SENSORS
         present = SENSORS if v.failures.gps_fused else SENSORS & ~M.MAV_SYS_STATUS_SENSOR_GPS
+        if not v.failures.gps_fix:
+            health &= ~M.MAV_SYS_STATUS_SENSOR_GPS
         if v.fence_breached:
             health &= ~M.MAV_SYS_STATUS_GEOFENCE
         if self.prearm_failure() is not None and not v.armed:
@@ -253,7 +255,7 @@ class Telemetry:
         mag = to_body @ np.asarray(EARTH_FIELD_NED_GAUSS)
         gyro = to_body @ np.array([0.0, 0.0, self._yaw_rate_rps()])
         alt_amsl = float(v.origin_alt_amsl_m - v.pos[2])
-        pressure_pa = 101325.0 * (1.0 - 2.25577e-5 * alt_amsl) ** 5.25588
+        pressure_pa = 101325.0 * max(1.0 - 2.25577e-5 * alt_amsl, 0.0) ** 5.25588  # ISA troposphere, 0 above it
         return mav.highres_imu_encode(v.now_us, *map(float, force), *map(float, gyro), *map(float, mag), pressure_pa,
                                       0.0, alt_amsl, 15.0 - 0.0065 * alt_amsl, HIGHRES_IMU_FIELDS, 0)
 

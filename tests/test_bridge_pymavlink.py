@@ -554,9 +554,10 @@ def test_calibration_answers_and_reports_as_px4_commander():
         assert "[cal] pending: back front left right up down" in texts
         assert "[cal] down side result: [0.00, 0.00, -9.81]" in texts
         assert command(m, cal, 0, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_ACCEPTED  # cancel
-        _texts_until(m, "[cal] calibration cancelled", timeout_s=5.0)
+        _texts_until(m, "[cal] calibration cancelled")
         assert command(m, cal, 0, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_ACCEPTED  # nothing to cancel: nothing done
         assert command(m, cal, 0, 0, 0, 1, 0, 0, 0) == M.MAV_RESULT_UNSUPPORTED  # radio: none here
+        assert command(m, cal, 0, 0, 0, 0, 0, 0, 1) == M.MAV_RESULT_UNSUPPORTED  # ESCs: none either
 
         assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
         assert command(m, cal, 1, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED
@@ -632,7 +633,7 @@ def test_manual_control_flies_posctl_and_its_loss_fails_safe():
         centred = _sticks_until(m, 0, 500, lambda p: True)  # centred: it brakes and holds where it slowed down
         held = _sticks_until(m, 0, 500, lambda p, t=centred.time_boot_ms: p.time_boot_ms > t + 4000)
         p = _sticks_until(m, 0, 500, lambda p, t=held.time_boot_ms: p.time_boot_ms > t + 2000)
-        assert math.hypot(p.x - held.x, p.y - held.y) < 0.05 and math.hypot(p.x - ap.manual_lock_xy[0], p.y) < 0.05
+        assert math.hypot(p.x - held.x, p.y - held.y) < 0.05 and math.hypot(p.x - ap.manual_lock_xy[0], p.y - ap.manual_lock_xy[1]) < 0.05
         assert decode_custom_mode(ap.mode) == (3, 0)
         # the sticks stop: hold, then return
         text = wait_for(m, "STATUSTEXT", lambda t: "manual control lost" in t.text, timeout_s=10.0)
@@ -687,6 +688,19 @@ def _orbit_flight(bridge, m) -> None:
     turned = (angles[-1] - angles[0] + math.pi) % (2 * math.pi) - math.pi
     assert turned > 0.0  # clockwise seen from above: north -> east
     assert ap.mode == FlightMode.ORBIT
+    # a new radius while orbiting: to the new circle, then round it, the other way (negative: anticlockwise)
+    m.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_DO_ORBIT, 0, 0, -5.0, 1.5, 0, math.nan,
+                           round(lat * 1e7), round(lon * 1e7), alt_amsl)
+    assert wait_for(m, "COMMAND_ACK", lambda a: a.command == M.MAV_CMD_DO_ORBIT).result == M.MAV_RESULT_ACCEPTED
+    wait_for(m, "LOCAL_POSITION_NED", lambda p: abs(math.hypot(p.x - 15.0, p.y + 20.0) - 5.0) < 0.3, timeout_s=30.0)
+    time.sleep(1.0)
+    drain(m)
+    a0 = math.atan2(*(lambda p: (p.y + 20.0, p.x - 15.0))(wait_for(m, "LOCAL_POSITION_NED")))
+    time.sleep(0.3)
+    drain(m)
+    p = wait_for(m, "LOCAL_POSITION_NED")
+    assert math.hypot(p.x - 15.0, p.y + 20.0) == pytest.approx(5.0, abs=0.4)
+    assert (math.atan2(p.y + 20.0, p.x - 15.0) - a0 + math.pi) % (2 * math.pi) - math.pi < 0.0
 
 
 def test_failure_injection_answers_and_a_gps_failure_on_the_ground():
