@@ -330,11 +330,9 @@ def test_mavsdk_calibration_log_list_highres_imu_and_fence_examples():
                     instructions = [p.status_text for _, p in updates if p.has_status_text]
                     assert sum("side done" in t for t in instructions) >= 6, instructions
 
-            started = time.monotonic()
             with pytest.raises(LogFilesError) as err:
                 LogFiles(system).get_entries()
-            assert err.value.result == LogFilesResult.NO_LOGFILES
-            assert time.monotonic() - started < 4.0  # an answer, not MAVSDK's 7.5 s timeout
+            assert err.value.result == LogFilesResult.NO_LOGFILES  # an answer: without one, MAVSDK says TIMEOUT
 
             tel.set_rate_imu(200.0)
             imu = wait_until(lambda: (i := tel.imu()).timestamp_us > 0 and i, 10.0, "HIGHRES_IMU")

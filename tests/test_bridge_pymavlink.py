@@ -536,8 +536,10 @@ def _texts_until(m, last: str, timeout_s: float = 20.0) -> list[str]:
 
 def test_calibration_answers_and_reports_as_px4_commander():
     """MAV_CMD_PREFLIGHT_CALIBRATION: ACCEPTED once, then the '[cal]' texts to 'done'; a second one while it
-    runs TEMPORARILY_REJECTED; all zeros cancel it; armed, TEMPORARILY_REJECTED; no radio calibration here."""
-    cfg = loopback_config(**FAST)
+    runs TEMPORARILY_REJECTED; all zeros cancel it; armed, TEMPORARILY_REJECTED; no radio calibration here.
+    In real time: the accelerometer's six sides then last 7 s, time enough for the busy and cancel checks
+    however loaded the machine."""
+    cfg = loopback_config(speed=1.0, noise=False)
     with Bridge(cfg):
         m = connect(cfg.offboard_port)
         cal = M.MAV_CMD_PREFLIGHT_CALIBRATION
@@ -549,10 +551,10 @@ def test_calibration_answers_and_reports_as_px4_commander():
         assert progress == sorted(progress) and progress[-1] == 100
 
         assert command(m, cal, 0, 0, 0, 0, 1, 0, 0) == M.MAV_RESULT_ACCEPTED  # accelerometer, six sides
-        assert command(m, cal, 1, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED
-        texts = _texts_until(m, "[cal] down side done")
+        texts = _texts_until(m, "[cal] down side done")  # (a command now would drop the texts its ack wait reads)
         assert "[cal] pending: back front left right up down" in texts
         assert "[cal] down side result: [0.00, 0.00, -9.81]" in texts
+        assert command(m, cal, 1, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED  # five sides to go
         assert command(m, cal, 0, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_ACCEPTED  # cancel
         _texts_until(m, "[cal] calibration cancelled")
         assert command(m, cal, 0, 0, 0, 0, 0, 0, 0) == M.MAV_RESULT_ACCEPTED  # nothing to cancel: nothing done
