@@ -618,7 +618,7 @@ def _sticks_until(m, x: int, z: int, cond, timeout_s: float = 20.0):
 def test_manual_control_flies_posctl_and_its_loss_fails_safe():
     """POSCTL needs MANUAL_CONTROL (TEMPORARILY_REJECTED without, as PX4); throttle up takes off, the pitch stick
     flies forward along the heading, centred sticks hold; when the sticks stop, hold, then return (NAV_RCL_ACT)."""
-    cfg = loopback_config(**FAST, params={"COM_RC_LOSS_T": 2.0, "COM_FAIL_ACT_T": 1.0})
+    cfg = loopback_config(**FAST, params={"COM_RC_LOSS_T": 10.0, "COM_FAIL_ACT_T": 1.0})  # 1.25 s of wall time
     with Bridge(cfg) as bridge:
         ap = bridge.autopilots[0]
         m = connect(cfg.offboard_port)
@@ -698,11 +698,13 @@ def _orbit_flight(bridge, m) -> None:
     time.sleep(1.0)
     drain(m)
     a0 = math.atan2(*(lambda p: (p.y + 20.0, p.x - 15.0))(wait_for(m, "LOCAL_POSITION_NED")))
-    time.sleep(0.3)
-    drain(m)
-    p = wait_for(m, "LOCAL_POSITION_NED")
+
+    def turned_from_a0(p) -> float:
+        return (math.atan2(p.y + 20.0, p.x - 15.0) - a0 + math.pi) % (2 * math.pi) - math.pi
+
+    p = wait_for(m, "LOCAL_POSITION_NED", lambda p: abs(turned_from_a0(p)) > 0.3, timeout_s=20.0)
     assert math.hypot(p.x - 15.0, p.y + 20.0) == pytest.approx(5.0, abs=0.4)
-    assert (math.atan2(p.y + 20.0, p.x - 15.0) - a0 + math.pi) % (2 * math.pi) - math.pi < 0.0
+    assert turned_from_a0(p) < 0.0  # anticlockwise
 
 
 def test_failure_injection_answers_and_a_gps_failure_on_the_ground():
