@@ -177,10 +177,13 @@ def test_speed_changes_wall_time_not_the_flight():
                       config=FlyConfig(land=False)) for s in (2.0, 20.0)}
     slow, fast = flights[2.0], flights[20.0]
     assert slow.outcome == fast.outcome, [(f.outcome, f.reason, f.resends, f.lockstep_misses) for f in (slow, fast)]
-    # seed 1 on D2 ends in a collision: fine, the point is that both do
-    strip = lambda f: [{k: v for k, v in d.items() if k != "latency_ms"} for d in f.decisions]
-    assert strip(slow) == strip(fast) and slow.episode_return == fast.episode_return, \
+    # the same decisions; the positions agree to millimetres, not bit for bit: the
+    # take-off before offboard is not in lockstep, and when its command lands in vehicle time depends on the
+    # wall clock's jitter times the speed (CI saw 4 mm at the first decision)
+    assert [d["action"] for d in slow.decisions] == [d["action"] for d in fast.decisions], \
         [(f.resends, f.lockstep_misses) for f in (slow, fast)]
+    gap = max(np.linalg.norm(np.subtract(a["pos_ned"], b["pos_ned"])) for a, b in zip(slow.decisions, fast.decisions))
+    assert gap < 0.05 and slow.episode_return == pytest.approx(fast.episode_return, abs=0.5), gap
 
 
 def test_ctrl_c_lands_the_vehicle(tmp_path):
