@@ -27,6 +27,8 @@ from collections import deque
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sim.dynamics import GRAVITY_MPS2
+
 M = mavlink
 INFO, CRITICAL = M.MAV_SEVERITY_INFO, M.MAV_SEVERITY_CRITICAL
 TEXT_GAP_US = 10_000
@@ -41,7 +43,6 @@ SIDES = ("back", "front", "left", "right", "up", "down")
 """PX4's side names, in its order (``detect_orientation_str``)."""
 TURNED_ORDER = ("down", "up", "left", "right", "front", "back")
 """The order the emulated vehicle is turned in: from resting level first, as a person starts."""
-GRAVITY_MPS2 = 9.80665
 SIDE_SPECIFIC_FORCE = {"down": (0.0, 0.0, -1.0), "up": (0.0, 0.0, 1.0), "front": (-1.0, 0.0, 0.0),
                        "back": (1.0, 0.0, 0.0), "left": (0.0, 1.0, 0.0), "right": (0.0, -1.0, 0.0)}
 """What the accelerometer reads (body FRD, in g) on each side: level ("down"), upside down, nose down

@@ -22,10 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.dynamics import VelocityLoop
+from sim.dynamics import GRAVITY_MPS2, VelocityLoop
 from sitl_bridge.guidance import Control, hold_position
 
-GRAVITY_MPS2 = 9.80665
 TAKEOFF_THROTTLE = 0.3
 """Throttle (-1..1) above which a vehicle on the ground in POSCTL/ALTCTL takes off."""
 MAVLINK_SOURCES = (1, 2, 3)

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim.dynamics import VelocityLoop
+from sim.dynamics import GRAVITY_MPS2, VelocityLoop
 from sitl_bridge.fence import stopping_point
 from sitl_bridge.flight_plan import item_target_ned
 from sitl_bridge.follow_target import FollowTarget
@@ -23,7 +23,6 @@ from sitl_bridge.orbit import Orbit
 from sitl_bridge.px4 import FlightMode, GeofenceAction, LandedState, mode_name
 from sitl_bridge.vehicle import Vehicle
 
-GRAVITY_MPS2 = 9.80665
 LAND_DETECT_HEIGHT_M = 0.1
 LAND_DETECT_SPEED_MPS = 0.25
 LAND_DETECT_S = 1.0
@@ -207,8 +206,7 @@ class FlightModes:
         integrates into the velocity setpoint (slowed by drag, within PX4's velocity limits); yaw turns to
         the attitude's heading, or at the body yaw rate."""
         v, p = self.vehicle, self.vehicle.params
-        dt_s = 0.0 if v.manual_tick_us is None else min(max(v.now_us - v.manual_tick_us, 0) / 1e6, 0.1)
-        v.manual_tick_us = v.now_us
+        dt_s = self._law_dt_s()
         roll = att.roll_rad if math.isfinite(att.roll_rad) else 0.0
         pitch = att.pitch_rad if math.isfinite(att.pitch_rad) else 0.0
         tilt_max = math.radians(p["MPC_TILTMAX_AIR"])
@@ -235,6 +233,13 @@ class FlightModes:
             ctl.yaw_rate_rps = p["MC_YAW_P"] * wrap_pi(att.yaw_rad - v.yaw)
         return ctl
 
+    def _law_dt_s(self) -> float:
+        """Seconds since the stick or attitude law last ran (0 on its first tick, at most 0.1): what its integrator steps."""
+        v = self.vehicle
+        dt_s = 0.0 if v.manual_tick_us is None else min(max(v.now_us - v.manual_tick_us, 0) / 1e6, 0.1)
+        v.manual_tick_us = v.now_us
+        return dt_s
+
     def _fly_posctl(self) -> Control:
         return self._fly_sticks(position=True)
 
@@ -244,8 +249,7 @@ class FlightModes:
     def _fly_sticks(self, position: bool) -> Control:
         """POSCTL / ALTCTL from the sticks; on the ground, stay there until the throttle takes off."""
         v = self.vehicle
-        dt_s = 0.0 if v.manual_tick_us is None else min(max(v.now_us - v.manual_tick_us, 0) / 1e6, 0.1)
-        v.manual_tick_us = v.now_us
+        dt_s = self._law_dt_s()
         if v.landed == LandedState.LANDING:
             v.landed = LandedState.IN_AIR
         ctl = manual_control(v, dt_s, position)

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from sim.dynamics import GRAVITY_MPS2
 from sitl_bridge.px4 import CAPABILITIES, SENSORS, FlightMode
 
 if TYPE_CHECKING:
@@ -21,7 +22,6 @@ if TYPE_CHECKING:
 
 M = mavlink
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF  # 1.15.0 release, PX4's encoding
-GRAVITY_MPS2 = 9.80665
 EARTH_FIELD_NED_GAUSS = (0.258, 0.007, 0.369)
 """The geomagnetic field the magnetometer reads (NED, gauss): about the world magnetic model's near the
 built-in neighbourhood (41.3 N, 2.0 E: 0.45 G, inclination 55 deg, declination 1.5 deg)."""
