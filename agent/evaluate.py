@@ -144,9 +144,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--camera", choices=("stream", "virtual"), default="stream",
                         help="--over-mavlink: the bridge's depth stream, or each agent's own rendering from the "
                              "mission's world at the pose its autopilot reports (as against a real PX4)")
-    parser.add_argument("--suite", metavar="procedural:A-B",
-                        help="the held-out suite instead of --mission: procedural worlds A to B (none of them in the "
-                             "model's training pool), --addresses-per-world each, drawn with --seed; writes "
+    parser.add_argument("--suite", metavar="FAMILY:A-B",
+                        help="the held-out suite instead of --mission: generated worlds A to B of FAMILY procedural "
+                             "(one street plan) or town (plans drawn too), none in the model's training pool; "
+                             "--addresses-per-world each, drawn with --seed; writes "
                              "OUT/suite.json and a map per world (agent.suite). --mission then gives the rules alone")
     parser.add_argument("--addresses-per-world", type=int, default=4, metavar="K")
     parser.add_argument("--distance", type=float, nargs=2, metavar=("MIN_M", "MAX_M"),

@@ -1,12 +1,13 @@
-"""The held-out suite: a model's deliveries in procedural worlds it never trained in, with SPL.
+"""The held-out suite: a model's deliveries in generated worlds it never trained in, with SPL.
 
-``python -m agent.evaluate --model M --suite procedural:A-B --addresses-per-world K --seed S --out DIR``.
+``python -m agent.evaluate --model M --suite FAMILY:A-B --addresses-per-world K --seed S --out DIR``, FAMILY
+``procedural`` (one street plan) or ``town`` (plans drawn from the seed too, ``sim.towngen``).
 For each world seed w of A..B, a generator seeded (S, w) draws K distinct addresses of the world, each
 with a start on its streets (clear at the cruise altitude, ``sim.tasks``) between ``distance_m`` of it,
 and a heading: so a world's episodes do not depend on which other worlds the suite holds, and a user
 picks the worlds and the addresses by A, B, K and S. The rules (step, cruise altitude, goal radius,
 time limit, noise) are the base mission's, D1's by default. A world seed in the model's training pool
-(its config's ``tasks.worlds``) is refused, named.
+(its config's ``tasks.worlds``, of the same family) is refused, named.
 
 Episode j (worlds in order, then addresses) is seeded ``S + j`` and flown greedily, in-process or
 over MAVLink. Its SPL term (Anderson et al. 2018) is ``S_j * l_j / max(p_j, l_j)``: ``S_j`` success,
@@ -30,6 +31,7 @@ from sim.planner import occupancy, shortest_path
 from sim.task import DRONE_RADIUS_M, OUTCOMES
 from sim.tasks import (
     TaskPool,
+    WorldRange,
     pairs_within,
     parse_world_range,
     pool_world,
@@ -39,25 +41,26 @@ from sim.tasks import (
 DEFAULT_DISTANCE_M = TaskPool().distance_m
 
 
-def training_pool(meta: ModelMeta) -> range | None:
-    """The world seeds a model trained in (its config's ``tasks.worlds``), None for a model of one mission."""
+def training_pool(meta: ModelMeta) -> WorldRange | None:
+    """The worlds a model trained in (its config's ``tasks.worlds``), None for a model of one mission."""
     tasks = meta.config.get("tasks") if isinstance(meta.config, dict) else None
     return parse_world_range(tasks["worlds"], "tasks.worlds") if tasks else None
 
 
-def check_held_out(worlds: range, meta: ModelMeta, model: str = "the model") -> None:
+def check_held_out(worlds: WorldRange, meta: ModelMeta, model: str = "the model") -> None:
     """ConfigError (field ``suite``) if a world of the suite is in the model's training pool."""
     pool = training_pool(meta)
     if pool is None:
         return
-    seen = [w for w in worlds if w in pool]
+    seen = worlds.overlap(pool)
     if seen:
-        raise ConfigError("suite", f"world seed {seen[0]} is in {model}'s training pool procedural:{pool.start}-"
-                                   f"{pool.stop - 1} ({len(seen)} of the suite's {len(worlds)} worlds are): a held-out "
-                                   f"suite takes seeds outside it, e.g. procedural:{pool.stop}-{pool.stop + len(worlds) - 1}")
+        after = WorldRange(pool.family, pool.last + 1, pool.last + len(worlds))
+        raise ConfigError("suite", f"world {pool.family}:{seen[0]} is in {model}'s training pool {pool} ({len(seen)} "
+                                   f"of the suite's {len(worlds)} worlds are): a held-out suite takes worlds outside "
+                                   f"it, e.g. {after}")
 
 
-def suite_tasks(base: Mission, worlds: range, addresses_per_world: int, seed: int,
+def suite_tasks(base: Mission, worlds: WorldRange, addresses_per_world: int, seed: int,
                 distance_m: tuple[float, float] = DEFAULT_DISTANCE_M, fence_margin_m: float = TaskPool().fence_margin_m
                 ) -> list[Mission]:
     """The suite's missions, worlds in order, ``addresses_per_world`` each (module docstring)."""
@@ -65,28 +68,27 @@ def suite_tasks(base: Mission, worlds: range, addresses_per_world: int, seed: in
         raise ConfigError("addresses_per_world", f"must be >= 1 (got {addresses_per_world})")
     lo, hi = distance_m
     tasks = []
-    for w in worlds:
+    for w, ref in zip(worlds.seeds, worlds.refs):
         rng = np.random.default_rng([seed, w])
-        pw = pool_world(w, base.cruise_alt_m)
+        pw = pool_world(ref, base.cruise_alt_m)
         ok = pairs_within(pw, base, distance_m)
         reachable = np.flatnonzero(ok.any(axis=0))
         if len(reachable) < addresses_per_world:
-            raise ConfigError("addresses_per_world", f"world procedural:{w} has {len(reachable)} addresses with a start "
+            raise ConfigError("addresses_per_world", f"world {ref} has {len(reachable)} addresses with a start "
                                                      f"{lo:g}-{hi:g} m away, fewer than {addresses_per_world}")
         for k in rng.choice(reachable, size=addresses_per_world, replace=False):
             starts = np.flatnonzero(ok[:, k])
             s = starts[int(rng.integers(len(starts)))]
             yaw_deg = float(rng.uniform(-180.0, 180.0))
-            tasks.append(task_mission(base, w, pw, pw.starts_ne[s], yaw_deg, pw.addresses[int(k)], fence_margin_m))
+            tasks.append(task_mission(base, ref, pw, pw.starts_ne[s], yaw_deg, pw.addresses[int(k)], fence_margin_m))
     return tasks
 
 
 def shortest_path_m(task: Mission) -> float:
     """``l``: the shortest collision-free path at the cruise altitude from the task's start to within its goal
     radius of the destination, metres (``sim.planner``)."""
-    seed = int(task.world.split(":", 1)[1])
     f = task.geofence
-    grid = occupancy(pool_world(seed, task.cruise_alt_m).world, task.cruise_alt_m,
+    grid = occupancy(pool_world(task.world, task.cruise_alt_m).world, task.cruise_alt_m,
                      (f.north_min_m, f.east_min_m, f.north_max_m, f.east_max_m), DRONE_RADIUS_M)
     path = shortest_path(grid, (task.start.north_m, task.start.east_m),
                          (task.destination.north_m, task.destination.east_m))

@@ -369,8 +369,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--config", help="TrainConfig YAML; command-line options override it")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     parser.add_argument("--no-progress", action="store_true")
-    parser.add_argument("--tasks", metavar="WORLDS", help="train over a task pool in these procedural worlds, "
-                        "procedural:A-B (the config's tasks.worlds; its other fields from the config or their defaults)")
+    parser.add_argument("--tasks", metavar="WORLDS", help="train over a task pool in these generated worlds, "
+                        "procedural:A-B or town:A-B (the config's tasks.worlds; its other fields from the config or their defaults)")
     dests = _add_flags(parser, TrainConfig)  # --net (or --state), --frame-stack, --observe-bearing: the task's
     args = parser.parse_args(argv)
     try:

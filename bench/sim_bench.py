@@ -47,12 +47,12 @@ import numba
 numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
 
 import numpy as np  # noqa: E402
-
 from machine import LoadMeter  # noqa: E402  (bench/machine.py, next to this script)
+
 from sim.camera import CABLE_WIDEN_PX, CameraModel, render_depth  # noqa: E402
 from sim.env import DeliveryVecEnv  # noqa: E402
 from sim.geometry import nearest_obstacle, ray_hit  # noqa: E402
-from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, KIND_NAMES, World, load_world  # noqa: E402
+from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, KIND_NAMES, OBOX, World, load_world  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -234,6 +234,10 @@ def build_pybullet_scene(pb, client: int, world: World) -> np.ndarray:
             half = (p[3:6] - p[0:3]) / 2
             shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half.tolist(), physicsClientId=client)
             body = add(shape, (p[0:3] + p[3:6]) / 2)
+        elif k == OBOX:
+            half = (p[3], p[4], (p[5] - p[2]) / 2)
+            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=list(map(float, half)), physicsClientId=client)
+            body = add(shape, (p[0], p[1], (p[2] + p[5]) / 2), (0.0, 0.0, math.sin(p[6] / 2), math.cos(p[6] / 2)))
         elif k == CYLINDER:
             shape = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=float(p[2]), height=float(p[4] - p[3]),
                                             physicsClientId=client)

@@ -14,6 +14,7 @@ world: the same world gives the same addresses.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,9 @@ WALL_MARGIN_M = 1.0
 MAX_STREET_GAP_M = 25.0
 """A wall farther than this from a street's centre line does not face it."""
 SAMPLE_M = 0.25
+PARALLEL_TOLERANCE = 1e-4
+"""A street runs along a wall when the cosine between the street and the wall's normal is below this (coordinates
+written to the millimetre turn a 200 m street by about 5e-6 rad)."""
 
 
 @dataclass(frozen=True)
@@ -63,10 +67,19 @@ class _Front:
 
 
 def _walls(h: House):
-    """(outward normal, wall midpoint, half length) of the four walls of an axis-aligned house."""
+    """(outward normal, wall midpoint, half length) of the four walls of a house (turned by its ``yaw_deg``)."""
     hl, hw = h.length_m / 2, h.width_m / 2
-    return (((1.0, 0.0), (h.north_m + hl, h.east_m), hw), ((-1.0, 0.0), (h.north_m - hl, h.east_m), hw),
-            ((0.0, 1.0), (h.north_m, h.east_m + hw), hl), ((0.0, -1.0), (h.north_m, h.east_m - hw), hl))
+    if h.yaw_deg == 0.0:  # exact, as on a north/east plan
+        a, b = (1.0, 0.0), (0.0, 1.0)
+    else:
+        yaw = math.radians(h.yaw_deg)
+        a, b = (math.cos(yaw), math.sin(yaw)), (-math.sin(yaw), math.cos(yaw))
+    walls = []
+    for (un, ue), half_out, half_along in ((a, hl, hw), (b, hw, hl)):
+        for sign in (1.0, -1.0):
+            walls.append(((sign * un, sign * ue), (h.north_m + sign * half_out * un, h.east_m + sign * half_out * ue),
+                          half_along))
+    return tuple(walls)
 
 
 def _front(index: int, h: House, streets: tuple[Street, ...]) -> _Front | None:
@@ -77,7 +90,7 @@ def _front(index: int, h: House, streets: tuple[Street, ...]) -> _Front | None:
         direction = (b - a) / np.linalg.norm(b - a)
         for outward, mid, half in _walls(h):
             normal = np.asarray(outward)
-            if abs(float(direction @ normal)) > 1e-9:
+            if abs(float(direction @ normal)) > PARALLEL_TOLERANCE:
                 continue  # the street does not run along this wall
             along = float((np.asarray(mid) - a) @ direction)
             if not 0.0 <= along <= float(np.linalg.norm(b - a)):

@@ -6,6 +6,7 @@ backend (no screen needed). Top view axes: east to the right, north up.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -16,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib import patches  # noqa: E402
 
-from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, LABEL_ID, LABELS, World  # noqa: E402
+from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, LABEL_ID, LABELS, OBOX, World, footprint_corners_ne  # noqa: E402
 
 COLORS = {"house": "#b5651d", "roof": "#8b3a0e", "trunk": "#5b3a1a", "canopy": "#3c8d2f", "pole": "#444444",
           "cable": "#111111", "car": "#3b6fb6", "fence": "#9a8f7a"}
@@ -36,6 +37,10 @@ def draw_world(ax, world: World, fence=None, alt_m: float | None = None) -> None
         if k == BOX:
             ax.add_patch(patches.Rectangle((p[1], p[0]), p[4] - p[1], p[3] - p[0], color=color, lw=0,
                                            alpha=0.9 if name != "roof" else 0.6))
+        elif k == OBOX:
+            corners = footprint_corners_ne((p[0], p[1]), p[3], p[4], math.degrees(p[6]))
+            ax.add_patch(patches.Polygon(corners[:, ::-1], closed=True, color=color, lw=0,
+                                         alpha=0.9 if name != "roof" else 0.6))
         elif k == CYLINDER:
             ax.add_patch(patches.Circle((p[1], p[0]), max(p[2], 0.3), color=color, lw=0))
         elif k == ELLIPSOID:

@@ -8,15 +8,34 @@ is the planar depth). Primitive layout: ``sim.world`` docstring.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+from pathlib import Path
 
 import numba as nb
 import numpy as np
 
-from sim.world import BOX, CYLINDER, ELLIPSOID
+from sim.world import BOX, CYLINDER, ELLIPSOID, OBOX
 
 INF = np.inf
 _JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
+KERNEL_SOURCES = ("world.py", "geometry.py", "camera.py", "dynamics.py", "planner.py")
+"""The files whose jitted kernels call one another (and read ``sim.world``'s primitive kinds)."""
+
+
+def _kernel_cache_dir() -> str:
+    """Numba's on-disk cache, one folder per version of the kernels' sources. Numba checks only the file of the
+    function it caches: ``camera._render`` cached before a change to ``geometry.ray_hit`` would keep the old
+    ``ray_hit`` compiled into it. A digest over all of them keeps every cache in step (under the user's
+    ``NUMBA_CACHE_DIR`` if set, else beside these files)."""
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256(b"".join((here / name).read_bytes() for name in KERNEL_SOURCES)).hexdigest()[:16]
+    base = os.environ.get("NUMBA_CACHE_DIR") or str(here / "__pycache__")
+    return str(Path(base) / f"kernels-{digest}")
+
+
+nb.config.CACHE_DIR = _kernel_cache_dir()
 SERIAL_BELOW = 4
 """Batches smaller than this run the serial twin of a parallel kernel (no thread-pool hand-off)."""
 
@@ -49,6 +68,18 @@ def ray_hit(kind: int, p: np.ndarray, ox: float, oy: float, oz: float, dx: float
     if kind == BOX:
         t0, t1 = _slab(ox, dx, p[0], p[3], -INF, INF)
         t0, t1 = _slab(oy, dy, p[1], p[4], t0, t1)
+        t0, t1 = _slab(oz, dz, p[2], p[5], t0, t1)
+        if t0 > t1 or t1 < 0.0:
+            return INF
+        return max(t0, 0.0)
+    if kind == OBOX:
+        # the ray in the box's own frame (a rotation about the vertical keeps t)
+        c = math.cos(p[6])
+        s = math.sin(p[6])
+        qx = ox - p[0]
+        qy = oy - p[1]
+        t0, t1 = _slab(c * qx + s * qy, c * dx + s * dy, -p[3], p[3], -INF, INF)
+        t0, t1 = _slab(-s * qx + c * qy, -s * dx + c * dy, -p[4], p[4], t0, t1)
         t0, t1 = _slab(oz, dz, p[2], p[5], t0, t1)
         if t0 > t1 or t1 < 0.0:
             return INF
@@ -155,12 +186,20 @@ def ray_hit(kind: int, p: np.ndarray, ox: float, oy: float, oz: float, dx: float
 def signed_distance(kind: int, p: np.ndarray, x: float, y: float, z: float) -> float:
     """Distance from point (x, y, z) to the primitive's surface, negative inside (metres).
 
-    Exact for boxes, cylinders and capsules; for ellipsoids a first-order estimate that is exact on
+    Exact for boxes (turned or not), cylinders and capsules; for ellipsoids a first-order estimate that is exact on
     the surface and for spheres (good to a few centimetres within a metre of a tree canopy).
     """
     if kind == BOX:
         qx = max(p[0] - x, x - p[3])
         qy = max(p[1] - y, y - p[4])
+        qz = max(p[2] - z, z - p[5])
+        outside = math.sqrt(max(qx, 0.0) ** 2 + max(qy, 0.0) ** 2 + max(qz, 0.0) ** 2)
+        return outside + min(max(qx, max(qy, qz)), 0.0)
+    if kind == OBOX:
+        c = math.cos(p[6])
+        s = math.sin(p[6])
+        qx = abs(c * (x - p[0]) + s * (y - p[1])) - p[3]
+        qy = abs(-s * (x - p[0]) + c * (y - p[1])) - p[4]
         qz = max(p[2] - z, z - p[5])
         outside = math.sqrt(max(qx, 0.0) ** 2 + max(qy, 0.0) ** 2 + max(qz, 0.0) ** 2)
         return outside + min(max(qx, max(qy, qz)), 0.0)

@@ -174,7 +174,7 @@ class Mission:
     """Short name used in logs and plots (D1, D2, ...)."""
     destination: Destination
     world: str = "neighborhood"
-    """A built-in world name (``neighborhood``), ``procedural:SEED`` for a generated one, or a path to
+    """A built-in world name (``neighborhood``), ``procedural:SEED`` or ``town:SEED`` for a generated one, or a path to
     a world YAML file (relative to the mission file)."""
     home: Home = field(default_factory=Home)
     start: Start = field(default_factory=Start)

@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trajectory", action="append", default=[], help="CSV with north_m,east_m columns (repeatable)")
     parser.add_argument("--addresses", action="store_true", help="list the world's addresses instead of drawing")
     parser.add_argument("--world", default=None,
-                        help="another world than the mission's (neighborhood, procedural:SEED, a file), for --addresses")
+                        help="another world than the mission's (neighborhood, procedural:SEED, town:SEED, a file), for --addresses")
     args = parser.parse_args(argv)
     try:
         if args.addresses:

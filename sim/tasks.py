@@ -1,11 +1,11 @@
 """Tasks drawn from a pool of worlds: where a generalist's episode starts and where it delivers.
 
-A ``TaskPool`` (a training config's ``tasks:`` block) declares procedural world seeds and the
-distances to deliver over. An episode's task is drawn from the vehicle's own generator, in one fixed
-order (``TaskPool.draw``): a world seed of the pool; a pair of a start -- a point on one of the world's
-streets, clear of every object at the cruise altitude -- and a destination -- one of the world's
-addresses (``sim.addresses``) -- whose horizontal distance lies within ``distance_m``; and a heading,
-uniform over the circle. The fence is the world's bounds (its houses and streets) widened by
+A ``TaskPool`` (a training config's ``tasks:`` block) declares generated worlds (``procedural:A-B`` or
+``town:A-B``, ``sim.world.GENERATED``) and the distances to deliver over. An episode's task is drawn
+from the vehicle's own generator, in one fixed order (``TaskPool.draw``): a world of the pool; a pair
+of a start -- a point on one of the world's streets, clear of every object at the cruise altitude --
+and a destination -- one of the world's addresses (``sim.addresses``) -- whose horizontal distance
+lies within ``distance_m``; and a heading, uniform over the circle. The fence is the world's bounds (its houses and streets) widened by
 ``fence_margin_m``, between the base mission's fence altitudes.
 
 A task is a ``Mission``: the base mission (its rules: step, cruise altitude, goal radius, time limit,
@@ -27,9 +27,8 @@ from sim.addresses import Address
 from sim.config import ConfigError
 from sim.geometry import nearest_obstacle
 from sim.mission import Destination, Geofence, Mission, Start
-from sim.world import World, compile_world, procedural_spec
+from sim.world import GENERATED, World, compile_world, footprint_corners_ne, generated_spec
 
-PROCEDURAL = "procedural:"
 START_SPACING_M = 2.0
 """Start candidates lie every this many metres along each street's centre line and its two lanes."""
 START_CLEARANCE_M = 2.0
@@ -39,19 +38,54 @@ WORLD_CACHE = 2048
 """Pool worlds kept generated (about 20 ms to make one again)."""
 
 
-def parse_world_range(text: str, field: str = "worlds") -> range:
-    """``procedural:A-B`` (A <= B, both included) or ``procedural:A`` -> the seeds; ConfigError naming
-    ``field`` otherwise."""
-    expected = f"expected procedural:A-B (world seeds A to B, integers, A <= B) or procedural:A, got {text!r}"
-    if not isinstance(text, str) or not text.startswith(PROCEDURAL):
+@dataclass(frozen=True)
+class WorldRange:
+    """Generated worlds ``family:first`` to ``family:last`` (both included): a pool or a suite."""
+
+    family: str
+    first: int
+    last: int
+
+    @property
+    def seeds(self) -> range:
+        return range(self.first, self.last + 1)
+
+    @property
+    def refs(self) -> tuple[str, ...]:
+        """The worlds' names, ``family:seed``, in seed order."""
+        return tuple(f"{self.family}:{seed}" for seed in self.seeds)
+
+    def __len__(self) -> int:
+        return self.last - self.first + 1
+
+    def __str__(self) -> str:
+        return f"{self.family}:{self.first}" + (f"-{self.last}" if self.last != self.first else "")
+
+    def overlap(self, other: WorldRange) -> list[int]:
+        """The seeds of ``self`` that ``other`` holds too (none across families)."""
+        if self.family != other.family:
+            return []
+        return [seed for seed in self.seeds if other.first <= seed <= other.last]
+
+
+def parse_world_range(text: str, field: str = "worlds") -> WorldRange:
+    """``FAMILY:A-B`` (A <= B, both included) or ``FAMILY:A``, FAMILY one of ``sim.world.GENERATED``
+    (``procedural``, ``town``) -> the worlds; ConfigError naming ``field`` otherwise."""
+    families = " or ".join(GENERATED)
+    expected = (f"expected FAMILY:A-B (FAMILY {families}; world seeds A to B, integers, A <= B) or FAMILY:A, "
+                f"got {text!r}")
+    if not isinstance(text, str):
         raise ConfigError(field, expected)
-    lo, sep, hi = text[len(PROCEDURAL):].partition("-")
+    family, colon, rest = text.partition(":")
+    if not colon or family not in GENERATED:
+        raise ConfigError(field, expected)
+    lo, sep, hi = rest.partition("-")
     if not lo.isdigit() or (sep and not hi.isdigit()):
         raise ConfigError(field, expected)
     first, last = int(lo), int(hi) if sep else int(lo)
     if last < first:
         raise ConfigError(field, expected)
-    return range(first, last + 1)
+    return WorldRange(family, first, last)
 
 
 @dataclass(frozen=True)
@@ -60,7 +94,7 @@ class TaskPool:
     addresses. Valid on construction."""
 
     worlds: str = "procedural:0-999"
-    """The world seeds, ``procedural:A-B`` (both included)."""
+    """The worlds, ``FAMILY:A-B`` (both included): ``procedural`` (one street plan) or ``town`` (plans drawn too)."""
     distance_m: tuple[float, float] = (20.0, 150.0)
     """[min, max] horizontal distance from the start to the destination, metres."""
     fence_margin_m: float = 5.0
@@ -78,14 +112,14 @@ class TaskPool:
             raise ConfigError("fence_margin_m", f"must be >= 0 (got {self.fence_margin_m})")
 
     @property
-    def seeds(self) -> range:
+    def world_range(self) -> WorldRange:
         return parse_world_range(self.worlds)
 
     def draw(self, base: Mission, rng: np.random.Generator) -> Mission:
         """One task from ``rng`` (see the module docstring for the order of the draws)."""
-        seeds = self.seeds
-        seed = seeds[int(rng.integers(len(seeds)))]
-        return task_in_world(base, seed, self, rng)
+        worlds = self.world_range
+        seed = worlds.first + int(rng.integers(len(worlds)))
+        return task_in_world(base, f"{worlds.family}:{seed}", self, rng)
 
 
 class PoolWorld(NamedTuple):
@@ -100,11 +134,11 @@ class PoolWorld(NamedTuple):
 
 
 @functools.lru_cache(maxsize=WORLD_CACHE)
-def pool_world(seed: int, cruise_alt_m: float = 5.0) -> PoolWorld:
-    """The procedural world ``seed`` as generated (``sim.worldgen``, nothing cleared) with its addresses and street
-    starts. A task's flight clears the columns at its start and destination (``load_mission_world``): that
+def pool_world(ref: str, cruise_alt_m: float = 5.0) -> PoolWorld:
+    """The generated world ``ref`` (``procedural:SEED`` or ``town:SEED``) as generated (nothing cleared) with its
+    addresses and street starts. A task's flight clears the columns at its start and destination (``load_mission_world``): that
     only removes objects, so its addresses and starts stay clear."""
-    world = compile_world(procedural_spec(seed))
+    world = compile_world(generated_spec(ref))
     bounds = world_bounds(world)
     return PoolWorld(world, world.addresses, street_starts(world, cruise_alt_m, bounds), bounds)
 
@@ -112,8 +146,10 @@ def pool_world(seed: int, cruise_alt_m: float = 5.0) -> PoolWorld:
 def world_bounds(world: World) -> tuple[float, float, float, float]:
     """(north_min, east_min, north_max, east_max) of a world's houses and streets, metres."""
     spec = world.spec
-    n = [h.north_m + s * h.length_m / 2 for h in spec.houses for s in (-1, 1)]
-    e = [h.east_m + s * h.width_m / 2 for h in spec.houses for s in (-1, 1)]
+    corners = [footprint_corners_ne((h.north_m, h.east_m), h.length_m / 2, h.width_m / 2, h.yaw_deg)
+               for h in spec.houses]
+    n = [float(c[:, 0].min()) for c in corners] + [float(c[:, 0].max()) for c in corners]
+    e = [float(c[:, 1].min()) for c in corners] + [float(c[:, 1].max()) for c in corners]
     for street in spec.streets:
         n += [street.from_m[0], street.to_m[0]]
         e += [street.from_m[1], street.to_m[1]]
@@ -151,29 +187,29 @@ def pairs_within(pw: PoolWorld, base: Mission, distance_m: tuple[float, float]) 
     return (d >= max(lo, base.goal_radius_m + 1.0)) & (d <= hi)
 
 
-def task_in_world(base: Mission, seed: int, pool: TaskPool, rng: np.random.Generator) -> Mission:
-    """A task in procedural world ``seed``: a (start, address) pair within ``pool.distance_m``, then a heading,
+def task_in_world(base: Mission, ref: str, pool: TaskPool, rng: np.random.Generator) -> Mission:
+    """A task in generated world ``ref``: a (start, address) pair within ``pool.distance_m``, then a heading,
     from ``rng``. ValueError if the world has no such pair."""
-    pw = pool_world(seed, base.cruise_alt_m)
+    pw = pool_world(ref, base.cruise_alt_m)
     lo, hi = pool.distance_m
     pairs = np.argwhere(pairs_within(pw, base, pool.distance_m))
     if not len(pairs):
-        raise ValueError(f"world procedural:{seed} has no start and address {lo:g}-{hi:g} m apart")
+        raise ValueError(f"world {ref} has no start and address {lo:g}-{hi:g} m apart")
     s, k = pairs[int(rng.integers(len(pairs)))]
     yaw_deg = float(rng.uniform(-180.0, 180.0))
-    return task_mission(base, seed, pw, pw.starts_ne[s], yaw_deg, pw.addresses[k], pool.fence_margin_m)
+    return task_mission(base, ref, pw, pw.starts_ne[s], yaw_deg, pw.addresses[k], pool.fence_margin_m)
 
 
-def task_mission(base: Mission, seed: int, pw: PoolWorld, start_ne, yaw_deg: float, address: Address,
+def task_mission(base: Mission, ref: str, pw: PoolWorld, start_ne, yaw_deg: float, address: Address,
                  fence_margin_m: float) -> Mission:
-    """``base`` flying from ``start_ne`` (north, east) with heading ``yaw_deg`` to ``address`` in world ``seed``,
-    inside the world's bounds widened by ``fence_margin_m``."""
+    """``base`` flying from ``start_ne`` (north, east) with heading ``yaw_deg`` to ``address`` in generated world
+    ``ref``, inside the world's bounds widened by ``fence_margin_m``."""
     n0, e0, n1, e1 = pw.bounds_ne
     m = fence_margin_m
     fence = Geofence(north_min_m=n0 - m, north_max_m=n1 + m, east_min_m=e0 - m, east_max_m=e1 + m,
                      alt_min_m=base.geofence.alt_min_m, alt_max_m=base.geofence.alt_max_m)
     mission = dataclasses.replace(
-        base, name=f"{PROCEDURAL}{seed} {address.name}", world=f"{PROCEDURAL}{seed}",
+        base, name=f"{ref} {address.name}", world=ref,
         start=Start(float(start_ne[0]), float(start_ne[1]), round(yaw_deg, 3)),
         destination=Destination(address.north_m, address.east_m, address.name), geofence=fence)
     mission.validate()

@@ -11,7 +11,14 @@ kind                  ``params`` row (float64, metres, NED)
 ``CYLINDER`` (1)      x, y, radius, z_min, z_max, 0, 0             (vertical axis)
 ``ELLIPSOID`` (2)     x, y, z, radius_x, radius_y, radius_z, 0     (axis-aligned)
 ``CAPSULE`` (3)       ax, ay, az, bx, by, bz, radius               (cables)
+``OBOX`` (4)          x, y, z_min, half_a, half_b, z_max, yaw      (a box turned about the vertical:
+                      ``half_a`` along the unit vector (cos yaw, sin yaw) in north/east, ``half_b``
+                      across it; yaw in radians, clockwise from north seen from above)
 ====================  ===========================================================
+
+Objects turned off the north/east axes (``House.yaw_deg``, ``Car.yaw_deg``, a diagonal
+``GardenFence``) compile to ``OBOX``; those on the axes stay ``BOX``, so an axis-aligned world compiles
+as it always has.
 
 The ground is the plane z = 0 and is not a primitive.
 """
@@ -19,6 +26,7 @@ The ground is the plane z = 0 and is not a primitive.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -27,8 +35,8 @@ import numpy as np
 
 from sim.config import ConfigError, load_yaml, to_dict
 
-BOX, CYLINDER, ELLIPSOID, CAPSULE = 0, 1, 2, 3
-KIND_NAMES = ("box", "cylinder", "ellipsoid", "capsule")
+BOX, CYLINDER, ELLIPSOID, CAPSULE, OBOX = 0, 1, 2, 3, 4
+KIND_NAMES = ("box", "cylinder", "ellipsoid", "capsule", "oriented box")
 
 LABELS = ("house", "roof", "trunk", "canopy", "pole", "cable", "car", "fence")
 LABEL_ID = {name: i for i, name in enumerate(LABELS)}
@@ -43,6 +51,11 @@ class WorldError(ConfigError):
 # ---------------------------------------------------------------------------------------------
 # The world file's objects (north/east metres, altitudes above ground, up positive)
 # ---------------------------------------------------------------------------------------------
+
+
+def _finite_yaw(obj) -> None:
+    if not -360.0 <= obj.yaw_deg <= 360.0:
+        raise ConfigError("yaw_deg", f"expected degrees in [-360, 360], got {obj.yaw_deg}")
 
 
 def _positive(obj, *names: str) -> None:
@@ -66,9 +79,13 @@ class House:
     """Height of the walls."""
     roof_m: float = 0.0
     """Height of the roof block on top of the walls (0: flat roof)."""
+    yaw_deg: float = 0.0
+    """The footprint turned clockwise from north (seen from above) by this: ``length_m`` then runs along
+    ``yaw_deg``, ``width_m`` across it. 0: along north, as a house on a north-south street."""
 
     def validate(self) -> None:
         _positive(self, "length_m", "width_m", "height_m")
+        _finite_yaw(self)
         if self.roof_m < 0.0:
             raise ConfigError("roof_m", f"must be >= 0 (got {self.roof_m})")
 
@@ -121,7 +138,7 @@ class Cable:
 
 @dataclass(frozen=True)
 class Car:
-    """A parked car, a box, its length along ``heading``."""
+    """A parked car, a box, its length along ``heading`` turned clockwise by ``yaw_deg``."""
 
     north_m: float
     east_m: float
@@ -129,14 +146,17 @@ class Car:
     length_m: float = 4.5
     width_m: float = 1.8
     height_m: float = 1.5
+    yaw_deg: float = 0.0
+    """Degrees clockwise from ``heading`` (a car parked along a street that is not on the north/east axes)."""
 
     def validate(self) -> None:
         _positive(self, "length_m", "width_m", "height_m")
+        _finite_yaw(self)
 
 
 @dataclass(frozen=True)
 class GardenFence:
-    """A garden fence: a thin wall from [north_m, east_m] to [north_m, east_m], axis-aligned."""
+    """A garden fence: a thin wall from [north_m, east_m] to [north_m, east_m]."""
 
     from_m: tuple[float, float]
     to_m: tuple[float, float]
@@ -145,8 +165,8 @@ class GardenFence:
 
     def validate(self) -> None:
         _positive(self, "height_m", "thickness_m")
-        if (self.from_m[0] != self.to_m[0]) == (self.from_m[1] != self.to_m[1]):
-            raise ConfigError("to_m", f"a fence must run along north or along east (got {self.from_m} -> {self.to_m})")
+        if tuple(self.from_m) == tuple(self.to_m):
+            raise ConfigError("to_m", f"must differ from from_m (got {self.from_m} -> {self.to_m})")
 
 
 @dataclass(frozen=True)
@@ -163,8 +183,8 @@ class Street:
         _positive(self, "width_m")
         if not self.name.strip():
             raise ConfigError("name", "must name the street")
-        if (self.from_m[0] != self.to_m[0]) == (self.from_m[1] != self.to_m[1]):
-            raise ConfigError("to_m", f"a street must run along north or along east (got {self.from_m} -> {self.to_m})")
+        if tuple(self.from_m) == tuple(self.to_m):
+            raise ConfigError("to_m", f"must differ from from_m (got {self.from_m} -> {self.to_m})")
 
 
 @dataclass(frozen=True)
@@ -193,7 +213,7 @@ class World:
 
     Attributes:
       name: the world's name.
-      kind: (P,) int64, one of BOX, CYLINDER, ELLIPSOID, CAPSULE.
+      kind: (P,) int64, one of BOX, CYLINDER, ELLIPSOID, CAPSULE, OBOX.
       params: (P, 7) float64, per-kind parameters (module docstring).
       aabb: (P, 6) float64, axis-aligned bounds x_min, y_min, z_min, x_max, y_max, z_max.
       label: (P,) int64, index into ``LABELS`` (what the primitive belongs to).
@@ -255,6 +275,28 @@ def _box_ned(n0: float, e0: float, a0: float, n1: float, e1: float, a1: float) -
     return [min(n0, n1), min(e0, e1), -max(a0, a1), max(n0, n1), max(e0, e1), -min(a0, a1), 0.0]
 
 
+def _footprint(centre_ne, half_a_m: float, half_b_m: float, yaw_deg: float, alt0_m: float,
+               alt1_m: float) -> tuple[int, list[float]]:
+    """A box standing from ``alt0_m`` to ``alt1_m`` on a footprint with half sides ``half_a_m`` (along ``yaw_deg``)
+    and ``half_b_m``: (BOX, its row) on the north/east axes (yaw a multiple of 90 degrees), else (OBOX, its row)."""
+    n, e = centre_ne
+    turns = yaw_deg / 90.0
+    if turns == round(turns):
+        ha, hb = (half_a_m, half_b_m) if round(turns) % 2 == 0 else (half_b_m, half_a_m)
+        return BOX, _box_ned(n - ha, e - hb, alt0_m, n + ha, e + hb, alt1_m)
+    return OBOX, [n, e, -alt1_m, half_a_m, half_b_m, -alt0_m, math.radians(yaw_deg)]
+
+
+def footprint_corners_ne(centre_ne, half_a_m: float, half_b_m: float, yaw_deg: float) -> np.ndarray:
+    """(4, 2) north/east corners of a rectangle with half sides ``half_a_m`` along ``yaw_deg`` and ``half_b_m``
+    across, metres."""
+    yaw = math.radians(yaw_deg)
+    a = np.array([math.cos(yaw), math.sin(yaw)])
+    b = np.array([-a[1], a[0]])
+    c = np.asarray(centre_ne, float)
+    return np.array([c + sa * half_a_m * a + sb * half_b_m * b for sa, sb in ((1, 1), (1, -1), (-1, -1), (-1, 1))])
+
+
 def compile_world(spec: WorldSpec) -> World:
     """Turn objects into primitive arrays (pure)."""
     kind: list[int] = []
@@ -268,11 +310,10 @@ def compile_world(spec: WorldSpec) -> World:
 
     for h in spec.houses:
         hl, hw = h.length_m / 2, h.width_m / 2
-        add(BOX, _box_ned(h.north_m - hl, h.east_m - hw, 0.0, h.north_m + hl, h.east_m + hw, h.height_m), "house")
+        add(*_footprint((h.north_m, h.east_m), hl, hw, h.yaw_deg, 0.0, h.height_m), "house")
         if h.roof_m > 0.0:
             rl, rw = max(hl - 1.0, 0.5), max(hw - 1.0, 0.5)
-            add(BOX, _box_ned(h.north_m - rl, h.east_m - rw, h.height_m, h.north_m + rl, h.east_m + rw,
-                              h.height_m + h.roof_m), "roof")
+            add(*_footprint((h.north_m, h.east_m), rl, rw, h.yaw_deg, h.height_m, h.height_m + h.roof_m), "roof")
     for t in spec.trees:
         add(CYLINDER, [t.north_m, t.east_m, t.trunk_radius_m, -t.trunk_height_m, 0.0, 0.0, 0.0], "trunk")
         half = (t.canopy_top_m - t.canopy_bottom_m) / 2
@@ -284,21 +325,28 @@ def compile_world(spec: WorldSpec) -> World:
         (an, ae, aa), (bn, be, ba) = c.from_m, c.to_m
         add(CAPSULE, [an, ae, -aa, bn, be, -ba, c.radius_m], "cable")
     for car in spec.cars:
-        hl = car.length_m / 2 if car.heading == "north" else car.width_m / 2
-        hw = car.width_m / 2 if car.heading == "north" else car.length_m / 2
-        add(BOX, _box_ned(car.north_m - hl, car.east_m - hw, 0.0, car.north_m + hl, car.east_m + hw, car.height_m), "car")
+        add(*_footprint((car.north_m, car.east_m), car.length_m / 2, car.width_m / 2, car_yaw_deg(car), 0.0,
+                        car.height_m), "car")
     for f in spec.fences:
         (n0, e0), (n1, e1) = f.from_m, f.to_m
         t = f.thickness_m / 2
         if n0 == n1:
             add(BOX, _box_ned(n0 - t, e0, 0.0, n0 + t, e1, f.height_m), "fence")
-        else:
+        elif e0 == e1:
             add(BOX, _box_ned(n0, e0 - t, 0.0, n1, e0 + t, f.height_m), "fence")
+        else:
+            add(*_footprint(((n0 + n1) / 2, (e0 + e1) / 2), math.hypot(n1 - n0, e1 - e0) / 2, t,
+                            math.degrees(math.atan2(e1 - e0, n1 - n0)), 0.0, f.height_m), "fence")
 
     kind_a = np.asarray(kind, dtype=np.int64).reshape(-1)
     params_a = np.asarray(params, dtype=np.float64).reshape(-1, 7)
     return World(spec.name, kind_a, params_a, primitive_aabb(kind_a, params_a),
                  np.asarray(label, dtype=np.int64).reshape(-1), spec)
+
+
+def car_yaw_deg(car: Car) -> float:
+    """The direction of a car's length, degrees clockwise from north."""
+    return (0.0 if car.heading == "north" else 90.0) + car.yaw_deg
 
 
 def primitive_aabb(kind: np.ndarray, params: np.ndarray) -> np.ndarray:
@@ -317,6 +365,11 @@ def primitive_aabb(kind: np.ndarray, params: np.ndarray) -> np.ndarray:
     cap = kind == CAPSULE
     r = p[cap, 6:7]
     out[cap] = np.concatenate([np.minimum(p[cap, 0:3], p[cap, 3:6]) - r, np.maximum(p[cap, 0:3], p[cap, 3:6]) + r], 1)
+    ob = kind == OBOX
+    c, s = np.abs(np.cos(p[ob, 6])), np.abs(np.sin(p[ob, 6]))
+    en = c * p[ob, 3] + s * p[ob, 4]
+    ee = s * p[ob, 3] + c * p[ob, 4]
+    out[ob] = np.stack([p[ob, 0] - en, p[ob, 1] - ee, p[ob, 2], p[ob, 0] + en, p[ob, 1] + ee, p[ob, 5]], 1)
     return out
 
 
@@ -330,33 +383,53 @@ def load_world_spec(path: str | Path) -> WorldSpec:
     return load_yaml(WorldSpec, path, error=WorldError)
 
 
-def load_world(ref: str, keep_clear_ne_m: tuple[tuple[float, float], ...] = ()) -> World:
-    """Resolve a mission's ``world`` entry: a built-in name, ``procedural:SEED`` or a file path.
+GENERATED = ("procedural", "town")
+"""Families of generated worlds, named ``FAMILY:SEED``: ``procedural`` (``sim.worldgen``: one street plan, what
+stands on it drawn from the seed) and ``town`` (``sim.towngen``: the plan drawn from the seed too)."""
 
-    ``keep_clear_ne_m`` (north, east) points are kept free of objects in procedural worlds
+
+def generated_ref(ref: str) -> tuple[str, int] | None:
+    """``(family, seed)`` of a generated world's name (``town:12``), None for any other world name; WorldError
+    (field ``world``) for a generated family with a bad seed."""
+    family, sep, seed = ref.partition(":")
+    if not sep or family not in GENERATED:
+        return None
+    if not seed.isdigit():
+        raise WorldError("world", f"expected {family}:<seed, an integer >= 0>, got {ref!r}")
+    return family, int(seed)
+
+
+def load_world(ref: str, keep_clear_ne_m: tuple[tuple[float, float], ...] = ()) -> World:
+    """Resolve a mission's ``world`` entry: a built-in name, ``procedural:SEED``, ``town:SEED`` or a file path.
+
+    ``keep_clear_ne_m`` (north, east) points are kept free of objects in generated worlds
     (start and destination); they are ignored for files, which are taken as written.
     """
-    if ref.startswith("procedural:"):
+    if generated_ref(ref) is not None:
         from sim.worldgen import CLEAR_RADIUS_M, clear_columns
 
-        seed = ref.split(":", 1)[1]
-        if not seed.isdigit():
-            raise WorldError("world", f"expected procedural:<seed, an integer >= 0>, got {ref!r}")
-        return compile_world(clear_columns(procedural_spec(int(seed)), keep_clear_ne_m or ((0.0, 0.0),), CLEAR_RADIUS_M))
+        return compile_world(clear_columns(generated_spec(ref), keep_clear_ne_m or ((0.0, 0.0),), CLEAR_RADIUS_M))
     path = Path(ref)
     if not ref.endswith((".yaml", ".yml")):
         path = BUILTIN_DIR / f"{ref}.yaml"
         if not path.exists():
             names = sorted(p.stem for p in BUILTIN_DIR.glob("*.yaml"))
             raise WorldError("world", f"unknown built-in world {ref!r} (expected one of {names}, "
-                                      "procedural:SEED or a path to a .yaml file)")
+                                      "procedural:SEED, town:SEED or a path to a .yaml file)")
     return compile_world(load_world_spec(path))
 
 
 @functools.lru_cache(maxsize=4096)
-def procedural_spec(seed: int) -> WorldSpec:
-    """The procedural neighbourhood ``seed`` as generated, nothing cleared (``sim.worldgen``; kept, as a world
-    is drawn again and again in training)."""
+def generated_spec(ref: str) -> WorldSpec:
+    """The generated world ``ref`` (``procedural:SEED`` or ``town:SEED``) as generated, nothing cleared (kept, as a
+    world is drawn again and again in training)."""
+    found = generated_ref(ref)
+    if found is None:
+        raise WorldError("world", f"expected one of {[f + ':SEED' for f in GENERATED]}, got {ref!r}")
+    family, seed = found
+    if family == "town":
+        from sim.towngen import generate_town
+        return generate_town(seed)
     from sim.worldgen import generate_neighborhood
     return generate_neighborhood(seed, keep_clear_ne_m=())
 

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from sim.world import Cable, Car, GardenFence, House, Pole, Street, Tree, WorldSpec
+from sim.world import Cable, Car, GardenFence, House, Pole, Street, Tree, WorldSpec, car_yaw_deg
 
 STREET_A_EAST_M = (-9.0, -1.0)
 STREET_B_EAST_M = (-50.0, -43.0)
@@ -136,6 +136,23 @@ def _horizontal_extent(obj):
     raise TypeError(obj)
 
 
+def _turned_rectangle(obj):
+    """(centre, half along, half across, yaw degrees) of a turned house or car, else None."""
+    if isinstance(obj, House) and obj.yaw_deg != 0.0:
+        return (obj.north_m, obj.east_m), obj.length_m / 2, obj.width_m / 2, obj.yaw_deg
+    if isinstance(obj, Car) and obj.yaw_deg != 0.0:
+        return (obj.north_m, obj.east_m), obj.length_m / 2, obj.width_m / 2, car_yaw_deg(obj)
+    return None
+
+
+def _rectangle_point_distance(centre_ne, half_a_m: float, half_b_m: float, yaw_deg: float, p) -> float:
+    yaw = math.radians(yaw_deg)
+    dn, de = p[0] - centre_ne[0], p[1] - centre_ne[1]
+    a = abs(math.cos(yaw) * dn + math.sin(yaw) * de) - half_a_m
+    b = abs(-math.sin(yaw) * dn + math.cos(yaw) * de) - half_b_m
+    return math.hypot(max(a, 0.0), max(b, 0.0))
+
+
 def _segment_point_distance(a, b, p) -> float:
     a, b, p = np.asarray(a[:2], float), np.asarray(b[:2], float), np.asarray(p, float)
     ab = b - a
@@ -147,8 +164,12 @@ def clear_columns(spec: WorldSpec, points_ne_m, radius_m: float) -> WorldSpec:
     """Drop every object (and cable) that comes within ``radius_m`` of any point, horizontally."""
 
     def clear(obj) -> bool:
-        if isinstance(obj, Cable):
+        if isinstance(obj, Cable) or (isinstance(obj, GardenFence) and obj.from_m[0] != obj.to_m[0]
+                                      and obj.from_m[1] != obj.to_m[1]):
             return all(_segment_point_distance(obj.from_m, obj.to_m, p) > radius_m for p in points_ne_m)
+        turned = _turned_rectangle(obj)
+        if turned is not None:
+            return all(_rectangle_point_distance(*turned, p) > radius_m for p in points_ne_m)
         n0, e0, n1, e1 = _horizontal_extent(obj)
         return all(math.hypot(max(n0 - p[0], 0, p[0] - n1), max(e0 - p[1], 0, p[1] - e1)) > radius_m
                    for p in points_ne_m)

@@ -34,7 +34,7 @@ def parser() -> argparse.ArgumentParser:
     s = sub.add_parser("serve", help="run the emulated autopilot(s)")
     d = BridgeConfig()
     s.add_argument("--mission", default=d.mission, help="mission YAML (default %(default)s)")
-    s.add_argument("--world", default=None, help="override the mission's world: neighborhood, procedural:SEED or a file")
+    s.add_argument("--world", default=None, help="override the mission's world: neighborhood, procedural:SEED, town:SEED or a file")
     s.add_argument("--speed", type=_speed, default=d.speed, help="sim-time factor, or 'max' (default 1)")
     s.add_argument("--dynamics", choices=DYNAMICS, default=d.dynamics)
     s.add_argument("--vehicles", type=int, default=d.vehicles)

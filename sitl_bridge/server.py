@@ -64,7 +64,7 @@ class BridgeConfig:
 
     mission: str = "missions/D1.yaml"
     world: str | None = None
-    """Overrides the mission's world (``neighborhood``, ``procedural:SEED`` or a file)."""
+    """Overrides the mission's world (``neighborhood``, ``procedural:SEED``, ``town:SEED`` or a file)."""
     speed: float = 1.0
     """Sim-time factor: 1.0 real time, 20.0 twenty times faster, ``inf`` as fast as it goes."""
     dynamics: str = "reduced"

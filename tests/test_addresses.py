@@ -29,21 +29,27 @@ def nearest_m(world, points: np.ndarray, within_m: float = 3.0) -> float:
 
 
 def assert_deliverable(world, a) -> None:
-    """``a`` lies in front of its house's street-side wall (to the millimetre it is given in), and nothing
-    comes near its column or its approach from the street."""
+    """``a`` lies in front of one wall of its house (to the millimetre it is given in), between it and its street,
+    and nothing comes near its column or its approach from the street (any plan: houses and streets may be
+    turned off north)."""
     spec = world.spec
     h = spec.houses[a.house]
     street = next(s for s in spec.streets if s.name == a.street)
-    runs_north = street.from_m[1] == street.to_m[1]
-    if runs_north:  # the point is between the house's front wall and the street, SETBACK_M out from the wall
-        wall = h.east_m + np.sign(street.from_m[1] - h.east_m) * h.width_m / 2
-        assert abs(abs(a.east_m - wall) - SETBACK_M) < 1e-3 and abs(a.north_m - h.north_m) < h.length_m / 2
-        assert min(wall, street.from_m[1]) < a.east_m < max(wall, street.from_m[1])
-        to_street = np.array([a.north_m, street.from_m[1]])
-    else:
-        wall = h.north_m + np.sign(street.from_m[0] - h.north_m) * h.length_m / 2
-        assert abs(abs(a.north_m - wall) - SETBACK_M) < 1e-3 and abs(a.east_m - h.east_m) < h.width_m / 2
-        to_street = np.array([street.from_m[0], a.east_m])
+    yaw = np.radians(h.yaw_deg)
+    along, across = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
+    rel = np.array([a.north_m - h.north_m, a.east_m - h.east_m])
+    out_a, out_b = abs(rel @ along) - h.length_m / 2, abs(rel @ across) - h.width_m / 2
+    assert min(out_a, out_b) < 0.0 and abs(max(out_a, out_b) - SETBACK_M) < 2e-3, (a, out_a, out_b)  # facing a wall
+    s0, s1 = np.asarray(street.from_m, float), np.asarray(street.to_m, float)
+    d = (s1 - s0) / np.linalg.norm(s1 - s0)
+    p = np.array([a.north_m, a.east_m])
+    to_street = s0 + ((p - s0) @ d) * d  # the foot on the street's centre line
+    assert 0.0 <= (p - s0) @ d <= np.linalg.norm(s1 - s0), a
+
+    def off_street(q):
+        return abs((q - s0)[0] * d[1] - (q - s0)[1] * d[0])
+
+    assert off_street(p) < off_street(np.array([h.north_m, h.east_m])), a  # between the house and its street
     column = np.array([[a.north_m, a.east_m, -z] for z in np.arange(0.0, CRUISE_ALT_M + 1e-9, 0.1)])
     s = np.linspace(0.0, 1.0, 200)[:, None]
     approach = np.c_[(1 - s) * np.array([a.north_m, a.east_m]) + s * to_street, np.full(len(s), -CRUISE_ALT_M)]
@@ -66,13 +72,14 @@ def test_the_builtin_neighbourhood_has_named_numbered_addresses(neighborhood):
     assert [a.north_m for a in west_side] == sorted(a.north_m for a in west_side)
 
 
-@pytest.mark.parametrize("seed", range(0, 40, 4))
-def test_generated_worlds_have_deliverable_addresses(seed):
-    world = load_world(f"procedural:{seed}")
+@pytest.mark.parametrize("ref", [f"procedural:{seed}" for seed in range(0, 40, 4)]
+                         + [f"town:{seed}" for seed in range(0, 60, 3)])
+def test_generated_worlds_have_deliverable_addresses(ref):
+    world = load_world(ref)
     assert len(world.addresses) >= 0.8 * len(world.spec.houses)
     for a in world.addresses:
         assert_deliverable(world, a)
-    again = load_world(f"procedural:{seed}")
+    again = load_world(ref)
     assert again.addresses == world.addresses  # same seed, same world, same addresses
 
 

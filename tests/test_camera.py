@@ -14,8 +14,21 @@ import numpy as np
 import pytest
 
 from sim.camera import CABLE_WIDEN_PX, CameraModel, render_depth
-from sim.world import (BOX, CAPSULE, CYLINDER, ELLIPSOID, Cable, House, World, WorldSpec, compile_world,
-                       load_world)
+from sim.geometry import signed_distance
+from sim.world import (
+    BOX,
+    CAPSULE,
+    CYLINDER,
+    ELLIPSOID,
+    OBOX,
+    Cable,
+    House,
+    World,
+    WorldSpec,
+    compile_world,
+    footprint_corners_ne,
+    load_world,
+)
 
 CAM = CameraModel()
 U, V = CAM.ray_offsets()
@@ -449,3 +462,33 @@ def test_noise_is_reproducible_keyed_and_bounded(world):
     # each camera's noise depends on its own key only
     single = render_depth(world, pos[2:3], yaw[2:3], CAM, noise_key=key[2:3], noise_frac=0.01)
     assert np.array_equal(single[0], a[2])
+
+
+@pytest.mark.parametrize("yaw_deg", [17.0, -38.5, 63.0])
+def test_a_turned_house_looks_as_the_house_unturned_from_a_camera_turned_back(yaw_deg):
+    """Turning the world about the house's centre and the camera with it changes nothing the camera sees: an
+    oriented box (a house of a grid off north) renders, culls and measures distance as the axis-aligned one."""
+    centre = np.array([30.0, 10.0])
+    straight = compile_world(WorldSpec("straight", houses=(House(centre[0], centre[1], 12.0, 7.0, 6.0, roof_m=2.0),)))
+    turned = compile_world(WorldSpec("turned", houses=(House(centre[0], centre[1], 12.0, 7.0, 6.0, roof_m=2.0,
+                                                             yaw_deg=yaw_deg),)))
+    assert set(turned.kind) == {OBOX} and set(straight.kind) == {BOX}
+    rng = np.random.default_rng(3)
+    bearing, dist = rng.uniform(-math.pi, math.pi, 40), rng.uniform(8.0, 16.0, 40)
+    pos = np.c_[centre[0] + dist * np.cos(bearing), centre[1] + dist * np.sin(bearing), rng.uniform(-9, -1, 40)]
+    yaw = np.arctan2(centre[1] - pos[:, 1], centre[0] - pos[:, 0]) + rng.uniform(-0.6, 0.6, 40)
+    psi = math.radians(yaw_deg)
+    rot = np.array([[math.cos(psi), -math.sin(psi)], [math.sin(psi), math.cos(psi)]])  # unturned -> turned
+    turned_pos = pos.copy()
+    turned_pos[:, :2] = centre + (pos[:, :2] - centre) @ rot.T
+    a = render_depth(straight, pos, yaw)
+    b = render_depth(turned, turned_pos, yaw + psi)
+    empty = render_depth(compile_world(WorldSpec("empty")), pos, yaw)
+    assert (a < empty - 0.1).mean() > 0.2  # the house fills a good part of the views
+    np.testing.assert_allclose(b, a, atol=1e-9)
+    for p, q in zip(pos, turned_pos):
+        d_straight = min(signed_distance(straight.kind[i], straight.params[i], *p) for i in range(straight.size))
+        d_turned = min(signed_distance(turned.kind[i], turned.params[i], *q) for i in range(turned.size))
+        assert d_turned == pytest.approx(d_straight, abs=1e-9)
+    corners = footprint_corners_ne(centre, 6.0, 3.5, yaw_deg)  # the AABB of the turned box holds its corners
+    assert np.all(turned.aabb[0, :2] <= corners.min(axis=0) + 1e-9) and np.all(corners.max(axis=0) <= turned.aabb[0, 3:5] + 1e-9)

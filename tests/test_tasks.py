@@ -56,15 +56,16 @@ def test_a_span_outside_the_world_is_refused():
         render_depth(world, np.zeros((1, 3)) - 5.0, np.zeros(1), span=np.array([0, world.size]))
 
 
-@pytest.mark.parametrize("seed", range(0, 40, 3))
-def test_tasks_start_clear_on_a_street_and_deliver_to_an_address_inside_their_fence(seed):
+@pytest.mark.parametrize("ref", [f"procedural:{seed}" for seed in range(0, 40, 3)]
+                         + [f"town:{seed}" for seed in range(1, 60, 4)])
+def test_tasks_start_clear_on_a_street_and_deliver_to_an_address_inside_their_fence(ref):
     base = resolve_mission("D1")
-    rng = np.random.default_rng(seed)
-    pool = TaskPool(worlds=f"procedural:{seed}", distance_m=(20.0, 150.0))
+    rng = np.random.default_rng(int(ref.split(":")[1]))
+    pool = TaskPool(worlds=ref, distance_m=(20.0, 150.0))
     for _ in range(5):
         task = pool.draw(base, rng)
         world = load_mission_world(task)
-        assert task.world == f"procedural:{seed}"
+        assert task.world == ref
         address = next(a for a in world.addresses if a.name == task.destination.address)
         assert (address.north_m, address.east_m) == (task.destination.north_m, task.destination.east_m)
         d = math.hypot(task.destination.north_m - task.start.north_m, task.destination.east_m - task.start.east_m)
@@ -131,10 +132,14 @@ def test_an_episode_of_a_pool_ends_as_the_world_and_fence_say():
 
 
 def test_the_world_range_and_the_pool_are_checked():
-    assert parse_world_range("procedural:3-5") == range(3, 6)
-    assert parse_world_range("procedural:7") == range(7, 8)
-    for bad in ("procedural:5-3", "neighborhood", "procedural:a-b", "procedural:-3"):
-        with pytest.raises(ConfigError, match="expected procedural:A-B"):
+    assert parse_world_range("procedural:3-5").seeds == range(3, 6)
+    assert parse_world_range("procedural:7").refs == ("procedural:7",)
+    towns = parse_world_range("town:10-12")
+    assert (towns.family, towns.refs) == ("town", ("town:10", "town:11", "town:12"))
+    assert towns.overlap(parse_world_range("town:12-40")) == [12]
+    assert towns.overlap(parse_world_range("procedural:0-99")) == []  # another family: other worlds
+    for bad in ("procedural:5-3", "neighborhood", "procedural:a-b", "procedural:-3", "city:1-3", "town:"):
+        with pytest.raises(ConfigError, match="expected FAMILY:A-B"):
             parse_world_range(bad)
     with pytest.raises(ConfigError) as err:
         TaskPool(distance_m=(50.0, 20.0))
@@ -145,10 +150,10 @@ def test_the_world_range_and_the_pool_are_checked():
 
 
 def test_a_pool_world_is_made_once_and_is_the_same_for_the_same_seed():
-    a = pool_world(4)
-    assert pool_world(4) is a
+    a = pool_world("procedural:4")
+    assert pool_world("procedural:4") is a
     pool_world.cache_clear()
-    b = pool_world(4)
+    b = pool_world("procedural:4")
     assert b is not a
     np.testing.assert_array_equal(a.world.params, b.world.params)
     np.testing.assert_array_equal(a.starts_ne, b.starts_ne)

@@ -5,7 +5,8 @@ import pytest
 
 from sim.geometry import segment_clearance, signed_distance
 from sim.mission import load_mission
-from sim.world import LABELS, compile_world, load_world, load_world_spec, BUILTIN_DIR
+from sim.towngen import generate_town
+from sim.world import BUILTIN_DIR, LABELS, compile_world, load_world, load_world_spec
 from sim.worldgen import generate_neighborhood
 
 RADIUS_M = 0.4
@@ -93,3 +94,56 @@ def test_aabb_bounds_every_primitive(neighborhood):
             inside = signed_distance(neighborhood.kind[i], neighborhood.params[i], *p) < 0
             if inside:
                 assert np.all(p >= lo - 1e-9) and np.all(p <= hi + 1e-9)
+
+
+TOWNS = range(60)
+
+
+@pytest.fixture(scope="module")
+def towns():
+    return {seed: generate_town(seed) for seed in TOWNS}
+
+
+def test_a_town_is_its_seed_alone(towns):
+    assert generate_town(7) == towns[7] and generate_town(8) != towns[7]
+    assert load_world("town:7").spec.streets == towns[7].streets
+
+
+def test_towns_differ_in_plan_not_only_in_what_stands_on_it(towns):
+    n_streets = {len(t.streets) for t in towns.values()}
+    yaws = [t.houses[0].yaw_deg % 90.0 for t in towns.values()]
+    on_axes = sum(y == 0.0 for y in yaws)
+    assert len(n_streets) >= 3, n_streets  # one long street and no cross street up to a grid with cross streets
+    assert 0.15 * len(TOWNS) <= on_axes <= 0.6 * len(TOWNS)  # some grids run north/east, most are turned off it
+    assert max(min(y, 90.0 - y) for y in yaws) > 30.0
+    assert sum(any("Close" in s.name for s in t.streets) for t in towns.values()) >= 0.2 * len(TOWNS)  # dead ends
+    lengths = [np.hypot(*np.subtract(s.to_m, s.from_m)) for t in towns.values() for s in t.streets]
+    assert min(lengths) < 60.0 and max(lengths) > 180.0
+    for t in towns.values():  # the street a default mission takes off from: the first one passes through (0, 0)
+        (a_n, a_e), (b_n, b_e) = t.streets[0].from_m, t.streets[0].to_m
+        assert abs((b_n - a_n) * -a_e - (b_e - a_e) * -a_n) / np.hypot(b_n - a_n, b_e - a_e) < 1e-3
+    kinds = ("houses", "trees", "poles", "cables", "cars", "fences")
+    for kind in kinds:  # every kind of object of the built-in neighbourhood stands in nearly every town
+        assert sum(len(getattr(t, kind)) > 0 for t in towns.values()) >= 0.9 * len(TOWNS), kind
+
+
+def test_nothing_stands_on_a_towns_streets_but_cars(towns):
+    for seed in range(0, 60, 6):
+        world = compile_world(towns[seed])
+        solid = np.isin(world.label, [LABELS.index(k) for k in ("house", "roof", "trunk", "canopy", "pole", "fence")])
+        kind, params = world.kind[solid], np.ascontiguousarray(world.params[solid])
+        for street in towns[seed].streets:
+            a, b = np.array([*street.from_m, -1.0]), np.array([*street.to_m, -1.0])
+            inset = (b - a) / np.linalg.norm(b - a) * street.width_m / 2  # what stands past an end is off the street
+            clearance, _ = segment_clearance(kind, params, a + inset, b - inset, 0.5)  # the centre line, 1 m up
+            assert clearance > street.width_m / 2 - 0.5, (seed, street.name, clearance)
+        houses = [h for h in towns[seed].houses]
+        centres = np.array([[h.north_m, h.east_m] for h in houses])
+        gaps = np.hypot(*(centres[:, None] - centres[None]).transpose(2, 0, 1)) + np.eye(len(houses)) * 1e9
+        assert gaps.min() > 8.0  # no two houses on one lot
+
+
+def test_a_towns_cables_cross_the_cruise_altitude(towns):
+    crossing = [any(min(c.from_m[2], c.to_m[2]) < 5.0 < max(c.from_m[2], c.to_m[2]) for c in t.cables)
+                for t in towns.values()]
+    assert sum(crossing) >= 0.6 * len(TOWNS)
