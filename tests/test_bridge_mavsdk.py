@@ -77,9 +77,10 @@ def test_mavsdk_flight_health_params_fence_offboard_land():
             tel.subscribe_status_text(lambda st, _ud: received.append(st.text))
 
             # --- health: what MAVSDK derives from SYS_STATUS, GPS and HOME_POSITION
-            health = wait_until(lambda: (h := tel.health()).is_armable and h.is_global_position_ok and h, 10.0,
-                                "health ok")
-            assert health.is_local_position_ok and health.is_home_position_ok
+            # (each flag comes from its own message: wait for all of them, a loaded machine delivers them apart)
+            health = wait_until(lambda: (h := tel.health()).is_armable and h.is_global_position_ok
+                                and h.is_home_position_ok and h, 10.0, "health ok")
+            assert health.is_local_position_ok
             assert health.is_gyrometer_calibration_ok and health.is_accelerometer_calibration_ok
             assert health.is_magnetometer_calibration_ok
             home = tel.home()
