@@ -13,10 +13,18 @@ import numpy as np  # noqa: E402
 from sim.draw import OUTCOME_COLORS, save  # noqa: E402
 
 
-def learning_curve(episodes: list[dict], cfg, out: str | Path, title: str = "") -> Path:
+def learning_curve(episodes: list[dict], cfg, out: str | Path, title: str = "", validation: list[dict] = ()) -> Path:
     """Each episode's return at its end step (light) and the mean of the last 100 (dark); the end of
-    the epsilon annealing as a dotted line (the paper's Figures 6a and 7)."""
+    the epsilon annealing as a dotted line (the paper's Figures 6a and 7); with ``validation`` rows
+    (``agent.train``'s ``validation.csv``), their success rate on a second axis."""
     fig, ax = plt.subplots(figsize=(9, 4.5))
+    if validation:
+        right = ax.twinx()
+        right.plot([float(r["step"]) for r in validation], [100 * float(r["success_rate"]) for r in validation],
+                   "o-", color="#1a9e1a", ms=4, lw=1.2, label="validation success")
+        right.set_ylabel("validation success (%)", color="#1a9e1a")
+        right.set_ylim(0, 100)
+        right.legend(loc="upper left", fontsize=8)
     if episodes:
         steps = np.array([float(e["end_step"]) for e in episodes])
         returns = np.array([float(e["return"]) for e in episodes])

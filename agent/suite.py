@@ -7,7 +7,8 @@ with a start on its streets (clear at the cruise altitude, ``sim.tasks``) betwee
 and a heading: so a world's episodes do not depend on which other worlds the suite holds, and a user
 picks the worlds and the addresses by A, B, K and S. The rules (step, cruise altitude, goal radius,
 time limit, noise) are the base mission's, D1's by default. A world seed in the model's training pool
-(its config's ``tasks.worlds``, of the same family) is refused, named.
+(its config's ``tasks.worlds``, of the same family) or among those its checkpoint was chosen on
+(``validation.worlds``) is refused, named.
 
 Episode j (worlds in order, then addresses) is seeded ``S + j`` and flown greedily, in-process or
 over MAVLink. Its SPL term (Anderson et al. 2018) is ``S_j * l_j / max(p_j, l_j)``: ``S_j`` success,
@@ -41,23 +42,27 @@ from sim.tasks import (
 DEFAULT_DISTANCE_M = TaskPool().distance_m
 
 
-def training_pool(meta: ModelMeta) -> WorldRange | None:
-    """The worlds a model trained in (its config's ``tasks.worlds``), None for a model of one mission."""
-    tasks = meta.config.get("tasks") if isinstance(meta.config, dict) else None
-    return parse_world_range(tasks["worlds"], "tasks.worlds") if tasks else None
+def tuned_on(meta: ModelMeta) -> list[tuple[str, WorldRange]]:
+    """The worlds a model was trained or chosen on: ("training pool", its ``tasks.worlds``) and ("validation
+    worlds", its ``validation.worlds``), those it has."""
+    config = meta.config if isinstance(meta.config, dict) else {}
+    found = []
+    for what, key in (("training pool", "tasks"), ("validation worlds", "validation")):
+        if config.get(key):
+            found.append((what, parse_world_range(config[key]["worlds"], f"{key}.worlds")))
+    return found
 
 
 def check_held_out(worlds: WorldRange, meta: ModelMeta, model: str = "the model") -> None:
-    """ConfigError (field ``suite``) if a world of the suite is in the model's training pool."""
-    pool = training_pool(meta)
-    if pool is None:
-        return
-    seen = worlds.overlap(pool)
-    if seen:
-        after = WorldRange(pool.family, pool.last + 1, pool.last + len(worlds))
-        raise ConfigError("suite", f"world {pool.family}:{seen[0]} is in {model}'s training pool {pool} ({len(seen)} "
-                                   f"of the suite's {len(worlds)} worlds are): a held-out suite takes worlds outside "
-                                   f"it, e.g. {after}")
+    """ConfigError (field ``suite``) if a world of the suite is in the model's training pool or among the worlds
+    its checkpoint was chosen on."""
+    for what, pool in tuned_on(meta):
+        seen = worlds.overlap(pool)
+        if seen:
+            after = WorldRange(pool.family, pool.last + 1, pool.last + len(worlds))
+            raise ConfigError("suite", f"world {pool.family}:{seen[0]} is in {model}'s {what} {pool} ({len(seen)} of "
+                                       f"the suite's {len(worlds)} worlds are): a held-out suite takes worlds outside "
+                                       f"it, e.g. {after}")
 
 
 def suite_tasks(base: Mission, worlds: WorldRange, addresses_per_world: int, seed: int,

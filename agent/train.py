@@ -8,7 +8,9 @@ With a ``tasks:`` block (``sim.tasks.TaskPool``, not in the paper) each episode 
 procedural world of the pool, a start on its streets, an address -- and ``mission`` gives the rules alone.
 Writes into the run folder: ``config.yaml``, ``episodes.csv``, ``learning_curve.png``, ``best.pt``
 (each time a training episode beats the best return so far; over a task pool, each time the share of
-successes in the last 100 episodes beats the best so far), ``last.pt`` (the end) and, every
+successes in the last 100 episodes beats the best so far -- or, with a ``validation:`` block, each time
+a greedy evaluation on worlds outside the pool beats the best so far, logged in ``validation.csv``),
+``last.pt`` (the end) and, every
 ``checkpoint_every`` steps, ``resume.pt`` + ``replay.npz`` so that ``--resume`` continues a killed
 run from the last saved step (network, target, optimizer, replay, RNG states, counters, episode log).
 """
@@ -41,8 +43,30 @@ from sim.task import TaskSpec, nest_task
 from sim.tasks import TaskPool
 
 EPISODE_FIELDS = ("episode", "end_step", "return", "length", "outcome", "epsilon", "wall_s", "task")
+VALIDATION_FIELDS = ("step", "success_rate", "mean_return", "success", "collision", "geofence", "timeout", "wall_s")
 SUCCESS_WINDOW = 100
 """Over a task pool, ``best.pt`` is chosen by the share of successes in this many last training episodes."""
+
+
+@dataclass(frozen=True)
+class Validation:
+    """Not in the paper: choose ``best.pt`` of a run over a task pool on worlds outside the pool. Every
+    ``every_steps`` (and at the end) the online network flies the held-out suite of ``worlds`` greedily
+    (``agent.suite``: ``addresses_per_world`` addresses each, drawn with ``seed``; the run's rules), and
+    ``best.pt`` is the network of the highest success rate (ties: the higher mean return). These worlds
+    are tuned on: a suite refuses them as it refuses the pool's."""
+
+    worlds: str = "procedural:5000-5049"
+    addresses_per_world: int = 2
+    seed: int = 0
+    every_steps: int = 10_000
+
+    def validate(self) -> None:
+        from sim.tasks import parse_world_range
+        parse_world_range(self.worlds)
+        for name in ("addresses_per_world", "every_steps"):
+            if getattr(self, name) < 1:
+                raise ConfigError(name, f"must be >= 1 (got {getattr(self, name)})")
 
 
 @dataclass(frozen=True)
@@ -57,6 +81,9 @@ class TrainConfig:
     """Not in the paper: train over a pool of tasks (``sim.tasks.TaskPool``: procedural worlds, starts on their
     streets, their addresses), each episode its own; ``mission`` then gives the rules alone (step, cruise
     altitude, goal radius, time limit, wind, noise). None: every episode flies ``mission``."""
+    validation: Validation | None = None
+    """Not in the paper: ``best.pt`` chosen on worlds outside the pool (``Validation``); needs ``tasks``. None:
+    chosen by the training episodes."""
     seed: int = 0
     total_steps: int = 125_000
     """Environment steps (all vehicles together), one learning step each after ``learning_starts``. A step is
@@ -101,6 +128,14 @@ class TrainConfig:
             raise ConfigError("gamma", f"must be in [0, 1] (got {self.gamma})")
         if self.seeding not in SEEDINGS:
             raise ConfigError("seeding", f"expected one of {SEEDINGS} (got {self.seeding})")
+        if self.validation is not None:
+            from sim.tasks import parse_world_range
+            if self.tasks is None:
+                raise ConfigError("validation", "needs a tasks: block (it chooses among networks trained over a pool)")
+            shared = parse_world_range(self.validation.worlds).overlap(self.tasks.world_range)
+            if shared:
+                raise ConfigError("validation.worlds", f"{self.validation.worlds} shares {len(shared)} worlds with the "
+                                  f"training pool {self.tasks.worlds} (the first: {shared[0]}): validation worlds lie outside it")
 
     @property
     def net(self) -> str:
@@ -179,6 +214,9 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
         step, episodes, best_return, wall_before, rng = _load_resume(out, cfg, online, target, optimizer, memory)
     else:
         _begin(out, cfg, resume)
+    validator = _Validator(cfg, env.mission, out, resumed_at=step) if cfg.validation is not None else None
+    if validator is not None:
+        best_return = validator.best[0]
 
     # the environment restarts at the beginning of an episode (a resumed run drops the unfinished one)
     obs, _ = env.reset(seed=env_seed + 1_000_003 * len(episodes))
@@ -208,7 +246,7 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
             if cfg.tasks is None and ep_return > best_return:  # the paper's checkpoint: the best training episode so far
                 best_return = ep_return
                 save_model(out / "best.pt", online, replace(meta, step=step, episode_return=best_return))
-            elif cfg.tasks is not None and len(episodes) >= SUCCESS_WINDOW:
+            elif cfg.tasks is not None and validator is None and len(episodes) >= SUCCESS_WINDOW:
                 rate = _success_rate(episodes[-SUCCESS_WINDOW:])
                 if rate > best_return:
                     best_return = rate
@@ -221,7 +259,9 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
                 batch = to_tensors(memory.sample(cfg.batch_size, cfg.n_step, cfg.gamma))
                 loss = ddqn_update(online, target, optimizer, batch, cfg.gamma, cfg.tau)
 
-        # ---- report and checkpoint
+        # ---- validate, report and checkpoint
+        if validator is not None and (step % cfg.validation.every_steps < cfg.num_envs or step >= cfg.total_steps):
+            best_return = validator.run(online, meta, step, wall_before + time.time() - t_start)
         if done.any():
             _show(bar, episodes, best_return, epsilon, loss)
         if step % cfg.checkpoint_every < cfg.num_envs and step < cfg.total_steps:
@@ -280,13 +320,65 @@ def _finish(out: Path, cfg: TrainConfig, episodes: list[dict], step: int, best_r
     from agent.plots import learning_curve
     _write_episodes(out, episodes)
     trained_on = _trained_on(cfg, resolve_mission(cfg.mission).name)
-    learning_curve(episodes, cfg, out / "learning_curve.png", title=f"{cfg.net} on {trained_on}, seed {cfg.seed}")
-    best_key = "best_return" if cfg.tasks is None else f"best_success_rate_{SUCCESS_WINDOW}"
+    validation = []
+    if cfg.validation is not None and (out / "validation.csv").exists():
+        with open(out / "validation.csv", newline="") as f:
+            validation = list(csv.DictReader(f))
+    learning_curve(episodes, cfg, out / "learning_curve.png", title=f"{cfg.net} on {trained_on}, seed {cfg.seed}",
+                   validation=validation)
+    best_key = ("best_return" if cfg.tasks is None else f"best_success_rate_{SUCCESS_WINDOW}" if cfg.validation is None
+                else "best_validation_success_rate")
     summary = {"steps": step, "episodes": len(episodes), best_key: best_return, "wall_s": round(wall_s, 1),
                "steps_per_s": round(step / max(wall_s, 1e-9), 1),
                "successes_last_100": sum(e["outcome"] == "success" for e in episodes[-100:])}
     atomic_write(out / "summary.yaml", lambda tmp: Path(tmp).write_text(yaml.safe_dump(summary, sort_keys=False)))
     return summary
+
+
+class _Validator:
+    """A run's validation (``Validation``): its suite made once, its log (``validation.csv``, kept atomically and
+    cut back to the resumed step), the best so far."""
+
+    def __init__(self, cfg: TrainConfig, rules, out: Path, resumed_at: int):
+        from agent.suite import suite_tasks
+        from sim.tasks import parse_world_range
+        v = cfg.validation
+        self.out = out
+        self.tasks = suite_tasks(rules, parse_world_range(v.worlds, "validation.worlds"), v.addresses_per_world, v.seed,
+                                 cfg.tasks.distance_m, cfg.tasks.fence_margin_m)
+        self.seed = v.seed
+        self.rows = []
+        if resumed_at and (out / "validation.csv").exists():
+            with open(out / "validation.csv", newline="") as f:
+                self.rows = [{k: float(x) if k in ("success_rate", "mean_return", "wall_s") else int(x)
+                              for k, x in r.items()} for r in csv.DictReader(f) if int(r["step"]) <= resumed_at]
+        self.best = max(((r["success_rate"], r["mean_return"]) for r in self.rows), default=(-np.inf, -np.inf))
+        if resumed_at and (out / "best.pt").exists():  # best.pt may be newer than the checkpoint resumed from
+            rate = torch.load(out / "best.pt", weights_only=True)["meta"].get("success_rate")
+            if rate is not None and rate > self.best[0]:
+                self.best = (rate, np.inf)
+
+    def run(self, online, meta: ModelMeta, step: int, wall_s: float) -> float:
+        """Fly the suite with the online network; ``best.pt`` if it is the best so far. Returns the best success rate."""
+        from agent.evaluate import evaluate
+        result = evaluate(online, meta, self.tasks, seed=self.seed)
+        row = {"step": step, "success_rate": round(result["success_rate"], 4),
+               "mean_return": round(result["mean_return"], 4), **{k: result["outcomes"][k] for k in
+                                                                  ("success", "collision", "geofence", "timeout")},
+               "wall_s": round(wall_s, 2)}
+        self.rows.append(row)
+        if (row["success_rate"], row["mean_return"]) > self.best:
+            self.best = (row["success_rate"], row["mean_return"])
+            save_model(self.out / "best.pt", online, replace(meta, step=step, success_rate=row["success_rate"]))
+
+        def write(tmp):
+            with open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=VALIDATION_FIELDS)
+                w.writeheader()
+                w.writerows(self.rows)
+
+        atomic_write(self.out / "validation.csv", write)
+        return self.best[0]
 
 
 def _write_episodes(out: Path, episodes: list[dict]) -> None:
@@ -371,6 +463,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--tasks", metavar="WORLDS", help="train over a task pool in these generated worlds, "
                         "procedural:A-B or town:A-B (the config's tasks.worlds; its other fields from the config or their defaults)")
+    parser.add_argument("--validation", metavar="WORLDS", help="choose best.pt on these worlds outside the pool, "
+                        "e.g. procedural:5000-5049 (the config's validation.worlds; its other fields from the config or "
+                        "their defaults: 2 addresses per world, every 10,000 steps)")
     dests = _add_flags(parser, TrainConfig)  # --net (or --state), --frame-stack, --observe-bearing: the task's
     args = parser.parse_args(argv)
     try:
@@ -389,6 +484,8 @@ def main(argv: list[str] | None = None) -> int:
                 node[name] = value
         if args.tasks:
             data["tasks"] = {**(data.get("tasks") or {}), "worlds": args.tasks}
+        if args.validation:
+            data["validation"] = {**(data.get("validation") or {}), "worlds": args.validation}
         cfg = train_config(data)
         summary = train(cfg, args.out, resume=args.resume, progress=not args.no_progress)
     except (ConfigError, OSError) as err:

@@ -18,7 +18,7 @@ from agent.evaluate import evaluate
 from agent.networks import QNetwork, count_parameters
 from agent.policy import greedy_actions, linear_epsilon
 from agent.replay import ReplayMemory
-from agent.train import TrainConfig, config_differences, seed_streams, train, train_config
+from agent.train import TrainConfig, Validation, config_differences, seed_streams, train, train_config
 from sim.config import ConfigError, from_dict, to_dict
 from sim.env import DeliveryVecEnv
 from sim.mission import resolve_mission
@@ -278,13 +278,27 @@ def test_a_run_saved_before_a_setting_existed_resumes_with_its_default(tmp_path,
 
 def test_a_run_over_a_task_pool_resumes_and_refuses_another_pool(tmp_path):
     pool = TaskPool(worlds="procedural:0-4", distance_m=(10.0, 30.0))
+    validation = Validation(worlds="town:100-102", addresses_per_world=1, every_steps=100)
     cfg = TrainConfig(task=TaskSpec(state="jnn3d", actions="horizontal", observe_bearing=True), tasks=pool,
-                      total_steps=300, learning_starts=50, checkpoint_every=150, num_envs=2, replay_size=2000, seed=0)
+                      validation=validation, total_steps=300, learning_starts=50, checkpoint_every=150, num_envs=2,
+                      replay_size=2000, seed=0)
     out = tmp_path / "run"
     train(cfg, out, progress=False)
+
+    def validations():
+        with open(out / "validation.csv") as f:
+            return [(int(r["step"]), float(r["success_rate"]), float(r["mean_return"])) for r in csv.DictReader(f)]
+
+    rows = validations()
+    assert [r[0] for r in rows] == [100, 200, 300]  # every 100 steps, the last at the end
+    best = max(rows, key=lambda r: (r[1], r[2]))
+    meta = torch.load(out / "best.pt", weights_only=True)["meta"]
+    assert (meta["step"], meta["success_rate"]) == best[:2]  # best.pt: the best validation, not a training window
     (out / "last.pt").unlink()
     summary = train(cfg, out, resume=True, progress=False)  # continues from step 150
     assert summary["steps"] == 300 and (out / "last.pt").exists()
+    assert [r[0] for r in validations()] == [100, 200, 300]  # cut back to step 150 and done again: no duplicate
+    assert summary["best_validation_success_rate"] == max(r[1] for r in validations() + [best])
     with open(out / "episodes.csv") as f:
         assert {r["task"].split()[0] for r in csv.DictReader(f)} <= {f"procedural:{w}" for w in range(5)}
     with pytest.raises(ConfigError, match="tasks: differs from the run being resumed"):
@@ -301,6 +315,17 @@ def test_a_runs_generators_are_independent_streams_and_its_record_says_which():
     assert config_differences({"seed": 3}, TrainConfig(seed=3, seeding=1)) == {}  # an old record: seeding 1
     with pytest.raises(ConfigError, match="seeding: expected one of"):
         TrainConfig(seeding=3).validate()
+
+
+def test_validation_worlds_lie_outside_the_pool_and_need_one():
+    pool = TaskPool(worlds="town:0-99")
+    with pytest.raises(ConfigError, match=r"validation.worlds: town:90-120 shares 10 worlds with the training pool"):
+        TrainConfig(tasks=pool, validation=Validation(worlds="town:90-120")).validate()
+    TrainConfig(tasks=pool, validation=Validation(worlds="procedural:90-120")).validate()  # other worlds
+    with pytest.raises(ConfigError, match="validation: needs a tasks: block"):
+        TrainConfig(validation=Validation()).validate()
+    with pytest.raises(ConfigError, match="every_steps: must be >= 1"):
+        train_config({"tasks": {"worlds": "town:0-9"}, "validation": {"every_steps": 0}})
 
 
 def test_every_reader_of_a_runs_config_refuses_a_key_it_does_not_know():

@@ -59,6 +59,10 @@ def test_a_world_of_the_training_pool_is_refused_by_name(tmp_path, repo_root):
         check_held_out(parse_world_range("procedural:90-109"), meta)
     check_held_out(parse_world_range("procedural:100-109"), meta)
     check_held_out(parse_world_range("town:0-99"), meta)  # towns are other worlds than the pool's
+    tuned = ModelMeta(task=meta.task, n_actions=3, image_shape=(1, 30, 100), n_scalars=11, mission="tasks",
+                      config={"tasks": {"worlds": "procedural:0-99"}, "validation": {"worlds": "town:50-59"}})
+    with pytest.raises(ConfigError, match="world town:55 is in the model's validation worlds town:50-59"):
+        check_held_out(parse_world_range("town:55-70"), tuned)  # chosen on: not held out either
     proc = subprocess.run([sys.executable, "-m", "agent.evaluate", "--model", str(model), "--suite", "procedural:95-120",
                            "--out", str(tmp_path / "s")], cwd=repo_root, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "world procedural:95 is in" in proc.stderr, proc.stderr
