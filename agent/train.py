@@ -462,7 +462,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--tasks", metavar="WORLDS", help="train over a task pool in these generated worlds, "
-                        "procedural:A-B or town:A-B (the config's tasks.worlds; its other fields from the config or their defaults)")
+                        "procedural:A-B or town:A-B (the config's tasks.worlds; its other fields from the config or "
+                        "their defaults)")
     parser.add_argument("--validation", metavar="WORLDS", help="choose best.pt on these worlds outside the pool, "
                         "e.g. procedural:5000-5049 (the config's validation.worlds; its other fields from the config or "
                         "their defaults: 2 addresses per world, every 10,000 steps)")
