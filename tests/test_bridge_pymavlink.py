@@ -186,6 +186,20 @@ def test_parameters_bytewise():
         pv = wait_for(m, "PARAM_VALUE", lambda p: p.param_id == "GF_ACTION")
         assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 5
         assert bridge.autopilots[0].params["GF_ACTION"] == 5
+        # as PX4: what does not exist is answered with PARAM_ERROR (clients need not wait out a timeout) ...
+        m.mav.param_request_read_send(1, 1, b"NO_SUCH_PARAM", -1)
+        err = wait_for(m, "PARAM_ERROR", timeout_s=2.0)
+        assert (err.param_id, err.param_index, err.error) == ("NO_SUCH_PARAM", -1, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
+        assert (err.target_system, err.target_component) == (m.source_system, m.source_component)
+        m.mav.param_request_read_send(1, 1, b"", len(values) + 5)
+        err = wait_for(m, "PARAM_ERROR", timeout_s=2.0)
+        assert (err.param_index, err.error) == (len(values) + 5, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
+        m.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32)
+        assert wait_for(m, "PARAM_ERROR", timeout_s=2.0).param_id == "NO_SUCH_PARAM"
+        # ... and a value of the wrong type is neither set nor answered (an INT32 sent as REAL32)
+        m.mav.param_set_send(1, 1, b"GF_ACTION", 3.0, M.MAV_PARAM_TYPE_REAL32)
+        assert m.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0) is None
+        assert bridge.autopilots[0].params["GF_ACTION"] == 5
 
 
 def test_offboard_flow_and_refusal(flying):
