@@ -106,6 +106,17 @@ def test_readme_command_writes_the_record(tmp_path, capsys):
     assert stamps == sorted(stamps) and stamps[-1] - stamps[0] >= result["flight_time_s"] > 20.0
     assert {"HEARTBEAT", "LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG", "COMMAND_ACK",
             "MISSION_ITEM_INT"} <= seen  # both directions
+    # pymavlink's own log tools read it as a PX4 flight: the time in OFFBOARD is the agent's flight, the distance
+    # travelled (GPS) is the path flown
+    import re
+    import subprocess
+    import sys
+    tool = lambda name: subprocess.run([sys.executable, "-m", f"pymavlink.tools.{name}", str(tmp_path / "flight.tlog")],
+                                       cwd=tmp_path, capture_output=True, text=True, timeout=120).stdout
+    h, m_, s_ = map(int, re.search(r"OFFBOARD\s+(\d+):(\d+):(\d+)", tool("mavflightmodes")).groups())
+    assert abs(3600 * h + 60 * m_ + s_ - result["flight_time_s"]) <= 1.0
+    travelled = float(re.search(r"Total distance travelled: ([0-9.]+) meters", tool("mavflighttime")).group(1))
+    assert travelled == pytest.approx(result["path_length_m"], rel=0.1)
 
 
 def test_lost_camera_holds_lands_and_reports():
