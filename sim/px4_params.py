@@ -91,7 +91,35 @@ SPECS = (
     ParamSpec("FLW_TGT_ALT_M", INT32, 0, 0, 2, "follow target altitude: 0 above home, 1 above the ground (flat "
                                               "here: as 0), 2 above the target"),
     ParamSpec("FLW_TGT_MAX_VEL", REAL32, 5.0, 0.0, 20.0, "follow target: speed limit, m/s"),
+    # served and kept, not acted on here: what ground stations ask for (QGC_REQUIRED) and data-link loss
+    ParamSpec("NAV_DLL_ACT", INT32, 0, 0, 6, "data-link-loss action (kept, not acted on: no GCS link loss here)"),
+    ParamSpec("COM_DL_LOSS_T", REAL32, 10.0, 5.0, 300.0, "data-link loss time, s (kept, not acted on)"),
+    ParamSpec("BAT_LOW_THR", REAL32, 0.15, 0.12, 0.5, "low battery, of full (kept: the battery here does not drain)"),
+    ParamSpec("BAT_CRIT_THR", REAL32, 0.07, 0.05, 0.5, "critical battery, of full (kept)"),
+    ParamSpec("BAT_EMERGEN_THR", REAL32, 0.05, 0.03, 0.5, "emergency battery, of full (kept)"),
+    ParamSpec("CAL_MAG0_ROT", INT32, -1, -1, 40, "magnetometer 0 rotation (-1: internal)"),
+    ParamSpec("CAL_MAG1_ID", INT32, 0, 0, 2**31 - 1, "calibrated magnetometer 1 id (none)"),
+    ParamSpec("CAL_MAG1_ROT", INT32, -1, -1, 40, "magnetometer 1 rotation"),
+    ParamSpec("CAL_MAG2_ID", INT32, 0, 0, 2**31 - 1, "calibrated magnetometer 2 id (none)"),
+    ParamSpec("CAL_MAG2_ROT", INT32, -1, -1, 40, "magnetometer 2 rotation"),
+    ParamSpec("CAL_MAG3_ID", INT32, 0, 0, 2**31 - 1, "calibrated magnetometer 3 id (none)"),
+    ParamSpec("CAL_MAG3_ROT", INT32, -1, -1, 40, "magnetometer 3 rotation"),
+    ParamSpec("SENS_BOARD_ROT", INT32, 0, 0, 40, "board rotation (kept)"),
+    ParamSpec("SENS_BOARD_X_OFF", REAL32, 0.0, -math.inf, math.inf, "board roll offset, deg (kept)"),
+    ParamSpec("SENS_BOARD_Y_OFF", REAL32, 0.0, -math.inf, math.inf, "board pitch offset, deg (kept)"),
+    ParamSpec("SENS_BOARD_Z_OFF", REAL32, 0.0, -math.inf, math.inf, "board yaw offset, deg (kept)"),
+    ParamSpec("SENS_DPRES_OFF", REAL32, 0.0, -math.inf, math.inf, "differential pressure offset (no airspeed sensor)"),
+    ParamSpec("TRIG_MODE", INT32, 0, 0, 4, "camera trigger mode (0: none)"),
+    ParamSpec("UAVCAN_ENABLE", INT32, 0, 0, 3, "UAVCAN (0: off)"),
+    ParamSpec("SYS_PARAM_VER", INT32, 1, 0, 2**31 - 1, "parameter version"),
 )
+
+QGC_REQUIRED = ("BAT_CRIT_THR", "BAT_EMERGEN_THR", "BAT_LOW_THR", "CAL_ACC0_ID", "CAL_GYRO0_ID", "CAL_MAG0_ID",
+                "CAL_MAG0_ROT", "CAL_MAG1_ID", "CAL_MAG1_ROT", "CAL_MAG2_ID", "CAL_MAG2_ROT", "CAL_MAG3_ID",
+                "CAL_MAG3_ROT", "SENS_BOARD_ROT", "SENS_BOARD_X_OFF", "SENS_BOARD_Y_OFF", "SENS_BOARD_Z_OFF",
+                "SENS_DPRES_OFF", "TRIG_MODE", "UAVCAN_ENABLE", "SYS_PARAM_VER")
+"""The parameters PX4 always publishes because QGroundControl "can't tolerate not finding" them (PX4's
+``mavlink_parameters.cpp``, its first send)."""
 
 BY_NAME = {s.name: s for s in SPECS}
 DEFAULTS = {s.name: float(s.default) for s in SPECS}

@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from sim.px4_params import QGC_REQUIRED
 from sitl_bridge import Bridge
 from sitl_bridge.fence import POLYGON_INCLUSION, box_items
 from sitl_bridge.flight_plan import PlanItem
@@ -175,7 +176,7 @@ def test_parameters_bytewise():
                 break
         assert len(values) == next(iter(values.values())).param_count >= 6
         for name in ("MIS_TAKEOFF_ALT", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "GF_ACTION", "GF_MAX_HOR_DIST",
-                     "GF_MAX_VER_DIST"):
+                     "GF_MAX_VER_DIST", "NAV_DLL_ACT", *QGC_REQUIRED):  # and all QGroundControl needs, as PX4
             assert name in values, name
         assert values["COM_OF_LOSS_T"].param_value == pytest.approx(1.0)
         gf = values["GF_ACTION"]
