@@ -27,6 +27,12 @@ OUTCOME_COLORS = {"success": "#1a9e1a", "collision": "#d62728", "geofence": "#d6
 
 def draw_world(ax, world: World, fence=None, alt_m: float | None = None) -> None:
     """Top view of the primitives (NED -> east right, north up); optionally only those spanning ``alt_m``."""
+    for street in world.spec.streets:  # the carriageways under everything (they are no obstacle)
+        a, b = np.asarray(street.from_m, float), np.asarray(street.to_m, float)
+        along = (b - a) / np.linalg.norm(b - a)
+        side = np.array([-along[1], along[0]]) * street.width_m / 2
+        band = np.array([a + side, b + side, b - side, a - side])
+        ax.add_patch(patches.Polygon(band[:, ::-1], closed=True, color="#e4e4e4", lw=0, zorder=0))
     order = np.argsort([0 if world.label[i] == LABEL_ID["canopy"] else 1 for i in range(world.size)], kind="stable")
     for i in order:
         k, p = world.kind[i], world.params[i]

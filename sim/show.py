@@ -4,7 +4,8 @@ The top view of the world (obstacles, geofence, its addresses by number, start, 
 destinations D1-D3 and the mission's own), optionally a trajectory (CSV with ``north_m,east_m``
 columns, e.g. a flight log), and the depth band the camera sees at the start pose.
 ``--addresses`` lists the world's addresses instead (the names a mission's ``destination: {address:}``
-takes).
+takes). ``--world`` draws (or lists) another world with the mission's rules: a generated one
+(``town:SEED``, ``procedural:SEED``) framed by its bounds plus 5 m, the fence a task there would have.
 """
 
 from __future__ import annotations
@@ -38,9 +39,12 @@ def read_trajectory(path: str | Path) -> np.ndarray:
         raise ConfigError("", f"north_m and east_m must be numbers ({err})", str(path)) from None
 
 
-def show(mission_path: str, out: str, trajectories: list[str] = ()) -> Path:
-    """Draw the mission map with the start-pose depth image; returns the written path."""
+def show(mission_path: str, out: str, trajectories: list[str] = (), world_ref: str | None = None) -> Path:
+    """Draw the mission map with the start-pose depth image (in ``world_ref`` instead of the mission's world if
+    given); returns the written path."""
     mission = resolve_mission(mission_path)
+    if world_ref is not None:
+        mission = in_world(mission, world_ref)
     world = load_mission_world(mission)
     start_ned = np.array([[mission.start.north_m, mission.start.east_m, -mission.cruise_alt_m]])
     depth = render_depth(world, start_ned, np.array([math.radians(mission.start.yaw_deg)]),
@@ -48,10 +52,27 @@ def show(mission_path: str, out: str, trajectories: list[str] = ()) -> Path:
     points = {"start": (mission.start.north_m, mission.start.east_m)}
     if world.name == "neighborhood":
         points.update(PAPER_DESTINATIONS)
-    points[mission.name] = (mission.destination.north_m, mission.destination.east_m)
+    if world_ref is None:
+        points[mission.name] = (mission.destination.north_m, mission.destination.east_m)
     paths = [read_trajectory(p) for p in trajectories]
     fig = map_figure(world, mission, points, paths=paths, depth=depth, addresses=world.addresses)
     return save(fig, out)
+
+
+def in_world(mission, world_ref: str):
+    """``mission``'s rules and start in another world; a generated world's fence is its bounds plus the task pool's
+    margin (``sim.tasks``), a file's or the built-in one's is the mission's own."""
+    import dataclasses
+
+    from sim.mission import Geofence
+    from sim.tasks import TaskPool, world_bounds
+    from sim.world import generated_ref
+    mission = dataclasses.replace(mission, world=world_ref)
+    if generated_ref(world_ref) is not None:
+        n0, e0, n1, e1 = world_bounds(load_world(world_ref))
+        m, f = TaskPool().fence_margin_m, mission.geofence
+        mission = dataclasses.replace(mission, geofence=Geofence(n0 - m, n1 + m, e0 - m, e1 + m, f.alt_min_m, f.alt_max_m))
+    return mission
 
 
 def address_lines(mission_path: str, world_ref: str | None = None) -> list[str]:
@@ -71,13 +92,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trajectory", action="append", default=[], help="CSV with north_m,east_m columns (repeatable)")
     parser.add_argument("--addresses", action="store_true", help="list the world's addresses instead of drawing")
     parser.add_argument("--world", default=None,
-                        help="another world than the mission's (neighborhood, procedural:SEED, town:SEED, a file), for --addresses")
+                        help="another world than the mission's (neighborhood, procedural:SEED, town:SEED, a file)")
     args = parser.parse_args(argv)
     try:
         if args.addresses:
             print("\n".join(address_lines(args.mission, args.world)))
             return 0
-        path = show(args.mission, args.out, args.trajectory)
+        path = show(args.mission, args.out, args.trajectory, args.world)
     except (ConfigError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

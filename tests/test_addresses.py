@@ -141,3 +141,12 @@ def test_show_lists_a_worlds_addresses():
     world = load_world("procedural:7")
     assert len(lines) == len(world.addresses) + 1 and lines[0].startswith(world.addresses[0].name)
     assert lines[-1].startswith(f"procedural:7: {len(world.addresses)} addresses")
+
+
+def test_show_draws_a_town_framed_by_its_bounds(tmp_path):
+    from sim.show import in_world, main
+    assert main(["--world", "town:4", "--out", str(tmp_path / "town.png")]) == 0
+    assert (tmp_path / "town.png").stat().st_size > 20_000
+    fence = in_world(load_mission("missions/D1.yaml"), "town:4").geofence
+    for h in load_world("town:4").spec.houses:  # the whole town inside the frame (the fence a task there has)
+        assert fence.contains(h.north_m, h.east_m)
