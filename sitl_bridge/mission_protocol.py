@@ -1,8 +1,8 @@
 """MAVLink's mission protocol for the mission and the geofence: upload (with retries), download, clear, and
 the current item.
 
-The mission list (MAV_MISSION_TYPE_MISSION, ``flight_plan``) and the fence list (MAV_MISSION_TYPE_FENCE)
-hold items; the rally list is not supported. An upload is a ``Transfer`` per link: each item is asked for
+The mission list (MAV_MISSION_TYPE_MISSION, ``flight_plan``), the fence list (MAV_MISSION_TYPE_FENCE) and
+the rally list (MAV_MISSION_TYPE_RALLY, ``rally``: stored, not flown to) hold items. An upload is a ``Transfer`` per link: each item is asked for
 with MISSION_REQUEST_INT, again after ``MISSION_RETRY_S`` without an answer, and the upload is cancelled
 after ``MISSION_RETRIES``. A list is replaced only when every item has arrived and the whole list is
 accepted (the fence's zones parse; the mission's commands and frames are ones this autopilot flies).
@@ -17,12 +17,14 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_bridge.fence import FenceError, FenceItem, parse_items, without_areas_missing_home
 from sitl_bridge.flight_plan import MAX_MISSION_ITEMS, PlanError, PlanItem, check_plan
+from sitl_bridge.rally import MAX_RALLY_ITEMS, RallyError, RallyItem, check_rally
 from sitl_bridge.vehicle import Vehicle
 
 M = mavlink
 FENCE = M.MAV_MISSION_TYPE_FENCE
 MISSION = M.MAV_MISSION_TYPE_MISSION
-TYPES = (MISSION, FENCE)
+RALLY = M.MAV_MISSION_TYPE_RALLY
+TYPES = (MISSION, FENCE, RALLY)
 MISSION_RETRY_S = 0.5
 MISSION_RETRIES = 10
 MAX_FENCE_ITEMS = 1024
@@ -78,10 +80,15 @@ class MissionProtocol:
         v.announce(M.MAVLINK_MSG_ID_MISSION_CURRENT)
 
     def _items(self, mtype: int) -> list:
-        return self.vehicle.plan if mtype == MISSION else self.vehicle.geofence.items
+        return {MISSION: self.vehicle.plan, FENCE: self.vehicle.geofence.items, RALLY: self.vehicle.rally}[mtype]
 
     def _store(self, mtype: int, items: list) -> None:
-        (self.set_plan if mtype == MISSION else self.set_fence)(items)
+        {MISSION: self.set_plan, FENCE: self.set_fence, RALLY: self.set_rally}[mtype](items)
+
+    def set_rally(self, items: list[RallyItem]) -> None:
+        """Replace the rally points (raises RallyError, leaving them as they were, for an item that is not one)."""
+        check_rally(items)
+        self.vehicle.rally = list(items)
 
     def set_fence(self, items: list[FenceItem]) -> None:
         """Replace the fence (raises FenceError, leaving it as it was, if the items do not parse)."""
@@ -102,7 +109,7 @@ class MissionProtocol:
             self._store(mtype, [])
             self._ack(link, peer, M.MAV_MISSION_ACCEPTED, mtype)
             return
-        if msg.count > (MAX_MISSION_ITEMS if mtype == MISSION else MAX_FENCE_ITEMS):
+        if msg.count > {MISSION: MAX_MISSION_ITEMS, FENCE: MAX_FENCE_ITEMS, RALLY: MAX_RALLY_ITEMS}[mtype]:
             self._ack(link, peer, M.MAV_MISSION_NO_SPACE, mtype)
             return
         self.transfers[id(link)] = Transfer(link, peer, mtype, int(msg.count))
@@ -133,6 +140,9 @@ class MissionProtocol:
         if tr.mtype == MISSION:
             tr.items.append(PlanItem(int(msg.command), int(msg.frame), float(msg.param1), float(msg.param2),
                                      float(msg.param3), float(msg.param4), x, y, float(msg.z), int(msg.autocontinue)))
+        elif tr.mtype == RALLY:
+            tr.items.append(RallyItem(int(msg.command), int(msg.frame), float(msg.param1), float(msg.param2),
+                                      float(msg.param3), float(msg.param4), x, y, float(msg.z)))
         else:
             tr.items.append(FenceItem(int(msg.command), int(msg.frame), float(msg.param1), x, y,
                                       float(msg.z) if math.isfinite(msg.z) else 0.0))
@@ -144,8 +154,8 @@ class MissionProtocol:
         try:
             self._store(tr.mtype, tr.items)
             result = M.MAV_MISSION_ACCEPTED
-        except (FenceError, PlanError) as e:
-            what = "Mission" if tr.mtype == MISSION else "Geofence"
+        except (FenceError, PlanError, RallyError) as e:
+            what = {MISSION: "Mission", FENCE: "Geofence", RALLY: "Rally points"}[tr.mtype]
             self.vehicle.statustext(M.MAV_SEVERITY_CRITICAL, f"{what} upload rejected: {e}")
             result = e.result
         self._ack(link, tr.peer, result, tr.mtype)
@@ -191,9 +201,9 @@ class MissionProtocol:
         elif as_int:
             self.vehicle.send(link, item.message(link.mav, msg.seq, *peer))
         else:
+            params = (item.param1, item.param2, item.param3, item.param4) if mtype == RALLY else (item.param1, 0, 0, 0)
             self.vehicle.send(link, link.mav.mission_item_encode(*peer, msg.seq, item.frame, item.command, 0, 1,
-                                                                 item.param1, 0, 0, 0, item.x * 1e-7, item.y * 1e-7,
-                                                                 item.z, mtype))
+                                                                 *params, item.x * 1e-7, item.y * 1e-7, item.z, mtype))
 
     def on_mission_clear_all(self, msg, link) -> None:
         mtype = _mission_type(msg)
@@ -201,6 +211,8 @@ class MissionProtocol:
             self.set_fence([])
         if mtype in (MISSION, M.MAV_MISSION_TYPE_ALL):
             self.set_plan([])
+        if mtype in (RALLY, M.MAV_MISSION_TYPE_ALL):
+            self.set_rally([])
         self._ack(link, _peer(msg), M.MAV_MISSION_ACCEPTED, mtype)
 
     def on_mission_set_current(self, msg, link) -> None:

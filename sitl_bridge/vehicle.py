@@ -79,6 +79,8 @@ class Vehicle:
         self.rtl_z = 0.0
         self.plan: list = []
         """The mission (``flight_plan.PlanItem``s) as uploaded and accepted."""
+        self.rally: list = []
+        """The rally points (``rally.RallyItem``s) as uploaded: kept, not flown to."""
         self.plan_seq = 0
         """The current mission item."""
         self.plan_started = False

@@ -7,6 +7,7 @@ offboard velocity in NED and body frames, land, auto-disarm), and the user-style
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
@@ -300,11 +301,12 @@ def test_mavsdk_mission_upload_start_progress_and_return():
             del sdk
 
 
-def test_mavsdk_calibration_log_list_highres_imu_and_fence_examples():
-    """The flows of MAVSDK's calibration, logfile_download, highres_imu and geofence examples: the four
+def test_mavsdk_calibration_log_list_highres_imu_and_fence_examples(tmp_path):
+    """The flows of MAVSDK's calibration, logfile_download, highres_imu, geofence and mission_import examples: the four
     calibrations of the Python example in its order, each to SUCCESS through the '[cal]' texts; the log
     list an immediate 'no log files'; HIGHRES_IMU at the rate asked; the example's fence -- a square about
-    home and a placeholder circle far from it -- uploaded, the circle then dropped as PX4 drops it."""
+    home and a placeholder circle far from it -- uploaded, the circle then dropped as PX4 drops it; a plan's
+    mission and rally points uploaded."""
     from mavsdk.plugins.calibration import Calibration, CalibrationResult
     from mavsdk.plugins.geofence import Circle
     from mavsdk.plugins.log_files import LogFiles, LogFilesError, LogFilesResult
@@ -356,8 +358,34 @@ def test_mavsdk_calibration_log_list_highres_imu_and_fence_examples():
             fence = bridge.autopilots[0].geofence
             assert len(fence.items) == 5 and len(fence.zones.polygons) == 1 and fence.zones.circles == ()
             wait_until(lambda: any("doesn't contain Home" in t for t in texts), 5.0, "the dropped circle's text")
+
+            # the mission_import example: a QGroundControl plan imported, its mission and rally points uploaded
+            from mavsdk.plugins.mission_raw import MissionRaw
+            plan = tmp_path / "example.plan"
+            plan.write_text(json.dumps(_qgc_plan(home.latitude_deg, home.longitude_deg)))
+            raw = MissionRaw(system)
+            imported = raw.import_qgroundcontrol_mission(str(plan))
+            assert len(imported.mission_items) >= 2 and len(imported.rally_items) == 2
+            raw.upload_mission(imported.mission_items)
+            raw.upload_rally_points(imported.rally_items)  # PX4 stores them: without, MAVSDK raises UNSUPPORTED
+            rally = bridge.autopilots[0].rally
+            assert [(r.x, r.y) for r in rally] == [(i.x, i.y) for i in imported.rally_items]
+            assert len(bridge.autopilots[0].plan) == len(imported.mission_items)
         finally:
             del sdk
+
+
+def _qgc_plan(lat_deg: float, lon_deg: float) -> dict:
+    """A QGroundControl plan about a home: two waypoints 20 m up and two rally points (QGC's file format)."""
+    waypoint = lambda k, dn, de: {"type": "SimpleItem", "command": 16, "frame": 3, "doJumpId": k, "autoContinue": True,
+                                  "params": [0, 0, 0, None, lat_deg + dn, lon_deg + de, 20], "Altitude": 20,
+                                  "AltitudeMode": 1, "AMSLAltAboveTerrain": None}
+    return {"fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
+            "mission": {"version": 2, "firmwareType": 12, "vehicleType": 2, "cruiseSpeed": 5, "hoverSpeed": 5,
+                        "plannedHomePosition": [lat_deg, lon_deg, 0],
+                        "items": [waypoint(1, 0.0003, 0.0), waypoint(2, 0.0003, 0.0004)]},
+            "geoFence": {"version": 2, "circles": [], "polygons": []},
+            "rallyPoints": {"version": 2, "points": [[lat_deg - 0.0002, lon_deg, 0], [lat_deg, lon_deg - 0.0003, 0]]}}
 
 
 def test_mavsdk_manual_control_example_flow():

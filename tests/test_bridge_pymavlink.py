@@ -13,7 +13,7 @@ from sim.px4_params import QGC_REQUIRED
 from sitl_bridge import Bridge
 from sitl_bridge.fence import POLYGON_INCLUSION, box_items
 from sitl_bridge.flight_plan import PlanItem
-from sitl_bridge.fuzz import drain, upload_fence, upload_mission, wait_msg
+from sitl_bridge.fuzz import drain, upload_fence, upload_items, upload_mission, wait_msg
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.mavlink import common as M
 from sitl_bridge.mavlink import mavutil
@@ -115,7 +115,7 @@ def test_identity_modes_version_and_streams():
         assert command(m, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == M.MAV_RESULT_ACCEPTED
         version = m.messages["AUTOPILOT_VERSION"]  # sent just before the ack, as PX4 does
         assert version.capabilities == CAPABILITIES
-        for cap in ("MISSION_INT", "MISSION_FENCE", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE",
+        for cap in ("MISSION_INT", "MISSION_FENCE", "MISSION_RALLY", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE",
                     "SET_POSITION_TARGET_LOCAL_NED", "MAVLINK2"):
             assert version.capabilities & getattr(M, f"MAV_PROTOCOL_CAPABILITY_{cap}"), cap
 
@@ -261,6 +261,29 @@ def _download_items(m, mission_type: int) -> list:
 
 def _download_fence(m):
     return _download_items(m, M.MAV_MISSION_TYPE_FENCE)
+
+
+def test_rally_points_upload_download_clear_and_reject():
+    """As PX4's mission manager: rally points (MAV_CMD_NAV_RALLY_POINT in a global frame) are stored and sent
+    back; another command is UNSUPPORTED and leaves the list as it was; clearing empties it."""
+    cfg = loopback_config(**FAST)
+    with Bridge(cfg) as bridge:
+        m = connect(cfg.offboard_port)
+        home = bridge.mission.home
+        lat, lon = round(home.lat_deg * 1e7), round(home.lon_deg * 1e7)
+        rally = M.MAV_MISSION_TYPE_RALLY
+        points = [(M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_RALLY_POINT, 1, 0.0, 0.0, 0.0, 0.0,
+                   lat + 3000 * k, lon - 2000 * k, 15.0 + k) for k in (1, 2)]
+        assert upload_items(m, rally, points) == M.MAV_MISSION_ACCEPTED
+        back = _download_items(m, rally)
+        assert [(i.command, i.frame, i.x, i.y, i.z, i.mission_type) for i in back] == \
+            [(p[1], p[0], p[7], p[8], p[9], rally) for p in points]
+        waypoint = [(M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 1, 0.0, 0.0, 0.0, 0.0, lat, lon, 10.0)]
+        assert upload_items(m, rally, waypoint) == M.MAV_MISSION_UNSUPPORTED
+        assert len(_download_items(m, rally)) == 2 and bridge.autopilots[0].plan == []  # and the mission untouched
+        m.mav.mission_clear_all_send(1, 1, rally)
+        assert wait_for(m, "MISSION_ACK", lambda a: a.mission_type == rally).type == M.MAV_MISSION_ACCEPTED
+        assert _download_items(m, rally) == []
 
 
 def test_fence_upload_download_clear_and_reject():
