@@ -126,8 +126,10 @@ def from_dict(cls: type[T], data: Any, path: str = "") -> T:
     return obj
 
 
-def load_yaml(cls: type[T], file: str | Path, error: type[ConfigError] = ConfigError) -> T:
-    """Read ``file`` and build ``cls``; every problem raises ``error`` naming the file and field."""
+def load_yaml(cls: type[T], file: str | Path, error: type[ConfigError] = ConfigError, prepare=None) -> T:
+    """Read ``file`` and build ``cls``; every problem raises ``error`` naming the file and field. ``prepare``,
+    if given, turns the file's data into what is built (a default that depends on other fields; it may raise
+    ConfigError too)."""
     source = str(file)
     try:
         text = Path(file).read_text()
@@ -138,7 +140,8 @@ def load_yaml(cls: type[T], file: str | Path, error: type[ConfigError] = ConfigE
     except yaml.YAMLError as err:
         raise error("", f"not valid YAML: {err}", source) from None
     try:
-        return from_dict(cls, data if data is not None else {})
+        data = data if data is not None else {}
+        return from_dict(cls, prepare(data) if prepare is not None else data)
     except ConfigError as err:
         raise error(err.field, err.reason, source) from None
 

@@ -183,6 +183,8 @@ class Mission:
     cruise_alt_m: float = 5.0
     """Flight altitude of the horizontal action set and the start altitude of every episode, metres."""
     geofence: Geofence = field(default_factory=Geofence)
+    """The inclusion box. A mission file in a generated world that gives none gets the world's bounds widened by
+    5 m (``generated_world_fence``); elsewhere the default is the built-in neighbourhood's."""
     time_limit_steps: int = 120
     """Episodes are truncated (not terminated) after this many agent steps."""
     step_s: float = 1.0
@@ -229,9 +231,27 @@ class Mission:
             raise ConfigError("destination", f"must be farther than goal_radius_m from the start (got {start_to_goal:.2f} m)")
 
 
+def generated_world_fence(data):
+    """A mission file's data with, for a generated world (``town:SEED``, ``procedural:SEED``) and no ``geofence``
+    of its own, the fence of the world's tasks: its bounds (houses and streets) widened by the task pool's
+    margin, between the default fence altitudes."""
+    from sim.world import generated_ref, load_world
+    if not isinstance(data, dict) or "geofence" in data or not isinstance(data.get("world"), str):
+        return data
+    if generated_ref(data["world"]) is None:
+        return data
+    from sim.tasks import TaskPool, world_bounds
+    n0, e0, n1, e1 = world_bounds(load_world(data["world"]))
+    m, f = TaskPool().fence_margin_m, Geofence()
+    fence = {"north_min_m": round(n0 - m, 3), "north_max_m": round(n1 + m, 3), "east_min_m": round(e0 - m, 3),
+             "east_max_m": round(e1 + m, 3), "alt_min_m": f.alt_min_m, "alt_max_m": f.alt_max_m}
+    return {**data, "geofence": fence}
+
+
 def load_mission(path: str | Path) -> Mission:
-    """Load and validate a mission YAML file. Raises ``MissionError`` naming the file and the field."""
-    mission = load_yaml(Mission, path, error=MissionError)
+    """Load and validate a mission YAML file. Raises ``MissionError`` naming the file and the field. A mission in a
+    generated world that gives no ``geofence`` gets the world's (``generated_world_fence``)."""
+    mission = load_yaml(Mission, path, error=MissionError, prepare=generated_world_fence)
     world = mission.world
     if world.endswith((".yaml", ".yml")) and not Path(world).is_absolute():
         world = str(Path(path).parent / world)

@@ -150,3 +150,19 @@ def test_show_draws_a_town_framed_by_its_bounds(tmp_path):
     fence = in_world(load_mission("missions/D1.yaml"), "town:4").geofence
     for h in load_world("town:4").spec.houses:  # the whole town inside the frame (the fence a task there has)
         assert fence.contains(h.north_m, h.east_m)
+
+
+def test_a_mission_in_a_generated_world_takes_its_fence_from_the_world_unless_it_gives_one(tmp_path):
+    far = max(load_world("town:4").addresses, key=lambda a: abs(a.east_m))  # outside the default fence
+    path = tmp_path / "town.yaml"
+    path.write_text(f"name: T\nworld: town:4\ndestination: {{address: {far.name!r}}}\n")
+    mission = load_mission(path)
+    assert (mission.destination.north_m, mission.destination.east_m) == (far.north_m, far.east_m)
+    for h in load_world("town:4").spec.houses:
+        assert mission.geofence.contains(h.north_m, h.east_m)
+    given = "geofence: {north_min_m: -20, north_max_m: 30, east_min_m: -20, east_max_m: 20, alt_min_m: 1, alt_max_m: 12}"
+    path.write_text(f"name: T\nworld: town:4\ndestination: {{north_m: 20.0, east_m: 0.0}}\n{given}\n")
+    assert load_mission(path).geofence.north_max_m == 30.0  # the mission's own, kept
+    path.write_text("name: T\nworld: town:x\ndestination: {north_m: 20.0, east_m: 0.0}\n")
+    with pytest.raises(MissionError, match="town.yaml: world: expected town:<seed"):
+        load_mission(path)
