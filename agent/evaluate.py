@@ -179,7 +179,7 @@ def suite_main(args) -> int:
     from agent import suite
     try:
         net, meta = load_model(args.model)
-        worlds = suite.parse_world_range(args.suite, "suite")
+        worlds = suite.parse_worlds(args.suite, "suite")
         suite.check_held_out(worlds, meta, args.model)
         base = resolve_mission(args.mission)
         tasks = suite.suite_tasks(base, worlds, args.addresses_per_world, args.seed,

@@ -33,8 +33,9 @@ from sim.task import DRONE_RADIUS_M, OUTCOMES
 from sim.tasks import (
     TaskPool,
     WorldRange,
+    WorldSet,
     pairs_within,
-    parse_world_range,
+    parse_worlds,
     pool_world,
     task_mission,
 )
@@ -42,30 +43,32 @@ from sim.tasks import (
 DEFAULT_DISTANCE_M = TaskPool().distance_m
 
 
-def tuned_on(meta: ModelMeta) -> list[tuple[str, WorldRange]]:
+def tuned_on(meta: ModelMeta) -> list[tuple[str, WorldSet]]:
     """The worlds a model was trained or chosen on: ("training pool", its ``tasks.worlds``) and ("validation
     worlds", its ``validation.worlds``), those it has."""
     config = meta.config if isinstance(meta.config, dict) else {}
     found = []
     for what, key in (("training pool", "tasks"), ("validation worlds", "validation")):
         if config.get(key):
-            found.append((what, parse_world_range(config[key]["worlds"], f"{key}.worlds")))
+            found.append((what, parse_worlds(config[key]["worlds"], f"{key}.worlds")))
     return found
 
 
-def check_held_out(worlds: WorldRange, meta: ModelMeta, model: str = "the model") -> None:
+def check_held_out(worlds: WorldSet, meta: ModelMeta, model: str = "the model") -> None:
     """ConfigError (field ``suite``) if a world of the suite is in the model's training pool or among the worlds
     its checkpoint was chosen on."""
     for what, pool in tuned_on(meta):
         seen = worlds.overlap(pool)
         if seen:
-            after = WorldRange(pool.family, pool.last + 1, pool.last + len(worlds))
-            raise ConfigError("suite", f"world {pool.family}:{seen[0]} is in {model}'s {what} {pool} ({len(seen)} of "
-                                       f"the suite's {len(worlds)} worlds are): a held-out suite takes worlds outside "
-                                       f"it, e.g. {after}")
+            family = seen[0].split(":")[0]
+            last = pool.last_seed(family)
+            after = WorldRange(family, last + 1, last + len(worlds))
+            raise ConfigError("suite", f"world {seen[0]} is in {model}'s {what} {pool} ({len(seen)} of the suite's "
+                                       f"{len(worlds)} worlds are): a held-out suite takes worlds outside it, "
+                                       f"e.g. {after}")
 
 
-def suite_tasks(base: Mission, worlds: WorldRange, addresses_per_world: int, seed: int,
+def suite_tasks(base: Mission, worlds: WorldSet | WorldRange, addresses_per_world: int, seed: int,
                 distance_m: tuple[float, float] = DEFAULT_DISTANCE_M, fence_margin_m: float = TaskPool().fence_margin_m
                 ) -> list[Mission]:
     """The suite's missions, worlds in order, ``addresses_per_world`` each (module docstring)."""
@@ -73,8 +76,8 @@ def suite_tasks(base: Mission, worlds: WorldRange, addresses_per_world: int, see
         raise ConfigError("addresses_per_world", f"must be >= 1 (got {addresses_per_world})")
     lo, hi = distance_m
     tasks = []
-    for w, ref in zip(worlds.seeds, worlds.refs):
-        rng = np.random.default_rng([seed, w])
+    for ref in worlds.refs:
+        rng = np.random.default_rng([seed, int(ref.split(":")[1])])
         pw = pool_world(ref, base.cruise_alt_m)
         ok = pairs_within(pw, base, distance_m)
         reachable = np.flatnonzero(ok.any(axis=0))

@@ -62,8 +62,8 @@ class Validation:
     every_steps: int = 10_000
 
     def validate(self) -> None:
-        from sim.tasks import parse_world_range
-        parse_world_range(self.worlds)
+        from sim.tasks import parse_worlds
+        parse_worlds(self.worlds)
         for name in ("addresses_per_world", "every_steps"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, f"must be >= 1 (got {getattr(self, name)})")
@@ -129,10 +129,10 @@ class TrainConfig:
         if self.seeding not in SEEDINGS:
             raise ConfigError("seeding", f"expected one of {SEEDINGS} (got {self.seeding})")
         if self.validation is not None:
-            from sim.tasks import parse_world_range
+            from sim.tasks import parse_worlds
             if self.tasks is None:
                 raise ConfigError("validation", "needs a tasks: block (it chooses among networks trained over a pool)")
-            shared = parse_world_range(self.validation.worlds).overlap(self.tasks.world_range)
+            shared = parse_worlds(self.validation.worlds).overlap(self.tasks.world_set)
             if shared:
                 raise ConfigError("validation.worlds", f"{self.validation.worlds} shares {len(shared)} worlds with the "
                                   f"training pool {self.tasks.worlds} (the first: {shared[0]}): validation worlds lie outside it")
@@ -341,10 +341,10 @@ class _Validator:
 
     def __init__(self, cfg: TrainConfig, rules, out: Path, resumed_at: int):
         from agent.suite import suite_tasks
-        from sim.tasks import parse_world_range
+        from sim.tasks import parse_worlds
         v = cfg.validation
         self.out = out
-        self.tasks = suite_tasks(rules, parse_world_range(v.worlds, "validation.worlds"), v.addresses_per_world, v.seed,
+        self.tasks = suite_tasks(rules, parse_worlds(v.worlds, "validation.worlds"), v.addresses_per_world, v.seed,
                                  cfg.tasks.distance_m, cfg.tasks.fence_margin_m)
         self.seed = v.seed
         self.rows = []

@@ -1,11 +1,12 @@
 """Tasks drawn from a pool of worlds: where a generalist's episode starts and where it delivers.
 
-A ``TaskPool`` (a training config's ``tasks:`` block) declares generated worlds (``procedural:A-B`` or
-``town:A-B``, ``sim.world.GENERATED``) and the distances to deliver over. An episode's task is drawn
-from the vehicle's own generator, in one fixed order (``TaskPool.draw``): a world of the pool; a pair
-of a start -- a point on one of the world's streets, clear of every object at the cruise altitude --
-and a destination -- one of the world's addresses (``sim.addresses``) -- whose horizontal distance
-lies within ``distance_m``; and a heading, uniform over the circle. The fence is the world's bounds (its houses and streets) widened by
+A ``TaskPool`` (a training config's ``tasks:`` block) declares generated worlds (``procedural:A-B``,
+``town:A-B``, or such ranges joined by commas; ``sim.world.GENERATED``) and the distances to deliver
+over. An episode's task is drawn from the vehicle's own generator, in one fixed order
+(``TaskPool.draw``): a world of the pool (each as likely); a pair of a start -- a point on one of the
+world's streets, clear of every object at the cruise altitude -- and a destination -- one of the
+world's addresses (``sim.addresses``) -- whose horizontal distance lies within ``distance_m``; and a
+heading, uniform over the circle. The fence is the world's bounds (its houses and streets) widened by
 ``fence_margin_m``, between the base mission's fence altitudes.
 
 A task is a ``Mission``: the base mission (its rules: step, cruise altitude, goal radius, time limit,
@@ -89,12 +90,59 @@ def parse_world_range(text: str, field: str = "worlds") -> WorldRange:
 
 
 @dataclass(frozen=True)
+class WorldSet:
+    """Worlds of one or more ranges, ``procedural:0-999,town:0-999``: a pool, a suite, validation worlds."""
+
+    ranges: tuple[WorldRange, ...]
+
+    def __len__(self) -> int:
+        return sum(len(r) for r in self.ranges)
+
+    def __str__(self) -> str:
+        return ",".join(str(r) for r in self.ranges)
+
+    def ref_at(self, index: int) -> str:
+        """The ``index``-th world, ranges in order."""
+        for r in self.ranges:
+            if index < len(r):
+                return f"{r.family}:{r.first + index}"
+            index -= len(r)
+        raise IndexError(index)
+
+    @property
+    def refs(self) -> tuple[str, ...]:
+        return tuple(ref for r in self.ranges for ref in r.refs)
+
+    def overlap(self, other: WorldSet) -> list[str]:
+        """The worlds of ``self`` that ``other`` holds too, in order."""
+        return [f"{r.family}:{seed}" for r in self.ranges for o in other.ranges for seed in r.overlap(o)]
+
+    def last_seed(self, family: str) -> int | None:
+        """The highest seed of ``family`` in the set (None if the family is not in it)."""
+        return max((r.last for r in self.ranges if r.family == family), default=None)
+
+
+def parse_worlds(text: str, field: str = "worlds") -> WorldSet:
+    """``FAMILY:A-B`` or several of them joined by commas (``procedural:0-999,town:0-999``); ConfigError naming
+    ``field`` otherwise, or when two of the ranges share a world."""
+    if not isinstance(text, str) or not text.strip():
+        return WorldSet((parse_world_range(text, field),))  # its error
+    worlds = WorldSet(tuple(parse_world_range(part.strip(), field) for part in text.split(",")))
+    for i, r in enumerate(worlds.ranges):
+        for o in worlds.ranges[i + 1:]:
+            if r.overlap(o):
+                raise ConfigError(field, f"{r} and {o} share worlds (each world once)")
+    return worlds
+
+
+@dataclass(frozen=True)
 class TaskPool:
     """Where a generalist trains: a pool of procedural worlds, starts on their streets, destinations at their
     addresses. Valid on construction."""
 
     worlds: str = "procedural:0-999"
-    """The worlds, ``FAMILY:A-B`` (both included): ``procedural`` (one street plan) or ``town`` (plans drawn too)."""
+    """The worlds, ``FAMILY:A-B`` (both included) -- ``procedural`` (one street plan) or ``town`` (plans drawn
+    too) -- or several such ranges joined by commas, ``procedural:0-999,town:0-999`` (each world as likely)."""
     distance_m: tuple[float, float] = (20.0, 150.0)
     """[min, max] horizontal distance from the start to the destination, metres."""
     fence_margin_m: float = 5.0
@@ -104,7 +152,7 @@ class TaskPool:
         self.validate()
 
     def validate(self) -> None:
-        parse_world_range(self.worlds)
+        parse_worlds(self.worlds)
         lo, hi = self.distance_m
         if not 0.0 <= lo < hi:
             raise ConfigError("distance_m", f"expected [min, max] with 0 <= min < max, got {list(self.distance_m)}")
@@ -112,14 +160,13 @@ class TaskPool:
             raise ConfigError("fence_margin_m", f"must be >= 0 (got {self.fence_margin_m})")
 
     @property
-    def world_range(self) -> WorldRange:
-        return parse_world_range(self.worlds)
+    def world_set(self) -> WorldSet:
+        return parse_worlds(self.worlds)
 
     def draw(self, base: Mission, rng: np.random.Generator) -> Mission:
         """One task from ``rng`` (see the module docstring for the order of the draws)."""
-        worlds = self.world_range
-        seed = worlds.first + int(rng.integers(len(worlds)))
-        return task_in_world(base, f"{worlds.family}:{seed}", self, rng)
+        worlds = self.world_set
+        return task_in_world(base, worlds.ref_at(int(rng.integers(len(worlds)))), self, rng)
 
 
 class PoolWorld(NamedTuple):

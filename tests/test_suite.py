@@ -15,7 +15,7 @@ from agent.suite import check_held_out, path_length_m, run_suite, spl, suite_tas
 from sim.config import ConfigError
 from sim.mission import resolve_mission
 from sim.task import TaskSpec
-from sim.tasks import parse_world_range
+from sim.tasks import parse_worlds
 
 SPECIALIST = "models/jnn2d/best.pt"
 
@@ -32,16 +32,16 @@ def test_spl_is_success_weighted_by_the_shortest_over_the_flown_length():
 
 def test_a_suite_is_its_worlds_addresses_and_seed_alone():
     base = resolve_mission("D1")
-    a = suite_tasks(base, parse_world_range("procedural:300-302"), 4, seed=7)
-    assert suite_tasks(base, parse_world_range("procedural:300-302"), 4, seed=7) == a
+    a = suite_tasks(base, parse_worlds("procedural:300-302"), 4, seed=7)
+    assert suite_tasks(base, parse_worlds("procedural:300-302"), 4, seed=7) == a
     # a world's episodes do not depend on the others
-    assert suite_tasks(base, parse_world_range("procedural:302"), 4, seed=7) == a[8:]
-    assert suite_tasks(base, parse_world_range("procedural:300-302"), 4, seed=8) != a
+    assert suite_tasks(base, parse_worlds("procedural:302"), 4, seed=7) == a[8:]
+    assert suite_tasks(base, parse_worlds("procedural:300-302"), 4, seed=8) != a
     for w in range(3):
         names = [t.destination.address for t in a[4 * w:4 * w + 4]]
         assert len(set(names)) == 4 and all(t.world == f"procedural:{300 + w}" for t in a[4 * w:4 * w + 4])
     with pytest.raises(ConfigError, match="fewer than 200"):
-        suite_tasks(base, parse_world_range("procedural:300"), 200, seed=7)
+        suite_tasks(base, parse_worlds("procedural:300"), 200, seed=7)
 
 
 def _pool_model(tmp_path, worlds="procedural:0-99"):
@@ -56,13 +56,19 @@ def test_a_world_of_the_training_pool_is_refused_by_name(tmp_path, repo_root):
     model = _pool_model(tmp_path)
     _, meta = load_model(model)
     with pytest.raises(ConfigError, match="world procedural:90 is in .*training pool procedural:0-99"):
-        check_held_out(parse_world_range("procedural:90-109"), meta)
-    check_held_out(parse_world_range("procedural:100-109"), meta)
-    check_held_out(parse_world_range("town:0-99"), meta)  # towns are other worlds than the pool's
+        check_held_out(parse_worlds("procedural:90-109"), meta)
+    check_held_out(parse_worlds("procedural:100-109"), meta)
+    check_held_out(parse_worlds("town:0-99"), meta)  # towns are other worlds than the pool's
     tuned = ModelMeta(task=meta.task, n_actions=3, image_shape=(1, 30, 100), n_scalars=11, mission="tasks",
                       config={"tasks": {"worlds": "procedural:0-99"}, "validation": {"worlds": "town:50-59"}})
     with pytest.raises(ConfigError, match="world town:55 is in the model's validation worlds town:50-59"):
-        check_held_out(parse_world_range("town:55-70"), tuned)  # chosen on: not held out either
+        check_held_out(parse_worlds("town:55-70"), tuned)  # chosen on: not held out either
+    mixed = ModelMeta(task=meta.task, n_actions=3, image_shape=(1, 30, 100), n_scalars=11, mission="tasks",
+                      config={"tasks": {"worlds": "procedural:0-99,town:0-9"}})
+    with pytest.raises(ConfigError, match=r"world town:5 is in the model's training pool procedural:0-99,town:0-9 .*"
+                                          r"e\.g\. town:10-25"):
+        check_held_out(parse_worlds("town:5-20"), mixed)
+    check_held_out(parse_worlds("procedural:100-109,town:10-19"), mixed)  # a suite of both families, held out
     proc = subprocess.run([sys.executable, "-m", "agent.evaluate", "--model", str(model), "--suite", "procedural:95-120",
                            "--out", str(tmp_path / "s")], cwd=repo_root, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "world procedural:95 is in" in proc.stderr, proc.stderr
@@ -92,7 +98,7 @@ def test_the_suite_writes_its_record_and_a_map_per_world(tmp_path, repo_root):
 
 def test_the_suite_over_mavlink_ends_as_in_process():
     net, meta = load_model(SPECIALIST)
-    tasks = suite_tasks(resolve_mission("D1"), parse_world_range("procedural:20010"), 2, seed=0, distance_m=(10.0, 40.0))
+    tasks = suite_tasks(resolve_mission("D1"), parse_worlds("procedural:20010"), 2, seed=0, distance_m=(10.0, 40.0))
     local, _ = run_suite(net, meta, tasks, seed=0)
     remote, paths = run_suite(net, meta, tasks, seed=0, over_mavlink=True, progress=False)
     assert remote["outcome_per_episode"] == local["outcome_per_episode"], remote["reasons"]

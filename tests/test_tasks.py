@@ -15,7 +15,7 @@ from sim.env import DeliveryVecEnv
 from sim.geometry import nearest_obstacle
 from sim.mission import resolve_mission
 from sim.observe import build_scalars
-from sim.tasks import START_CLEARANCE_M, TaskPool, parse_world_range, pool_world
+from sim.tasks import START_CLEARANCE_M, TaskPool, parse_world_range, parse_worlds, pool_world
 from sim.world import load_mission_world, load_world, stack_worlds
 
 POOL = TaskPool(worlds="procedural:0-19", distance_m=(20.0, 80.0))
@@ -147,6 +147,24 @@ def test_the_world_range_and_the_pool_are_checked():
     with pytest.raises(ConfigError) as err:
         TaskPool(worlds="procedural:9-1")
     assert err.value.field == "worlds"
+
+
+def test_a_pool_of_both_families_draws_from_each_and_names_each_world_once():
+    worlds = parse_worlds("procedural:0-1,town:0-2")
+    assert len(worlds) == 5 and worlds.refs == ("procedural:0", "procedural:1", "town:0", "town:1", "town:2")
+    assert worlds.overlap(parse_worlds("town:2-9")) == ["town:2"] and str(worlds) == "procedural:0-1,town:0-2"
+    with pytest.raises(ConfigError, match="town:0-5 and town:3-9 share worlds"):
+        TaskPool(worlds="town:0-5,town:3-9")
+    pool = TaskPool(worlds="procedural:0-1,town:0-2", distance_m=(10.0, 60.0))
+    rng, base = np.random.default_rng(0), resolve_mission("D1")
+    drawn = {pool.draw(base, rng).world for _ in range(40)}
+    assert {w.split(":")[0] for w in drawn} == {"procedural", "town"} and drawn <= set(worlds.refs)
+    # the draw's order: a world's index over all the ranges first, then the task in it (one range as before)
+    from sim.tasks import task_in_world
+    rng_a, rng_b = np.random.default_rng(1), np.random.default_rng(1)
+    for _ in range(5):
+        expected = task_in_world(base, worlds.ref_at(int(rng_b.integers(len(worlds)))), pool, rng_b)
+        assert pool.draw(base, rng_a) == expected
 
 
 def test_a_pool_world_is_made_once_and_is_the_same_for_the_same_seed():
