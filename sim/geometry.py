@@ -72,18 +72,6 @@ def ray_hit(kind: int, p: np.ndarray, ox: float, oy: float, oz: float, dx: float
         if t0 > t1 or t1 < 0.0:
             return INF
         return max(t0, 0.0)
-    if kind == OBOX:
-        # the ray in the box's own frame (a rotation about the vertical keeps t)
-        c = math.cos(p[6])
-        s = math.sin(p[6])
-        qx = ox - p[0]
-        qy = oy - p[1]
-        t0, t1 = _slab(c * qx + s * qy, c * dx + s * dy, -p[3], p[3], -INF, INF)
-        t0, t1 = _slab(-s * qx + c * qy, -s * dx + c * dy, -p[4], p[4], t0, t1)
-        t0, t1 = _slab(oz, dz, p[2], p[5], t0, t1)
-        if t0 > t1 or t1 < 0.0:
-            return INF
-        return max(t0, 0.0)
     if kind == CYLINDER:
         qx = ox - p[0]
         qy = oy - p[1]
@@ -123,6 +111,18 @@ def ray_hit(kind: int, p: np.ndarray, ox: float, oy: float, oz: float, dx: float
         if t1 < 0.0:
             return INF
         return max((-b - sh) / a, 0.0)
+    if kind == OBOX:
+        # the ray in the box's own frame (a rotation about the vertical keeps t)
+        c = math.cos(p[6])
+        s = math.sin(p[6])
+        qx = ox - p[0]
+        qy = oy - p[1]
+        t0, t1 = _slab(c * qx + s * qy, c * dx + s * dy, -p[3], p[3], -INF, INF)
+        t0, t1 = _slab(-s * qx + c * qy, -s * dx + c * dy, -p[4], p[4], t0, t1)
+        t0, t1 = _slab(oz, dz, p[2], p[5], t0, t1)
+        if t0 > t1 or t1 < 0.0:
+            return INF
+        return max(t0, 0.0)
     # CAPSULE: segment A-B with radius r, widened with distance.
     ln = math.sqrt(dx * dx + dy * dy + dz * dz)
     ux = dx / ln
