@@ -71,7 +71,11 @@ class Commands:
         if cmd == M.MAV_CMD_DO_REPOSITION:
             return self.reposition(p, is_int)
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return link.set_interval(int(p[0]), p[1]) if int(p[0]) in STREAMABLE else M.MAV_RESULT_FAILED  # as PX4
+            return self.set_message_interval(p, link)
+        if cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            return self.message_interval(int(p[0] + 0.5), link)
+        if cmd == M.MAV_CMD_REQUEST_MESSAGE and int(p[0] + 0.5) == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
+            return self.message_interval(int(p[1] + 0.5), link)
         if cmd == M.MAV_CMD_REQUEST_MESSAGE:
             return self.request_message(int(p[0]), link)
         if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
@@ -105,6 +109,24 @@ class Commands:
         if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return M.MAV_RESULT_UNSUPPORTED
         return self.mode_request(custom_mode(int(p[1]), int(p[2]) if int(p[1]) == MainMode.AUTO else 0))
+
+    @staticmethod
+    def set_message_interval(p, link) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL on the link it came in on, as PX4's receiver answers it: FAILED for
+        HEARTBEAT, a message with no stream here, or a non-zero param 3, 4 or 7 (PX4 supports none of them);
+        an interval under the tick runs at the tick (``UdpLink.set_interval``)."""
+        msg_id = int(p[0] + 0.5)
+        if msg_id not in STREAMABLE or any(math.isfinite(x) and int(x + 0.5) != 0 for x in (p[2], p[3], p[6])):
+            return M.MAV_RESULT_FAILED
+        return link.set_interval(msg_id, p[1])
+
+    def message_interval(self, msg_id: int, link) -> int:
+        """MAV_CMD_GET_MESSAGE_INTERVAL, or REQUEST_MESSAGE of MESSAGE_INTERVAL: the interval ``msg_id``
+        streams at on this link (-1 if it does not), as PX4 answers it."""
+        if not 0 <= msg_id <= 0xFFFF:
+            return M.MAV_RESULT_DENIED
+        self.vehicle.send(link, link.mav.message_interval_encode(msg_id, link.interval_us(msg_id)))
+        return M.MAV_RESULT_ACCEPTED
 
     def request_message(self, msg_id: int, link) -> int:
         if msg_id not in REQUESTABLE:

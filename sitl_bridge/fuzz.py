@@ -23,8 +23,9 @@ stranger to the fuzz):
                  uploads and valid uploads;
 - ``burst``      several of the above glued into one datagram, with garbage between.
 
-The fuzz never sends a *valid* arm command (param1 exactly 1) and never changes the HEARTBEAT or
-ATTITUDE stream intervals: the vehicle stays on the ground, so the checks after it stay meaningful.
+The fuzz never sends a *valid* arm command (param1 exactly 1) and never changes the ATTITUDE stream
+interval: the vehicle stays on the ground, so the checks after it stay meaningful. It does try to
+change HEARTBEAT's (off, absurd rates), which the bridge must refuse.
 Most datagrams come from sockets bound to the ports the bridge sends to (its peers stay there); a few
 from a stranger socket, after which a valid frame from the right socket restores the peer.
 
@@ -79,8 +80,9 @@ KNOWN_COMMANDS = (M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_NAV_TAKEOFF, M.MAV_C
                   M.MAV_CMD_DO_REPOSITION, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE,
                   M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAV_CMD_GET_HOME_POSITION, M.MAV_CMD_MISSION_START,
                   M.MAV_CMD_DO_SET_HOME, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, M.MAV_CMD_DO_FLIGHTTERMINATION)
-PROTECTED_STREAMS = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_ATTITUDE)
-"""Streams the fuzz leaves alone: the checker dates heartbeats with ATTITUDE."""
+PROTECTED_STREAMS = (M.MAVLINK_MSG_ID_ATTITUDE,)
+"""Streams the fuzz leaves alone: the checker dates heartbeats with ATTITUDE. (HEARTBEAT's own interval
+is fuzzed: the bridge must refuse every change to it.)"""
 MESSAGE_IDS = sorted(M.mavlink_map)
 PARAM_NAMES = [s.name for s in SPECS]
 MODES = [int(m) for m in FlightMode]
@@ -197,14 +199,15 @@ class Fuzzer:
         p = [self.f() for _ in range(7)]
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM and p[0] == 1.0:
             p[0] = self.rng.choice((0.0, 2.0, math.nan, -1.0, 1.0 + 1e-6))  # never a valid arm
-        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL and math.isfinite(p[0]) and int(p[0]) in PROTECTED_STREAMS:
+        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL and math.isfinite(p[0]) and int(p[0] + 0.5) in PROTECTED_STREAMS:
             p[0] = self.rng.choice((math.nan, 1e9, -1.0, float(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)))
         if cmd == M.MAV_CMD_DO_SET_MODE and self.rng.random() < 0.5:
             mode = self.rng.choice(MODES)
             p[:3] = [self.rng.choice((1.0, 0.0, 157.0, math.nan)), float((mode >> 16) & 0xFF), float((mode >> 24) & 0xFF)]
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL and self.rng.random() < 0.5:
             p[0] = float(self.rng.choice((M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_SYS_STATUS,
-                                          M.MAVLINK_MSG_ID_VFR_HUD, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 99999)))
+                                          M.MAVLINK_MSG_ID_VFR_HUD, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 99999,
+                                          M.MAVLINK_MSG_ID_HEARTBEAT)))
         return p
 
     def absurd(self, mav) -> object:

@@ -4,12 +4,19 @@ PX4 SITL sends from a local port to the client's port (offboard 14580 -> 14540, 
 18570 -> 14550) and then answers whoever last sent to it. Each datagram is parsed on its own, so
 garbage cannot corrupt the frames after it. With a signing key, unsigned (including every MAVLink 1
 frame), wrongly signed and replayed frames are dropped and counted.
+
+A link cannot be silenced or flooded: HEARTBEAT's interval does not change (PX4's receiver refuses
+it), no stream runs faster than the bridge's tick (the interval is clamped to it, and
+GET_MESSAGE_INTERVAL reports the clamped value), and a link is read a few datagrams at a time
+(``receive``'s budget; the server takes the links in turns, ``Bridge._poll``), so a sender flooding one link cannot
+starve the other.
 """
 
 from __future__ import annotations
 
 import hashlib
 import socket
+import struct
 import time
 from dataclasses import dataclass
 
@@ -19,6 +26,10 @@ from sitl_bridge.vehicle import COMP_ID
 
 SIGNING_EPOCH_S = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count 10 us from here
 MAX_DATAGRAM = 65535
+FIXED_STREAMS = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT})
+"""Streams whose interval no client may change (PX4 ``MavlinkReceiver::set_message_interval``: FAILED)."""
+MAX_INTERVAL_US = 2**31 - 1
+"""The longest stream interval, us (36 min): the most MESSAGE_INTERVAL's int32 can report."""
 
 
 def signing_key(text: str) -> bytes:
@@ -74,8 +85,10 @@ class UdpLink:
     """One MAVLink endpoint of a vehicle: socket, parser/encoder, peer, message streams and counters."""
 
     def __init__(self, name: str, sysid: int, bind: tuple[str, int], remote: tuple[str, int],
-                 rates_hz: dict[int, float], key: bytes | None = None, link_id: int = 0):
+                 rates_hz: dict[int, float], key: bytes | None = None, link_id: int = 0,
+                 min_interval_us: int = 0):
         self.name = name
+        self.min_interval_us = min_interval_us
         self.stats = LinkStats()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
@@ -95,8 +108,8 @@ class UdpLink:
             self.mav.signing.sign_outgoing = True
         self.default_rates = dict(rates_hz)
         self.streams: dict[int, Stream] = {}
-        for msg_id, hz in rates_hz.items():
-            self.set_interval(msg_id, 0)
+        for msg_id in rates_hz:
+            self._schedule(msg_id, 0)
 
     def _reject_unsigned(self, mav, msg_id) -> bool:
         self.stats.unsigned_rejected += 1
@@ -106,19 +119,32 @@ class UdpLink:
         return self.sock.fileno()
 
     def set_interval(self, msg_id: int, interval_us: float, now_us: int = 0) -> int:
-        """SET_MESSAGE_INTERVAL: -1 off, 0 the default rate, else microseconds. Returns a MAV_RESULT."""
+        """SET_MESSAGE_INTERVAL: -1 off, 0 the default rate, else microseconds, clamped to
+        [``min_interval_us``, ``MAX_INTERVAL_US``]. Returns a MAV_RESULT: FAILED for a fixed stream (HEARTBEAT), DENIED for NaN."""
+        if msg_id in FIXED_STREAMS:
+            return mavlink.MAV_RESULT_FAILED
         if interval_us != interval_us:  # NaN
             return mavlink.MAV_RESULT_DENIED
+        self._schedule(msg_id, interval_us, now_us)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _schedule(self, msg_id: int, interval_us: float, now_us: int = 0) -> None:
         if interval_us == 0:
             hz = self.default_rates.get(msg_id, 0.0)
             interval = int(round(1e6 / hz)) if hz > 0 else -1
         elif interval_us < 0:
             interval = -1
         else:
-            interval = int(min(interval_us, 3600e6))
+            interval = int(min(interval_us, MAX_INTERVAL_US))
+        if interval > 0:
+            interval = max(interval, self.min_interval_us)
         old = self.streams.get(msg_id)
         self.streams[msg_id] = Stream(interval, old.next_us if old else now_us)
-        return mavlink.MAV_RESULT_ACCEPTED
+
+    def interval_us(self, msg_id: int) -> int:
+        """The interval ``msg_id`` streams at now, us (-1: not streamed), as MESSAGE_INTERVAL reports it."""
+        s = self.streams.get(msg_id)
+        return s.interval_us if s is not None and s.interval_us > 0 else -1
 
     def due(self, now_us: int) -> list[int]:
         """Message ids whose stream is due at ``now_us``; advances their schedules."""
@@ -129,10 +155,13 @@ class UdpLink:
                 s.next_us = (now_us // s.interval_us + 1) * s.interval_us  # on the grid of the interval
         return out
 
-    def receive(self) -> list:
-        """All messages waiting on the socket (non-blocking); the peer becomes the last sender."""
+    def receive(self, budget: int | None = None) -> list:
+        """The messages of the datagrams waiting on the socket, at most ``budget`` of them (None: all),
+        non-blocking; the peer becomes the last sender."""
         out = []
-        while True:
+        n = 0
+        while budget is None or n < budget:
+            n += 1
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
@@ -145,6 +174,7 @@ class UdpLink:
             if msgs:
                 self.peer = addr
             out.extend(msgs)
+        return out
 
     def _parse(self, data: bytes) -> list:
         rx = self.rx
@@ -171,7 +201,7 @@ class UdpLink:
         try:
             self.sock.sendto(message.pack(self.mav), self.peer)
             self.stats.sent += 1
-        except OSError:
+        except (OSError, struct.error):  # struct.error: a field out of its type's range, never sent
             self.stats.send_errors += 1
 
     def close(self) -> None:

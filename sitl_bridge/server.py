@@ -56,6 +56,10 @@ GCS_RATES_HZ = {
 """Streams of the ground-station link (PX4's "normal" mode), Hz."""
 DYNAMICS = ("reduced", "jsbsim")
 FAR_FENCE_NED = np.array([-1e9, -1e9, -1e9, 1e9, 1e9, 1e9])
+DATAGRAMS_PER_TURN = 64
+"""Datagrams read from one link before the next link's turn."""
+POLL_READ_S = 0.02
+"""Wall seconds one poll may spend reading; what is left waits in the sockets (4 MiB) for the next."""
 
 
 @dataclass(frozen=True)
@@ -81,7 +85,8 @@ class BridgeConfig:
     camera_stream: bool = True
     """Send the depth stream; off, the camera's frame times still pace the lockstep (for a companion that
     renders its own depth, ``agent.fly --camera virtual``, as against an autopilot with no such stream)."""
-    signing_key: str | None = None
+    signing_key: str | None = field(default=None, repr=False)
+    """MAVLink 2 signing: 64 hex digits or a passphrase (``link.signing_key``); never printed."""
     seed: int = 0
     noise: bool = True
     """The mission's start jitter, velocity noise and depth noise."""
@@ -179,8 +184,9 @@ class Bridge:
                                              log=self.log))
             h = c.host
             onboard = UdpLink("offboard", 1 + i, (h, c.offboard_bind_port + i), (h, c.offboard_port + i),
-                              ONBOARD_RATES_HZ, key, link_id=0)
-            gcs = UdpLink("gcs", 1 + i, (h, c.gcs_bind_port + i), (h, c.gcs_port + i), GCS_RATES_HZ, key, link_id=1)
+                              ONBOARD_RATES_HZ, key, link_id=0, min_interval_us=self.tick_us)
+            gcs = UdpLink("gcs", 1 + i, (h, c.gcs_bind_port + i), (h, c.gcs_port + i), GCS_RATES_HZ, key, link_id=1,
+                          min_interval_us=self.tick_us)
             self.links.append((onboard, gcs))
         self.camera_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.camera_sock.bind((c.host, 0))
@@ -281,15 +287,25 @@ class Bridge:
         segment_clearance(self.world.kind, self.world.params, probe.pos_ned[0], probe.pos_ned[0], 1.0)
 
     def _poll(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for datagrams, then read the links that have some in turns of
+        ``DATAGRAMS_PER_TURN`` until each is empty or ``POLL_READ_S`` has passed: a sender flooding one
+        link gets its turns and no more, and the loop goes on ticking (what it leaves waits in the socket)."""
         try:
             ready, _, _ = select.select(self._sockets, [], [], max(timeout_s, 0.0))
         except (OSError, ValueError):
             return
-        for link in ready:
-            vehicle = self.autopilots[(self._sockets.index(link)) // 2]
-            for msg in link.receive():
-                vehicle.handle(msg, link, self.now_us)
-            self._flush(vehicle)
+        end = time.perf_counter() + POLL_READ_S
+        while ready:
+            for link in list(ready):
+                vehicle = self.autopilots[(self._sockets.index(link)) // 2]
+                before = link.stats.datagrams
+                for msg in link.receive(DATAGRAMS_PER_TURN):
+                    vehicle.handle(msg, link, self.now_us)
+                self._flush(vehicle)
+                if link.stats.datagrams - before < DATAGRAMS_PER_TURN:  # empty now
+                    ready.remove(link)
+            if time.perf_counter() >= end:
+                return
 
     def _flush(self, ap: Autopilot) -> None:
         pair = self.links[ap.index]
