@@ -32,6 +32,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.machine import LoadMeter  # noqa: E402
+from sitl_bridge.process import ServeProcess  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ("takeoff_and_land", "telemetry_takeoff_and_land", "goto", "offboard_velocity_ned",
@@ -52,33 +53,6 @@ destination: {{north_m: 50.0, east_m: 0.0}}
 geofence: {{north_min_m: -1000.0, north_max_m: 1000.0, east_min_m: -1000.0, east_max_m: 1000.0, alt_min_m: 0.5,
            alt_max_m: 120.0}}
 """
-
-
-class Serve:
-    """``sitl_bridge serve`` on the default ports, its output collected."""
-
-    def __init__(self, mission: Path):
-        self.lines: list[str] = []
-        self.ready = threading.Event()
-        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_bridge", "serve", "--mission", str(mission),
-                                      "--no-noise"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, bufsize=1, env={**os.environ, "PYTHONUNBUFFERED": "1"})
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip("\n"))
-            if line.startswith("sitl_bridge ready"):
-                self.ready.set()
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(10.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5.0)
 
 
 class GroundStation:
@@ -123,7 +97,7 @@ def raised_before_ctrl_c(out: str) -> str | None:
 def run_example(name: str, examples: Path, python: str, mission: Path, timeout_s: float, endless_s: float) -> dict:
     """One example against a fresh bridge: its outcome, wall time, last lines, the vehicle at the end and the
     bridge's texts."""
-    serve = Serve(mission)
+    serve = ServeProcess("--mission", str(mission), "--no-noise")
     gcs = None
     try:
         if not serve.ready.wait(60.0):

@@ -1,12 +1,19 @@
-"""``sitl_bridge serve``: start the bridge, print one line when ready, stop cleanly on SIGINT/SIGTERM."""
+"""``sitl_bridge serve``: start the bridge, print one line when ready, stop cleanly on SIGINT/SIGTERM.
+
+The MAVLink 2 signing key comes from ``--signing-key-file PATH`` or the environment variable
+``SITL_BRIDGE_SIGNING_KEY``; ``--signing-key KEY`` still works, with a warning (a command line is
+visible to every user of the machine, in ``ps`` and in shell history). The key is never printed.
+"""
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 import threading
+from pathlib import Path
 
 from sim.config import ConfigError
 from sitl_bridge.server import DYNAMICS, BridgeConfig, serve
@@ -28,6 +35,30 @@ def _param(text: str) -> tuple[str, float]:
     return name.strip(), float(value)
 
 
+SIGNING_KEY_ENV = "SITL_BRIDGE_SIGNING_KEY"
+COMMAND_LINE_KEY_WARNING = (f"sitl_bridge: warning: a signing key on the command line can be read by other users "
+                            f"(ps, shell history); use --signing-key-file PATH or {SIGNING_KEY_ENV}")
+
+
+def read_signing_key(args, environ=os.environ) -> str | None:
+    """The signing key from ``--signing-key-file``, ``--signing-key`` or ``SITL_BRIDGE_SIGNING_KEY``
+    (in that order; None without any). A file that cannot be read or is empty is a ValueError naming it."""
+    if args.signing_key_file is not None:
+        path = Path(args.signing_key_file)
+        try:
+            text = path.read_text().strip()
+        except OSError as e:
+            raise ValueError(f"--signing-key-file {path}: cannot read it ({e.strerror})") from None
+        if not text:
+            raise ValueError(f"--signing-key-file {path}: the file is empty; expected 64 hex digits or a passphrase")
+        return text
+    if args.signing_key is not None:
+        print(COMMAND_LINE_KEY_WARNING, file=sys.stderr, flush=True)
+        return args.signing_key
+    text = environ.get(SIGNING_KEY_ENV, "").strip()
+    return text or None
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sitl_bridge", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -38,7 +69,12 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--speed", type=_speed, default=d.speed, help="sim-time factor, or 'max' (default 1)")
     s.add_argument("--dynamics", choices=DYNAMICS, default=d.dynamics)
     s.add_argument("--vehicles", type=int, default=d.vehicles)
-    s.add_argument("--signing-key", default=None, help="MAVLink 2 signing: 64 hex digits or a passphrase")
+    key = s.add_mutually_exclusive_group()
+    key.add_argument("--signing-key-file", default=None, metavar="PATH",
+                     help=f"MAVLink 2 signing with the key in this file: 64 hex digits or a passphrase "
+                          f"(or set {SIGNING_KEY_ENV})")
+    key.add_argument("--signing-key", default=None, metavar="KEY",
+                     help="the key itself (visible to other users: prefer --signing-key-file)")
     s.add_argument("--host", default=d.host, help="address to bind and send to (default loopback)")
     s.add_argument("--offboard-port", type=int, default=d.offboard_port)
     s.add_argument("--gcs-port", type=int, default=d.gcs_port)
@@ -58,13 +94,18 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    try:
+        key = read_signing_key(args)
+    except ValueError as e:
+        print(f"sitl_bridge: {e}", file=sys.stderr)
+        return 2
     offboard_bind = 14580 + (args.offboard_port - 14540)
     gcs_bind = 18570 + (args.gcs_port - 14550)
     config = BridgeConfig(mission=args.mission, world=args.world, speed=args.speed, dynamics=args.dynamics,
                           vehicles=args.vehicles, host=args.host, offboard_port=args.offboard_port,
                           offboard_bind_port=offboard_bind, gcs_port=args.gcs_port, gcs_bind_port=gcs_bind,
                           camera_port=args.camera_port, camera_hz=args.camera_hz, camera_stream=args.camera_stream,
-                          signing_key=args.signing_key,
+                          signing_key=key,
                           seed=args.seed, noise=args.noise, lockstep=args.lockstep, params=dict(args.param))
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

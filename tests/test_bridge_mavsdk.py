@@ -9,12 +9,8 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import signal
-import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -32,7 +28,8 @@ from mavsdk.plugins.param import Param  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
 from sitl_bridge import Bridge  # noqa: E402
-from sitl_bridge.ports import free_udp_ports, loopback_config  # noqa: E402
+from sitl_bridge.ports import loopback_config  # noqa: E402
+from sitl_bridge.process import ServeProcess, serve_ports  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "examples" / "mavsdk_offboard_velocity.py"
@@ -176,62 +173,10 @@ def test_mavsdk_flight_health_params_fence_offboard_land():
 
 
 # ----------------------------------------------------------------------------- the example, as a user runs it
-def _serve_ports() -> tuple[int, int, int]:
-    """Offboard, GCS and camera ports for ``sitl_bridge serve`` whose derived bind ports are free as well."""
-    for _ in range(50):
-        off, gcs, cam = free_udp_ports(3)
-        binds = (off + 40, gcs + 4020)  # __main__: offboard 14540 -> 14580, gcs 14550 -> 18570
-        if max(binds) > 65535:
-            continue
-        try:
-            socks = []
-            for port in binds:
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", port))
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-        return off, gcs, cam
-    raise RuntimeError("no free UDP port set")
-
-
-class _Serve:
-    """``python -m sitl_bridge serve`` as a subprocess, its output collected line by line."""
-
-    def __init__(self, *args: str):
-        self.lines: list[str] = []
-        self.ready = threading.Event()
-        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_bridge", "serve", *args], cwd=ROOT,
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip("\n"))
-            if line.startswith("sitl_bridge ready"):
-                self.ready.set()
-
-    def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(10.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5.0)
-        self._reader.join(5.0)
-        return self.proc.returncode
-
-
 @pytest.mark.parametrize("frame", ["ned", "body"])
 def test_example_offboard_velocity_against_serve(frame):
-    off, gcs, cam = _serve_ports()
-    serve = _Serve("--speed", f"{SPEED:g}", "--no-noise", "--offboard-port", str(off), "--gcs-port", str(gcs),
+    off, gcs, cam = serve_ports()
+    serve = ServeProcess("--speed", f"{SPEED:g}", "--no-noise", "--offboard-port", str(off), "--gcs-port", str(gcs),
                    "--camera-port", str(cam), "--param", f"COM_OF_LOSS_T={SLOW_HOST_LOSS_T_S:g}")
     try:
         assert serve.ready.wait(60.0), "bridge not ready:\n" + "\n".join(serve.lines)

@@ -388,6 +388,51 @@ def test_signing_obeys_signed_refuses_unsigned_wrong_key_and_replay():
         assert ap.armed
 
 
+def _signed_client_is_obeyed(port: int, key: str) -> bool:
+    """A signed client (SHA-256 of ``key``) gets its command answered; an unsigned one does not."""
+    import hashlib
+
+    m = connect(port)
+    try:
+        m.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0)
+        unsigned = wait_msg(m, "COMMAND_ACK", timeout_s=1.0)
+        m.setup_signing(hashlib.sha256(key.encode()).digest(), sign_outgoing=True)
+        signed = command(m, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
+        return unsigned is None and signed == M.MAV_RESULT_ACCEPTED
+    finally:
+        m.close()
+
+
+def test_serve_takes_the_signing_key_from_a_file_or_the_environment_and_never_prints_it(tmp_path):
+    """Issue 15, item 5: ``--signing-key-file`` and SITL_BRIDGE_SIGNING_KEY sign the links; ``--signing-key``
+    on the command line still works, with a warning; the key appears in no output; a missing file is a
+    clear error."""
+    from sitl_bridge.__main__ import SIGNING_KEY_ENV
+    from sitl_bridge.process import ServeProcess, serve_ports
+
+    key = "a passphrase nobody should see"
+    key_file = tmp_path / "mavlink.key"
+    key_file.write_text(key + "\n")
+    for how in ("file", "environment", "command line"):
+        off, gcs, cam = serve_ports()
+        args = ["--speed", "8", "--no-noise", "--offboard-port", str(off), "--gcs-port", str(gcs), "--camera-port",
+                str(cam)]
+        env = {SIGNING_KEY_ENV: key if how == "environment" else None}
+        args += {"file": ["--signing-key-file", str(key_file)], "environment": [],
+                 "command line": ["--signing-key", key]}[how]
+        with ServeProcess(*args, env=env) as serve:
+            assert serve.ready.wait(60.0), serve.output()
+            assert "signing on" in serve.output(), how
+            assert _signed_client_is_obeyed(off, key), how
+        out = serve.output()
+        assert key not in out, how
+        assert ("warning: a signing key on the command line" in out) == (how == "command line"), (how, out)
+    missing = tmp_path / "no-such.key"
+    with ServeProcess("--signing-key-file", str(missing)) as serve:
+        assert serve.proc.wait(60.0) == 2
+    assert f"--signing-key-file {missing}: cannot read it" in serve.output()
+
+
 def test_a_long_statustext_goes_in_chunks_and_is_put_together():
     """MAVLink 2: a text over 50 bytes goes as chunks sharing a non-zero ``id``, ``chunk_seq`` from 0, the last
     one shorter than 50 (an empty one if the text fills the chunks exactly); the agent's link joins them."""

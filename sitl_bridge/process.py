@@ -1,0 +1,88 @@
+"""``python -m sitl_bridge serve`` as a child process, as a user starts it: its output collected line by line,
+ready when it prints its ready line, stopped with SIGINT as Ctrl-C stops it (tests, benches)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+from sitl_bridge.ports import free_udp_ports
+
+ROOT = Path(__file__).resolve().parents[1]
+OFFBOARD_BIND_OFFSET, GCS_BIND_OFFSET = 14580 - 14540, 18570 - 14550
+"""``serve`` binds the offboard link 40 ports above the offboard port, the GCS link 4020 above the GCS port."""
+
+
+def serve_ports(tries: int = 50) -> tuple[int, int, int]:
+    """Offboard, GCS and camera ports for ``serve`` whose derived bind ports are free as well."""
+    for _ in range(tries):
+        off, gcs, cam = free_udp_ports(3)
+        binds = (off + OFFBOARD_BIND_OFFSET, gcs + GCS_BIND_OFFSET)
+        if max(binds) > 65535:
+            continue
+        socks = []
+        try:
+            for port in binds:
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", port))
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+        return off, gcs, cam
+    raise RuntimeError(f"no free set of UDP ports for sitl_bridge serve in {tries} tries")
+
+
+class ServeProcess:
+    """``python -m sitl_bridge serve ARGS`` in the repository's root, stdout and stderr in ``lines``.
+
+    ``env`` adds to (or, with a None value, removes from) this process's environment."""
+
+    def __init__(self, *args: str, env: dict[str, str | None] | None = None):
+        self.lines: list[str] = []
+        self.ready = threading.Event()
+        environ = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        for name, value in (env or {}).items():
+            if value is None:
+                environ.pop(name, None)
+            else:
+                environ[name] = value
+        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_bridge", "serve", *args], cwd=ROOT,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
+                                     env=environ)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+            if line.startswith("sitl_bridge ready"):
+                self.ready.set()
+
+    def output(self) -> str:
+        return "\n".join(self.lines)
+
+    def stop(self) -> int:
+        """SIGINT, then SIGKILL if it has not stopped in 10 s; its exit status."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(10.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5.0)
+        self._reader.join(5.0)
+        return self.proc.returncode
+
+    def __enter__(self) -> ServeProcess:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
