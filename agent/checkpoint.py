@@ -2,8 +2,9 @@
 
 A model file (``best.pt``, ``last.pt``) holds the network weights and its ``ModelMeta``: what is needed
 to rebuild the network and its task (``sim.task.TaskSpec``: the state, the action set, the frame stack,
-the observation options), the mission it was trained on and the training config. A resume file (``resume.pt`` + ``replay.npz``) holds everything else a
-killed run needs to continue: target network, optimizer, replay memory, RNG states, counters.
+the observation options), the mission it was trained on and the training config. A resume file (``resume.pt`` + the ``replay-STEP.npz`` it names) holds
+everything else a killed run needs to continue: target network, optimizer, replay memory, RNG states,
+counters, the episode log and the environment mid-episode (``agent.train._save_resume``).
 """
 
 from __future__ import annotations

@@ -11,8 +11,9 @@ Writes into the run folder: ``config.yaml``, ``episodes.csv``, ``learning_curve.
 successes in the last 100 episodes beats the best so far -- or, with a ``validation:`` block, each time
 a greedy evaluation on worlds outside the pool beats the best so far, logged in ``validation.csv``),
 ``last.pt`` (the end) and, every
-``checkpoint_every`` steps, ``resume.pt`` + ``replay.npz`` so that ``--resume`` continues a killed
-run from the last saved step (network, target, optimizer, replay, RNG states, counters, episode log).
+``checkpoint_every`` steps, ``resume.pt`` + ``replay-STEP.npz`` so that ``--resume`` continues a killed
+run from the last saved step (network, target, optimizer, replay, RNG states, counters, episode log, and
+the environment with its episodes in flight: a resumed run goes on exactly as the run would have).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import argparse
 import copy
 import csv
 import dataclasses
+import pickle
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -210,18 +212,25 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
 
     # best_return: what best.pt was chosen by -- an episode's return, or over a task pool a success rate
     step, episodes, best_return, wall_before = 0, [], -np.inf, 0.0
+    carried = None  # a resumed run's environment, observation and autoreset flags, as they were at its checkpoint
+    if resume:  # a run killed while writing a file leaves its temporary copy (atomic_write): not part of the run
+        for stale in out.glob(".*.tmp*"):
+            stale.unlink(missing_ok=True)
     if resume and (out / "resume.pt").exists():
-        step, episodes, best_return, wall_before, rng = _load_resume(out, cfg, online, target, optimizer, memory)
+        step, episodes, best_return, wall_before, rng, carried = _load_resume(out, cfg, online, target, optimizer,
+                                                                              memory)
     else:
         _begin(out, cfg, resume)
     validator = _Validator(cfg, env.mission, out, resumed_at=step) if cfg.validation is not None else None
     if validator is not None:
         best_return = validator.best[0]
 
-    # the environment restarts at the beginning of an episode (a resumed run drops the unfinished one)
-    obs, _ = env.reset(seed=env_seed + 1_000_003 * len(episodes))
-    memory.add_observation(quantize(obs["image"]), obs.get("scalars"))
-    resetting = np.zeros(cfg.num_envs, dtype=bool)
+    if carried is not None:  # the episodes in flight go on: the run continues exactly as if never stopped
+        env, obs, resetting = carried
+    else:  # a new run, or a checkpoint without its environment: every vehicle begins an episode
+        obs, _ = env.reset(seed=env_seed + 1_000_003 * len(episodes))
+        memory.add_observation(quantize(obs["image"]), obs.get("scalars"))
+        resetting = np.zeros(cfg.num_envs, dtype=bool)
     t_start = time.time()
     bar = tqdm(total=cfg.total_steps, initial=step, disable=not progress, unit="step", dynamic_ncols=True,
                desc=f"{cfg.net} {_trained_on(cfg, env.mission.name)}")
@@ -266,7 +275,7 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
             _show(bar, episodes, best_return, epsilon, loss)
         if step % cfg.checkpoint_every < cfg.num_envs and step < cfg.total_steps:
             _save_resume(out, step, episodes, best_return, wall_before + time.time() - t_start, rng, online, target,
-                         optimizer, memory)
+                         optimizer, memory, (env, obs, resetting))
     bar.close()
     save_model(out / "last.pt", online, replace(meta, step=step))
     return _finish(out, cfg, episodes, step, best_return, wall_before + time.time() - t_start)
@@ -391,18 +400,29 @@ def _write_episodes(out: Path, episodes: list[dict]) -> None:
     atomic_write(out / "episodes.csv", write)
 
 
-def _save_resume(out, step, episodes, best_return, wall_s, rng, online, target, optimizer, memory) -> None:
-    # replay first: a resume.pt always points at a replay at least as new as itself
+def _save_resume(out, step, episodes, best_return, wall_s, rng, online, target, optimizer, memory, carried) -> None:
+    """The checkpoint ``--resume`` continues from, committed in two phases so that a kill at any moment
+    leaves a whole checkpoint, this one or the one before: the replay memory goes to a file of its own
+    step (``replay-STEP.npz``), then ``resume.pt`` (networks, optimizer, generators, counters, the
+    episode log, the replay file's name and, pickled, the environment mid-episode with its observation)
+    replaces the last one atomically, and only then are older replay files removed. ``episodes.csv``
+    follows, for people and plots (a resume reads the log from ``resume.pt``)."""
     replay = memory.state_dict()
+    replay_name = f"replay-{step:09d}.npz"
+
     def write_replay(tmp):
         with open(tmp, "wb") as f:
             np.savez(f, **{k: v for k, v in replay.items() if k != "rng"})
 
-    atomic_write(out / "replay.npz", write_replay)
+    atomic_write(out / replay_name, write_replay)
     state = {"step": step, "best_return": best_return, "wall_s": wall_s, "rng": rng.bit_generator.state,
-             "replay_rng": replay["rng"], "online": online.state_dict(), "target": target.state_dict(), "optimizer": optimizer.state_dict(),
-             "torch_rng": torch.get_rng_state()}
+             "replay_rng": replay["rng"], "replay_file": replay_name, "online": online.state_dict(),
+             "target": target.state_dict(), "optimizer": optimizer.state_dict(), "torch_rng": torch.get_rng_state(),
+             "episodes": [dict(e) for e in episodes], "env": pickle.dumps(carried, protocol=pickle.HIGHEST_PROTOCOL)}
     atomic_write(out / "resume.pt", lambda tmp: torch.save(state, tmp))
+    for old in [*out.glob("replay-*.npz"), out / "replay.npz"]:
+        if old.name != replay_name:
+            old.unlink(missing_ok=True)
     _write_episodes(out, episodes)
 
 
@@ -417,23 +437,34 @@ def _load_resume(out, cfg, online, target, optimizer, memory):
     target.load_state_dict(state["target"])
     optimizer.load_state_dict(state["optimizer"])
     torch.set_rng_state(state["torch_rng"])
-    with np.load(out / "replay.npz") as z:
+    with np.load(out / state.get("replay_file", "replay.npz")) as z:  # checkpoints before it: one replay.npz
         memory.load_state_dict({k: z[k] for k in z.files} | {"rng": state["replay_rng"]})
-    # the newest row's successor will be a fresh episode's first observation: not a transition
-    memory.valid[(memory.ptr - 1) % memory.rows] = False
+    carried = None
+    if "env" in state:  # checkpoints before it had none
+        try:
+            carried = pickle.loads(state["env"])
+        except Exception as e:  # e.g. saved by another version of the code: fall back to fresh episodes
+            print(f"{out / 'resume.pt'}: its environment does not load ({type(e).__name__}: {e}); "
+                  f"the episodes in flight start again", file=sys.stderr)
+    if carried is None:  # the newest row's successor will be a fresh episode's first observation: not a transition
+        memory.valid[(memory.ptr - 1) % memory.rows] = False
     best_return = state["best_return"]
     if (out / "best.pt").exists():  # best.pt may be newer than the checkpoint
         best_meta = torch.load(out / "best.pt", weights_only=True)["meta"]
         best_return = max(best_return, best_meta["episode_return" if cfg.tasks is None else "success_rate"])
     rng = np.random.default_rng()
     rng.bit_generator.state = state["rng"]
-    with open(out / "episodes.csv", newline="") as f:
-        episodes = [row for row in csv.DictReader(f) if int(row["end_step"]) <= state["step"]]
+    if "episodes" in state:
+        episodes = state["episodes"]
+    else:  # checkpoints before it: the log as episodes.csv held it
+        with open(out / "episodes.csv", newline="") as f:
+            episodes = [row for row in csv.DictReader(f) if int(row["end_step"]) <= state["step"]]
     for e in episodes:
         e.update(episode=int(e["episode"]), end_step=int(e["end_step"]), length=int(e["length"]),
                  **{"return": float(e["return"]), "epsilon": float(e["epsilon"]), "wall_s": float(e["wall_s"])})
-    print(f"resuming {out} at step {state['step']} ({len(episodes)} episodes)", file=sys.stderr)
-    return state["step"], episodes, best_return, state["wall_s"], rng
+    print(f"resuming {out} at step {state['step']} ({len(episodes)} episodes"
+          f"{', the episodes in flight with it' if carried is not None else ''})", file=sys.stderr)
+    return state["step"], episodes, best_return, state["wall_s"], rng, carried
 
 
 def _add_flags(parser: argparse.ArgumentParser, cls, prefix: str = "") -> list[str]:

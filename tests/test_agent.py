@@ -255,6 +255,89 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission, repo_
         train(TrainConfig(**{**cfg.__dict__, "gamma": 0.5}), out, resume=True, progress=False)
 
 
+KILL_RUN = ["--net", "jnn3d", "--actions", "horizontal",
+            "--observe-bearing", "--frame-stack", "2", "--n-step", "3", "--num-envs", "2", "--total-steps", "800",
+            "--learning-starts", "300", "--batch-size", "16", "--checkpoint-every", "40", "--replay-size", "1000",
+            "--seed", "4", "--no-progress"]
+KILL_RUN_CONFIG = ("tasks: {worlds: 'procedural:0-4'}\n"
+                   "validation: {worlds: 'town:100-101', addresses_per_world: 1, every_steps: 400}\n")
+"""A small run over a task pool, validated every 400 steps, a resume checkpoint every 40 steps; learning
+from step 300 (the kills fall before and after it)."""
+
+
+def _episodes_without_wall(path) -> list[dict]:
+    with open(path) as f:
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
+
+
+def test_a_run_killed_ten_times_ends_exactly_as_the_run_never_killed(tmp_path):
+    """Issue 15, item 4: SIGKILL at ten random moments (each once the run has written a checkpoint since it
+    started, then 0-0.3 s later: mid-step, mid-episode, mid-write), ``--resume`` each time. The checkpoints
+    carry the environment with its episodes in flight, so the killed run's episode log, validation log and
+    networks equal those of the same run never killed, bit for bit (only the wall times differ).
+
+    Each run is ``agent.train``'s command line (``main``) in a process of its own, forked from a server
+    that has imported torch and matplotlib once (multiprocessing's forkserver): a fresh interpreter would
+    spend most of the test importing them twelve times."""
+    import multiprocessing
+    import os
+    import random
+
+    from agent.train import main
+
+    config = tmp_path / "config.yaml"
+    config.write_text(KILL_RUN_CONFIG)
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["torch", "torch._dynamo", "torch.optim", "matplotlib.pyplot", "agent.train",
+                                "agent.plots"])  # torch's optimizers import _dynamo, the curve matplotlib: seconds
+
+    def start(out):
+        p = ctx.Process(target=main, args=(["--out", str(out), "--resume", "--config", str(config), *KILL_RUN],))
+        p.start()
+        return p
+
+    def checkpoint_mtime(out):
+        return (out / "resume.pt").stat().st_mtime_ns if (out / "resume.pt").exists() else 0
+
+    reference = tmp_path / "reference"
+    unkilled = start(reference)
+    killed, rng, kills, steps_at_kill = tmp_path / "killed", random.Random(15), 0, []
+    while kills < 10:
+        before, proc = checkpoint_mtime(killed), start(killed)
+        deadline = time.time() + 120
+        while proc.is_alive() and checkpoint_mtime(killed) == before and time.time() < deadline:
+            time.sleep(0.01)
+        time.sleep(rng.uniform(0.0, 0.3))
+        if not proc.is_alive():
+            break
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.join()
+        kills += 1
+        assert not (killed / "last.pt").exists()
+        steps_at_kill.append(torch.load(killed / "resume.pt", weights_only=False)["step"])
+    print(f"killed at checkpoints of steps {steps_at_kill}")
+    assert kills == 10, f"the run ended after {kills} kills (exit {proc.exitcode})"
+    assert steps_at_kill == sorted(steps_at_kill) and steps_at_kill[-1] < 800, steps_at_kill
+    final = start(killed)
+    final.join(300)
+    unkilled.join(300)
+    assert final.exitcode == 0 and unkilled.exitcode == 0, (final.exitcode, unkilled.exitcode)
+
+    episodes = _episodes_without_wall(killed / "episodes.csv")
+    assert episodes == _episodes_without_wall(reference / "episodes.csv")
+    assert [int(r["episode"]) for r in episodes] == list(range(1, len(episodes) + 1))  # no gap, no duplicate
+    assert int(episodes[-1]["end_step"]) <= 800 and len(episodes) > 10
+    assert _episodes_without_wall(killed / "validation.csv") == _episodes_without_wall(reference / "validation.csv")
+    assert len(list(killed.glob("replay-*.npz"))) == 1  # the last checkpoint's; older ones removed
+    assert not list(killed.glob(".*.tmp*"))  # nor a file half-written when a kill came
+    for name in ("best.pt", "last.pt"):
+        a, meta_a = load_model(killed / name)
+        b, meta_b = load_model(reference / name)
+        assert meta_a == meta_b, name
+        for pa, pb in zip(a.parameters(), b.parameters()):
+            torch.testing.assert_close(pa, pb, rtol=0, atol=0)
+
+
 def test_a_run_saved_before_a_setting_existed_resumes_with_its_default(tmp_path, short_mission):
     cfg = tiny(short_mission, total_steps=300, learning_starts=100, checkpoint_every=150, n_step=3)
     out = tmp_path / "run"

@@ -96,6 +96,32 @@ def test_the_suite_writes_its_record_and_a_map_per_world(tmp_path, repo_root):
     assert "SPL" in proc.stdout
 
 
+def test_an_evaluation_killed_at_any_moment_leaves_the_last_whole_record(tmp_path, repo_root):
+    """Issue 15, item 4: ``agent.evaluate --suite`` killed with SIGKILL at three random moments of a rerun
+    into the same folder: suite.json is always the last whole record (written atomically), and a rerun
+    after the kills writes the same record again."""
+    import random
+    import signal
+    import time
+
+    out = tmp_path / "suite"
+    cmd = [sys.executable, "-m", "agent.evaluate", "--model", SPECIALIST, "--suite", "procedural:20010-20011",
+           "--addresses-per-world", "2", "--seed", "1", "--out", str(out)]
+    t0 = time.monotonic()
+    assert subprocess.run(cmd, cwd=repo_root, capture_output=True, timeout=300).returncode == 0
+    run_s = time.monotonic() - t0
+    first = (out / "suite.json").read_text()
+    rng = random.Random(4)
+    for _ in range(3):
+        proc = subprocess.Popen(cmd, cwd=repo_root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(rng.uniform(0.3, run_s))
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        assert json.loads((out / "suite.json").read_text()) == json.loads(first)
+    assert subprocess.run(cmd, cwd=repo_root, capture_output=True, timeout=300).returncode == 0
+    assert (out / "suite.json").read_text() == first
+
+
 def test_the_suite_over_mavlink_ends_as_in_process():
     net, meta = load_model(SPECIALIST)
     tasks = suite_tasks(resolve_mission("D1"), parse_worlds("procedural:20010"), 2, seed=0, distance_m=(10.0, 40.0))
