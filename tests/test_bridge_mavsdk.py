@@ -435,7 +435,7 @@ def test_mavsdk_offboard_attitude_example_flow(tmp_path):
     world.write_text("name: open field\n")
     cfg = loopback_config(speed=SPEED, noise=False, world=str(world),
                           params={"COM_OF_LOSS_T": SLOW_HOST_LOSS_T_S, "GF_ACTION": 0})  # it climbs past the D1 fence
-    with Bridge(cfg, log=texts.append):
+    with Bridge(cfg, log=texts.append) as bridge:
         sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
         try:
             assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.offboard_port}") == ConnectionResult.SUCCESS
@@ -449,8 +449,10 @@ def test_mavsdk_offboard_attitude_example_flow(tmp_path):
             wait_until(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 5.0, "offboard")
 
             def hold(attitude: Attitude, vehicle_s: float = 2.0):
-                end = time.monotonic() + vehicle_s / SPEED
-                while time.monotonic() < end:
+                """Send ``attitude`` for ``vehicle_s`` of the vehicle's clock (a loaded machine runs it slower
+                than SPEED: 2 s of wall time / SPEED could be 1 s of flight)."""
+                end_us = bridge.now_us + int(vehicle_s * 1e6)
+                while bridge.now_us < end_us:
                     offboard.set_attitude(attitude)
                     time.sleep(0.02)
 
