@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.machine import LoadMeter  # noqa: E402
 from sim.mission import resolve_mission  # noqa: E402
 from sitl_bridge import Bridge  # noqa: E402
-from sitl_bridge.fuzz import CHECK_SYSID, command  # noqa: E402
+from sitl_bridge.fuzz import CHECK_SYSID, take_off  # noqa: E402
 from sitl_bridge.mavlink import common as M  # noqa: E402
 from sitl_bridge.mavlink import mavutil  # noqa: E402
 from sitl_bridge.ports import loopback_config  # noqa: E402
@@ -116,17 +116,12 @@ def fly_one(seed: int, mission, dynamics: str, attack_s: float, speed: float, wi
     row = {"seed": seed, "azimuth_deg": round(math.degrees(az), 1), "climb": climb, "speed_mps": round(v_mps, 2)}
     with Bridge(cfg) as bridge:
         ap = bridge.autopilots[0]
+        alt0 = rng.uniform(5.0, min(40.0, ceiling - 5.0))
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{cfg.offboard_port}", source_system=CHECK_SYSID)
         try:
+            take_off(bridge, alt0, timeout_s=60.0)  # armed and climbed over the GCS port
             assert conn.wait_heartbeat(timeout=10.0) is not None, "no heartbeat"
             conn.target_component = 1
-            assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == M.MAV_RESULT_ACCEPTED, "arm"
-            alt0 = rng.uniform(5.0, min(40.0, ceiling - 5.0))
-            assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), m.home.alt_m + alt0) == \
-                M.MAV_RESULT_ACCEPTED, "take-off"
-            deadline = time.monotonic() + 60.0
-            while not (ap.mode == FlightMode.HOLD and -ap.pos[2] > alt0 - 0.5) and time.monotonic() < deadline:
-                time.sleep(0.01)
             dir_ne = (math.cos(az), math.sin(az))
             pos = ap.pos.copy()
             inside_m = rng.uniform(2.0, 20.0)
@@ -227,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
                "wall_s": round(time.perf_counter() - t0, 1)}
     meter.report(summary)
     worst = max(flown, key=lambda r: r["breach_m"], default=None)
-    print(json.dumps({k: v for k, v in summary.items()}, indent=None))
+    print(json.dumps(summary))
     if worst is not None:
         print(f"worst flight: {worst}")
     if args.out:

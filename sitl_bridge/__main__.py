@@ -16,6 +16,7 @@ import threading
 from pathlib import Path
 
 from sim.config import ConfigError
+from sitl_bridge.ports import bind_ports
 from sitl_bridge.server import DYNAMICS, BridgeConfig, serve
 
 
@@ -99,8 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"sitl_bridge: {e}", file=sys.stderr)
         return 2
-    offboard_bind = 14580 + (args.offboard_port - 14540)
-    gcs_bind = 18570 + (args.gcs_port - 14550)
+    offboard_bind, gcs_bind = bind_ports(args.offboard_port, args.gcs_port)
     config = BridgeConfig(mission=args.mission, world=args.world, speed=args.speed, dynamics=args.dynamics,
                           vehicles=args.vehicles, host=args.host, offboard_port=args.offboard_port,
                           offboard_bind_port=offboard_bind, gcs_port=args.gcs_port, gcs_bind_port=gcs_bind,

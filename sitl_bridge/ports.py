@@ -9,6 +9,17 @@ import random
 import socket
 
 
+OFFBOARD_BIND_OFFSET = 14580 - 14540
+"""PX4 SITL's offboard link listens on 14580 and sends to 14540: ``serve`` binds 40 ports above its offboard port."""
+GCS_BIND_OFFSET = 18570 - 14550
+"""PX4 SITL's GCS link listens on 18570 and sends to 14550: ``serve`` binds 4020 ports above its GCS port."""
+
+
+def bind_ports(offboard_port: int, gcs_port: int) -> tuple[int, int]:
+    """The ports ``serve`` binds (listens on) for links that send to ``offboard_port`` and ``gcs_port``."""
+    return offboard_port + OFFBOARD_BIND_OFFSET, gcs_port + GCS_BIND_OFFSET
+
+
 def free_udp_ports(n: int) -> list[int]:
     """``n`` distinct UDP ports that were free on loopback a moment ago (bound together, then released)."""
     socks = []

@@ -11,18 +11,16 @@ import sys
 import threading
 from pathlib import Path
 
-from sitl_bridge.ports import free_udp_ports
+from sitl_bridge.ports import bind_ports, free_udp_ports
 
 ROOT = Path(__file__).resolve().parents[1]
-OFFBOARD_BIND_OFFSET, GCS_BIND_OFFSET = 14580 - 14540, 18570 - 14550
-"""``serve`` binds the offboard link 40 ports above the offboard port, the GCS link 4020 above the GCS port."""
 
 
 def serve_ports(tries: int = 50) -> tuple[int, int, int]:
     """Offboard, GCS and camera ports for ``serve`` whose derived bind ports are free as well."""
     for _ in range(tries):
         off, gcs, cam = free_udp_ports(3)
-        binds = (off + OFFBOARD_BIND_OFFSET, gcs + GCS_BIND_OFFSET)
+        binds = bind_ports(off, gcs)
         if max(binds) > 65535:
             continue
         socks = []
