@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_bridge.fence import FenceError, FenceItem, parse_items, without_areas_missing_home
 from sitl_bridge.flight_plan import MAX_MISSION_ITEMS, PlanError, PlanItem, check_plan
+from sitl_bridge.px4 import FlightMode
 from sitl_bridge.rally import MAX_RALLY_ITEMS, RallyError, RallyItem, check_rally
 from sitl_bridge.vehicle import Vehicle
 
@@ -72,11 +73,14 @@ class MissionProtocol:
 
     def set_plan(self, items: list[PlanItem]) -> None:
         """Replace the mission (raises PlanError, leaving it as it was, for an item this autopilot cannot fly);
-        it starts again from its first item."""
+        it starts again from its first item. Emptied while the vehicle flies it, the vehicle holds where it is
+        (``Modes._fly_mission``)."""
         check_plan(items)
         v = self.vehicle
         v.plan, v.plan_seq, v.plan_started, v.plan_reached = list(items), 0, False, -1
         v.plan_target, v.plan_hold_until_us, v.plan_speed_mps = None, None, math.nan
+        if not items and v.mode == FlightMode.MISSION:
+            v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
         v.announce(M.MAVLINK_MSG_ID_MISSION_CURRENT)
 
     def _items(self, mtype: int) -> list:

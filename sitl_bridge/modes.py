@@ -299,14 +299,16 @@ class FlightModes:
 
     def _fly_mission(self) -> Control:
         """AUTO.MISSION: the current item's law (``flight_plan``); when the last is done, hold there. From the
-        ground, a position item first climbs to its altitude where the vehicle stands, as PX4's take-off does."""
+        ground, a position item first climbs to its altitude where the vehicle stands, as PX4's take-off does.
+        A mission cleared or replaced by an empty one while it flies leaves it holding there, as PX4 loiters
+        with no mission stored."""
         v = self.vehicle
-        while not v.plan_complete and not v.plan[v.plan_seq].is_nav:  # DO items act at once
+        while v.plan and not v.plan_complete and not v.plan[v.plan_seq].is_nav:  # DO items act at once
             item = v.plan[v.plan_seq]
             if item.command == mavlink.MAV_CMD_DO_CHANGE_SPEED and item.param2 > 0:
                 v.plan_speed_mps = item.param2
             self._next_item(reached=False)
-        if v.plan_complete:
+        if not v.plan or v.plan_complete:
             return self._fly_hold()
         item = v.plan[v.plan_seq]
         if item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:

@@ -605,6 +605,32 @@ def test_mission_start_flies_the_items_in_order_and_lands_at_the_end():
         assert command(m, M.MAV_CMD_DO_SET_MISSION_CURRENT, 9) == M.MAV_RESULT_DENIED
 
 
+def test_a_mission_cleared_while_it_flies_leaves_the_vehicle_holding_where_it_is():
+    """Found by the fuzz (the bridge thread died on an empty plan in AUTO.MISSION): PX4 loiters with no
+    mission stored, so the vehicle holds where the clear found it, still in MISSION, and can be flown on."""
+    cfg = loopback_config(**FAST)
+    with Bridge(cfg) as bridge:
+        m = connect(cfg.gcs_port)
+        proj = MapProjection(bridge.mission.home.lat_deg, bridge.mission.home.lon_deg)
+        assert upload_mission(m, _plan(proj)) == M.MAV_MISSION_ACCEPTED
+        assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        assert command(m, M.MAV_CMD_MISSION_START, 0, 0) == M.MAV_RESULT_ACCEPTED
+        wait_for(m, "MISSION_ITEM_REACHED", lambda r: r.seq == 0, timeout_s=30.0)  # up at 6 m, on to (12, 0)
+        wait_for(m, "LOCAL_POSITION_NED", lambda p: p.x > 4.0, timeout_s=10.0)
+        m.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
+        assert wait_for(m, "MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
+        cleared = wait_for(m, "LOCAL_POSITION_NED")
+        t_end = cleared.time_boot_ms + 4000
+        while (p := wait_for(m, "LOCAL_POSITION_NED")).time_boot_ms < t_end:  # 4 s of vehicle time
+            pass
+        assert bridge.is_alive()
+        assert wait_for(m, "HEARTBEAT").custom_mode == FlightMode.MISSION
+        assert math.hypot(p.x - cleared.x, p.y - cleared.y) < 1.5, (cleared.x, cleared.y, p.x, p.y)  # stopped there
+        assert p.x < 11.0 and abs(p.z + 6.0) < 0.7  # short of the next waypoint, at the mission's altitude
+        assert command(m, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
+        wait_for(m, "EXTENDED_SYS_STATE", lambda s: s.landed_state == M.MAV_LANDED_STATE_ON_GROUND, timeout_s=20.0)
+
+
 def _texts_until(m, last: str, timeout_s: float = 20.0) -> list[str]:
     """STATUSTEXTs received until one starting with ``last`` (included)."""
     texts: list[str] = []
