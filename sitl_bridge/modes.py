@@ -88,6 +88,7 @@ class FlightModes:
     def disarm(self, reason: str) -> None:
         v = self.vehicle
         v.armed = False
+        v.fall_us = v.now_us if v.landed != LandedState.ON_GROUND else None  # in the air: it falls from now
         v.failsafe_at_us = None
         v.statustext(mavlink.MAV_SEVERITY_INFO, reason)
 
@@ -394,6 +395,7 @@ class FlightModes:
             self._fall()
             return
         if not v.armed:
+            self._fall_disarmed()
             return
         if collided:
             self.crash(f"Collision with {obstacle}")
@@ -426,21 +428,39 @@ class FlightModes:
             v.resting_since_us = v.now_us
         return v.now_us - v.resting_since_us >= LAND_DETECT_S * 1e6
 
-    def _fall(self) -> None:
+    def _fall(self) -> float | None:
         """A crashed vehicle's motors are off: it falls freely (no drag, straight down) until it lies on the
-        ground, where it stays."""
+        ground, where it stays. The speed it hits the ground with on the tick it does (m/s), else None."""
         v = self.vehicle
         i = v.index
         dt = 0.0 if v.fall_us is None else (v.now_us - v.fall_us) / 1e6
         v.fall_us = v.now_us
         if v.pos[2] >= 0.0:
-            return
+            return None
         v.state.vel_ned[i, :2] = 0.0
         v.state.vel_ned[i, 2] += GRAVITY_MPS2 * dt
         v.pos[2] = min(v.pos[2] + v.state.vel_ned[i, 2] * dt, 0.0)
         if v.pos[2] >= 0.0:
+            impact = float(v.state.vel_ned[i, 2])
             v.state.vel_ned[i] = 0.0
             v.landed = LandedState.ON_GROUND
+            return impact
+        return None
+
+    def _fall_disarmed(self) -> None:
+        """Disarmed in the air (a forced disarm): the motors are off, so it falls as a crashed vehicle does,
+        and hitting the ground faster than a touchdown wrecks it. (It used to hang where it was disarmed,
+        never landed, so that it could never be armed again.)"""
+        v = self.vehicle
+        if v.landed == LandedState.ON_GROUND:
+            return
+        if v.fall_us is None:
+            v.fall_us = v.now_us
+        impact = self._fall()
+        if v.pos[2] >= 0.0:
+            v.landed, v.fall_us = LandedState.ON_GROUND, None
+            if impact is not None and impact > LAND_SPEED_TOUCHDOWN_MPS:
+                self.crash(f"Hit the ground at {impact:.1f} m/s with the motors off")
 
     def _touch_down(self) -> None:
         """On the ground, at rest; the first tick of it is the touchdown."""

@@ -20,6 +20,7 @@ from sitl_bridge.mavlink import mavutil
 from sitl_bridge.ports import loopback_config
 from sitl_bridge.px4 import (
     CAPABILITIES,
+    FORCE_MAGIC,
     VELOCITY_XY_Z_YAW_RATE_MASK,
     FlightMode,
     TypeMask,
@@ -499,6 +500,22 @@ def test_a_vehicle_that_crashes_in_the_air_falls_and_takes_no_more_modes(tmp_pat
         for mode in (FlightMode.LAND, FlightMode.RETURN, FlightMode.HOLD):
             assert set_mode(m, mode) == M.MAV_RESULT_DENIED
         assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_DENIED
+
+
+def test_a_vehicle_disarmed_in_the_air_falls_with_its_motors_off(flying):
+    """Found by the fuzz: a forced disarm in the air left the vehicle hanging there, never landed and never
+    armable again. Its motors are off: it falls, and from the take-off altitude the ground wrecks it."""
+    bridge, m = flying
+    start = wait_for(m, "LOCAL_POSITION_NED")
+    assert -start.z > 2.0
+    assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_MAGIC) == M.MAV_RESULT_ACCEPTED
+    wait_for(m, "EXTENDED_SYS_STATE", lambda s: s.landed_state == M.MAV_LANDED_STATE_ON_GROUND, timeout_s=10.0)
+    pos = wait_for(m, "LOCAL_POSITION_NED")
+    assert abs(pos.z) < 0.05 and math.hypot(pos.x - start.x, pos.y - start.y) < 0.5  # straight down
+    assert (pos.time_boot_ms - start.time_boot_ms) / 1e3 < 3.0  # a fall, not a descent
+    assert wait_for(m, "HEARTBEAT").system_status == M.MAV_STATE_EMERGENCY
+    assert bridge.autopilots[0].crashed
+    assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_DENIED
 
 
 def test_landing_is_detected_in_offboard_when_held_at_the_ground(flying):
