@@ -1,31 +1,44 @@
 """Fuzz the MAVLink bridge: hostile datagrams on both links, then check that it still flies.
 
-A thin CLI over ``sitl_bridge.fuzz`` (the datagram kinds, the checks after the fuzz and the two
-phases are described there): a long fuzz of a vehicle on the ground, then one of a vehicle in the
-air, each on a fresh bridge on free loopback ports.
+A thin CLI over ``sitl_bridge.fuzz`` (the datagram kinds, the checks after the fuzz and the phases are
+described there). By default one phase, ``mission``: a million datagrams at a vehicle that a client
+flies on an offboard mission through them (over the fuzz's own offboard socket), then a fresh client
+lands it if it is still up and flies it again. ``--phases ground,hover,mission`` runs each phase on a
+fresh bridge on free loopback ports.
 
-Run:  python bench/bridge_fuzz.py                 (100,000 + 20,000 datagrams, about 40 s on 2 cores)
-      python bench/bridge_fuzz.py --datagrams 5000 --flying-datagrams 0 --seed 2
-The last stdout line is one JSON object. ``tests/test_bridge_fuzz.py`` runs a short fuzz.
+Run:  python bench/bridge_fuzz.py                           (1,000,000 datagrams, about 5 min on 2 cores)
+      python bench/bridge_fuzz.py --datagrams 5000 --phases ground,hover --seed 2
+      python bench/bridge_fuzz.py --out results/bridge_fuzz/million.json
+It prints progress twenty times a phase (rate, ETA, vehicle time, memory). The last stdout line is one JSON object (``--out`` also writes it, atomically): per phase the datagrams,
+crashes (exceptions escaping the bridge thread, or the thread dead), heartbeat gaps during the fuzz
+(as the mission's client heard them) and after it, the mission's and the flight after's outcome, and
+the process's resident memory sampled during the fuzz with its peak. ``tests/test_bridge_fuzz.py``
+runs short fuzzes.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import time
+from pathlib import Path
 
 from machine import LoadMeter  # bench/machine.py, next to this script
 
-from sitl_bridge.fuzz import run
+from sitl_bridge.fuzz import PHASES, run
 from sitl_bridge.ports import loopback_config
 
+HEARTBEAT_GAP_LIMIT_MS = 1500
+"""The issue's limit on a heartbeat gap, vehicle time."""
 
-def print_phase(name: str, fig: dict, speed: float, seed: int) -> bool:
+
+def print_phase(fig: dict, speed: float, seed: int) -> bool:
+    name = fig["phase"]
     print(f"[{name}]")
-    print(f"fuzz           {fig['datagrams']} datagrams (seed {seed}) generated in {fig['generate_s']} s, sent in "
-          f"{fig['send_wall_s']} s ({fig['send_rate_hz']:.0f}/s) while the bridge ran {fig['fuzz_sim_s']} sim s "
-          f"at {speed:g}x")
+    print(f"fuzz           {fig['datagrams']} datagrams (seed {seed}) sent in {fig['send_wall_s']} s "
+          f"({fig['send_rate_hz']:.0f}/s) while the bridge ran {fig['fuzz_sim_s']} sim s at {speed:g}x")
     print("kinds          " + ", ".join(f"{k} {v}" for k, v in sorted(fig["kinds"].items())))
     print(f"bridge         received {fig['bridge_datagrams']} datagrams, decoded {fig['bridge_messages']} messages, "
           f"{fig['bridge_bad_frames']} bad frames, {fig['overruns']} overruns")
@@ -33,12 +46,34 @@ def print_phase(name: str, fig: dict, speed: float, seed: int) -> bool:
           f"{fig['setpoints_received']} setpoints ({fig['setpoints_rejected']} rejected), "
           f"MISSION_ACKs by MAV_MISSION_RESULT {fig['mission_acks']}")
     print("replies        " + ", ".join(f"{k} {v}" for k, v in fig["replies"].items()))
+    mem = fig["rss_mb"]
+    warm = mem[max(len(mem) // 10, 1)] if len(mem) > 1 else mem[0]
+    fig["rss_growth_after_warmup_mb"] = round(mem[-1][2] - warm[2], 1)
+    print(f"memory         resident {mem[0][2]} MB before the fuzz, {warm[2]} MB after {warm[0]} datagrams, "
+          f"{mem[-1][2]} MB at the end ({fig['rss_growth_after_warmup_mb']:+.1f} MB after the warm-up), "
+          f"peak {fig['peak_rss_mb']} MB")
+    during = fig.get("mission_during_fuzz")
+    if during is not None:
+        print(f"mission        {during['laps']} laps, {during['offboard_s']} s of {during['vehicle_s']} s in offboard, "
+              f"crashed {during['crashed']}; took the vehicle back: {during.get('arm_requests', 0)} arm, "
+              f"{during.get('takeoff_requests', 0)} take-off, {during.get('offboard_requests', 0)} offboard requests "
+              f"(taken out of offboard {during.get('taken_out_of_offboard', 0)} times); heard {during['heartbeats']} "
+              f"heartbeats, largest gap {during['heartbeat_gap_max_ms']} ms")
     if fig["thread_exceptions"]:
         print("EXCEPTIONS     " + "\n".join(fig["thread_exceptions"]))
-    ok = fig["alive_after_fuzz"] and not fig["thread_exceptions"] and fig["check_error"] is None
-    end = (f"armed by a fresh client {fig.get('armed_after_fuzz', False)}" if not fig["flying"] else
-           f"end state {fig.get('flying_end_state')}, arm answered with MAV_RESULT {fig.get('arm_result_after_fuzz')}")
-    print(f"after          thread alive {fig['alive_after_fuzz']}, heartbeat gaps (sim ms) offboard "
+    gaps_after = (fig.get("offboard_heartbeat_gaps_ms") or []) + (fig.get("gcs_heartbeat_gaps_ms") or [])
+    gaps = gaps_after + ([during["heartbeat_gap_max_ms"]] if during and during["heartbeat_gap_max_ms"] else [])
+    fig["heartbeat_gap_max_ms"] = max(gaps, default=None)
+    ok = fig["crashes"] == 0 and fig["check_error"] is None and all(g <= HEARTBEAT_GAP_LIMIT_MS for g in gaps)
+    if name == "ground":
+        end = f"armed by a fresh client {fig.get('armed_after_fuzz', False)}"
+    elif name == "hover":
+        end = (f"end state {fig.get('flying_end_state')}, arm answered with MAV_RESULT "
+               f"{fig.get('arm_result_after_fuzz')}")
+    else:
+        end = (f"left in the air {fig.get('left_in_the_air')}, a fresh client's flight: "
+               f"{fig.get('flight_after_fuzz')} (offboard hop missed by {fig.get('hop_miss_m')} m)")
+    print(f"after          {fig['crashes']} crashes, heartbeat gaps (sim ms) offboard "
           f"{fig.get('offboard_heartbeat_gaps_ms')}, gcs {fig.get('gcs_heartbeat_gaps_ms')}, {end}"
           + (f"; FAILED: {fig['check_error']}" if fig["check_error"] else ""))
     return bool(ok)
@@ -46,27 +81,45 @@ def print_phase(name: str, fig: dict, speed: float, seed: int) -> bool:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--datagrams", type=int, default=100_000, help="datagrams at a vehicle on the ground")
-    ap.add_argument("--flying-datagrams", type=int, default=20_000,
-                    help="then datagrams at a vehicle in the air, on a fresh bridge (0: skip)")
+    ap.add_argument("--datagrams", type=int, default=1_000_000, help="datagrams per phase")
+    ap.add_argument("--phases", default="mission", help=f"comma-separated, of {', '.join(PHASES)}")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--speed", type=float, default=5.0, help="bridge sim-time factor during the fuzz")
     ap.add_argument("--rate", type=float, default=4000.0, help="datagrams per wall second")
+    ap.add_argument("--out", default=None, help="also write the JSON here")
     args = ap.parse_args(argv)
+    phases = [p.strip() for p in args.phases.split(",") if p.strip()]
+    bad = [p for p in phases if p not in PHASES]
+    if bad or not phases:
+        ap.error(f"--phases: expected a comma-separated list of {', '.join(PHASES)}, got {args.phases!r}")
     meter = LoadMeter()
-    result = {}
+    result = {"seed": args.seed, "speed": args.speed, "rate_hz": args.rate}
     ok = True
-    phases = [("ground", args.datagrams, False)] + ([("flying", args.flying_datagrams, True)]
-                                                     if args.flying_datagrams > 0 else [])
-    for name, n, flying in phases:
-        fig = run(loopback_config(speed=args.speed), n, args.seed, args.rate, flying=flying)
-        ok &= print_phase(name, fig, args.speed, args.seed)
+    for name in phases:
+        t0 = time.perf_counter()
+
+        def progress(sent: int, n: int, vehicle_s: float, rss: float) -> None:
+            rate = sent / max(time.perf_counter() - t0, 1e-9)
+            print(f"  {name}: {sent}/{n} datagrams, {rate:.0f}/s, ETA {(n - sent) / rate / 60:.1f} min; "
+                  f"{vehicle_s:.0f} s of vehicle time, resident {rss} MB", flush=True)
+
+        fig = run(loopback_config(speed=args.speed), args.datagrams, args.seed, args.rate, phase=name,
+                  progress=progress)
+        ok &= print_phase(fig, args.speed, args.seed)
         fig["thread_exceptions"] = len(fig["thread_exceptions"])
         result[name] = fig
     meter.report(result)
-    result["datagrams_total"] = sum(result[name]["datagrams"] for name, _, _ in phases)
+    result["datagrams_total"] = sum(result[name]["datagrams"] for name in phases)
+    result["crashes_total"] = sum(result[name]["crashes"] for name in phases)
     result["ok"] = bool(ok)
-    print(json.dumps(result))
+    text = json.dumps(result)
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
+        tmp.write_text(text + "\n")
+        os.replace(tmp, out)
+    print(text)
     return 0 if ok else 1
 
 

@@ -1,7 +1,7 @@
 """Fuzz the MAVLink bridge: hostile datagrams on both links, then check that it still flies.
 
-The datagrams (seeded, generated before sending; sender system id 77, so the checker's 245 is a
-stranger to the fuzz):
+The datagrams (seeded, generated as they are sent, so a long fuzz is never all in memory; sender
+system id 77, so the checker's 245 and the mission flyer's 246 are strangers to the fuzz):
 
 - ``random``     random bytes, 0..600 long (a fifth start with a MAVLink magic byte);
 - ``truncated``  a valid frame cut short;
@@ -12,20 +12,28 @@ stranger to the fuzz):
                  counts, out-of-range enums) and trailing-zero truncation;
 - ``unknown``    well-formed MAVLink 2 frames with message ids the dialect does not have;
 - ``signed``     valid frames flagged as signed with a random signature (the bridge has no key);
-- ``absurd``     frames encoded by pymavlink with nasty values for the messages the autopilot handles:
+- ``absurd``     frames encoded by pymavlink with nasty values for every message the autopilot handles:
                  COMMAND_LONG/COMMAND_INT (known and unknown commands, NaN/inf/1e38 parameters, wrong
-                 targets), SET_POSITION_TARGET_LOCAL_NED (odd frames and masks), PARAM_SET/REQUEST_READ
-                 (real and garbage names, bytewise integers), MISSION_* (huge counts, bad types and
-                 sequence numbers), as MAVLink 2 and (ids < 256) MAVLink 1;
+                 targets), SET_POSITION_TARGET_LOCAL_NED (every frame, odd masks), SET_ATTITUDE_TARGET
+                 (NaN, zero, unnormalised and upside-down quaternions, thrust out of range),
+                 MANUAL_CONTROL (sticks beyond +-1000), FOLLOW_TARGET, PARAM_SET/REQUEST_READ (real and
+                 garbage names, bytewise integers), MISSION_* (huge counts, bad types and sequence
+                 numbers, MISSION_SET_CURRENT), LOG_REQUEST_LIST, a GCS HEARTBEAT of any type and mode,
+                 and what it ignores (SETUP_SIGNING with a random key, SET_POSITION_TARGET_GLOBAL_INT), as
+                 MAVLink 2 and (ids < 256) MAVLink 1;
 - ``fence``      fence uploads, blind (items follow MISSION_COUNT without waiting for requests):
                  broken polygons (vertex count mismatch, < 3 or NaN counts, bad latitudes, wrong
                  frames and commands, gaps, repeats), degenerate but well-formed polygons, abandoned
                  uploads and valid uploads;
+- ``plan``       mission uploads the same way, interleaved with everything else: take-offs, waypoints,
+                 loiters, landings, returns, speed changes and jumps with absurd parameters, coordinates
+                 and frames, gaps, repeats, items past the count, abandoned half way;
 - ``burst``      several of the above glued into one datagram, with garbage between.
 
-The fuzz never sends a *valid* arm command (param1 exactly 1) and never changes the ATTITUDE stream
-interval: the vehicle stays on the ground, so the checks after it stay meaningful. It does try to
-change HEARTBEAT's (off, absurd rates), which the bridge must refuse.
+The fuzz never sends a *valid* arm command (param1 exactly 1), nor a forced disarm (param2 21196, the
+kill switch: in the air the vehicle falls and is wrecked, as the bridge's tests check), and never
+changes the ATTITUDE stream interval: the vehicle stays on the ground unless a phase flies it, and can
+fly after the fuzz, so the checks after it stay meaningful. It does try to change HEARTBEAT's (off, absurd rates), which the bridge must refuse.
 Most datagrams come from sockets bound to the ports the bridge sends to (its peers stay there); a few
 from a stranger socket, after which a valid frame from the right socket restores the peer.
 
@@ -37,23 +45,28 @@ client (system id 245) sets HOLD, uploads the mission's fence and arms the vehic
 retries commands as the command protocol does and drops telemetry that piled up unread: the fuzz may
 have raised every stream to the tick rate.
 
-Two phases, each on a fresh bridge: ``ground`` (the vehicle on the ground, as above) and ``flying``
-(armed and hovering at 5 m when the fuzz starts; it may end crashed, landed or disarmed in the air,
-so arming is only required to be answered).
+Three phases (``PHASES``), each on a fresh bridge: ``ground`` (the vehicle on the ground, as above),
+``hover`` (armed and hovering at 5 m when the fuzz starts; it may end crashed, landed or disarmed in
+the air, so arming is only required to be answered) and ``mission`` (``PatrolFlyer`` flies an offboard
+mission through the fuzz, over the fuzz's own offboard socket, and takes the vehicle back whenever the
+fuzz's valid commands take it; afterwards a fresh client lands it if it is still up and flies it,
+``fly_after``). During the fuzz the process's resident memory is sampled.
 
-The bench's CLI is ``bench/bridge_fuzz.py`` (a long fuzz of both phases); ``tests/test_bridge_fuzz.py``
-runs a short one. ``run`` returns the figures of one phase.
+The bench's CLI is ``bench/bridge_fuzz.py`` (a long fuzz, a million datagrams by default);
+``tests/test_bridge_fuzz.py`` runs short ones. ``run`` returns the figures of one phase.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import random
 import socket
 import struct
 import threading
 import time
 from collections import Counter
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v10 import common as mavlink1
@@ -64,7 +77,7 @@ from sitl_bridge.fence import (CIRCLE_EXCLUSION, CIRCLE_INCLUSION, POLYGON_EXCLU
 from sitl_bridge.mavlink import common as mavlink
 from sitl_bridge.mavlink import mavutil
 from sitl_bridge.params import SPECS
-from sitl_bridge.px4 import FORCE_MAGIC, FlightMode
+from sitl_bridge.px4 import FORCE_MAGIC, FlightMode, TypeMask, decode_custom_mode
 from sitl_bridge.server import Bridge, BridgeConfig
 
 M = mavlink
@@ -199,6 +212,8 @@ class Fuzzer:
         p = [self.f() for _ in range(7)]
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM and p[0] == 1.0:
             p[0] = self.rng.choice((0.0, 2.0, math.nan, -1.0, 1.0 + 1e-6))  # never a valid arm
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM and math.isfinite(p[1]) and int(p[1]) == FORCE_MAGIC:
+            p[1] = self.rng.choice((0.0, float(FORCE_MAGIC) + 1.0, math.nan))  # nor the kill switch
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL and math.isfinite(p[0]) and int(p[0] + 0.5) in PROTECTED_STREAMS:
             p[0] = self.rng.choice((math.nan, 1e9, -1.0, float(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)))
         if cmd == M.MAV_CMD_DO_SET_MODE and self.rng.random() < 0.5:
@@ -212,7 +227,9 @@ class Fuzzer:
 
     def absurd(self, mav) -> object:
         rng = self.rng
-        kind = rng.randrange(12)
+        kind = rng.randrange(20)
+        if kind >= 12:
+            return self.absurd_other(mav, kind)
         ts, tc = self.targets()
         if kind <= 2:
             cmd = rng.choice(KNOWN_COMMANDS) if rng.random() < 0.8 else self.u(16)
@@ -255,6 +272,46 @@ class Fuzzer:
                                                *self.mtype(mav))
         return mav.mission_item_encode(ts, tc, self.u(16), self.u(8), self.u(16), self.u(8), self.u(8),
                                        *(self.f() for _ in range(7)), *self.mtype(mav))
+
+    def quaternion(self) -> list[float]:
+        r = self.rng.random()
+        if r < 0.3:
+            return [self.f() for _ in range(4)]
+        if r < 0.45:
+            return self.rng.choice(([0.0] * 4, [math.nan] * 4, [2.0, 0.0, 0.0, 0.0], [1e38, 1e38, 1e38, 1e38]))
+        q = [self.rng.gauss(0.0, 1.0) for _ in range(4)]  # a real attitude, any at all (upside down too)
+        n = math.sqrt(sum(x * x for x in q)) or 1.0
+        return [x / n for x in q]
+
+    def absurd_other(self, mav, kind: int) -> object:
+        """The other messages the autopilot handles (attitude setpoints, sticks, follow-me, mission current,
+        logs, a GCS heartbeat), a signing-key change and global setpoints (ignored, as unhandled)."""
+        rng = self.rng
+        ts, tc = self.targets()
+        if kind <= 13:
+            mask = rng.choice((self.u(8), 0, 0x07, 0x80, 0x87, 0xFF, 0x40))
+            return mav.set_attitude_target_encode(self.u(32), ts, tc, mask, self.quaternion(), self.f(), self.f(),
+                                                  self.f(), rng.choice((self.f(), rng.uniform(-1.0, 2.0))))
+        if kind == 14:
+            target = rng.choice((ts, 0, self.u(8)))
+            return mav.manual_control_encode(target, self.i(16), self.i(16), self.i(16), self.i(16), self.u(16))
+        if kind == 15:
+            return mav.follow_target_encode(self.u(64), self.u(8), self.i(32), self.i(32), self.f(),
+                                            [self.f() for _ in range(3)], [self.f() for _ in range(3)],
+                                            self.quaternion(), [self.f() for _ in range(3)],
+                                            [self.f() for _ in range(3)], self.u(64))
+        if kind == 16:
+            if rng.random() < 0.5:
+                return mav.mission_set_current_encode(ts, tc, self.u(16))
+            return mav.log_request_list_encode(ts, tc, self.u(16), self.u(16))
+        if kind == 17 and mav is self.mav2:
+            return mav.setup_signing_encode(ts, tc, [rng.getrandbits(8) for _ in range(32)], self.u(64))
+        if kind == 18:
+            return mav.heartbeat_encode(self.u(8), self.u(8), self.u(8), rng.choice(MODES + [self.u(32)]), self.u(8))
+        frame = rng.choice((M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                            M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT, self.u(8)))
+        return mav.set_position_target_global_int_encode(self.u(32), ts, tc, frame, self.u(16), self.i(32), self.i(32),
+                                                         *(self.f() for _ in range(9)))
 
     def mtype(self, mav, allow_fence: bool = True) -> tuple:
         if mav is self.mav1:
@@ -304,6 +361,40 @@ class Fuzzer:
                 msg = mav.mission_item_int_encode(self.target, 1, seq, fr, cmd, 0, 1, p1, 0, 0, 0, x, y, z,
                                                   M.MAV_MISSION_TYPE_FENCE)
             out.append((port, self.pack(msg), "fence"))
+        return out
+
+    def plan_upload(self, port: str) -> list[tuple[str, bytes, str]]:
+        """One blind mission (plan) upload: MISSION_COUNT then the items, with absurd parameters and
+        coordinates, wrong frames, gaps, repeats, or abandoned half way."""
+        rng, mav = self.rng, self.mav2
+        lat0, lon0 = 412757012, 19870971  # D1's home, 1e-7 deg
+        n = rng.choice((1, 2, 3, 5, 8))
+        items = []
+        for seq in range(n):
+            cmd = rng.choice((M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_WAYPOINT,
+                              M.MAV_CMD_NAV_LOITER_TIME, M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                              M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_DO_JUMP, self.u(16)))
+            frame = rng.choice((M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_MISSION,
+                                self.u(8)))
+            near = rng.random() < 0.6
+            x = lat0 + rng.randint(-3000, 3000) if near else self.i(32)
+            y = lon0 + rng.randint(-3000, 3000) if near else self.i(32)
+            z = rng.uniform(2.0, 40.0) if near else self.f()
+            items.append((seq, frame, cmd, [self.f() if rng.random() < 0.3 else 0.0 for _ in range(4)], x, y, z))
+        style = rng.choice(("whole", "whole", "gap", "repeat", "abandon", "overrun"))
+        count = n
+        if style == "gap" and n > 1:
+            del items[rng.randrange(1, n)]
+        elif style == "repeat":
+            items.insert(rng.randrange(n), items[0])
+        elif style == "abandon":
+            items = items[:rng.randint(0, n - 1)]
+        elif style == "overrun":
+            count = max(n - 1, 1)
+        out = [(port, self.pack(mav.mission_count_encode(self.target, 1, count, M.MAV_MISSION_TYPE_MISSION)), "plan")]
+        for seq, frame, cmd, params, x, y, z in items:
+            out.append((port, self.pack(mav.mission_item_int_encode(self.target, 1, seq, frame, cmd, 0, 1, *params, x, y,
+                                                                      z, M.MAV_MISSION_TYPE_MISSION)), "plan"))
         return out
 
     # --------------------------------------------------------------- raw frames
@@ -381,22 +472,28 @@ class Fuzzer:
             parts.append(self.rng.choice((self.valid_frame, self.payload_frame, self.random_bytes))())
         return b"".join(parts), "burst"
 
-    def datagrams(self, n: int) -> list[Datagram]:
-        out: list[Datagram] = []
+    def stream(self, n: int) -> Iterator[Datagram]:
+        """The ``n`` datagrams one at a time (a long fuzz is never all in memory); the uploads under way
+        (fence or plan, one per link) are interleaved with everything else."""
         queues: dict[str, list] = {"offboard": [], "gcs": []}
-        while len(out) < n:
+        made = 0
+        while made < n:
             port = "offboard" if self.rng.random() < 0.5 else "gcs"
             q = queues[port]
-            if q and self.rng.random() < 0.7:  # a fence upload under way: its next frame
+            if q and self.rng.random() < 0.7:  # an upload under way: its next frame
                 p, data, kind = q.pop(0)
-                out.append(Datagram(p, data, kind))
+                made += 1
+                yield Datagram(p, data, kind)
                 continue
             if not q and self.rng.random() < 0.03:
-                q.extend(self.fence_upload(port))
+                q.extend(self.fence_upload(port) if self.rng.random() < 0.65 else self.plan_upload(port))
                 continue
             data, kind = self.one()
-            out.append(Datagram(port, data, kind, stranger=self.rng.random() < 0.02))
-        return out[:n]
+            made += 1
+            yield Datagram(port, data, kind, stranger=self.rng.random() < 0.02)
+
+    def datagrams(self, n: int) -> list[Datagram]:
+        return list(self.stream(n))
 
 
 # ------------------------------------------------------------------------- sending
@@ -411,8 +508,128 @@ class FuzzReport:
     exceptions: list = field(default_factory=list)
 
 
-def fuzz_bridge(bridge: Bridge, datagrams: list[Datagram], rate_hz: float = 4000.0) -> FuzzReport:
-    """Send ``datagrams`` to the running ``bridge`` at about ``rate_hz``, from the ports it sends to."""
+POSITION_ONLY = int(TypeMask.VELOCITY_IGNORE | TypeMask.ACCEL_IGNORE | TypeMask.YAW_IGNORE | TypeMask.YAW_RATE_IGNORE)
+
+
+class PatrolFlyer:
+    """A client flying an offboard mission through the fuzz's own offboard socket, as an operator whose radio
+    link an attacker shares: arm, take off, then position setpoints around a square at ``alt_m``, lap after
+    lap. It sees only what the vehicle sends back on that link (HEARTBEAT for mode, arming and a crash,
+    LOCAL_POSITION_NED, asked for again when the fuzz has slowed it) and, in vehicle time, sends a setpoint
+    every 100 ms and at most one command a second. Whenever the fuzz's valid commands land it, disarm it
+    or take it out of offboard, it takes over again; a crash ends its mission."""
+
+    SYSID = 246
+    SETPOINT_MS, COMMAND_MS = 100, 1000
+
+    def __init__(self, home_alt_amsl_m: float, alt_m: float = 10.0, side_m: float = 20.0):
+        self.mav = M.MAVLink(None, srcSystem=self.SYSID, srcComponent=1)
+        self.takeoff_alt_amsl_m, self.alt_m = home_alt_amsl_m + alt_m, alt_m
+        self.corners = [(0.0, 0.0), (side_m, 0.0), (side_m, side_m), (0.0, side_m)]
+        self.t_ms = 0  # vehicle time: the newest time_boot_ms heard
+        self.armed = self.crashed = False
+        self.mode = None
+        self.pos_ned = None
+        self.pos_ms = self.setpoint_ms = self.command_ms = -10**9
+        self.offboard_since_ms = None
+        self.corner = 0
+        self.stats = Counter()
+        self.heartbeat_ms: list[int] = []
+        """Vehicle times of the heartbeats heard on the link during the fuzz."""
+        self._heartbeat_pending = False
+
+    def observe(self, m) -> None:
+        if m.get_srcSystem() != 1 or m.get_srcComponent() != 1:
+            return
+        t = m.get_type()
+        if hasattr(m, "time_boot_ms"):
+            self.t_ms = max(self.t_ms, int(m.time_boot_ms))
+            if self._heartbeat_pending:  # dated by the first time-stamped message after it (same tick)
+                self.heartbeat_ms.append(int(m.time_boot_ms))
+                self._heartbeat_pending = False
+        if t == "HEARTBEAT":
+            self._heartbeat_pending = True
+            self.armed = bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            mode = int(m.custom_mode)
+            if self.mode == FlightMode.OFFBOARD and mode != FlightMode.OFFBOARD:
+                self.stats["taken_out_of_offboard"] += 1
+            self.mode = mode
+            if m.system_status == M.MAV_STATE_EMERGENCY and not self.crashed:
+                self.crashed = True
+                self.stats["crashed_at_s"] = round(self.t_ms / 1e3, 1)
+        elif t == "LOCAL_POSITION_NED":
+            self.pos_ned, self.pos_ms = (m.x, m.y, m.z), self.t_ms
+
+    def act(self, send) -> None:
+        """Send what the mission needs now (``send(message)`` puts it on the link)."""
+        t = self.t_ms
+        if self.crashed or self.mode is None:
+            return
+        in_offboard = self.mode == FlightMode.OFFBOARD
+        if in_offboard:
+            self.offboard_since_ms = self.offboard_since_ms if self.offboard_since_ms is not None else t
+        elif self.offboard_since_ms is not None:
+            self.stats["offboard_ms"] += t - self.offboard_since_ms
+            self.offboard_since_ms = None
+        may_command = t - self.command_ms >= self.COMMAND_MS
+        if may_command and t - self.pos_ms > 1000:  # the fuzz slowed or stopped LOCAL_POSITION_NED: 10 Hz again
+            self._command(send, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000)
+            self.stats["position_stream_restored"] += 1
+            return
+        if self.pos_ned is None:
+            return
+        alt = -self.pos_ned[2]
+        if not self.armed:
+            if may_command:
+                self._command(send, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+                self.stats["arm_requests"] += 1
+            return
+        if self.mode == FlightMode.TAKEOFF:
+            return  # climbing
+        if alt < 1.0 and not in_offboard:  # on the ground: take off (in the air, the setpoints climb)
+            if may_command:
+                self._command(send, M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), self.takeoff_alt_amsl_m)
+                self.stats["takeoff_requests"] += 1
+            return
+        if t - self.setpoint_ms >= self.SETPOINT_MS:
+            n, e = self.corners[self.corner % 4]
+            if math.hypot(self.pos_ned[0] - n, self.pos_ned[1] - e) < 1.5 and in_offboard:
+                self.corner += 1
+                self.stats["corners_reached"] += 1
+                n, e = self.corners[self.corner % 4]
+            send(self.mav.set_position_target_local_ned_encode(t, 1, 1, M.MAV_FRAME_LOCAL_NED, POSITION_ONLY, n, e,
+                                                               -self.alt_m, 0, 0, 0, 0, 0, 0, 0, 0))
+            self.setpoint_ms = t
+            self.stats["setpoints"] += 1
+        if not in_offboard and may_command:
+            main, sub = decode_custom_mode(FlightMode.OFFBOARD)
+            self._command(send, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+            self.stats["offboard_requests"] += 1
+
+    def _command(self, send, cmd: int, *params) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        send(self.mav.command_long_encode(1, 1, cmd, 0, *p))
+        self.command_ms = self.t_ms
+
+    def figures(self) -> dict:
+        """What the mission did: laps, time in offboard (vehicle s), requests it had to make again, a crash."""
+        st = dict(self.stats)
+        if self.offboard_since_ms is not None:
+            st["offboard_ms"] = st.get("offboard_ms", 0) + self.t_ms - self.offboard_since_ms
+        gaps = [b - a for a, b in zip(self.heartbeat_ms, self.heartbeat_ms[1:])]
+        out = {"laps": self.corner // 4, "vehicle_s": round(self.t_ms / 1e3, 1),
+               "offboard_s": round(st.pop("offboard_ms", 0) / 1e3, 1), "crashed": self.crashed,
+               "heartbeats": len(self.heartbeat_ms), "heartbeat_gap_max_ms": max(gaps, default=None),
+               "heartbeat_gaps_over_1500_ms": sum(g > 1500 for g in gaps)}
+        out.update(st)
+        return out
+
+
+def fuzz_bridge(bridge: Bridge, datagrams: Iterable[Datagram], rate_hz: float = 4000.0,
+                flyer: PatrolFlyer | None = None, every: int = 0, on_progress=None) -> FuzzReport:
+    """Send ``datagrams`` to the running ``bridge`` at about ``rate_hz``, from the ports it sends to;
+    ``flyer``'s messages go out on the offboard socket between them, and it hears that socket's replies.
+    ``on_progress(sent)`` is called every ``every`` datagrams (0: never)."""
     cfg = bridge.config
     host = cfg.host
     socks = {}
@@ -425,8 +642,15 @@ def fuzz_bridge(bridge: Bridge, datagrams: list[Datagram], rate_hz: float = 4000
     stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     stranger.bind((host, 0))
     stranger.setblocking(False)
-    parser = M.MAVLink(None, srcSystem=CHECK_SYSID, srcComponent=1)
-    parser.robust_parsing = True
+    parsers = {name: M.MAVLink(None, srcSystem=CHECK_SYSID, srcComponent=1) for name in socks}
+    for parser in parsers.values():
+        parser.robust_parsing = True
+    off_sock, off_addr = socks["offboard"]
+
+    def fly() -> None:
+        if flyer is not None:
+            flyer.act(lambda msg: off_sock.sendto(msg.pack(flyer.mav), off_addr))
+
     report = FuzzReport()
     restore = Fuzzer(seed=12345)
     t0 = time.perf_counter()
@@ -443,16 +667,19 @@ def fuzz_bridge(bridge: Bridge, datagrams: list[Datagram], rate_hz: float = 4000
             report.sent += 1
             report.kinds[d.kind] += 1
             if k % 32 == 31:
-                _drain(socks, parser, report)
+                _drain(socks, parsers, report, flyer)
+                fly()
                 ahead = (k + 1) / rate_hz - (time.perf_counter() - t0)
                 if ahead > 0:
                     time.sleep(ahead)
+            if every and report.sent % every == 0 and on_progress is not None:
+                on_progress(report.sent)
         # end with a valid frame on each link from its usual port, so the peers are where clients listen
         for sock, addr in socks.values():
             sock.sendto(restore.pack(restore.mav2.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)),
                         addr)
         time.sleep(0.2)
-        _drain(socks, parser, report)
+        _drain(socks, parsers, report, flyer)
     finally:
         for s, _ in socks.values():
             s.close()
@@ -461,15 +688,15 @@ def fuzz_bridge(bridge: Bridge, datagrams: list[Datagram], rate_hz: float = 4000
     return report
 
 
-def _drain(socks, parser, report: FuzzReport) -> None:
-    for sock, _ in socks.values():
+def _drain(socks, parsers, report: FuzzReport, flyer: PatrolFlyer | None = None) -> None:
+    for name, (sock, _) in socks.items():
         while True:
             try:
                 data = sock.recv(65535)
             except (BlockingIOError, InterruptedError, OSError):
                 break
             try:
-                msgs = parser.parse_buffer(data) or []
+                msgs = parsers[name].parse_buffer(data) or []
             except Exception:
                 continue
             for m in msgs:
@@ -479,6 +706,8 @@ def _drain(socks, parser, report: FuzzReport) -> None:
                     report.acks[m.result] += 1
                 elif t == "MISSION_ACK":
                     report.mission_acks[m.type] += 1
+                if flyer is not None and name == "offboard":
+                    flyer.observe(m)
 
 
 # ------------------------------------------------------------------------- checking
@@ -567,14 +796,16 @@ def upload_items(conn, mission_type: int, rows, timeout_s: float = 5.0):
     return None
 
 
-def check_bridge(bridge: Bridge, heartbeats: int = 5, flying: bool = False) -> dict:
-    """The checks after a fuzz; returns the figures (raises AssertionError on a failure).
+def check_bridge(bridge: Bridge, heartbeats: int = 5, phase: str = "ground", out: dict | None = None) -> dict:
+    """The checks after a fuzz of ``phase`` (``PHASES``); returns the figures (raises AssertionError on a failure).
 
-    ``flying``: the fuzz hit a vehicle in the air, which it may have crashed or disarmed in flight (then
-    arming is rightly denied): arming is tried and recorded, and the telemetry must be finite instead."""
+    ``hover``: the fuzz hit a vehicle in the air, which it may have crashed or disarmed in flight (then
+    arming is rightly denied): arming is tried and recorded, and the telemetry must be finite instead.
+    ``mission``: a fresh client must then fly (``fly_after``). The figures go into ``out`` (if given) as
+    they are measured, so that a failed check keeps those before it."""
     cfg = bridge.config
     assert bridge.is_alive(), "the bridge thread died"
-    out = {}
+    out = {} if out is None else out
     conns = {}
     try:
         for name, port in (("offboard", cfg.offboard_port), ("gcs", cfg.gcs_port)):
@@ -597,7 +828,10 @@ def check_bridge(bridge: Bridge, heartbeats: int = 5, flying: bool = False) -> d
         assert att is not None, "no ATTITUDE after the fuzz"
         values = [att.roll, att.pitch, att.yaw, att.yawspeed, gpi.relative_alt, gpi.lat, gpi.lon]
         assert all(math.isfinite(v) for v in values), f"non-finite telemetry after the fuzz: {att} {gpi}"
-        if flying:
+        if phase == "mission":
+            fly_after(off, gcs, bridge, out=out)
+            return out
+        if phase == "hover":
             ap = bridge.autopilots[0]
             out["flying_end_state"] = {"armed": ap.armed, "crashed": ap.crashed, "landed": int(ap.landed),
                                        "mode": int(ap.mode), "pos_ned": [round(float(v), 2) for v in ap.pos]}
@@ -627,8 +861,8 @@ def _check_heartbeats(name: str, conn, heartbeats: int, timeout_s: float) -> lis
     return gaps
 
 
-def _check_still_flyable(bridge: Bridge, off, gcs) -> None:
-    """A vehicle on the ground after the fuzz still holds, takes the mission's fence, arms and disarms."""
+def _check_still_flyable(bridge: Bridge, off, gcs, disarm: bool = True) -> None:
+    """A vehicle on the ground after the fuzz still holds, takes the mission's fence, arms (and disarms)."""
     hold = int(FlightMode.HOLD)
     r = command(gcs, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, (hold >> 16) & 0xFF,
                 (hold >> 24) & 0xFF)
@@ -640,9 +874,91 @@ def _check_still_flyable(bridge: Bridge, off, gcs) -> None:
     r = command(off, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
     assert r == M.MAV_RESULT_ACCEPTED, f"arming after the fuzz: {r} (autopilot mode " \
                                        f"{bridge.autopilots[0].mode}, prearm {bridge.autopilots[0].prearm_failure()})"
-    assert bridge.autopilots[0].armed
-    r = command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
-    assert r == M.MAV_RESULT_ACCEPTED, f"disarming after the fuzz: {r}"
+    if disarm:
+        r = command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+        assert r == M.MAV_RESULT_ACCEPTED, f"disarming after the fuzz: {r}"
+
+
+def _vehicle_state(conn, st: dict, until, timeout_s: float, each=None) -> bool:
+    """Read ``conn`` into ``st`` (armed, mode, crashed, landed, pos_ned) until ``until(st)`` or the timeout;
+    ``each()`` runs between reads (a setpoint stream). Whether ``until`` came true."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if each is not None:
+            each()
+        m = conn.recv_match(type=["HEARTBEAT", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE"], blocking=True,
+                            timeout=0.01)
+        if m is None or m.get_srcSystem() != 1:
+            continue
+        t = m.get_type()
+        if t == "HEARTBEAT" and m.get_srcComponent() == 1:
+            st.update(armed=bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED), mode=int(m.custom_mode),
+                      crashed=m.system_status == M.MAV_STATE_EMERGENCY)
+        elif t == "LOCAL_POSITION_NED":
+            st["pos_ned"] = (m.x, m.y, m.z)
+        elif t == "EXTENDED_SYS_STATE":
+            st["landed"] = int(m.landed_state)
+        if {"armed", "pos_ned", "landed"} <= st.keys() and until(st):
+            return True
+    return False
+
+
+def fly_after(off, gcs, bridge: Bridge, hop_m: float = 10.0, alt_m: float = 5.0, out: dict | None = None) -> dict:
+    """A fresh client flies after the fuzz, over MAVLink alone: it asks for the streams it needs (as MAVSDK
+    does on connecting), lands the vehicle if the fuzz left it in the air, then from the ground sets HOLD,
+    uploads the mission's fence, arms, takes off to ``alt_m``, flies ``hop_m`` north in offboard (position
+    setpoints, 10 Hz of vehicle time) and lands, and the vehicle disarms. Returns the figures; raises
+    AssertionError where the flight fails."""
+    wall = 1.0 / min(bridge.config.speed, 100.0)  # wall seconds per vehicle second, about
+    for msg_id, us in ((M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50_000), (M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 200_000)):
+        assert command(off, M.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), float(us)) == M.MAV_RESULT_ACCEPTED, \
+            f"SET_MESSAGE_INTERVAL {msg_id} after the fuzz"
+    st: dict = {}
+    assert _vehicle_state(off, st, lambda s: True, 10.0), "no HEARTBEAT, LOCAL_POSITION_NED and EXTENDED_SYS_STATE"
+    out = {} if out is None else out
+    out["crashed_by_fuzz"] = bool(st["crashed"])
+    assert not st["crashed"], "the fuzz crashed the vehicle (flight terminated): nothing left to fly"
+    out["left_in_the_air"] = bool(st["armed"])
+    if st["armed"]:
+        assert command(gcs, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED, "LAND after the fuzz"
+        landed = _vehicle_state(off, st, lambda s: s["landed"] == M.MAV_LANDED_STATE_ON_GROUND, 120 * wall + 5)
+        assert landed, f"the vehicle the fuzz left in the air did not land: {st}"
+        if not _vehicle_state(off, st, lambda s: not s["armed"], 5 * wall + 2):  # COM_DISARM_LAND may be off
+            assert command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) == M.MAV_RESULT_ACCEPTED, "disarm after landing"
+    _check_still_flyable(bridge, off, gcs, disarm=False)
+    home_alt = bridge.mission.home.alt_m
+    assert command(off, M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), home_alt + alt_m) == M.MAV_RESULT_ACCEPTED, \
+        "take-off after the fuzz"
+    up = _vehicle_state(off, st, lambda s: s["mode"] == FlightMode.HOLD and -s["pos_ned"][2] > alt_m - 0.5,
+                        30 * wall + 5)
+    assert up, f"the take-off after the fuzz did not reach {alt_m} m: {st}"
+    start = st["pos_ned"]
+    target = (start[0] + hop_m, start[1], -alt_m)
+    last = [0.0]
+
+    def setpoint() -> None:
+        if time.monotonic() - last[0] >= 0.1 * wall:
+            off.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, POSITION_ONLY, *target,
+                                                       0, 0, 0, 0, 0, 0, 0, 0)
+            last[0] = time.monotonic()
+
+    _vehicle_state(off, st, lambda s: False, 0.5 * wall + 0.1, each=setpoint)  # setpoints first, as PX4 wants
+    main, sub = decode_custom_mode(FlightMode.OFFBOARD)
+    assert command(off, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub) == \
+        M.MAV_RESULT_ACCEPTED, "OFFBOARD after the fuzz"
+    setpoint()
+
+    def miss(s) -> float:
+        return math.dist(s["pos_ned"], target)
+
+    arrived = _vehicle_state(off, st, lambda s: miss(s) < 0.5, 40 * wall + 5, each=setpoint)
+    assert arrived, f"the offboard hop after the fuzz did not arrive: {miss(st):.2f} m from {target}, {st}"
+    out["hop_miss_m"] = round(miss(st), 2)
+    assert command(off, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED, "LAND at the end of the flight after the fuzz"
+    down = _vehicle_state(off, st, lambda s: not s["armed"], 60 * wall + 5)
+    assert down, f"the vehicle did not land and disarm after the flight: {st}"
+    out["flight_after_fuzz"] = "ok"
+    return out
 
 
 class ThreadErrors:
@@ -684,30 +1000,64 @@ def take_off(bridge: Bridge, alt_m: float = 5.0, timeout_s: float = 30.0) -> Non
         conn.close()
 
 
-def run(config: BridgeConfig, n: int, seed: int, rate_hz: float, heartbeats: int = 5, flying: bool = False) -> dict:
-    """Generate, fuzz a fresh bridge with ``config``, check it. Returns the figures (raises on a failure).
+PHASES = ("ground", "hover", "mission")
+"""What the fuzz hits: a vehicle on the ground; one hovering at 5 m; one flying an offboard mission
+(``PatrolFlyer``) whose client shares the offboard link with the fuzz."""
 
-    ``flying``: arm and take off first, so the fuzz hits a vehicle in the air."""
-    t = time.perf_counter()
-    datagrams = Fuzzer(seed).datagrams(n)
-    gen_s = time.perf_counter() - t
+
+def rss_mb() -> float:
+    """This process's resident memory now, MB (Linux /proc; 0.0 elsewhere)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory so far, MB (ru_maxrss counts KiB on Linux)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e6
+
+
+def run(config: BridgeConfig, n: int, seed: int, rate_hz: float, heartbeats: int = 5, phase: str = "ground",
+        samples: int = 20, progress=None) -> dict:
+    """Fuzz a fresh bridge with ``config`` (``n`` datagrams of ``seed``, generated as they are sent), check it.
+    Returns the figures (raises on a failure of the bridge's start, not of a check: ``check_error``).
+
+    ``phase`` (``PHASES``): ``hover`` arms and takes off first; ``mission`` flies ``PatrolFlyer`` through
+    the fuzz. ``samples`` times during the fuzz, the process's resident memory is recorded (``rss_mb``:
+    datagrams sent, vehicle s, MB) and passed to ``progress(sent, n, vehicle_s, rss_mb)`` if given."""
+    if phase not in PHASES:
+        raise ValueError(f"phase must be one of {PHASES}, got {phase!r}")
     with ThreadErrors() as te, Bridge(config) as bridge:
-        if flying:
+        if phase == "hover":
             take_off(bridge)
+        flyer = PatrolFlyer(bridge.mission.home.alt_m) if phase == "mission" else None
         sim0 = bridge.now_us
-        report = fuzz_bridge(bridge, datagrams, rate_hz)
+        memory = [[0, 0.0, round(rss_mb(), 1)]]
+
+        def sample(sent: int) -> None:
+            memory.append([sent, round((bridge.now_us - sim0) / 1e6, 1), round(rss_mb(), 1)])
+            if progress is not None:
+                progress(sent, n, *memory[-1][1:])
+
+        report = fuzz_bridge(bridge, Fuzzer(seed).stream(n), rate_hz, flyer, every=max(n // max(samples, 1), 1),
+                             on_progress=sample)
         stats = bridge.stats()
         sim_s = (bridge.now_us - sim0) / 1e6
         ap = bridge.autopilots[0]
         alive_after_fuzz = bridge.is_alive()
-        checks = {}
+        checks: dict = {}
         check_error = None
         try:
-            checks = check_bridge(bridge, heartbeats, flying) if alive_after_fuzz else {}
+            if alive_after_fuzz:
+                check_bridge(bridge, heartbeats, phase, out=checks)
         except AssertionError as e:
             check_error = str(e)
         figures = {
-            "datagrams": report.sent, "generate_s": round(gen_s, 2), "send_wall_s": round(report.wall_s, 2),
+            "phase": phase, "datagrams": report.sent, "send_wall_s": round(report.wall_s, 2),
             "send_rate_hz": round(report.sent / report.wall_s, 1), "fuzz_sim_s": round(sim_s, 2),
             "kinds": dict(report.kinds),
             "bridge_datagrams": {k: v["datagrams"] for k, v in stats["links"][0].items()},
@@ -718,6 +1068,10 @@ def run(config: BridgeConfig, n: int, seed: int, rate_hz: float, heartbeats: int
             "mission_acks": {int(k): v for k, v in sorted(report.mission_acks.items())},
             "commands_received": ap.commands_received, "setpoints_received": ap.setpoints_received,
             "setpoints_rejected": ap.setpoints_rejected, "alive_after_fuzz": alive_after_fuzz,
-            "flying": flying, "thread_exceptions": te.errors, "check_error": check_error, **checks,
+            "crashes": len(te.errors) + (not alive_after_fuzz),
+            "thread_exceptions": te.errors, "check_error": check_error,
+            "rss_mb": memory, "peak_rss_mb": round(max(peak_rss_mb(), *(m[2] for m in memory)), 1), **checks,
         }
+        if flyer is not None:
+            figures["mission_during_fuzz"] = flyer.figures()
     return figures

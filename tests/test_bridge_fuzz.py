@@ -5,7 +5,8 @@ with correct CRCs for every message of the dialect, unknown message ids, fake si
 frames with NaN/inf/huge values, broken fence uploads) go to both links of a running bridge from
 system 77; afterwards the bridge thread must be alive with no exception raised in it, heartbeats must
 arrive 1 s apart in sim time on both links, and a fresh client (system 245) must be able to set HOLD,
-upload the mission's fence and arm the vehicle.
+upload the mission's fence and arm the vehicle. The same fuzz then hits a hovering vehicle, and one that a
+client flies on an offboard mission, after which a fresh client must fly it.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ SPEED = 5.0
 def test_fuzzer_covers_every_kind():
     kinds = {d.kind for d in Fuzzer(seed=3).datagrams(2_000)}
     assert kinds == {"random", "truncated", "bitflip", "lenlie", "payload", "unknown", "signed", "absurd", "fence",
-                     "burst"}
+                     "plan", "burst"}
     assert Fuzzer(seed=3).datagrams(50)[-1].data == Fuzzer(seed=3).datagrams(50)[-1].data  # seeded
 
 
@@ -43,8 +44,22 @@ def test_bridge_survives_fuzz(seed):
 
 def test_bridge_survives_fuzz_in_flight():
     """The same fuzz at a vehicle hovering at 5 m: it may be crashed or landed (legitimately), not the bridge."""
-    fig = run(loopback_config(speed=SPEED), 3_000, 7, rate_hz=4000.0, heartbeats=3, flying=True)
+    fig = run(loopback_config(speed=SPEED), 3_000, 7, rate_hz=4000.0, heartbeats=3, phase="hover")
     assert not fig["thread_exceptions"], "an exception escaped the bridge thread:\n" + "\n".join(fig["thread_exceptions"])
     assert fig["alive_after_fuzz"]
     assert fig["check_error"] is None, fig["check_error"]
     assert fig["arm_result_after_fuzz"] is not None
+
+
+def test_a_mission_flown_through_the_fuzz_and_a_flight_after_it():
+    """A client flies an offboard mission over the fuzz's own socket (the fuzz may take the vehicle from it,
+    as any unauthenticated client may); afterwards a fresh client lands it if needed and flies a hop."""
+    fig = run(loopback_config(speed=SPEED), 6_000, 4, rate_hz=4000.0, heartbeats=3, phase="mission", samples=6)
+    assert fig["crashes"] == 0, "an exception escaped the bridge thread:\n" + "\n".join(fig["thread_exceptions"])
+    assert fig["check_error"] is None, fig["check_error"]
+    assert fig["flight_after_fuzz"] == "ok" and fig["hop_miss_m"] < 0.5
+    during = fig["mission_during_fuzz"]
+    assert during["arm_requests"] >= 1  # it took the vehicle up (how far it got depends on the machine's load)
+    assert during["heartbeats"] >= 2 and during["heartbeat_gap_max_ms"] <= 1000 + 25
+    assert [m[0] for m in fig["rss_mb"]] == [0, 1000, 2000, 3000, 4000, 5000, 6000]
+    assert all(m[2] > 0 for m in fig["rss_mb"])
