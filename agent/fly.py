@@ -525,6 +525,21 @@ class EmbeddedBridge:
 
 
 # ---------------------------------------------------------------------- records and the CLI
+IN_FLIGHT = "in_flight"
+"""``result.json``'s outcome from the flight's start until its end is written: a record still saying it
+after the process is gone is a flight whose process was stopped (killed) in the air, and the
+autopilot's failsafe had the vehicle (PX4's offboard loss: hold, then land)."""
+
+
+def write_started(out: Path, mission: Mission, connect: str) -> None:
+    """result.json at the start of the flight: outcome ``IN_FLIGHT`` (replaced, atomically, at its end)."""
+    record = {"outcome": IN_FLIGHT, "mission": mission.name, "connect": connect,
+              "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+              "reason": "the flight has not ended; if its process is gone, it was stopped in the air and the "
+                        "autopilot's failsafe took the vehicle (flight.jsonl has what it flew)"}
+    atomic_write(out / "result.json", lambda tmp: Path(tmp).write_text(json.dumps(record, indent=1)))
+
+
 def write_record(out: Path, mission: Mission, result: FlightResult, world=None) -> None:
     """result.json and the trajectory over the map (the simulator's drawing code)."""
     summary = {k: v for k, v in vars(result).items() if k not in ("path_ned",)}
@@ -561,7 +576,9 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
         config = replace(config, settle_alt_m=min(config.settle_alt_m, settle),
                          settle_speed_mps=min(config.settle_speed_mps, settle))
         log(f"embedded sitl_bridge: {connect}, camera {camera}, speed {speed_label(speed)}, lockstep")
-    flight_log = open(out / "flight.jsonl", "w") if out else None
+    if out:
+        write_started(out, m, connect)
+    flight_log = open(out / "flight.jsonl", "w", buffering=1) if out else None  # a line at a time: a kill keeps them
     link = cam = None
     world = load_mission_world(m) if virtual or (out and plot) else None
     try:

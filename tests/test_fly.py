@@ -22,6 +22,7 @@ from sim.camera import CameraModel
 from sim.mission import resolve_mission
 from sim.world import load_mission_world
 from sitl_bridge import Bridge
+from sitl_bridge.mavlink import common as M
 from sitl_bridge.mavlink import mavutil
 from sitl_bridge.ports import loopback_config
 from sitl_bridge.px4 import FlightMode
@@ -219,6 +220,63 @@ def test_ctrl_c_lands_the_vehicle(tmp_path):
     assert "D1: interrupted (Ctrl-C)" in text and "landed" in text.splitlines()[-2], text
     result = json.loads((tmp_path / "result.json").read_text())
     assert result["outcome"] == "interrupted" and result["landed"]
+
+
+def test_a_flight_killed_in_the_air_is_landed_by_the_failsafe_and_its_record_says_so(tmp_path):
+    """agent.fly against ``sitl_bridge serve`` (as against a PX4), killed with SIGKILL in offboard: the
+    autopilot's offboard-loss failsafe holds and then lands the vehicle, and the record left behind says
+    the flight never ended (``in_flight``), with whole lines of what it flew."""
+    import signal
+    import subprocess
+    import sys
+
+    from sitl_bridge.fuzz import drain
+    from sitl_bridge.process import ServeProcess, serve_ports
+
+    off, gcs_port, cam = serve_ports()
+    with ServeProcess("--speed", "8", "--offboard-port", str(off), "--gcs-port", str(gcs_port),
+                      "--camera-port", str(cam)) as serve:
+        assert serve.ready.wait(60.0), serve.output()
+        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=246)
+        proc = subprocess.Popen([sys.executable, "-u", "-m", "agent.fly", "--connect", f"udpin://127.0.0.1:{off}",
+                                 "--camera", f"udp://127.0.0.1:{cam}", "--no-plot", "--out", str(tmp_path)],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            lines = []
+            for line in proc.stdout:
+                lines.append(line)
+                if "the agent has control" in line:
+                    time.sleep(1.5)
+                    proc.kill()
+                    break
+            proc.wait(30)
+            assert proc.returncode == -signal.SIGKILL, "".join(lines)
+            drain(gcs)  # what piled up unread during the flight
+            texts, landed, armed, seen_armed = [], False, True, False
+            end = time.monotonic() + 60.0
+            while (armed or not landed) and time.monotonic() < end:  # what the ground station sees now
+                m = gcs.recv_match(type=["STATUSTEXT", "EXTENDED_SYS_STATE", "HEARTBEAT"], blocking=True, timeout=0.5)
+                if m is None or m.get_srcSystem() != 1:
+                    continue
+                if m.get_type() == "STATUSTEXT":
+                    texts.append(m.text)
+                elif m.get_type() == "EXTENDED_SYS_STATE":
+                    landed = m.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+                else:
+                    armed = bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+                    seen_armed |= armed
+            assert seen_armed, "the vehicle was not in the air when the flight was killed"
+            assert landed and not armed, (texts, serve.output()[-2000:])
+            assert any(t.startswith("Failsafe") for t in texts), texts
+        finally:
+            gcs.close()
+            if proc.poll() is None:
+                proc.kill()
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert result["outcome"] == "in_flight" and result["mission"] == "D1"
+    rows = [json.loads(line) for line in (tmp_path / "flight.jsonl").read_text().splitlines()]
+    assert any(r["mode"] == "OFFBOARD" for r in rows), rows[-3:]
+    assert rows[-1]["pos_ned"][2] < -1.0  # the last thing it knew: in the air
 
 
 def test_actions_are_decoded_within_the_autopilots_speed_limits():
