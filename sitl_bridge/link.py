@@ -186,7 +186,10 @@ class UdpLink:
             return []
         good = []
         for m in msgs:
-            if m.get_type() in ("BAD_DATA", "UNKNOWN") or m.get_srcSystem() == self.mav.srcSystem and \
+            # pymavlink names a message of an unknown id UNKNOWN_<id> and checks no signature on it: not ours to
+            # handle, and (on a signed link) not authenticated, so it neither counts nor takes the peer
+            if m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN") or \
+                    m.get_srcSystem() == self.mav.srcSystem and \
                     m.get_srcComponent() == COMP_ID:
                 self.stats.bad_frames += m.get_type() == "BAD_DATA"
                 continue

@@ -389,6 +389,35 @@ def test_signing_obeys_signed_refuses_unsigned_wrong_key_and_replay():
         assert ap.armed
 
 
+def test_on_a_signed_link_a_strangers_unknown_message_does_not_take_the_telemetry():
+    """Found by the fuzz: pymavlink checks no signature on a message id it does not know, and the bridge took
+    the sender of one for the link's peer, so an unauthenticated stranger could have the vehicle's telemetry
+    sent to itself. Now such a frame is dropped before it counts."""
+    import hashlib
+    import socket
+
+    from sitl_bridge.fuzz import frame_v2
+
+    key = "correct horse battery staple"
+    cfg = loopback_config(signing_key=key, **FAST)
+    with Bridge(cfg):
+        m = connect(cfg.offboard_port)
+        m.setup_signing(hashlib.sha256(key.encode()).digest(), sign_outgoing=True)
+        stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        stranger.bind(("127.0.0.1", 0))
+        stranger.settimeout(1.0)
+        try:
+            for seq in range(5):
+                stranger.sendto(frame_v2(60_000 + seq, b"\x01\x02\x03", seq, crc_extra=0), ("127.0.0.1",
+                                                                                         cfg.offboard_bind_port))
+            with pytest.raises(socket.timeout):
+                stranger.recv(65535)  # 1 s of wall time, 8 s of the vehicle's: not one message to it
+        finally:
+            stranger.close()
+        drain(m)
+        assert wait_for(m, "ATTITUDE") is not None  # the signed client still has the telemetry
+
+
 def _signed_client_is_obeyed(port: int, key: str) -> bool:
     """A signed client (SHA-256 of ``key``) gets its command answered; an unsigned one does not."""
     import hashlib
