@@ -30,7 +30,6 @@ import json
 import math
 import random
 import sys
-import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -177,8 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="flight i uses seed + i")
     p.add_argument("--mission", default="missions/D1.yaml", help="its geofence box, home and wind")
     p.add_argument("--world", default="open",
-                   help="'open' (an empty field: nothing to hit on the way to the fence) or a world reference "
-                        "(neighborhood, procedural:SEED, a file), where flights may end against an obstacle first")
+                   help="a world reference: 'open' (the built-in empty field: nothing to hit on the way to the fence), "
+                        "neighborhood, procedural:SEED or a file, where flights may end against an obstacle first")
     p.add_argument("--dynamics", choices=("reduced", "jsbsim"), default="reduced")
     p.add_argument("--wind", type=float, default=0.0, help="m/s added to the mission's north wind")
     p.add_argument("--turbulence", type=float, default=0.0,
@@ -192,11 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=None, help="JSON record")
     args = p.parse_args(argv)
     mission = resolve_mission(args.mission)
-    tmp = tempfile.TemporaryDirectory()
     world = args.world
-    if world == "open":
-        world = str(Path(tmp.name) / "open_field.yaml")
-        Path(world).write_text("name: open-field\n")
     meter = LoadMeter()
     rows, t0 = [], time.perf_counter()
     for i in range(args.flights):

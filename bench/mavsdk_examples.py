@@ -162,10 +162,8 @@ def main(argv: list[str] | None = None) -> int:
     meter = LoadMeter()
     results = []
     with tempfile.TemporaryDirectory() as tmp:
-        world = Path(tmp) / "open_field.yaml"
-        world.write_text("name: open-field\n")
         mission = Path(tmp) / "open_field_mission.yaml"
-        mission.write_text(OPEN_FIELD_MISSION.format(world=world, **PX4_SITL_HOME))
+        mission.write_text(OPEN_FIELD_MISSION.format(world="open", **PX4_SITL_HOME))
         for name in names:
             r = run_example(name, args.examples, args.python, mission, args.timeout, args.endless)
             results.append(r)
