@@ -46,6 +46,8 @@ def print_phase(fig: dict, speed: float, seed: int) -> bool:
           f"{fig['setpoints_received']} setpoints ({fig['setpoints_rejected']} rejected), "
           f"MISSION_ACKs by MAV_MISSION_RESULT {fig['mission_acks']}")
     print("replies        " + ", ".join(f"{k} {v}" for k, v in fig["replies"].items()))
+    print(f"lost           dropped at the fuzz's full sockets {fig['receive_drops']}, bridge send errors "
+          f"{fig['bridge_send_errors']}; sent to the stranger while it held a peer: {fig['replies_to_stranger']}")
     mem = fig["rss_mb"]
     warm = mem[max(len(mem) // 10, 1)] if len(mem) > 1 else mem[0]
     fig["rss_growth_after_warmup_mb"] = round(mem[-1][2] - warm[2], 1)
@@ -82,10 +84,13 @@ def print_phase(fig: dict, speed: float, seed: int) -> bool:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--datagrams", type=int, default=1_000_000, help="datagrams per phase")
-    ap.add_argument("--phases", default="mission", help=f"comma-separated, of {', '.join(PHASES)}")
+    ap.add_argument("--phases", default="mission,signed", help=f"comma-separated, of {', '.join(PHASES)}")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--speed", type=float, default=5.0, help="bridge sim-time factor during the fuzz")
     ap.add_argument("--rate", type=float, default=4000.0, help="datagrams per wall second")
+    ap.add_argument("--world", default="open",
+                    help="the bridge's world: 'open' (the built-in empty field, where neither the fuzz's setpoints "
+                         "nor the mission can hit anything) or any world reference")
     ap.add_argument("--out", default=None, help="also write the JSON here")
     args = ap.parse_args(argv)
     phases = [p.strip() for p in args.phases.split(",") if p.strip()]
@@ -103,7 +108,7 @@ def main(argv=None) -> int:
             print(f"  {name}: {sent}/{n} datagrams, {rate:.0f}/s, ETA {(n - sent) / rate / 60:.1f} min; "
                   f"{vehicle_s:.0f} s of vehicle time, resident {rss} MB", flush=True)
 
-        fig = run(loopback_config(speed=args.speed), args.datagrams, args.seed, args.rate, phase=name,
+        fig = run(loopback_config(speed=args.speed, world=args.world), args.datagrams, args.seed, args.rate, phase=name,
                   progress=progress)
         ok &= print_phase(fig, args.speed, args.seed)
         fig["thread_exceptions"] = len(fig["thread_exceptions"])

@@ -58,6 +58,7 @@ The bench's CLI is ``bench/bridge_fuzz.py`` (a long fuzz, a million datagrams by
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import random
@@ -75,6 +76,7 @@ from pymavlink.generator.mavcrc import x25crc
 from sitl_bridge.fence import (CIRCLE_EXCLUSION, CIRCLE_INCLUSION, POLYGON_EXCLUSION, POLYGON_INCLUSION,
                                RETURN_POINT, box_items)
 from sitl_bridge.mavlink import common as mavlink
+from sitl_bridge.link import SIGNING_EPOCH_S, signing_key
 from sitl_bridge.mavlink import mavutil
 from sitl_bridge.params import SPECS
 from sitl_bridge.px4 import FORCE_MAGIC, FlightMode, TypeMask, decode_custom_mode
@@ -506,15 +508,41 @@ class FuzzReport:
     acks: Counter = field(default_factory=Counter)
     mission_acks: Counter = field(default_factory=Counter)
     exceptions: list = field(default_factory=list)
+    stranger_replies: Counter = field(default_factory=Counter)
+    """What the bridge sent to the stranger socket while it held a link's peer (by message type)."""
+    receive_drops: dict = field(default_factory=dict)
+    """Datagrams the kernel dropped at each fuzz socket (its receive buffer full), by link."""
+
+
+def udp_drops(sock: socket.socket) -> int | None:
+    """Datagrams the kernel dropped at ``sock`` for want of buffer (Linux /proc/net/udp), None elsewhere."""
+    port = sock.getsockname()[1]
+    try:
+        with open("/proc/net/udp") as f:
+            for line in f.readlines()[1:]:
+                cols = line.split()
+                if int(cols[1].split(":")[1], 16) == port:
+                    return int(cols[12])
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
 
 
 POSITION_ONLY = int(TypeMask.VELOCITY_IGNORE | TypeMask.ACCEL_IGNORE | TypeMask.YAW_IGNORE | TypeMask.YAW_RATE_IGNORE)
 
 
+def patrol_square(fence, side_m: float = 20.0) -> tuple[list[tuple[float, float]], float]:
+    """A square from home (north, east corners) and an altitude for ``PatrolFlyer`` inside the box ``fence``
+    (a ``sim.mission.Geofence``), 2 m or more from its faces."""
+    north = side_m if fence.north_max_m - 2.0 >= side_m else -side_m
+    east = side_m if fence.east_max_m - 2.0 >= side_m else -side_m
+    return [(0.0, 0.0), (north, 0.0), (north, east), (0.0, east)], min(8.0, fence.alt_max_m - 3.0)
+
+
 class PatrolFlyer:
     """A client flying an offboard mission through the fuzz's own offboard socket, as an operator whose radio
-    link an attacker shares: arm, take off, then position setpoints around a square at ``alt_m``, lap after
-    lap. It sees only what the vehicle sends back on that link (HEARTBEAT for mode, arming and a crash,
+    link an attacker shares: arm, take off, then position setpoints around a square at ``alt_m``
+    (``patrol_square``), lap after lap. It sees only what the vehicle sends back on that link (HEARTBEAT for mode, arming and a crash,
     LOCAL_POSITION_NED, asked for again when the fuzz has slowed it) and, in vehicle time, sends a setpoint
     every 100 ms and at most one command a second. Whenever the fuzz's valid commands land it, disarm it
     or take it out of offboard, it takes over again; a crash ends its mission."""
@@ -522,10 +550,16 @@ class PatrolFlyer:
     SYSID = 246
     SETPOINT_MS, COMMAND_MS = 100, 1000
 
-    def __init__(self, home_alt_amsl_m: float, alt_m: float = 10.0, side_m: float = 20.0):
+    def __init__(self, home_alt_amsl_m: float, corners_ne: list[tuple[float, float]], alt_m: float,
+                 key: bytes | None = None):
         self.mav = M.MAVLink(None, srcSystem=self.SYSID, srcComponent=1)
+        if key is not None:  # MAVLink 2 signing, as the bridge's own links sign (sitl_bridge.link)
+            self.mav.signing.secret_key = key
+            self.mav.signing.link_id = 0
+            self.mav.signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 1e5)
+            self.mav.signing.sign_outgoing = True
         self.takeoff_alt_amsl_m, self.alt_m = home_alt_amsl_m + alt_m, alt_m
-        self.corners = [(0.0, 0.0), (side_m, 0.0), (side_m, side_m), (0.0, side_m)]
+        self.corners = list(corners_ne)
         self.t_ms = 0  # vehicle time: the newest time_boot_ms heard
         self.armed = self.crashed = False
         self.mode = None
@@ -592,11 +626,12 @@ class PatrolFlyer:
                 self.stats["takeoff_requests"] += 1
             return
         if t - self.setpoint_ms >= self.SETPOINT_MS:
-            n, e = self.corners[self.corner % 4]
+            k = len(self.corners)
+            n, e = self.corners[self.corner % k]
             if math.hypot(self.pos_ned[0] - n, self.pos_ned[1] - e) < 1.5 and in_offboard:
                 self.corner += 1
                 self.stats["corners_reached"] += 1
-                n, e = self.corners[self.corner % 4]
+                n, e = self.corners[self.corner % k]
             send(self.mav.set_position_target_local_ned_encode(t, 1, 1, M.MAV_FRAME_LOCAL_NED, POSITION_ONLY, n, e,
                                                                -self.alt_m, 0, 0, 0, 0, 0, 0, 0, 0))
             self.setpoint_ms = t
@@ -617,7 +652,7 @@ class PatrolFlyer:
         if self.offboard_since_ms is not None:
             st["offboard_ms"] = st.get("offboard_ms", 0) + self.t_ms - self.offboard_since_ms
         gaps = [b - a for a, b in zip(self.heartbeat_ms, self.heartbeat_ms[1:])]
-        out = {"laps": self.corner // 4, "vehicle_s": round(self.t_ms / 1e3, 1),
+        out = {"laps": self.corner // len(self.corners), "vehicle_s": round(self.t_ms / 1e3, 1),
                "offboard_s": round(st.pop("offboard_ms", 0) / 1e3, 1), "crashed": self.crashed,
                "heartbeats": len(self.heartbeat_ms), "heartbeat_gap_max_ms": max(gaps, default=None),
                "heartbeat_gaps_over_1500_ms": sum(g > 1500 for g in gaps)}
@@ -636,12 +671,16 @@ def fuzz_bridge(bridge: Bridge, datagrams: Iterable[Datagram], rate_hz: float = 
     for name, port, bind in (("offboard", cfg.offboard_port, cfg.offboard_bind_port),
                              ("gcs", cfg.gcs_port, cfg.gcs_bind_port)):
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)  # replies pile up between drains
         s.bind((host, port))
         s.setblocking(False)
         socks[name] = (s, (host, bind))
     stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
     stranger.bind((host, 0))
     stranger.setblocking(False)
+    stranger_parser = M.MAVLink(None, srcSystem=CHECK_SYSID, srcComponent=1)
+    stranger_parser.robust_parsing = True
     parsers = {name: M.MAVLink(None, srcSystem=CHECK_SYSID, srcComponent=1) for name in socks}
     for parser in parsers.values():
         parser.robust_parsing = True
@@ -668,6 +707,7 @@ def fuzz_bridge(bridge: Bridge, datagrams: Iterable[Datagram], rate_hz: float = 
             report.kinds[d.kind] += 1
             if k % 32 == 31:
                 _drain(socks, parsers, report, flyer)
+                _drain({"stranger": (stranger, None)}, {"stranger": stranger_parser}, report, stranger=True)
                 fly()
                 ahead = (k + 1) / rate_hz - (time.perf_counter() - t0)
                 if ahead > 0:
@@ -680,6 +720,9 @@ def fuzz_bridge(bridge: Bridge, datagrams: Iterable[Datagram], rate_hz: float = 
                         addr)
         time.sleep(0.2)
         _drain(socks, parsers, report, flyer)
+        _drain({"stranger": (stranger, None)}, {"stranger": stranger_parser}, report, stranger=True)
+        report.receive_drops = {name: udp_drops(s) for name, (s, _) in socks.items()}
+        report.receive_drops["stranger"] = udp_drops(stranger)
     finally:
         for s, _ in socks.values():
             s.close()
@@ -688,7 +731,7 @@ def fuzz_bridge(bridge: Bridge, datagrams: Iterable[Datagram], rate_hz: float = 
     return report
 
 
-def _drain(socks, parsers, report: FuzzReport, flyer: PatrolFlyer | None = None) -> None:
+def _drain(socks, parsers, report: FuzzReport, flyer: PatrolFlyer | None = None, stranger: bool = False) -> None:
     for name, (sock, _) in socks.items():
         while True:
             try:
@@ -701,6 +744,9 @@ def _drain(socks, parsers, report: FuzzReport, flyer: PatrolFlyer | None = None)
                 continue
             for m in msgs:
                 t = m.get_type()
+                if stranger:
+                    report.stranger_replies[t] += 1
+                    continue
                 report.replies[t] += 1
                 if t == "COMMAND_ACK":
                     report.acks[m.result] += 1
@@ -796,13 +842,15 @@ def upload_items(conn, mission_type: int, rows, timeout_s: float = 5.0):
     return None
 
 
-def check_bridge(bridge: Bridge, heartbeats: int = 5, phase: str = "ground", out: dict | None = None) -> dict:
+def check_bridge(bridge: Bridge, heartbeats: int = 5, phase: str = "ground", out: dict | None = None,
+                 key: bytes | None = None) -> dict:
     """The checks after a fuzz of ``phase`` (``PHASES``); returns the figures (raises AssertionError on a failure).
 
     ``hover``: the fuzz hit a vehicle in the air, which it may have crashed or disarmed in flight (then
     arming is rightly denied): arming is tried and recorded, and the telemetry must be finite instead.
     ``mission``: a fresh client must then fly (``fly_after``). The figures go into ``out`` (if given) as
-    they are measured, so that a failed check keeps those before it."""
+    they are measured, so that a failed check keeps those before it. ``key``: the links are signed, and the
+    checker signs with it."""
     cfg = bridge.config
     assert bridge.is_alive(), "the bridge thread died"
     out = {} if out is None else out
@@ -810,6 +858,8 @@ def check_bridge(bridge: Bridge, heartbeats: int = 5, phase: str = "ground", out
     try:
         for name, port in (("offboard", cfg.offboard_port), ("gcs", cfg.gcs_port)):
             conns[name] = mavutil.mavlink_connection(f"udpin:{cfg.host}:{port}", source_system=CHECK_SYSID)
+            if key is not None:
+                conns[name].setup_signing(key, sign_outgoing=True, link_id=0 if name == "offboard" else 1)
             # the fuzz may have raised every stream to the tick rate: room for the backlog of the other link
             conns[name].port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
         timeout = 3.0 + (heartbeats + 2) * 1.0 / min(cfg.speed, 100.0) * 1.5
@@ -1000,9 +1050,12 @@ def take_off(bridge: Bridge, alt_m: float = 5.0, timeout_s: float = 30.0) -> Non
         conn.close()
 
 
-PHASES = ("ground", "hover", "mission")
+PHASES = ("ground", "hover", "mission", "signed")
 """What the fuzz hits: a vehicle on the ground; one hovering at 5 m; one flying an offboard mission
-(``PatrolFlyer``) whose client shares the offboard link with the fuzz."""
+(``PatrolFlyer``) whose client shares the offboard link with the fuzz; the same on links signed with a
+key (MAVLink 2 signing) that the mission's client and the checker hold and the fuzz does not."""
+SIGNED_PHASE_KEY = "00" * 31 + "01"
+"""The ``signed`` phase's key, as ``BridgeConfig.signing_key`` takes it (64 hex digits; a test key)."""
 
 
 def rss_mb() -> float:
@@ -1031,10 +1084,15 @@ def run(config: BridgeConfig, n: int, seed: int, rate_hz: float, heartbeats: int
     datagrams sent, vehicle s, MB) and passed to ``progress(sent, n, vehicle_s, rss_mb)`` if given."""
     if phase not in PHASES:
         raise ValueError(f"phase must be one of {PHASES}, got {phase!r}")
+    key = signing_key(SIGNED_PHASE_KEY) if phase == "signed" else None
+    if key is not None:
+        config = dataclasses.replace(config, signing_key=SIGNED_PHASE_KEY)
     with ThreadErrors() as te, Bridge(config) as bridge:
         if phase == "hover":
             take_off(bridge)
-        flyer = PatrolFlyer(bridge.mission.home.alt_m) if phase == "mission" else None
+        flyer = None
+        if phase in ("mission", "signed"):
+            flyer = PatrolFlyer(bridge.mission.home.alt_m, *patrol_square(bridge.mission.geofence), key=key)
         sim0 = bridge.now_us
         memory = [[0, 0.0, round(rss_mb(), 1)]]
 
@@ -1053,7 +1111,7 @@ def run(config: BridgeConfig, n: int, seed: int, rate_hz: float, heartbeats: int
         check_error = None
         try:
             if alive_after_fuzz:
-                check_bridge(bridge, heartbeats, phase, out=checks)
+                check_bridge(bridge, heartbeats, "mission" if phase == "signed" else phase, out=checks, key=key)
         except AssertionError as e:
             check_error = str(e)
         figures = {
@@ -1064,6 +1122,9 @@ def run(config: BridgeConfig, n: int, seed: int, rate_hz: float, heartbeats: int
             "bridge_messages": {k: v["messages"] for k, v in stats["links"][0].items()},
             "bridge_bad_frames": {k: v["bad_frames"] for k, v in stats["links"][0].items()},
             "overruns": stats["overruns"], "replies": dict(report.replies.most_common(12)),
+            "replies_to_stranger": dict(report.stranger_replies.most_common()),
+            "receive_drops": report.receive_drops,
+            "bridge_send_errors": {k: v["send_errors"] for k, v in stats["links"][0].items()},
             "command_acks": {int(k): v for k, v in sorted(report.acks.items())},
             "mission_acks": {int(k): v for k, v in sorted(report.mission_acks.items())},
             "commands_received": ap.commands_received, "setpoints_received": ap.setpoints_received,

@@ -54,7 +54,8 @@ def test_bridge_survives_fuzz_in_flight():
 def test_a_mission_flown_through_the_fuzz_and_a_flight_after_it():
     """A client flies an offboard mission over the fuzz's own socket (the fuzz may take the vehicle from it,
     as any unauthenticated client may); afterwards a fresh client lands it if needed and flies a hop."""
-    fig = run(loopback_config(speed=SPEED), 6_000, 4, rate_hz=4000.0, heartbeats=3, phase="mission", samples=6)
+    fig = run(loopback_config(speed=SPEED, world="open"), 6_000, 4, rate_hz=4000.0, heartbeats=3, phase="mission",
+              samples=6)
     assert fig["crashes"] == 0, "an exception escaped the bridge thread:\n" + "\n".join(fig["thread_exceptions"])
     assert fig["check_error"] is None, fig["check_error"]
     assert fig["flight_after_fuzz"] == "ok" and fig["hop_miss_m"] < 0.5
