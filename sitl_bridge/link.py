@@ -32,6 +32,14 @@ MAX_INTERVAL_US = 2**31 - 1
 """The longest stream interval, us (36 min): the most MESSAGE_INTERVAL's int32 can report."""
 
 
+def signing_timestamp(now_s: float | None = None) -> int:
+    """MAVLink 2 signing's timestamp for wall time ``now_s`` (now if None): 10 us units since 2015. pymavlink only
+    adds 1 per frame it signs, so a link sending fewer than 100,000 frames a second falls behind the clock, and
+    after a minute a client that connects afresh takes its frames for a stale stream and drops them all (its
+    new-stream window is one minute): the link moves its timestamp up to the clock before each frame."""
+    return int(((time.time() if now_s is None else now_s) - SIGNING_EPOCH_S) * 1e5)
+
+
 def signing_key(text: str) -> bytes:
     """A 32-byte signing key from 64 hex digits, or the SHA-256 of a passphrase (as MAVProxy does)."""
     text = text.strip()
@@ -103,7 +111,7 @@ class UdpLink:
             for m in (self.mav, self.rx):
                 m.signing.secret_key = key
                 m.signing.link_id = link_id
-                m.signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 1e5)
+                m.signing.timestamp = signing_timestamp()
                 m.signing.allow_unsigned_callback = self._reject_unsigned
             self.mav.signing.sign_outgoing = True
         self.default_rates = dict(rates_hz)
@@ -201,6 +209,9 @@ class UdpLink:
         """Send ``message`` to the peer (None: nothing, a stream with nothing to say now)."""
         if message is None:
             return
+        signing = self.mav.signing
+        if signing.sign_outgoing:  # the clock, not a count: see signing_timestamp
+            signing.timestamp = max(signing.timestamp, signing_timestamp())
         try:
             self.sock.sendto(message.pack(self.mav), self.peer)
             self.stats.sent += 1

@@ -418,6 +418,27 @@ def test_on_a_signed_link_a_strangers_unknown_message_does_not_take_the_telemetr
         assert wait_for(m, "ATTITUDE") is not None  # the signed client still has the telemetry
 
 
+def test_a_signed_link_up_for_long_still_authenticates_to_a_client_that_connects_afresh():
+    """Found by the signed fuzz: pymavlink adds 1 (10 us) to the signing timestamp per frame, so a link that
+    had been up for ten minutes signed with a time minutes behind the clock, and a client connecting then
+    dropped every frame as a stale stream (pymavlink accepts a new stream at most one minute behind its
+    clock). The link keeps its timestamp at the clock. Here the link is made to have run long."""
+    import hashlib
+
+    key = "correct horse battery staple"
+    cfg = loopback_config(signing_key=key, **FAST)
+    with Bridge(cfg) as bridge:
+        for pair in bridge.links:
+            for link in pair:
+                link.mav.signing.timestamp -= 10 * 60 * 100_000  # as if sent for ten minutes at a count's pace
+        m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{cfg.offboard_port}", source_system=245)
+        try:
+            m.setup_signing(hashlib.sha256(key.encode()).digest(), sign_outgoing=True)
+            assert m.wait_heartbeat(timeout=5.0) is not None, "the fresh client dropped the vehicle's signed frames"
+        finally:
+            m.close()
+
+
 def _signed_client_is_obeyed(port: int, key: str) -> bool:
     """A signed client (SHA-256 of ``key``) gets its command answered; an unsigned one does not."""
     import hashlib
