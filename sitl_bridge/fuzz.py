@@ -76,7 +76,7 @@ from pymavlink.generator.mavcrc import x25crc
 from sitl_bridge.fence import (CIRCLE_EXCLUSION, CIRCLE_INCLUSION, POLYGON_EXCLUSION, POLYGON_INCLUSION,
                                RETURN_POINT, box_items)
 from sitl_bridge.mavlink import common as mavlink
-from sitl_bridge.link import SIGNING_EPOCH_S, signing_key
+from sitl_bridge.link import signing_key, signing_timestamp
 from sitl_bridge.mavlink import mavutil
 from sitl_bridge.params import SPECS
 from sitl_bridge.px4 import FORCE_MAGIC, FlightMode, TypeMask, decode_custom_mode
@@ -508,6 +508,8 @@ class FuzzReport:
     acks: Counter = field(default_factory=Counter)
     mission_acks: Counter = field(default_factory=Counter)
     exceptions: list = field(default_factory=list)
+    acks_by_command: Counter = field(default_factory=Counter)
+    """The fuzz's commands' COMMAND_ACKs by (command, MAV_RESULT)."""
     stranger_replies: Counter = field(default_factory=Counter)
     """What the bridge sent to the stranger socket while it held a link's peer (by message type)."""
     receive_drops: dict = field(default_factory=dict)
@@ -556,7 +558,7 @@ class PatrolFlyer:
         if key is not None:  # MAVLink 2 signing, as the bridge's own links sign (sitl_bridge.link)
             self.mav.signing.secret_key = key
             self.mav.signing.link_id = 0
-            self.mav.signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 1e5)
+            self.mav.signing.timestamp = signing_timestamp()
             self.mav.signing.sign_outgoing = True
         self.takeoff_alt_amsl_m, self.alt_m = home_alt_amsl_m + alt_m, alt_m
         self.corners = list(corners_ne)
@@ -750,6 +752,8 @@ def _drain(socks, parsers, report: FuzzReport, flyer: PatrolFlyer | None = None,
                 report.replies[t] += 1
                 if t == "COMMAND_ACK":
                     report.acks[m.result] += 1
+                    if m.target_system == FUZZ_SYSID:  # the fuzz's own commands, not the mission client's
+                        report.acks_by_command[(m.command, m.result)] += 1
                 elif t == "MISSION_ACK":
                     report.mission_acks[m.type] += 1
                 if flyer is not None and name == "offboard":
@@ -1050,6 +1054,16 @@ def take_off(bridge: Bridge, alt_m: float = 5.0, timeout_s: float = 30.0) -> Non
         conn.close()
 
 
+def _by_command(counts: Counter) -> dict:
+    """{command name: {MAV_RESULT name: count}} from (command, result) counts."""
+    out: dict = {}
+    for (cmd, result), n in sorted(counts.items()):
+        name = M.enums["MAV_CMD"][cmd].name if cmd in M.enums["MAV_CMD"] else str(cmd)
+        res = M.enums["MAV_RESULT"][result].name if result in M.enums["MAV_RESULT"] else str(result)
+        out.setdefault(name, {})[res.removeprefix("MAV_RESULT_")] = n
+    return out
+
+
 PHASES = ("ground", "hover", "mission", "signed")
 """What the fuzz hits: a vehicle on the ground; one hovering at 5 m; one flying an offboard mission
 (``PatrolFlyer``) whose client shares the offboard link with the fuzz; the same on links signed with a
@@ -1126,6 +1140,7 @@ def run(config: BridgeConfig, n: int, seed: int, rate_hz: float, heartbeats: int
             "receive_drops": report.receive_drops,
             "bridge_send_errors": {k: v["send_errors"] for k, v in stats["links"][0].items()},
             "command_acks": {int(k): v for k, v in sorted(report.acks.items())},
+            "command_acks_by_command": _by_command(report.acks_by_command),
             "mission_acks": {int(k): v for k, v in sorted(report.mission_acks.items())},
             "commands_received": ap.commands_received, "setpoints_received": ap.setpoints_received,
             "setpoints_rejected": ap.setpoints_rejected, "alive_after_fuzz": alive_after_fuzz,
