@@ -1,19 +1,21 @@
 """Fuzz the MAVLink bridge: hostile datagrams on both links, then check that it still flies.
 
 A thin CLI over ``sitl_bridge.fuzz`` (the datagram kinds, the checks after the fuzz and the phases are
-described there). By default one phase, ``mission``: a million datagrams at a vehicle that a client
-flies on an offboard mission through them (over the fuzz's own offboard socket), then a fresh client
-lands it if it is still up and flies it again. ``--phases ground,hover,mission`` runs each phase on a
-fresh bridge on free loopback ports.
+described there). By default two phases over the built-in open field, each on a fresh bridge on free
+loopback ports: ``mission``, a million datagrams at a vehicle that a client flies on an offboard mission
+through them (over the fuzz's own offboard socket), then a fresh client lands it if it is still up and
+flies it again; and ``signed``, the same on links signed with a key the fuzz does not have.
 
-Run:  python bench/bridge_fuzz.py                           (1,000,000 datagrams, about 5 min on 2 cores)
+Run:  python bench/bridge_fuzz.py                     (2 x 1,000,000 datagrams, about 10 min on 2 cores)
       python bench/bridge_fuzz.py --datagrams 5000 --phases ground,hover --seed 2
       python bench/bridge_fuzz.py --out results/bridge_fuzz/million.json
-It prints progress twenty times a phase (rate, ETA, vehicle time, memory). The last stdout line is one JSON object (``--out`` also writes it, atomically): per phase the datagrams,
-crashes (exceptions escaping the bridge thread, or the thread dead), heartbeat gaps during the fuzz
-(as the mission's client heard them) and after it, the mission's and the flight after's outcome, and
-the process's resident memory sampled during the fuzz with its peak. ``tests/test_bridge_fuzz.py``
-runs short fuzzes.
+It prints progress twenty times a phase (rate, ETA, vehicle time, memory). The last stdout line is one
+JSON object (``--out`` also writes it, atomically): per phase the datagrams, crashes (exceptions
+escaping the bridge thread, or the thread dead), heartbeat gaps during the fuzz (as the mission's
+client heard them) and after it, the mission's and the flight after's outcome, what went to a stranger,
+and the process's resident memory sampled during the fuzz with its peak. It exits 1 when a phase
+crashed, failed a check or had a heartbeat gap over 1.5 s. ``tests/test_bridge_fuzz.py`` runs short
+fuzzes.
 """
 
 from __future__ import annotations

@@ -6,7 +6,8 @@ field by default: a policy's collision would end a vehicle's soak, since a crash
 again, as PX4 after a flight termination; ``--world neighborhood`` flies the street). In this process
 one agent thread per vehicle flies the shipped generalist with ``agent.fly.Flight`` -- the same
 ``VehicleLink`` and depth stream for the whole soak, as a companion computer holds them -- to D1, D2,
-D3, D1, ..., lands there, takes off again and comes home (DO_REPOSITION over the pad, LAND); and one monitor reads every vehicle's GCS link.
+D3, D1, ..., lands there, takes off again and comes home (DO_REPOSITION over the pad, LAND); and one
+monitor reads every vehicle's GCS link.
 
 Every ``--sample-s`` (wall) it records the bridge process's resident memory, open file descriptors,
 threads and CPU time (from /proc), this process's memory and descriptors, and each vehicle's stream
@@ -179,7 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--vehicles", type=int, default=10)
     p.add_argument("--vehicle-s", type=float, default=3600.0, help="vehicle seconds to soak (at 1x, wall too)")
     p.add_argument("--sample-s", type=float, default=120.0, help="wall seconds between samples")
-    p.add_argument("--world", default="open", help="serve's --world: 'open' (the built-in empty field), neighborhood, ...")
+    p.add_argument("--world", default="open",
+                   help="serve's --world: 'open' (the built-in empty field), neighborhood, ...")
     p.add_argument("--model", default=None, help="network (default: the shipped generalist)")
     p.add_argument("--out", default=None, help="JSON record")
     args = p.parse_args(argv)

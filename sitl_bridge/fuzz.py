@@ -33,7 +33,8 @@ system id 77, so the checker's 245 and the mission flyer's 246 are strangers to 
 The fuzz never sends a *valid* arm command (param1 exactly 1), nor a forced disarm (param2 21196, the
 kill switch: in the air the vehicle falls and is wrecked, as the bridge's tests check), and never
 changes the ATTITUDE stream interval: the vehicle stays on the ground unless a phase flies it, and can
-fly after the fuzz, so the checks after it stay meaningful. It does try to change HEARTBEAT's (off, absurd rates), which the bridge must refuse.
+fly after the fuzz, so the checks after it stay meaningful. It does try to change HEARTBEAT's (off,
+absurd rates), which the bridge must refuse.
 Most datagrams come from sockets bound to the ports the bridge sends to (its peers stay there); a few
 from a stranger socket, after which a valid frame from the right socket restores the peer.
 
@@ -544,10 +545,11 @@ def patrol_square(fence, side_m: float = 20.0) -> tuple[list[tuple[float, float]
 class PatrolFlyer:
     """A client flying an offboard mission through the fuzz's own offboard socket, as an operator whose radio
     link an attacker shares: arm, take off, then position setpoints around a square at ``alt_m``
-    (``patrol_square``), lap after lap. It sees only what the vehicle sends back on that link (HEARTBEAT for mode, arming and a crash,
-    LOCAL_POSITION_NED, asked for again when the fuzz has slowed it) and, in vehicle time, sends a setpoint
-    every 100 ms and at most one command a second. Whenever the fuzz's valid commands land it, disarm it
-    or take it out of offboard, it takes over again; a crash ends its mission."""
+    (``patrol_square``), lap after lap. It sees only what the vehicle sends back on that link (HEARTBEAT
+    for mode, arming and a crash; LOCAL_POSITION_NED, asked for again when the fuzz has slowed it) and, in
+    vehicle time, sends a setpoint every 100 ms and at most one command a second. Whenever the fuzz's
+    valid commands land it or take it out of offboard, it takes over again; a crash ends its mission.
+    ``key``: it signs (MAVLink 2), as the bridge's own links do (``sitl_bridge.link``)."""
 
     SYSID = 246
     SETPOINT_MS, COMMAND_MS = 100, 1000
@@ -555,7 +557,7 @@ class PatrolFlyer:
     def __init__(self, home_alt_amsl_m: float, corners_ne: list[tuple[float, float]], alt_m: float,
                  key: bytes | None = None):
         self.mav = M.MAVLink(None, srcSystem=self.SYSID, srcComponent=1)
-        if key is not None:  # MAVLink 2 signing, as the bridge's own links sign (sitl_bridge.link)
+        if key is not None:
             self.mav.signing.secret_key = key
             self.mav.signing.link_id = 0
             self.mav.signing.timestamp = signing_timestamp()
