@@ -1057,12 +1057,14 @@ def take_off(bridge: Bridge, alt_m: float = 5.0, timeout_s: float = 30.0) -> Non
 
 
 def _by_command(counts: Counter) -> dict:
-    """{command name: {MAV_RESULT name: count}} from (command, result) counts."""
+    """{command name: {MAV_RESULT name: count}} from (command, result) counts; the random ids the fuzz sends
+    beside ``KNOWN_COMMANDS`` go together under "other ids"."""
     out: dict = {}
     for (cmd, result), n in sorted(counts.items()):
-        name = M.enums["MAV_CMD"][cmd].name if cmd in M.enums["MAV_CMD"] else str(cmd)
+        name = M.enums["MAV_CMD"][cmd].name if cmd in KNOWN_COMMANDS else "other ids"
         res = M.enums["MAV_RESULT"][result].name if result in M.enums["MAV_RESULT"] else str(result)
-        out.setdefault(name, {})[res.removeprefix("MAV_RESULT_")] = n
+        res = res.removeprefix("MAV_RESULT_")
+        out.setdefault(name, {})[res] = out.get(name, {}).get(res, 0) + n
     return out
 
 
