@@ -22,12 +22,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
-from pathlib import Path
 
 from machine import LoadMeter  # bench/machine.py, next to this script
+from record import write_record
 
 from sitl_bridge.fuzz import PHASES, run
 from sitl_bridge.ports import loopback_config
@@ -121,11 +120,7 @@ def main(argv=None) -> int:
     result["ok"] = bool(ok)
     text = json.dumps(result)
     if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
-        tmp.write_text(text + "\n")
-        os.replace(tmp, out)
+        write_record(args.out, result)
     print(text)
     return 0 if ok else 1
 

@@ -19,7 +19,8 @@ model with the mission's wind, and ``--wind``, ``--turbulence`` and ``--gust`` a
     python bench/fence_attack.py --flights 1000 --out results/fence_attack.json
     python bench/fence_attack.py --flights 200 --dynamics jsbsim --wind 6 --turbulence 7.7 --gust 5
 
-Prints one line per 50 flights (rate, ETA) and a summary; writes the JSON (``--out``): per-flight rows
+Prints one line per 50 flights (rate, ETA) and a summary; writes the JSON (``--out``, atomically, at every
+progress line too, with ``complete`` false until the end): per-flight rows
 (direction, speed, climb, breach depth, outcome) and the totals: breaches over 0.5 m, the worst depth.
 """
 
@@ -36,6 +37,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.machine import LoadMeter  # noqa: E402
+from bench.record import write_record  # noqa: E402
 from sim.mission import resolve_mission  # noqa: E402
 from sitl_bridge import Bridge  # noqa: E402
 from sitl_bridge.fuzz import CHECK_SYSID, take_off  # noqa: E402
@@ -203,6 +205,23 @@ def main(argv: list[str] | None = None) -> int:
             depths = [r["breach_m"] for r in rows if r.get("breach_m") is not None]
             print(f"{done}/{args.flights} flights, {rate * 60:.1f}/min, ETA {(args.flights - done) / rate / 60:.1f} min; "
                   f"worst so far {max(depths, default=0.0):.3f} m", flush=True)
+            if args.out:  # the record so far, so a run cut short still leaves its flights
+                write_record(args.out, {**summarize(rows, args, mission, t0), "complete": False,
+                                        "rows": rows}, indent=1)
+    summary = summarize(rows, args, mission, t0)
+    meter.report(summary)
+    flown = [r for r in rows if r["outcome"] == "ok"]
+    worst = max(flown, key=lambda r: r["breach_m"], default=None)
+    print(json.dumps(summary))
+    if worst is not None:
+        print(f"worst flight: {worst}")
+    if args.out:
+        write_record(args.out, {**summary, "complete": True, "rows": rows}, indent=1)
+    return 0
+
+
+def summarize(rows: list[dict], args, mission, t0: float) -> dict:
+    """The totals of the flights so far: breaches over the limit, the worst depth, the fence's actions."""
     flown = [r for r in rows if r["outcome"] == "ok"]
     depths = [r["breach_m"] for r in flown]
     summary = {"flights": len(rows), "flown": len(flown), "setup_failures": len(rows) - len(flown),
@@ -215,15 +234,7 @@ def main(argv: list[str] | None = None) -> int:
                "world": args.world,
                "seed": args.seed,
                "wall_s": round(time.perf_counter() - t0, 1)}
-    meter.report(summary)
-    worst = max(flown, key=lambda r: r["breach_m"], default=None)
-    print(json.dumps(summary))
-    if worst is not None:
-        print(f"worst flight: {worst}")
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps({**summary, "rows": rows}, indent=1))
-    return 0
+    return summary
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from bench.machine import LoadMeter  # noqa: E402
+from bench.record import write_record  # noqa: E402
 
 
 def train_cmd(out: Path, args) -> list[str]:
@@ -122,9 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"verdict        {len(kills)} kills; episode logs equal {summary.get('episode_logs_equal')}, "
           f"last.pt equal {summary.get('last.pt_equal')}, best.pt equal {summary.get('best.pt_equal')}")
     text = json.dumps(summary)
-    tmp = out / f".summary.json.tmp{os.getpid()}"
-    tmp.write_text(text + "\n")
-    os.replace(tmp, out / "summary.json")
+    write_record(out / "summary.json", summary)
     print(text)
     return 0 if ok else 1
 

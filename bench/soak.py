@@ -21,7 +21,8 @@ window, the heartbeat rate, and every delivery's outcome.
     python bench/soak.py --vehicles 2 --vehicle-s 300 --sample-s 30 --out /tmp/soak.json
 
 Prints a line per sample (rate, ETA) and a summary; the last stdout line is the JSON (``--out``
-writes it too, atomically, with every sample and delivery).
+writes it too, atomically, with every sample and delivery; and after every sample, with ``complete``
+false, so a soak cut short leaves its figures).
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.machine import LoadMeter  # noqa: E402
+from bench.record import write_record  # noqa: E402
 
 MISSIONS = ("missions/D1.yaml", "missions/D2.yaml", "missions/D3.yaml")
 STREAMS = ("HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "SYS_STATUS", "GPS_RAW_INT",
@@ -233,25 +235,27 @@ def main(argv: list[str] | None = None) -> int:
                   f"{done} deliveries ({ok} delivered); bridge {sample['bridge']['rss_mb']} MB, "
                   f"{sample['bridge']['fds']} fds, {sample['bridge']['threads']} threads; "
                   f"agents {sample['soak']['rss_mb']} MB, {sample['soak']['fds']} fds", flush=True)
+            if args.out:  # the record so far, so a soak cut short still leaves its figures
+                with lock:
+                    so_far = list(rows)
+                write_record(args.out, {**summarize(samples, so_far, args, None), "complete": False,
+                                        "samples": samples, "deliveries": so_far}, indent=1)
         stop.set()
         for a in agents:
             a.join(900.0)
         monitor.close()
     finally:
         code = serve.stop()
-    summary = summarize(samples, rows, args, code)
+    summary = summarize(samples, rows, args, code, verbose=True)
     meter.report(summary)
     print(json.dumps(summary))
     if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp_out = out.with_name(f".{out.name}.tmp{os.getpid()}")
-        tmp_out.write_text(json.dumps({**summary, "samples": samples, "deliveries": rows}, indent=1))
-        os.replace(tmp_out, out)
+        write_record(args.out, {**summary, "complete": True, "samples": samples, "deliveries": rows}, indent=1)
     return 0 if summary["ok"] else 1
 
 
-def summarize(samples: list[dict], rows: list[dict], args, serve_exit: int) -> dict:
+def summarize(samples: list[dict], rows: list[dict], args, serve_exit: int | None, verbose: bool = False) -> dict:
+    """The soak's figures from its samples and deliveries (``serve_exit`` None while it still runs)."""
     first, last = samples[0], samples[-1]
     drift, worst = 0.0, None
     for v, (a, b) in enumerate(zip(first["streams"], last["streams"])):
@@ -278,6 +282,8 @@ def summarize(samples: list[dict], rows: list[dict], args, serve_exit: int) -> d
         "returned_home": sum(r.get("returned", False) for r in rows), "serve_exit": serve_exit,
     }
     summary["ok"] = serve_exit == 0 and summary["bridge_fds"][1] == summary["bridge_fds"][0]
+    if not verbose:
+        return summary
     print(f"bridge         {summary['bridge_rss_mb'][0]} -> {summary['bridge_rss_mb'][1]} MB "
           f"({summary['bridge_rss_growth_mb_per_vehicle_h']} MB per vehicle hour), fds {summary['bridge_fds']}, "
           f"threads {summary['bridge_threads']}, {summary['bridge_cpu_s']} CPU s; exit {serve_exit}")
