@@ -49,6 +49,9 @@ class Address:
     street: str
     house: int
     """Index of the house in ``WorldSpec.houses``."""
+    street_ne: tuple[float, float] = (math.nan, math.nan)
+    """Where its approach meets the street's centre line (north, east metres): the straight line at the cruise
+    altitude from above the point to here is clear, so a vehicle leaving the address can fly it first."""
 
 
 @dataclass(frozen=True)
@@ -105,8 +108,10 @@ def _front(index: int, h: House, streets: tuple[Street, ...]) -> _Front | None:
     return best
 
 
-def _clear_point(world: World, front: _Front, cruise_alt_m: float) -> tuple[float, float] | None:
-    """The first clear delivery point along ``front``, from the middle of the wall outwards."""
+def _clear_point(world: World, front: _Front, cruise_alt_m: float) -> tuple[tuple[float, float],
+                                                                         tuple[float, float]] | None:
+    """The first clear delivery point along ``front``, from the middle of the wall outwards, and where its
+    approach meets the street's centre line (both north, east)."""
     normal = np.asarray(front.outward_ne)
     tangent = np.array([-normal[1], normal[0]])
     reach = max(front.half_length_m - WALL_MARGIN_M, 0.0)
@@ -132,7 +137,8 @@ def _clear_point(world: World, front: _Front, cruise_alt_m: float) -> tuple[floa
             continue
         approach, _ = segment_clearance(kind, params, above, street, SAMPLE_M)
         if approach > CLEARANCE_M:
-            return float(round(ne[0], 3)), float(round(ne[1], 3))
+            return ((float(round(ne[0], 3)), float(round(ne[1], 3))),
+                    (float(round(street[0], 3)), float(round(street[1], 3))))
     return None
 
 
@@ -151,7 +157,8 @@ def find_addresses(world: World, cruise_alt_m: float = CRUISE_ALT_M) -> tuple[tu
                     unaddressed.append(f.house)
                     continue
                 number = 2 * k + (1 if left else 2)
-                addresses.append(Address(f"{number} {street.name}", point[0], point[1], street.name, f.house))
+                (north, east), street_ne = point
+                addresses.append(Address(f"{number} {street.name}", north, east, street.name, f.house, street_ne))
     unaddressed += [i for i, f in enumerate(fronts) if f is None]
     return tuple(addresses), tuple(sorted(unaddressed))
 

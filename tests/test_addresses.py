@@ -45,6 +45,7 @@ def assert_deliverable(world, a) -> None:
     p = np.array([a.north_m, a.east_m])
     to_street = s0 + ((p - s0) @ d) * d  # the foot on the street's centre line
     assert 0.0 <= (p - s0) @ d <= np.linalg.norm(s1 - s0), a
+    assert np.hypot(*(np.asarray(a.street_ne) - to_street)) < 5e-3, a  # where a vehicle leaving it meets the street
 
     def off_street(q):
         return abs((q - s0)[0] * d[1] - (q - s0)[1] * d[0])
