@@ -12,7 +12,8 @@ unchanged. The flight, top to bottom:
 5. every agent step (timed by the vehicle's clock: the depth frames' ``time_boot_us``) build the
    observation from the depth frame and telemetry with the environments' own code, pick the action,
    turn it into a velocity (and yaw-rate) setpoint and keep streaming it, answering every frame;
-6. at the destination land there (the delivery) and wait for the disarm.
+6. at the destination fly over the delivery point itself (DO_REPOSITION), land there (the delivery) and wait
+   for the disarm.
 
 Any other end -- fence breach, collision, autopilot failsafe, time limit, lost telemetry or camera,
 Ctrl-C, an error -- commands hold then land where possible, reports the reason and exits non-zero.
@@ -68,6 +69,10 @@ EMBEDDED_SETTLE_QUIET_M = 0.001
 """... and with the noise off within 1 mm and 1 mm/s, so that offboard starts where the environment's
 reset does: with the vertical actions nothing holds the altitude, and a 2 cm residual changed a
 near-tied decision after 7 steps."""
+CRASHED_STATES = (M.MAV_STATE_EMERGENCY, M.MAV_STATE_FLIGHT_TERMINATION)
+"""HEARTBEAT system_status of a vehicle that crashed or was terminated (the bridge's and PX4's)."""
+DEPART_TOLERANCE_M = 0.3
+"""A departure (``Flight.depart_ne``) has arrived within this, horizontally, metres."""
 EMBEDDED_LOCKSTEP_TIMEOUT_S = 30.0
 """Wall seconds the embedded bridge holds its clock for the agent's answer to a frame (see ``bridge_config``)."""
 
@@ -100,6 +105,8 @@ class FlightResult:
     path_length_m: float = 0.0
     wall_s: float = 0.0
     landed: bool = False
+    landing_miss_m: float | None = None
+    """On success, how far from the delivery point it touched down (horizontally, metres)."""
     resends: int = 0
     """Commands the autopilot did not answer in time, sent again (a flight with resends may not repeat)."""
     lockstep_misses: int = 0
@@ -116,7 +123,9 @@ class FlightResult:
         timing = f", decisions {np.median(lat):.1f} ms (max {max(lat):.1f}) after their frames" if lat else ""
         return (f"{mission}: {self.outcome} ({self.reason}) in {self.steps} steps, {self.flight_time_s:.1f} s of flight, "
                 f"path {self.path_length_m:.1f} m, return {self.episode_return:.2f}, wall {self.wall_s:.1f} s"
-                f"{timing}{', landed' if self.landed else ''}{f', {self.resends} resends' if self.resends else ''}"
+                f"{timing}{', landed' if self.landed else ''}"
+                f"{f' {self.landing_miss_m:.2f} m from the point' if self.landing_miss_m is not None else ''}"
+                f"{f', {self.resends} resends' if self.resends else ''}"
                 + (f", {self.lockstep_misses} lockstep frames missed (not repeatable)" if self.lockstep_misses else ""))
 
 
@@ -204,6 +213,16 @@ breach holds the vehicle short of the line, and braking from 5 m/s takes about 4
 FENCE_ACTIONS = (FlightMode.HOLD, FlightMode.RETURN, FlightMode.LAND)
 
 
+def origin_offset_ned(link: VehicleLink, projection: MapProjection, home_alt_m: float) -> np.ndarray:
+    """(3,) m: where the autopilot's local origin (its GPS_GLOBAL_ORIGIN, asked for) lies in the mission's frame,
+    so that mission frame = autopilot local frame + this."""
+    link.request_message(M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+    link.until(lambda: link.telemetry.origin, 5.0, "GPS_GLOBAL_ORIGIN")
+    o = link.telemetry.origin
+    n, e = projection.project(o.latitude * 1e-7, o.longitude * 1e-7)
+    return np.array([n, e, -(o.altitude * 1e-3 - home_alt_m)])
+
+
 def fence_margin_m(fence, pos_ned: np.ndarray) -> float:
     """How far inside ``fence`` (``sim.mission.Geofence``) the mission-frame position is, metres (< 0 outside)."""
     n, e, alt = float(pos_ned[0]), float(pos_ned[1]), -float(pos_ned[2])
@@ -215,8 +234,13 @@ class Flight:
     """One delivery flight of ``net`` on ``mission`` through ``link`` and ``camera``."""
 
     def __init__(self, mission: Mission, net, meta: ModelMeta, link: VehicleLink, camera: DepthCamera | VirtualCamera,
-                 config: FlyConfig = FlyConfig(), log=print, flight_log=None):
+                 config: FlyConfig = FlyConfig(), log=print, flight_log=None,
+                 depart_ne: tuple[float, float] | None = None):
+        """``depart_ne``: a point (north, east, mission frame) to fly to at the cruise altitude after the take-off,
+        by DO_REPOSITION, before the agent takes control: the end of a known-clear way out of a tight spot, such
+        as an address's approach from its street (``Address.street_ne``) for a vehicle leaving a delivery."""
         self.m, self.net, self.meta = mission, net, meta
+        self.depart_ne = depart_ne
         self.link, self.camera, self.cfg, self.log = link, camera, config, log
         self.flight_log = flight_log
         self.projection = MapProjection(mission.home.lat_deg, mission.home.lon_deg)
@@ -318,11 +342,7 @@ class Flight:
         link.wait_autopilot(cfg.connect_timeout_s)
         self.log(f"connected to system {link.target_system} on {link.url}")
         link.wait_health(cfg.connect_timeout_s)
-        link.request_message(M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
-        link.until(lambda: link.telemetry.origin, 5.0, "GPS_GLOBAL_ORIGIN")
-        o = link.telemetry.origin
-        n, e = self.projection.project(o.latitude * 1e-7, o.longitude * 1e-7)
-        self.offset_ned = np.array([n, e, -(o.altitude * 1e-3 - m.home.alt_m)])
+        self.offset_ned = origin_offset_ned(link, self.projection, m.home.alt_m)
         self.camera.align(self.offset_ned)
         self.pilot = Pilot(m, self.net, self.meta.task, self._speed_limits())
         # 2. the geo-fence: upload, read back
@@ -346,6 +366,9 @@ class Flight:
             v = math.sqrt(tel.local.vx ** 2 + tel.local.vy ** 2 + tel.local.vz ** 2)
             return abs(tel.local.z - z_cruise) < cfg.settle_alt_m and v < cfg.settle_speed_mps
         link.until(settled, cfg.takeoff_timeout_s, "take-off to the cruise altitude")
+        if self.depart_ne is not None:
+            self.log(f"departing to ({self.depart_ne[0]:.1f}, {self.depart_ne[1]:.1f}) before the agent takes control")
+            self._hold_over(self.depart_ne, "the departure to its point")
         # 4. first setpoint (a hover), then offboard
         self.setpoint = mavlink_setpoint(self.pilot.engage(link.telemetry.attitude.yaw), self.offset_ned[2])
         self._send(0)  # not an answer to a frame (stamped 0): the answer follows the mode switch
@@ -354,6 +377,25 @@ class Flight:
         self.log("offboard: the agent has control")
         # 5. the agent's loop, on the vehicle's clock
         self._agent_loop()
+
+    def _hold_over(self, ne, what: str) -> None:
+        """Fly to ``ne`` (north, east, mission frame) at the cruise altitude by DO_REPOSITION (which switches to
+        HOLD there, as on PX4) and wait until the vehicle holds still over it."""
+        link, m, cfg = self.link, self.m, self.cfg
+        lat, lon = self.projection.reproject(*ne)
+        link.command(M.MAV_CMD_DO_REPOSITION, -1, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, lat, lon,
+                     m.home.alt_m + m.cruise_alt_m)
+        target = np.asarray(ne) - self.offset_ned[:2]  # in the autopilot's local frame
+        z_cruise = -m.cruise_alt_m - self.offset_ned[2]
+
+        def there():
+            tel = link.telemetry
+            if tel.mode != FlightMode.HOLD or tel.local is None:
+                return False
+            v = math.sqrt(tel.local.vx ** 2 + tel.local.vy ** 2 + tel.local.vz ** 2)
+            return (math.hypot(tel.local.x - target[0], tel.local.y - target[1]) < DEPART_TOLERANCE_M
+                    and abs(tel.local.z - z_cruise) < max(cfg.settle_alt_m, 0.05) and v < max(cfg.settle_speed_mps, 0.05))
+        link.until(there, cfg.takeoff_timeout_s, what)
 
     def _speed_limits(self) -> VelocityLoop:
         """The velocity limits to decode actions with: the autopilot's (its parameters), where they are below
@@ -436,7 +478,9 @@ class Flight:
         raise FlightEnded(outcome, reason)
 
     def _safe_end(self) -> None:
-        """Land (at the destination on success; hold first otherwise) and wait for the disarm."""
+        """Land (on success over the delivery point itself, by DO_REPOSITION first: the goal radius is larger than
+        an address's clearance from its house; hold first otherwise) and wait for the disarm. A vehicle that
+        reports a crash once down (HEARTBEAT's system_status) has not landed: the outcome becomes a collision."""
         link = self.link
         try:
             tel = link.telemetry
@@ -450,10 +494,22 @@ class Flight:
                     self.log(f"hold: {e}")
             if not self.cfg.land:
                 return
+            if self.result.outcome == "success":  # on the point itself, not anywhere within the goal radius of it
+                d = self.m.destination
+                try:
+                    self._hold_over((d.north_m, d.east_m), "the vehicle over the delivery point")
+                except (CommandRefused, LinkError) as e:
+                    self.log(f"landing where it is: {e}")
             link.land()
             self.log("landing")
             link.until(lambda: not link.telemetry.armed, self.cfg.takeoff_timeout_s, "landing and disarm")
+            if link.telemetry.heartbeat.system_status in CRASHED_STATES:
+                self.result.outcome, self.result.reason = "collision", "the vehicle crashed as it landed"
+                return
             self.result.landed = True
+            if self.result.outcome == "success" and link.telemetry.local is not None:
+                pos, d = self.mission_pos(link.telemetry.local), self.m.destination
+                self.result.landing_miss_m = round(math.hypot(pos[0] - d.north_m, pos[1] - d.east_m), 3)
         except (CommandRefused, LinkError, KeyboardInterrupt) as e:
             self.log(f"could not land: {e}")
 
@@ -474,12 +530,20 @@ def bridge_config(mission: str, speed: float = math.inf, seed: int = 0, noise: b
 
 
 def _bridge_child(config, ready, stop, misses) -> None:
+    import os
     import threading
 
     from sitl_bridge.server import Bridge
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C, then stops us
     bridge = Bridge(config, stop_event=stop)
     threading.Thread(target=lambda: (bridge.ready.wait(), ready.set()), daemon=True).start()
+    parent = os.getppid()
+
+    def orphaned() -> None:  # a parent killed with SIGKILL cannot stop us: we stop when it is gone
+        while not stop.wait(0.5):
+            if os.getppid() != parent:
+                stop.set()
+    threading.Thread(target=orphaned, daemon=True).start()
     bridge.run()
     misses[:] = bridge.lockstep_misses
 
@@ -576,9 +640,6 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
         config = replace(config, settle_alt_m=min(config.settle_alt_m, settle),
                          settle_speed_mps=min(config.settle_speed_mps, settle))
         log(f"embedded sitl_bridge: {connect}, camera {camera}, speed {speed_label(speed)}, lockstep")
-    if out:
-        write_started(out, m, connect)
-    flight_log = open(out / "flight.jsonl", "w", buffering=1) if out else None  # a line at a time: a kill keeps them
     link = cam = None
     world = load_mission_world(m) if virtual or (out and plot) else None
     try:
@@ -587,17 +648,33 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
             cam = VirtualCamera(link, world, CameraModel(max_range_m=m.depth_max_m))
         else:
             cam = DepthCamera(camera or "udp://0.0.0.0:5600")
-        result = Flight(m, net, meta, link, cam, config, log=log, flight_log=flight_log).run()
+        result = recorded_flight(m, net, meta, link, cam, out, config, log, world if plot else None)
     finally:
-        for closer in (flight_log, link, cam):
+        for closer in (link, cam):
             if closer is not None:
                 closer.close()
         if bridge is not None:
             bridge.__exit__()
     if bridge is not None:
         result.lockstep_misses = bridge.lockstep_misses[0]
-    if out:
-        write_record(out, m, result, world if plot else None)
+        if out:
+            write_record(out, m, result)  # again, with the misses
+    return result
+
+
+def recorded_flight(m: Mission, net, meta: ModelMeta, link: VehicleLink, cam, out: Path | None,
+                    config: FlyConfig = FlyConfig(), log=print, world=None,
+                    depart_ne: tuple[float, float] | None = None) -> FlightResult:
+    """One ``Flight`` over an open link, recorded in ``out`` (if given): result.json says ``in_flight``
+    from the start, flight.jsonl is written a line at a time, and at the end result.json has the outcome
+    and, with ``world``, trajectory.png draws the path over it."""
+    if out is None:
+        return Flight(m, net, meta, link, cam, config, log=log, depart_ne=depart_ne).run()
+    out.mkdir(parents=True, exist_ok=True)
+    write_started(out, m, link.url)
+    with open(out / "flight.jsonl", "w", buffering=1) as flight_log:  # a line at a time: a kill keeps them
+        result = Flight(m, net, meta, link, cam, config, log=log, flight_log=flight_log, depart_ne=depart_ne).run()
+    write_record(out, m, result, world)
     return result
 
 

@@ -1,0 +1,437 @@
+"""The delivery service: ``python -m agent.serve``, a companion process that takes orders all day.
+
+One vehicle, one autopilot link for the service's whole life (``--connect``; by default an embedded
+``sitl_bridge`` in the mission's world, at 1x). Orders come over HTTP/JSON on loopback
+(``--http 127.0.0.1:8080``)::
+
+    curl -s -X POST localhost:8080/orders -d '{"address": "9 Main Street", "key": "order-0001"}'
+    curl -s localhost:8080/orders          # every order, oldest first
+    curl -s localhost:8080/orders/1        # one, with its state, reason and record folder
+    curl -s -X DELETE localhost:8080/orders/1   # cancel a queued one
+    curl -s localhost:8080/status          # the vehicle and the queue
+
+and are flown one after another: from the home pad (the mission's start) the agent flies to the order's
+address with the network (the shipped generalist by default), lands there and disarms (the delivery),
+then takes off again and flies itself home the same way and lands. A failed delivery is landed where it
+is and flown home; the queue goes on only when the vehicle is on the pad, disarmed and healthy. A
+vehicle that cannot be brought home halts the queue (``GET /status`` says why; the orders wait).
+
+Orders live in SQLite (``OUT/orders.sqlite``, ``agent.orders``): a service killed with SIGKILL and
+started again marks the order that was flying as failed, brings the vehicle home and goes on with the
+queue. Each flight's record is written as ``agent.fly`` writes it, under ``OUT/orders/ID/{delivery,return}/``.
+Progress goes to the autopilot as STATUSTEXT ("order 12: delivered to 9 Main Street"), which PX4 forwards
+to the ground station where its links forward (``mavlink start -f``, as in its SITL); ``sitl_bridge`` does
+not forward yet.
+
+The HTTP side is the standard library's ``http.server``: four routes of JSON on loopback for one
+dispatcher need no framework, and nothing more to install.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import threading
+import time
+from dataclasses import replace
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+
+import numpy as np
+
+from agent.fly import (EMBEDDED_SETTLE_M, EMBEDDED_SETTLE_QUIET_M, REPO, SHIPPED_MODEL, EmbeddedBridge, FlyConfig,
+                       bridge_config, origin_offset_ned, recorded_flight)
+from agent.orders import (CANCELLED, DELIVERED, FAILED, FLYING, RETURNED, Order, OrderBook, OrderError, StateError,
+                          parse_order)
+from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
+from pymavlink.dialects.v20 import common as M
+from sim.config import ConfigError
+from sim.mission import Destination, Mission, Start, resolve_mission
+from sitl_bridge.geo import MapProjection
+from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode
+from sitl_bridge.server import speed_label
+
+MAX_BODY_BYTES = 65536
+HOME_TIMEOUT_S = 300.0
+"""Wall seconds allowed for a vehicle in the air at the service's start (or after a failure) to land."""
+STATUSTEXT_MAX_CHARS = 50
+LANDING_DRIFT_M = 1.0
+"""The vehicle is on the pad within the mission's goal radius (where the agent lands) plus this, metres."""
+
+
+class Dispatcher:
+    """Turns a checked order request into the point it is delivered at (mission frame, metres), or refuses it
+    with an ``OrderError`` (422) that names the field: an unknown address, a point outside the fence or on
+    the pad."""
+
+    def __init__(self, base: Mission, world):
+        self.base, self.world = base, world
+        self.projection = MapProjection(base.home.lat_deg, base.home.lon_deg)
+
+    def place(self, request) -> tuple[float, float, str | None]:
+        """(north m, east m, the world's spelling of the address or None) of the point the order is delivered at."""
+        from sim.addresses import address_named
+        f = self.base.geofence
+        if request.address is not None:
+            try:
+                a = address_named(self.world, request.address)
+            except KeyError as e:
+                raise OrderError("address", e.args[0], 422) from None
+            north, east, name, what, field = a.north_m, a.east_m, a.name, f"the address {a.name!r}", "address"
+        else:
+            name = None
+            north, east = self.projection.project(request.lat_deg, request.lon_deg)
+            what, field = f"({request.lat_deg}, {request.lon_deg})", "lat_deg"
+        if not f.contains(north, east):
+            raise OrderError(field, f"{what} is at north {north:.1f} m, east {east:.1f} m from home: outside the "
+                                    f"geofence (north [{f.north_min_m:g}, {f.north_max_m:g}], east "
+                                    f"[{f.east_min_m:g}, {f.east_max_m:g}])", 422)
+        pad = self.base.start
+        if math.hypot(north - pad.north_m, east - pad.east_m) <= self.base.goal_radius_m:
+            raise OrderError(field, f"{what} is on the home pad (within {self.base.goal_radius_m:g} m)", 422)
+        return round(north, 3), round(east, 3), name
+
+
+class Service:
+    """One vehicle's delivery service: the order book, the autopilot link and the worker that flies the queue."""
+
+    def __init__(self, base: Mission, book: OrderBook, net, meta, out: Path, connect: str, camera: str,
+                 config: FlyConfig = FlyConfig(), log=print):
+        from sim.world import load_mission_world
+        self.base, self.book, self.net, self.meta, self.out = base, book, net, meta, Path(out)
+        self.connect_url, self.camera_url, self.config, self.log = connect, camera, config, log
+        self.world = load_mission_world(base)
+        self.dispatcher = Dispatcher(base, self.world)
+        self.stop = threading.Event()
+        self.state = "starting"
+        """What the vehicle does: starting, idle, flying order N, returning, halted."""
+        self.halted: str | None = None
+        """Why the queue stopped (the vehicle could not be brought home), or None."""
+        self.current: int | None = None
+        self.link: VehicleLink | None = None
+        self.camera: DepthCamera | None = None
+        self.offset_ned = np.zeros(3)
+        self._last_heartbeat = 0.0
+
+    # ------------------------------------------------------------------ the dispatcher's side (HTTP threads)
+    def submit(self, body) -> tuple[Order, bool]:
+        request = parse_order(body)
+        north, east, name = self.dispatcher.place(request)
+        return self.book.submit(replace(request, address=name), north, east)
+
+    def status(self) -> dict:
+        counts = {}
+        for o in self.book.list():
+            counts[o.state] = counts.get(o.state, 0) + 1
+        tel = self.link.telemetry if self.link is not None else None
+        pos = self.where_ne() if tel is not None else None
+        pad = self.base.start
+        return {"vehicle": self.state, "halted": self.halted, "order": self.current, "orders": counts,
+                "armed": None if tel is None or tel.heartbeat is None else tel.armed,
+                "north_m": None if pos is None else round(pos[0], 2), "east_m": None if pos is None else round(pos[1], 2),
+                "from_pad_m": None if pos is None else round(math.hypot(pos[0] - pad.north_m, pos[1] - pad.east_m), 2),
+                "mission": self.base.name, "world": self.base.world}
+
+    # ------------------------------------------------------------------ the worker
+    def run(self) -> None:
+        """Fly the queue until ``stop`` is set (the worker thread's body)."""
+        try:
+            self._open()
+            for o in self.book.recover():
+                self.say(f"order {o.id}: failed (the service stopped during its flight)")
+            self._come_home(self.out / "recovery" / f"{time.strftime('%Y%m%dT%H%M%S')}")
+            while not self.stop.is_set():
+                order = None if self.halted else self.book.next_queued()
+                if order is None:
+                    self.state = "halted" if self.halted else "idle"
+                    self._idle(0.2)
+                    continue
+                self._deliver(order)
+        except (LinkError, OSError) as e:
+            self.halted = f"the autopilot link failed: {e}"
+            self.state = "halted"
+            self.log(f"agent.serve: {self.halted}")
+        finally:
+            for closer in (self.link, self.camera):
+                if closer is not None:
+                    closer.close()
+
+    def _open(self) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.link = VehicleLink(self.connect_url, tlog=str(self.out / "service.tlog"))
+        self.camera = DepthCamera(self.camera_url)
+        self._attach_idle()
+        self.link.wait_autopilot(self.config.connect_timeout_s)
+        self.link.wait_health(self.config.connect_timeout_s)
+        projection = MapProjection(self.base.home.lat_deg, self.base.home.lon_deg)
+        self.offset_ned = origin_offset_ned(self.link, projection, self.base.home.alt_m)
+        self.log(f"connected to system {self.link.target_system} on {self.link.url}")
+
+    def _attach_idle(self) -> None:
+        """Between flights: every depth frame answered with "hold where you are" (a lockstep bridge waits for
+        an answer), telemetry kept, STATUSTEXT logged."""
+        link = self.link
+        link.on_message = None
+        link.on_statustext = lambda severity, text: self.log(f"autopilot: {text}")
+
+        def hold(frames):
+            local = link.telemetry.local
+            z = local.z if local is not None else 0.0
+            for frame in frames:
+                link.send_setpoint(VELOCITY_XY_Z_YAW_RATE_MASK, z, np.zeros(3), 0.0, frame.time_boot_us // 1000)
+        link.attach_camera(self.camera, hold)
+
+    def _idle(self, wait_s: float) -> None:
+        now = time.monotonic()
+        if now - self._last_heartbeat >= 1.0:
+            self.link.heartbeat()  # a companion computer's heartbeat, 1 Hz
+            self._last_heartbeat = now
+        self.link.wait(wait_s)
+
+    def say(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+        """Log ``text`` and send it to the autopilot as STATUSTEXT (PX4 forwards it to the ground station)."""
+        self.log(text)
+        if self.link is not None and self.link.target_system:
+            self.link.mav.statustext_send(severity, text.encode()[:STATUSTEXT_MAX_CHARS])
+
+    @property
+    def pad_radius_m(self) -> float:
+        return self.base.goal_radius_m + LANDING_DRIFT_M
+
+    def where_ne(self) -> tuple[float, float] | None:
+        """The vehicle's north/east in the mission frame (metres), from LOCAL_POSITION_NED."""
+        local = self.link.telemetry.local
+        if local is None:
+            return None
+        return float(local.x + self.offset_ned[0]), float(local.y + self.offset_ned[1])
+
+    def _fly(self, mission: Mission, out: Path, depart_ne=None):
+        result = recorded_flight(mission, self.net, self.meta, self.link, self.camera, out, self.config,
+                                 log=self.log, world=self.world, depart_ne=depart_ne)
+        self._attach_idle()
+        self.log(result.line(mission.name))
+        return result
+
+    def _deliver(self, order: Order) -> None:
+        record = self.out / "orders" / str(order.id)
+        try:
+            self.book.move(order.id, FLYING, "flying to the address", str(record))
+        except StateError:
+            return  # cancelled since it was read from the queue
+        self.current = order.id
+        self.state = f"flying order {order.id}"
+        self.say(f"order {order.id}: flying to {order.label}")
+        mission = replace(self.base, name=f"order {order.id}",
+                          destination=Destination(order.north_m, order.east_m, order.address))
+        result = self._fly(mission, record / "delivery")
+        if result.ok and result.landed:
+            self.book.move(order.id, DELIVERED, f"delivered: {result.reason}, landed and disarmed")
+            self.say(f"order {order.id}: delivered to {order.label}")
+        else:
+            why = result.reason if result.ok else f"{result.outcome}: {result.reason}"
+            self.book.move(order.id, FAILED, why if not result.ok else f"{why}, but did not land there")
+            self.say(f"order {order.id}: failed ({result.outcome})", M.MAV_SEVERITY_WARNING)
+        self.state = f"returning from order {order.id}"
+        home = self._come_home(record / "return", self._way_out(order) if result.ok and result.landed else None)
+        if home and self.book.get(order.id).state == DELIVERED:
+            self.book.move(order.id, RETURNED, "delivered, and the vehicle is home")
+            self.say(f"order {order.id}: home again")
+        self.current = None
+
+    def _way_out(self, order: Order) -> tuple[float, float] | None:
+        """Where a vehicle that delivered ``order`` first flies after its take-off: for an address, the end of
+        its approach on the street (known clear; the agent was trained from starts on streets, not at doors)."""
+        if order.address is None:
+            return None
+        from sim.addresses import address_named
+        return address_named(self.world, order.address).street_ne
+
+    def _come_home(self, out: Path, depart_ne=None) -> bool:
+        """Bring the vehicle to the pad, landed and disarmed: wait for a vehicle in the air to land (or land
+        it), then, if it is not on the pad, fly it home with the agent (by ``depart_ne`` first, if given).
+        False (and the queue halted) if it cannot be."""
+        link, tel = self.link, self.link.telemetry
+        try:
+            if tel.armed:
+                if tel.mode != FlightMode.LAND:
+                    link.land()
+                link.until(lambda: not tel.armed, HOME_TIMEOUT_S, "the vehicle to land and disarm")
+            pos = self.where_ne()
+            pad = self.base.start
+            if pos is not None and math.hypot(pos[0] - pad.north_m, pos[1] - pad.east_m) > self.pad_radius_m:
+                self.state = "returning"
+                start = pos if depart_ne is None else depart_ne
+                mission = replace(self.base, name="home", start=Start(start[0], start[1], pad.yaw_deg),
+                                  destination=Destination(pad.north_m, pad.east_m))
+                result = self._fly(mission, out, depart_ne)
+                if not (result.ok and result.landed):
+                    raise LinkError(f"the flight home ended {result.outcome}: {result.reason}")
+            link.wait_health(self.config.connect_timeout_s)
+        except (CommandRefused, LinkError, ConfigError) as e:
+            self.halted = f"the vehicle is not home: {e}"
+            self.state = "halted"
+            self.say(f"queue halted: {self.halted}"[:200], M.MAV_SEVERITY_CRITICAL)
+            return False
+        self.state = "idle"
+        return True
+
+
+# ---------------------------------------------------------------------- HTTP
+def handler_for(service: Service):
+    """The request handler class of ``service``'s HTTP API (JSON in and out)."""
+
+    class Handler(BaseHTTPRequestHandler):
+        server_version = "doorstep-agent-serve/1"
+
+        def log_message(self, fmt, *args) -> None:  # quiet: the service logs what matters
+            pass
+
+        def _send(self, status: int, body: dict) -> None:
+            data = (json.dumps(body, indent=1) + "\n").encode()
+            self.send_response(status)
+            self.send_header("Content-Type", "application/json")
+            self.send_header("Content-Length", str(len(data)))
+            self.end_headers()
+            self.wfile.write(data)
+
+        def _error(self, status: int, reason: str, field: str | None = None) -> None:
+            self._send(status, {"error": reason, "field": field})
+
+        def _order_id(self) -> int | None:
+            parts = self.path.rstrip("/").split("/")
+            if len(parts) == 3 and parts[1] == "orders" and parts[2].isdigit():
+                return int(parts[2])
+            return None
+
+        def do_GET(self) -> None:
+            path = self.path.rstrip("/")
+            if path == "/orders":
+                return self._send(200, {"orders": [o.as_json() for o in service.book.list()]})
+            if path == "/status":
+                return self._send(200, service.status())
+            order_id = self._order_id()
+            if order_id is None:
+                return self._error(404, f"no such resource {self.path!r} (GET /orders, /orders/ID, /status)")
+            order = service.book.get(order_id)
+            if order is None:
+                return self._error(404, f"no order {order_id}")
+            return self._send(200, order.as_json())
+
+        def do_POST(self) -> None:
+            if self.path.rstrip("/") != "/orders":
+                return self._error(404, f"no such resource {self.path!r} (POST /orders)")
+            try:
+                length = int(self.headers.get("Content-Length", "0"))
+            except ValueError:
+                return self._error(400, "Content-Length is not a number")
+            if length > MAX_BODY_BYTES:
+                return self._error(413, f"the body is {length} bytes; at most {MAX_BODY_BYTES}")
+            raw = self.rfile.read(length)
+            try:
+                body = json.loads(raw)
+            except (UnicodeDecodeError, json.JSONDecodeError) as e:
+                return self._error(400, f"the body is not JSON: {e}")
+            try:
+                order, new = service.submit(body)
+            except OrderError as e:
+                return self._error(e.status, e.reason, e.field)
+            return self._send(201 if new else 200, order.as_json())
+
+        def do_DELETE(self) -> None:
+            order_id = self._order_id()
+            if order_id is None:
+                return self._error(404, f"no such resource {self.path!r} (DELETE /orders/ID)")
+            try:
+                order = service.book.move(order_id, CANCELLED, "cancelled by the dispatcher")
+            except KeyError:
+                return self._error(404, f"no order {order_id}")
+            except StateError as e:
+                return self._error(409, str(e))
+            return self._send(200, order.as_json())
+
+        def do_PUT(self) -> None:
+            self._error(HTTPStatus.METHOD_NOT_ALLOWED, "PUT is not supported (POST /orders, DELETE /orders/ID)")
+
+        do_PATCH = do_PUT
+
+    return Handler
+
+
+def parse_http(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ValueError(f"--http: expected HOST:PORT, e.g. 127.0.0.1:8080 (got {text!r})")
+    return host or "127.0.0.1", int(port)
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt  # SIGTERM stops the service as Ctrl-C does
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m agent.serve", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--connect", default=None,
+                   help="autopilot MAVLink URL, e.g. udpin://0.0.0.0:14540; default: an embedded sitl_bridge")
+    p.add_argument("--camera", default=None, help="depth stream URL (default: the bridge's, udp://0.0.0.0:5600)")
+    p.add_argument("--mission", default="missions/D1.yaml",
+                   help="the service's world, home, home pad (its start), fence and cruise altitude (default %(default)s)")
+    p.add_argument("--model", default=None, help="network file (default: the shipped generalist)")
+    p.add_argument("--http", default="127.0.0.1:8080", help="where the orders API listens (port 0: any free port)")
+    p.add_argument("--out", default=None, help="folder for orders.sqlite and the flight records (default runs/serve)")
+    p.add_argument("--speed", default="1", help="embedded bridge: sim-time factor or 'max' (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="embedded bridge: seed of the start jitter and noise")
+    p.add_argument("--no-noise", dest="noise", action="store_false", help="embedded bridge: no noise")
+    args = p.parse_args(argv)
+    try:
+        host, port = parse_http(args.http)
+        speed = math.inf if args.speed in ("max", "inf") else float(args.speed)
+        base = resolve_mission(args.mission)
+    except (ValueError, ConfigError) as e:
+        print(f"agent.serve: {e}", file=sys.stderr)
+        return 2
+    import torch
+
+    from agent.checkpoint import load_model
+    torch.set_num_threads(1)
+    net, meta = load_model(args.model or SHIPPED_MODEL)
+    out = Path(args.out or REPO / "runs" / "serve")
+    book = OrderBook(out / "orders.sqlite")
+    config, bridge = FlyConfig(), None
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        if args.connect is None:
+            bridge = EmbeddedBridge(bridge_config(base, speed, args.seed, args.noise)).__enter__()
+            connect, camera = bridge.connect_url, args.camera or bridge.camera_url
+            settle = EMBEDDED_SETTLE_M if args.noise else EMBEDDED_SETTLE_QUIET_M
+            config = replace(config, settle_alt_m=settle, settle_speed_mps=settle)
+            print(f"embedded sitl_bridge: {connect}, camera {camera}, speed {speed_label(speed)}, lockstep", flush=True)
+        else:
+            connect, camera = args.connect, args.camera or "udp://0.0.0.0:5600"
+        service = Service(base, book, net, meta, out, connect, camera, config,
+                          log=lambda text: print(text, flush=True))
+        server = ThreadingHTTPServer((host, port), handler_for(service))
+        server.daemon_threads = True
+        threading.Thread(target=server.serve_forever, daemon=True, name="http").start()
+        print(f"orders: http://{host}:{server.server_address[1]}/orders (records and orders.sqlite in {out})",
+              flush=True)
+        worker = threading.Thread(target=service.run, daemon=True, name="deliveries")
+        worker.start()
+        while worker.is_alive():
+            worker.join(0.5)
+        return 1 if service.halted else 0
+    except KeyboardInterrupt:
+        print("agent.serve: stopping (an order in the air stays 'flying' until the next start marks it)", flush=True)
+        return 0
+    finally:
+        if bridge is not None:
+            bridge.__exit__()
+        book.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,208 @@
+"""The delivery service (``agent.serve``): orders over HTTP, flown one after another, nothing lost."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from agent.orders import CANCELLED, FAILED, FLYING, QUEUED, RETURNED, OrderBook, OrderError, StateError, parse_order
+
+ROOT = Path(__file__).resolve().parents[1]
+ADDRESSES = ("9 Main Street", "4 West Street", "12 Main Street")
+"""Three of the built-in neighbourhood's addresses, on both of its streets."""
+
+
+# ---------------------------------------------------------------------- orders and their book
+@pytest.mark.parametrize("body, field", [
+    ([1, 2], None),
+    ({"address": "9 Main Street", "speed": 3}, "speed"),
+    ({"address": "9 Main Street", "lat_deg": 41.2}, "address"),
+    ({"address": "  "}, "address"),
+    ({}, "address"),
+    ({"lat_deg": 41.2}, "lon_deg"),
+    ({"lat_deg": 91.0, "lon_deg": 1.0}, "lat_deg"),
+    ({"lat_deg": "41", "lon_deg": 1.0}, "lat_deg"),
+    ({"lat_deg": 41.0, "lon_deg": float("nan")}, "lon_deg"),
+    ({"address": "9 Main Street", "drop": "gripper"}, "drop"),
+    ({"address": "9 Main Street", "key": ""}, "key"),
+    ({"address": "9 Main Street", "key": "k" * 201}, "key"),
+])
+def test_a_malformed_order_is_refused_naming_its_field(body, field):
+    with pytest.raises(OrderError) as e:
+        parse_order(body)
+    assert e.value.field == field and e.value.status == 400 and e.value.reason
+
+
+def test_the_order_book_keeps_states_keys_and_transitions_across_a_reopen(tmp_path):
+    db = tmp_path / "orders.sqlite"
+    book = OrderBook(db)
+    first, new = book.submit(parse_order({"address": "9 Main Street", "key": "k1"}), 87.5, -15.0)
+    again, new_again = book.submit(parse_order({"address": "4 West Street", "key": "k1"}), 31.7, -43.0)
+    assert new and not new_again and again == first  # the same key is the same order, whatever else it says
+    second, _ = book.submit(parse_order({"lat_deg": 41.2759, "lon_deg": 1.9869}), 20.0, -15.0)
+    assert [o.id for o in book.list(QUEUED)] == [first.id, second.id] and book.next_queued() == first
+    book.move(first.id, FLYING, "flying to the address", str(tmp_path / "orders" / "1"))
+    with pytest.raises(StateError):
+        book.move(first.id, CANCELLED)  # a flying order cannot be cancelled
+    with pytest.raises(StateError):
+        book.move(second.id, RETURNED)  # nor can a queued one be returned
+    book.close()
+
+    book = OrderBook(db)  # as a service started again after a SIGKILL finds it
+    assert book.get(first.id).state == FLYING and book.get(second.id).state == QUEUED
+    (lost,) = book.recover()
+    assert lost.id == first.id and lost.state == FAILED and "service stopped" in lost.reason
+    assert lost.record == str(tmp_path / "orders" / "1")
+    assert book.next_queued().id == second.id and book.recover() == []
+    book.close()
+
+
+# ---------------------------------------------------------------------- the service, end to end
+class Service:
+    """``python -m agent.serve ARGS`` with its output collected, and its HTTP API."""
+
+    def __init__(self, *args: str, out: Path):
+        self.lines: list[str] = []
+        self.url: str | None = None
+        self.ready = threading.Event()
+        self.proc = subprocess.Popen([sys.executable, "-u", "-m", "agent.serve", "--http", "127.0.0.1:0",
+                                      "--out", str(out), *args], cwd=ROOT, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True)
+        threading.Thread(target=self._read, daemon=True).start()
+        assert self.ready.wait(120.0), self.output()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+            if line.startswith("orders: http://"):
+                self.url = line.split()[1].rsplit("/orders", 1)[0]
+                self.ready.set()
+
+    def output(self) -> str:
+        return "\n".join(self.lines[-80:])
+
+    def call(self, method: str, path: str, body=None, raw: bytes | None = None) -> tuple[int, dict]:
+        data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
+        req = urllib.request.Request(self.url + path, data=data, method=method,
+                                     headers={"Content-Type": "application/json"})
+        try:
+            with urllib.request.urlopen(req, timeout=10) as r:
+                return r.status, json.loads(r.read())
+        except urllib.error.HTTPError as e:
+            return e.code, json.loads(e.read())
+
+    def wait_for(self, cond, timeout_s: float, what: str):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            got = cond()
+            if got:
+                return got
+            assert self.proc.poll() is None, f"agent.serve exited with {self.proc.returncode}:\n{self.output()}"
+            time.sleep(0.2)
+        raise AssertionError(f"timed out waiting for {what}:\n{self.output()}")
+
+    def orders(self) -> list[dict]:
+        return self.call("GET", "/orders")[1]["orders"]
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+
+
+def test_three_orders_over_http_are_delivered_in_order_and_the_vehicle_ends_at_home(tmp_path):
+    """Against the embedded bridge (lockstep, as fast as it goes, no noise: the time a vehicle idles between
+    orders depends on the machine, and with noise on it would change the flights): three orders submitted over HTTP are flown
+    one after another (there and back), bad orders are refused with 4xx and a reason and never queued, and
+    the vehicle ends on the pad, disarmed, with every flight's record written."""
+    svc = Service("--speed", "max", "--no-noise", out=tmp_path)
+    try:
+        for i, address in enumerate(ADDRESSES):
+            status, order = svc.call("POST", "/orders", {"address": address.lower(), "key": f"o{i}"})
+            assert status == 201 and order["state"] == QUEUED and order["address"] == address, order
+        status, again = svc.call("POST", "/orders", {"address": ADDRESSES[0], "key": "o0"})
+        assert status == 200 and again["id"] == 1  # the same key: the same order, not a second delivery
+        refused = [svc.call("POST", "/orders", {"address": "99 Nowhere Lane"}),
+                   svc.call("POST", "/orders", {"lat_deg": 41.3, "lon_deg": 1.99}),  # 2.7 km north: outside the fence
+                   svc.call("POST", "/orders", raw=b"{not json"),
+                   svc.call("POST", "/orders", {"address": ADDRESSES[0], "drop": "parachute"}),
+                   svc.call("DELETE", "/orders/99")]
+        assert [s for s, _ in refused] == [422, 422, 400, 400, 404], refused
+        assert refused[0][1]["field"] == "address" and "9 Main Street" in refused[0][1]["error"]
+        assert refused[1][1]["field"] == "lat_deg" and "outside the geofence" in refused[1][1]["error"]
+        svc.wait_for(lambda: all(o["state"] == RETURNED for o in svc.orders()), 600.0, "three deliveries and returns")
+        orders = svc.orders()
+        assert [o["address"] for o in orders] == list(ADDRESSES) and len(orders) == 3  # nothing else was queued
+        status = svc.wait_for(lambda: (s := svc.call("GET", "/status")[1])["vehicle"] == "idle" and s, 30.0, "idle")
+        assert status["armed"] is False and status["from_pad_m"] <= 4.0, status  # the goal radius + landing drift
+        delivered = [line for line in svc.lines if ": delivered to " in line]
+        assert delivered == [f"order {i + 1}: delivered to {a}" for i, a in enumerate(ADDRESSES)], svc.output()
+    finally:
+        svc.stop()
+    for o in orders:
+        for leg in ("delivery", "return"):
+            record = json.loads((Path(o["record"]) / leg / "result.json").read_text())
+            assert record["outcome"] == "success" and record["landed"], (o["id"], leg, record)
+            assert (Path(o["record"]) / leg / "flight.jsonl").stat().st_size > 0
+    assert (tmp_path / "orders.sqlite").exists() and (tmp_path / "service.tlog").stat().st_size > 0
+
+
+def test_a_service_killed_during_a_delivery_marks_it_and_goes_on_with_the_queue(tmp_path):
+    """agent.serve against ``sitl_bridge serve`` (an autopilot that outlives its companion, as a PX4 does; in
+    lockstep, which lets the clock run on 1 s after a companion stops answering), killed with SIGKILL while the second order is in the air, then started again: the second order is
+    marked failed with what is known, the vehicle is brought home, the third is delivered, and no order is
+    lost or flown twice."""
+    from sitl_bridge.process import ServeProcess, serve_ports
+
+    off, gcs, cam = serve_ports()
+    with ServeProcess("--speed", "8", "--lockstep", "--no-noise", "--offboard-port", str(off), "--gcs-port", str(gcs),
+                      "--camera-port", str(cam)) as bridge:  # lockstep: a loaded machine cannot starve a flight
+        assert bridge.ready.wait(60.0), bridge.output()
+        link = ("--connect", f"udpin://127.0.0.1:{off}", "--camera", f"udp://127.0.0.1:{cam}")
+        svc = Service(*link, out=tmp_path)
+        try:
+            for i, address in enumerate(ADDRESSES):
+                assert svc.call("POST", "/orders", {"address": address, "key": f"o{i}"})[0] == 201
+            # the third "agent has control": order 1 there, order 1 back, order 2 there
+            svc.wait_for(lambda: sum("the agent has control" in line for line in svc.lines) >= 3, 300.0,
+                         "the second delivery in offboard")
+            svc.wait_for(lambda: (svc.call("GET", "/status")[1]["from_pad_m"] or 0.0) > 10.0, 60.0,
+                         "the vehicle 10 m from the pad")  # so that it must be flown home after the restart
+            assert svc.orders()[1]["state"] == FLYING
+            svc.proc.kill()
+            svc.proc.wait(30)
+        finally:
+            svc.stop()
+        first_run = list(svc.lines)
+        svc = Service(*link, out=tmp_path)  # started again: same folder, same autopilot
+        try:
+            svc.wait_for(lambda: svc.orders()[2]["state"] == RETURNED, 600.0, "the third delivery and its return")
+            status = svc.wait_for(lambda: (s := svc.call("GET", "/status")[1])["vehicle"] == "idle" and s, 30.0,
+                                  "idle")
+            assert status["armed"] is False and status["from_pad_m"] <= 4.0, status  # the goal radius + landing drift
+            orders = svc.orders()
+        finally:
+            svc.stop()
+        second_run = list(svc.lines)
+    assert [o["state"] for o in orders] == [RETURNED, FAILED, RETURNED], orders
+    assert "service stopped" in orders[1]["reason"]
+    killed = json.loads((Path(orders[1]["record"]) / "delivery" / "result.json").read_text())
+    assert killed["outcome"] == "in_flight"  # what agent.fly's record says of a flight killed in the air
+    flown = [line.split(":")[0] for line in first_run + second_run if ": flying to " in line]
+    assert flown == ["order 1", "order 2", "order 3"], (first_run, second_run)  # each once
+    assert any("order 2: failed" in line for line in second_run) and any(
+        "offboard: the agent has control" in line for line in second_run[:second_run.index(
+            next(line for line in second_run if "order 3: flying to" in line))]), second_run  # flown home first
