@@ -20,8 +20,8 @@ Orders live in SQLite (``OUT/orders.sqlite``, ``agent.orders``): a service kille
 started again marks the order that was flying as failed, brings the vehicle home and goes on with the
 queue. Each flight's record is written as ``agent.fly`` writes it, under ``OUT/orders/ID/{delivery,return}/``.
 Progress goes to the autopilot as STATUSTEXT ("order 12: delivered to 9 Main Street"), which PX4 forwards
-to the ground station where its links forward (``mavlink start -f``, as in its SITL); ``sitl_bridge`` does
-not forward yet.
+to the ground station where its links forward (``mavlink start -f``, as in its SITL), and so does
+``sitl_bridge``.
 
 The HTTP side is the standard library's ``http.server``: four routes of JSON on loopback for one
 dispatcher need no framework, and nothing more to install.
@@ -193,7 +193,7 @@ class Service:
         self.link.wait(wait_s)
 
     def say(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
-        """Log ``text`` and send it to the autopilot as STATUSTEXT (PX4 forwards it to the ground station)."""
+        """Log ``text`` and send it to the autopilot as STATUSTEXT (forwarded to the ground station)."""
         self.log(text)
         if self.link is not None and self.link.target_system:
             self.link.mav.statustext_send(severity, text.encode()[:STATUSTEXT_MAX_CHARS])

@@ -61,6 +61,7 @@ class LinkStats:
     replay_rejected: int = 0
     sent: int = 0
     send_errors: int = 0
+    forwarded: int = 0
 
 
 class _Parser(mavlink.MAVLink):
@@ -216,6 +217,14 @@ class UdpLink:
             self.sock.sendto(message.pack(self.mav), self.peer)
             self.stats.sent += 1
         except (OSError, struct.error):  # struct.error: a field out of its type's range, never sent
+            self.stats.send_errors += 1
+
+    def forward(self, frame: bytes) -> None:
+        """Send another sender's frame to the peer as it came (its header, sequence and signature)."""
+        try:
+            self.sock.sendto(bytes(frame), self.peer)
+            self.stats.forwarded += 1
+        except OSError:
             self.stats.send_errors += 1
 
     def close(self) -> None:

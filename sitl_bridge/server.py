@@ -58,6 +58,11 @@ DYNAMICS = ("reduced", "jsbsim")
 FAR_FENCE_NED = np.array([-1e9, -1e9, -1e9, 1e9, 1e9, 1e9])
 DATAGRAMS_PER_TURN = 64
 """Datagrams read from one link before the next link's turn."""
+FORWARDED = frozenset({"STATUSTEXT"})
+"""Messages from a client that are passed on to the vehicle's other link, raw (the sender's system and
+component, its sequence and signature), as PX4's forwarding links (``mavlink start -f``, as its SITL starts
+both) pass on what is not addressed to the autopilot alone: a companion's progress reaches the ground
+station. PX4 forwards every such message; the bridge forwards these only."""
 POLL_READ_S = 0.02
 """Wall seconds one poll may spend reading; what is left waits in the sockets (4 MiB) for the next."""
 
@@ -301,6 +306,9 @@ class Bridge:
                 before = link.stats.datagrams
                 for msg in link.receive(DATAGRAMS_PER_TURN):
                     vehicle.handle(msg, link, self.now_us)
+                    if msg.get_type() in FORWARDED:
+                        onboard, gcs = self.links[vehicle.index]
+                        (gcs if link is onboard else onboard).forward(msg.get_msgbuf())
                 self._flush(vehicle)
                 if link.stats.datagrams - before < DATAGRAMS_PER_TURN:  # empty now
                     ready.remove(link)

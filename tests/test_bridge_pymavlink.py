@@ -517,6 +517,27 @@ def test_a_long_statustext_goes_in_chunks_and_is_put_together():
     assert said[0] == "Geofence upload rejected: fence item 0: polygon vertex count 2.5 must be an integer in [3, 1024]"
 
 
+def test_a_companions_statustext_reaches_the_ground_station_as_sent():
+    """PX4's links forward what is not addressed to the autopilot alone: a companion's STATUSTEXT on the offboard
+    link comes out of the GCS link with the companion's own system and component, and a ground station's the
+    other way."""
+    cfg = loopback_config(**FAST)
+    with Bridge(cfg):
+        companion = connect(cfg.offboard_port, source_component=M.MAV_COMP_ID_ONBOARD_COMPUTER)
+        gcs = connect(cfg.gcs_port)
+        try:
+            companion.mav.statustext_send(M.MAV_SEVERITY_INFO, b"order 12: delivered to 9 Main Street")
+            got = wait_for(gcs, "STATUSTEXT", lambda t: t.text.startswith("order 12"))
+            assert got.text == "order 12: delivered to 9 Main Street" and got.severity == M.MAV_SEVERITY_INFO
+            assert (got.get_srcSystem(), got.get_srcComponent()) == (245, M.MAV_COMP_ID_ONBOARD_COMPUTER)
+            gcs.mav.statustext_send(M.MAV_SEVERITY_NOTICE, b"from the ground")
+            back = wait_for(companion, "STATUSTEXT", lambda t: t.text == "from the ground")
+            assert back.get_srcSystem() == 245 and back.get_srcComponent() == 0
+        finally:
+            companion.close()
+            gcs.close()
+
+
 def test_reposition_turns_to_its_heading(flying):
     _, m = flying
     nan = float("nan")

@@ -13,6 +13,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from pymavlink import mavutil
 
 from agent.orders import CANCELLED, FAILED, FLYING, QUEUED, RETURNED, OrderBook, OrderError, StateError, parse_order
 
@@ -171,6 +172,16 @@ def test_a_service_killed_during_a_delivery_marks_it_and_goes_on_with_the_queue(
     with ServeProcess("--speed", "8", "--lockstep", "--no-noise", "--offboard-port", str(off), "--gcs-port", str(gcs),
                       "--camera-port", str(cam)) as bridge:  # lockstep: a loaded machine cannot starve a flight
         assert bridge.ready.wait(60.0), bridge.output()
+        texts, done = [], threading.Event()
+        ground = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs}", source_system=246)
+
+        def ground_station():  # what the operator's ground station is told
+            while not done.is_set():
+                m = ground.recv_match(type="STATUSTEXT", blocking=True, timeout=0.2)
+                if m is not None:
+                    texts.append(m.text)
+        listener = threading.Thread(target=ground_station, daemon=True)
+        listener.start()
         link = ("--connect", f"udpin://127.0.0.1:{off}", "--camera", f"udp://127.0.0.1:{cam}")
         svc = Service(*link, out=tmp_path)
         try:
@@ -197,6 +208,9 @@ def test_a_service_killed_during_a_delivery_marks_it_and_goes_on_with_the_queue(
         finally:
             svc.stop()
         second_run = list(svc.lines)
+        done.set()
+        listener.join(5.0)
+        ground.close()
     assert [o["state"] for o in orders] == [RETURNED, FAILED, RETURNED], orders
     assert "service stopped" in orders[1]["reason"]
     killed = json.loads((Path(orders[1]["record"]) / "delivery" / "result.json").read_text())
@@ -206,3 +220,4 @@ def test_a_service_killed_during_a_delivery_marks_it_and_goes_on_with_the_queue(
     assert any("order 2: failed" in line for line in second_run) and any(
         "offboard: the agent has control" in line for line in second_run[:second_run.index(
             next(line for line in second_run if "order 3: flying to" in line))]), second_run  # flown home first
+    assert f"order 3: delivered to {ADDRESSES[2]}"[:50] in texts, texts  # the companion's STATUSTEXT, forwarded
