@@ -69,6 +69,8 @@ EMBEDDED_SETTLE_QUIET_M = 0.001
 """... and with the noise off within 1 mm and 1 mm/s, so that offboard starts where the environment's
 reset does: with the vertical actions nothing holds the altitude, and a 2 cm residual changed a
 near-tied decision after 7 steps."""
+LANDING_CLEARANCE_M = 1.0
+"""A way down counts as clear when nothing comes within this of it (the drone's 0.4 m radius, 0.6 m to spare)."""
 CRASHED_STATES = (M.MAV_STATE_EMERGENCY, M.MAV_STATE_FLIGHT_TERMINATION)
 """HEARTBEAT system_status of a vehicle that crashed or was terminated (the bridge's and PX4's)."""
 DEPART_TOLERANCE_M = 0.3
@@ -223,6 +225,22 @@ def origin_offset_ned(link: VehicleLink, projection: MapProjection, home_alt_m: 
     return np.array([n, e, -(o.altitude * 1e-3 - home_alt_m)])
 
 
+def way_down(world, pos_ned: np.ndarray, point_ne, cruise_alt_m: float) -> tuple[str, float]:
+    """How to land a delivery that ended at ``pos_ned`` (3,) within the goal radius of ``point_ne``: ``"point"`` (fly
+    over the point at the cruise altitude, then down its column, which the address keeps clear) if that line is
+    clear, else ``"here"`` (straight down) if the column below the vehicle is, else the clearer of the two; and
+    that way's clearance, metres. Pure: the world's primitives only."""
+    from sim.geometry import segment_clearance
+    above = np.array([pos_ned[0], pos_ned[1], -cruise_alt_m])
+    over = np.array([point_ne[0], point_ne[1], -cruise_alt_m])
+    ground = np.array([pos_ned[0], pos_ned[1], 0.0])
+    to_point, _ = segment_clearance(world.kind, world.params, above, over, 0.1)
+    if to_point > LANDING_CLEARANCE_M:
+        return "point", float(to_point)
+    down, _ = segment_clearance(world.kind, world.params, above, ground, 0.1)
+    return ("here", float(down)) if down > to_point else ("point", float(to_point))
+
+
 def fence_margin_m(fence, pos_ned: np.ndarray) -> float:
     """How far inside ``fence`` (``sim.mission.Geofence``) the mission-frame position is, metres (< 0 outside)."""
     n, e, alt = float(pos_ned[0]), float(pos_ned[1]), -float(pos_ned[2])
@@ -235,12 +253,14 @@ class Flight:
 
     def __init__(self, mission: Mission, net, meta: ModelMeta, link: VehicleLink, camera: DepthCamera | VirtualCamera,
                  config: FlyConfig = FlyConfig(), log=print, flight_log=None,
-                 depart_ne: tuple[float, float] | None = None):
+                 depart_ne: tuple[float, float] | None = None, world=None):
         """``depart_ne``: a point (north, east, mission frame) to fly to at the cruise altitude after the take-off,
         by DO_REPOSITION, before the agent takes control: the end of a known-clear way out of a tight spot, such
-        as an address's approach from its street (``Address.street_ne``) for a vehicle leaving a delivery."""
+        as an address's approach from its street (``Address.street_ne``) for a vehicle leaving a delivery.
+        ``world``: the mission's world (``sim.world.load_mission_world``), to choose the way down at the end
+        (``way_down``); without it the vehicle flies over the point and lands there."""
         self.m, self.net, self.meta = mission, net, meta
-        self.depart_ne = depart_ne
+        self.depart_ne, self.world = depart_ne, world
         self.link, self.camera, self.cfg, self.log = link, camera, config, log
         self.flight_log = flight_log
         self.projection = MapProjection(mission.home.lat_deg, mission.home.lon_deg)
@@ -397,6 +417,20 @@ class Flight:
                     and abs(tel.local.z - z_cruise) < max(cfg.settle_alt_m, 0.05) and v < max(cfg.settle_speed_mps, 0.05))
         link.until(there, cfg.takeoff_timeout_s, what)
 
+    def _over_the_point(self) -> None:
+        """Before the delivery's landing: over the delivery point, where the line to it is clear (``way_down``)."""
+        d, local = self.m.destination, self.link.telemetry.local
+        way = "point"
+        if self.world is not None and local is not None:
+            way, clear_m = way_down(self.world, self.mission_pos(local), (d.north_m, d.east_m), self.m.cruise_alt_m)
+            if way == "here":
+                self.log(f"landing where it is: the line to the point is not clear (the column down: {clear_m:.1f} m)")
+                return
+        try:
+            self._hold_over((d.north_m, d.east_m), "the vehicle over the delivery point")
+        except (CommandRefused, LinkError) as e:
+            self.log(f"landing where it is: {e}")
+
     def _speed_limits(self) -> VelocityLoop:
         """The velocity limits to decode actions with: the autopilot's (its parameters), where they are below
         those the network was trained with; the trained ones where the autopilot does not say."""
@@ -495,11 +529,7 @@ class Flight:
             if not self.cfg.land:
                 return
             if self.result.outcome == "success":  # on the point itself, not anywhere within the goal radius of it
-                d = self.m.destination
-                try:
-                    self._hold_over((d.north_m, d.east_m), "the vehicle over the delivery point")
-                except (CommandRefused, LinkError) as e:
-                    self.log(f"landing where it is: {e}")
+                self._over_the_point()
             link.land()
             self.log("landing")
             link.until(lambda: not link.telemetry.armed, self.cfg.takeoff_timeout_s, "landing and disarm")
@@ -641,14 +671,14 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
                          settle_speed_mps=min(config.settle_speed_mps, settle))
         log(f"embedded sitl_bridge: {connect}, camera {camera}, speed {speed_label(speed)}, lockstep")
     link = cam = None
-    world = load_mission_world(m) if virtual or (out and plot) else None
+    world = load_mission_world(m)
     try:
         link = VehicleLink(connect, tlog=str(out / "flight.tlog") if out else None)
         if virtual:
             cam = VirtualCamera(link, world, CameraModel(max_range_m=m.depth_max_m))
         else:
             cam = DepthCamera(camera or "udp://0.0.0.0:5600")
-        result = recorded_flight(m, net, meta, link, cam, out, config, log, world if plot else None)
+        result = recorded_flight(m, net, meta, link, cam, out, config, log, world, plot=plot)
     finally:
         for closer in (link, cam):
             if closer is not None:
@@ -664,17 +694,18 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
 
 def recorded_flight(m: Mission, net, meta: ModelMeta, link: VehicleLink, cam, out: Path | None,
                     config: FlyConfig = FlyConfig(), log=print, world=None,
-                    depart_ne: tuple[float, float] | None = None) -> FlightResult:
+                    depart_ne: tuple[float, float] | None = None, plot: bool = True) -> FlightResult:
     """One ``Flight`` over an open link, recorded in ``out`` (if given): result.json says ``in_flight``
     from the start, flight.jsonl is written a line at a time, and at the end result.json has the outcome
-    and, with ``world``, trajectory.png draws the path over it."""
+    and, with ``world`` and ``plot``, trajectory.png draws the path over it."""
     if out is None:
-        return Flight(m, net, meta, link, cam, config, log=log, depart_ne=depart_ne).run()
+        return Flight(m, net, meta, link, cam, config, log=log, depart_ne=depart_ne, world=world).run()
     out.mkdir(parents=True, exist_ok=True)
     write_started(out, m, link.url)
     with open(out / "flight.jsonl", "w", buffering=1) as flight_log:  # a line at a time: a kill keeps them
-        result = Flight(m, net, meta, link, cam, config, log=log, flight_log=flight_log, depart_ne=depart_ne).run()
-    write_record(out, m, result, world)
+        result = Flight(m, net, meta, link, cam, config, log=log, flight_log=flight_log, depart_ne=depart_ne,
+                        world=world).run()
+    write_record(out, m, result, world if plot else None)
     return result
 
 
