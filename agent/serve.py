@@ -369,6 +369,7 @@ def parse_http(text: str) -> tuple[str, int]:
 
 
 def _interrupt(signum, frame) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: a second one must not break the stopping
     raise KeyboardInterrupt  # SIGTERM stops the service as Ctrl-C does
 
 
