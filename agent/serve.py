@@ -167,8 +167,7 @@ class Service:
         self._attach_idle()
         self.link.wait_autopilot(self.config.connect_timeout_s)
         self.link.wait_health(self.config.connect_timeout_s)
-        projection = MapProjection(self.base.home.lat_deg, self.base.home.lon_deg)
-        self.offset_ned = origin_offset_ned(self.link, projection, self.base.home.alt_m)
+        self.offset_ned = origin_offset_ned(self.link, self.dispatcher.projection, self.base.home.alt_m)
         self.log(f"connected to system {self.link.target_system} on {self.link.url}")
 
     def _attach_idle(self) -> None:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import subprocess
 import sys
 import threading
@@ -24,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from bench.machine import LoadMeter  # noqa: E402
 from bench.record import write_record  # noqa: E402
+from sitl_bridge.process import stop_process  # noqa: E402
 
 ENDED = ("returned", "failed", "cancelled")
 
@@ -84,12 +84,7 @@ def main(argv: list[str] | None = None) -> int:
                 break
             time.sleep(1.0)
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        stop_process(proc, 30.0)
     for o in orders:
         for leg in ("delivery", "return"):
             path = Path(o["record"] or "") / leg / "result.json"

@@ -38,6 +38,19 @@ def serve_ports(tries: int = 50) -> tuple[int, int, int]:
     raise RuntimeError(f"no free set of UDP ports for sitl_bridge serve in {tries} tries")
 
 
+def stop_process(proc: subprocess.Popen, grace_s: float) -> int:
+    """Stop a child as Ctrl-C would (SIGINT), then with SIGKILL if it has not exited within ``grace_s``; its
+    exit status."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5.0)
+    return proc.returncode
+
+
 class ServeProcess:
     """``python -m sitl_bridge serve ARGS`` in the repository's root, stdout and stderr in ``lines``.
 
@@ -69,13 +82,7 @@ class ServeProcess:
 
     def stop(self) -> int:
         """SIGINT, then SIGKILL if it has not stopped in 10 s; its exit status."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(10.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5.0)
+        stop_process(self.proc, 10.0)
         self._reader.join(5.0)
         return self.proc.returncode
 

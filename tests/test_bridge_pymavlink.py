@@ -661,14 +661,20 @@ def test_a_mission_uploads_downloads_clears_and_refuses_what_it_cannot_fly():
         assert wait_for(m, "MISSION_CURRENT", lambda c: c.total == 0).mission_state == M.MISSION_STATE_NO_MISSION
 
 
+def _start_plan(bridge, cfg):
+    """A GCS client that uploads ``_plan``, arms and starts the mission (asserting each is accepted)."""
+    m = connect(cfg.gcs_port)
+    proj = MapProjection(bridge.mission.home.lat_deg, bridge.mission.home.lon_deg)
+    assert upload_mission(m, _plan(proj)) == M.MAV_MISSION_ACCEPTED
+    assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert command(m, M.MAV_CMD_MISSION_START, 0, 0) == M.MAV_RESULT_ACCEPTED
+    return m
+
+
 def test_mission_start_flies_the_items_in_order_and_lands_at_the_end():
     cfg = loopback_config(**FAST)
     with Bridge(cfg) as bridge:
-        m = connect(cfg.gcs_port)
-        proj = MapProjection(bridge.mission.home.lat_deg, bridge.mission.home.lon_deg)
-        assert upload_mission(m, _plan(proj)) == M.MAV_MISSION_ACCEPTED
-        assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
-        assert command(m, M.MAV_CMD_MISSION_START, 0, 0) == M.MAV_RESULT_ACCEPTED
+        m = _start_plan(bridge, cfg)
         wait_for(m, "HEARTBEAT", lambda h: h.custom_mode == FlightMode.MISSION)
         reached = []
         top = 0.0
@@ -698,11 +704,7 @@ def test_a_mission_cleared_while_it_flies_leaves_the_vehicle_holding_where_it_is
     mission stored, so the vehicle holds where the clear found it, still in MISSION, and can be flown on."""
     cfg = loopback_config(**FAST)
     with Bridge(cfg) as bridge:
-        m = connect(cfg.gcs_port)
-        proj = MapProjection(bridge.mission.home.lat_deg, bridge.mission.home.lon_deg)
-        assert upload_mission(m, _plan(proj)) == M.MAV_MISSION_ACCEPTED
-        assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
-        assert command(m, M.MAV_CMD_MISSION_START, 0, 0) == M.MAV_RESULT_ACCEPTED
+        m = _start_plan(bridge, cfg)
         wait_for(m, "MISSION_ITEM_REACHED", lambda r: r.seq == 0, timeout_s=30.0)  # up at 6 m, on to (12, 0)
         wait_for(m, "LOCAL_POSITION_NED", lambda p: p.x > 4.0, timeout_s=10.0)
         m.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_MISSION)

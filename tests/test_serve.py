@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import threading
@@ -15,6 +14,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
+from sitl_bridge.process import stop_process
 from agent.orders import CANCELLED, FAILED, FLYING, QUEUED, RETURNED, OrderBook, OrderError, StateError, parse_order
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -116,13 +116,7 @@ class Service:
         return self.call("GET", "/orders")[1]["orders"]
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(30)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
+        stop_process(self.proc, 30.0)
 
 
 def test_three_orders_over_http_are_delivered_in_order_and_the_vehicle_ends_at_home(tmp_path):
