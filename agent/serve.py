@@ -129,11 +129,10 @@ class Service:
             counts[o.state] = counts.get(o.state, 0) + 1
         tel = self.link.telemetry if self.link is not None else None
         pos = self.where_ne() if tel is not None else None
-        pad = self.base.start
         return {"vehicle": self.state, "halted": self.halted, "order": self.current, "orders": counts,
                 "armed": None if tel is None or tel.heartbeat is None else tel.armed,
                 "north_m": None if pos is None else round(pos[0], 2), "east_m": None if pos is None else round(pos[1], 2),
-                "from_pad_m": None if pos is None else round(math.hypot(pos[0] - pad.north_m, pos[1] - pad.east_m), 2),
+                "from_pad_m": None if pos is None else round(self.from_pad_m(pos), 2),
                 "mission": self.base.name, "world": self.base.world}
 
     # ------------------------------------------------------------------ the worker
@@ -201,6 +200,11 @@ class Service:
     def pad_radius_m(self) -> float:
         return self.base.goal_radius_m + LANDING_DRIFT_M
 
+    def from_pad_m(self, pos_ne) -> float:
+        """Horizontal distance from the home pad (the mission's start) to ``pos_ne``, metres."""
+        pad = self.base.start
+        return math.hypot(pos_ne[0] - pad.north_m, pos_ne[1] - pad.east_m)
+
     def where_ne(self) -> tuple[float, float] | None:
         """The vehicle's north/east in the mission frame (metres), from LOCAL_POSITION_NED."""
         local = self.link.telemetry.local
@@ -231,8 +235,8 @@ class Service:
             self.book.move(order.id, DELIVERED, f"delivered: {result.reason}, landed and disarmed")
             self.say(f"order {order.id}: delivered to {order.label}")
         else:
-            why = result.reason if result.ok else f"{result.outcome}: {result.reason}"
-            self.book.move(order.id, FAILED, why if not result.ok else f"{why}, but did not land there")
+            why = f"{result.reason}, but did not land there" if result.ok else f"{result.outcome}: {result.reason}"
+            self.book.move(order.id, FAILED, why)
             self.say(f"order {order.id}: failed ({result.outcome})", M.MAV_SEVERITY_WARNING)
         self.state = f"returning from order {order.id}"
         home = self._come_home(record / "return", self._way_out(order) if result.ok and result.landed else None)
@@ -261,7 +265,7 @@ class Service:
                 link.until(lambda: not tel.armed, HOME_TIMEOUT_S, "the vehicle to land and disarm")
             pos = self.where_ne()
             pad = self.base.start
-            if pos is not None and math.hypot(pos[0] - pad.north_m, pos[1] - pad.east_m) > self.pad_radius_m:
+            if pos is not None and self.from_pad_m(pos) > self.pad_radius_m:
                 self.state = "returning"
                 start = pos if depart_ne is None else depart_ne
                 mission = replace(self.base, name="home", start=Start(start[0], start[1], pad.yaw_deg),
