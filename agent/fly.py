@@ -13,7 +13,11 @@ unchanged. The flight, top to bottom:
    observation from the depth frame and telemetry with the environments' own code, pick the action,
    turn it into a velocity (and yaw-rate) setpoint and keep streaming it, answering every frame;
 6. at the destination fly over the delivery point itself (DO_REPOSITION), land there (the delivery) and wait
-   for the disarm.
+   for the disarm; or, with ``--drop gripper``, descend to ``DROP_HEIGHT_M`` over it, release the parcel with
+   MAV_CMD_DO_GRIPPER (as PX4's payload deliverer takes it), climb back and hold there.
+
+A vehicle already in the air when the flight starts (after a gripper drop) skips the arming and take-off:
+it climbs or descends to the cruise altitude where it is and flies from there.
 
 Any other end -- fence breach, collision, autopilot failsafe, time limit, lost telemetry or camera,
 Ctrl-C, an error -- commands hold then land where possible, reports the reason and exits non-zero.
@@ -38,6 +42,7 @@ import numpy as np
 import torch
 
 from agent.checkpoint import ModelMeta, atomic_write, load_model
+from agent.orders import DROPS
 from agent.policy import greedy_actions
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
 from agent.virtual_camera import VirtualCamera
@@ -72,6 +77,11 @@ near-tied decision after 7 steps."""
 LANDING_CLEARANCE_M = 1.0
 """A way down counts as clear when nothing comes within this of it (the drone's 0.4 m radius, 0.6 m to spare)."""
 CRASHED_STATES = (M.MAV_STATE_EMERGENCY, M.MAV_STATE_FLIGHT_TERMINATION)
+DROP_HEIGHT_M = 2.0
+"""A gripper drop releases the parcel this high above the ground (home's altitude), metres: low enough to drop
+a parcel, high enough above an address's clear 1.5 m column that the drone's 0.4 m never touches the ground."""
+GRIPPER_TIMEOUT_S = 30.0
+"""Wall seconds a release may stay IN_PROGRESS (PX4's PD_GRIPPER_TO is 3 s of vehicle time by default)."""
 """HEARTBEAT system_status of a vehicle that crashed or was terminated (the bridge's and PX4's)."""
 DEPART_TOLERANCE_M = 0.3
 """A departure (``Flight.depart_ne``) has arrived within this, horizontally, metres."""
@@ -89,7 +99,10 @@ class FlyConfig:
     takeoff_timeout_s: float = 120.0
     """Sim... and wall seconds allowed for take-off and settling (the vehicle clock may run fast)."""
     land: bool = True
-    """Land at the end (the delivery); an evaluation episode ends at the outcome instead."""
+    """End the flight on the ground (land) or, on success, as ``drop`` says; an evaluation episode ends at the
+    outcome instead (False)."""
+    drop: str = "land"
+    """On success: ``land`` at the point and disarm, or ``gripper``: release the parcel over it and hold (``DROPS``)."""
     settle_alt_m: float = 0.05
     settle_speed_mps: float = 0.05
     """After take-off the agent starts once altitude and speed are this close to a hover at the cruise
@@ -109,6 +122,12 @@ class FlightResult:
     landed: bool = False
     landing_miss_m: float | None = None
     """On success, how far from the delivery point it touched down (horizontally, metres)."""
+    dropped: bool = False
+    """A gripper delivery released its parcel (the autopilot's final ACCEPTED of DO_GRIPPER)."""
+    drop_miss_m: float | None = None
+    """How far from the delivery point the parcel was released (horizontally, metres)."""
+    drop_error: str | None = None
+    """Why a gripper delivery that reached the point did not release its parcel."""
     resends: int = 0
     """Commands the autopilot did not answer in time, sent again (a flight with resends may not repeat)."""
     lockstep_misses: int = 0
@@ -127,6 +146,8 @@ class FlightResult:
                 f"path {self.path_length_m:.1f} m, return {self.episode_return:.2f}, wall {self.wall_s:.1f} s"
                 f"{timing}{', landed' if self.landed else ''}"
                 f"{f' {self.landing_miss_m:.2f} m from the point' if self.landing_miss_m is not None else ''}"
+                f"{f', dropped {self.drop_miss_m:.2f} m from the point' if self.dropped else ''}"
+                f"{f', not dropped: {self.drop_error}' if self.drop_error else ''}"
                 f"{f', {self.resends} resends' if self.resends else ''}"
                 + (f", {self.lockstep_misses} lockstep frames missed (not repeatable)" if self.lockstep_misses else ""))
 
@@ -373,19 +394,24 @@ class Flight:
         if [(i.command, i.x, i.y) for i in back] != [(i.command, i.x, i.y) for i in items]:
             raise LinkError("the fence read back from the autopilot differs from the one uploaded")
         self.log(f"geo-fence uploaded and verified ({len(items)} vertices)")
-        # 3. arm and take off to the cruise altitude; wait until it holds still
-        link.arm()
-        link.takeoff(m.home.alt_m + m.cruise_alt_m)
-        self.log(f"taking off to {m.cruise_alt_m:g} m")
-        z_cruise = -m.cruise_alt_m - self.offset_ned[2]  # in the autopilot's local frame
+        # 3. arm and take off to the cruise altitude (or, in the air already, go to it); wait until it holds still
+        if self._airborne():
+            here = self.mission_pos(link.telemetry.local)
+            self.log(f"in the air already: to {m.cruise_alt_m:g} m where it is")
+            self._hold_over((here[0], here[1]), "the cruise altitude where the vehicle is")
+        else:
+            link.arm()
+            link.takeoff(m.home.alt_m + m.cruise_alt_m)
+            self.log(f"taking off to {m.cruise_alt_m:g} m")
+            z_cruise = -m.cruise_alt_m - self.offset_ned[2]  # in the autopilot's local frame
 
-        def settled():
-            tel = link.telemetry
-            if tel.mode != FlightMode.HOLD or tel.local is None:
-                return False
-            v = math.sqrt(tel.local.vx ** 2 + tel.local.vy ** 2 + tel.local.vz ** 2)
-            return abs(tel.local.z - z_cruise) < cfg.settle_alt_m and v < cfg.settle_speed_mps
-        link.until(settled, cfg.takeoff_timeout_s, "take-off to the cruise altitude")
+            def settled():
+                tel = link.telemetry
+                if tel.mode != FlightMode.HOLD or tel.local is None:
+                    return False
+                v = math.sqrt(tel.local.vx ** 2 + tel.local.vy ** 2 + tel.local.vz ** 2)
+                return abs(tel.local.z - z_cruise) < cfg.settle_alt_m and v < cfg.settle_speed_mps
+            link.until(settled, cfg.takeoff_timeout_s, "take-off to the cruise altitude")
         if self.depart_ne is not None:
             self.log(f"departing to ({self.depart_ne[0]:.1f}, {self.depart_ne[1]:.1f}) before the agent takes control")
             self._hold_over(self.depart_ne, "the departure to its point")
@@ -398,15 +424,22 @@ class Flight:
         # 5. the agent's loop, on the vehicle's clock
         self._agent_loop()
 
-    def _hold_over(self, ne, what: str) -> None:
-        """Fly to ``ne`` (north, east, mission frame) at the cruise altitude by DO_REPOSITION (which switches to
-        HOLD there, as on PX4) and wait until the vehicle holds still over it."""
+    def _airborne(self) -> bool:
+        """Armed and in the air (EXTENDED_SYS_STATE's landed state), as after a gripper drop."""
+        tel = self.link.telemetry
+        return (tel.heartbeat is not None and tel.armed and tel.local is not None and tel.ext_state is not None
+                and tel.ext_state.landed_state == M.MAV_LANDED_STATE_IN_AIR)
+
+    def _hold_over(self, ne, what: str, alt_m: float | None = None) -> None:
+        """Fly to ``ne`` (north, east, mission frame) at ``alt_m`` above home (default the cruise altitude) by
+        DO_REPOSITION (which switches to HOLD there, as on PX4) and wait until the vehicle holds still over it."""
         link, m, cfg = self.link, self.m, self.cfg
+        alt_m = m.cruise_alt_m if alt_m is None else alt_m
         lat, lon = self.projection.reproject(*ne)
         link.command(M.MAV_CMD_DO_REPOSITION, -1, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, lat, lon,
-                     m.home.alt_m + m.cruise_alt_m)
+                     m.home.alt_m + alt_m)
         target = np.asarray(ne) - self.offset_ned[:2]  # in the autopilot's local frame
-        z_cruise = -m.cruise_alt_m - self.offset_ned[2]
+        z_cruise = -alt_m - self.offset_ned[2]
 
         def there():
             tel = link.telemetry
@@ -418,18 +451,38 @@ class Flight:
         link.until(there, cfg.takeoff_timeout_s, what)
 
     def _over_the_point(self) -> None:
-        """Before the delivery's landing: over the delivery point, where the line to it is clear (``way_down``)."""
+        """Before the delivery's landing or drop: over the delivery point, where the line to it is clear
+        (``way_down``)."""
         d, local = self.m.destination, self.link.telemetry.local
         way = "point"
         if self.world is not None and local is not None:
             way, clear_m = way_down(self.world, self.mission_pos(local), (d.north_m, d.east_m), self.m.cruise_alt_m)
             if way == "here":
-                self.log(f"landing where it is: the line to the point is not clear (the column down: {clear_m:.1f} m)")
+                self.log(f"delivering where it is: the line to the point is not clear (the column down: "
+                         f"{clear_m:.1f} m)")
                 return
         try:
             self._hold_over((d.north_m, d.east_m), "the vehicle over the delivery point")
         except (CommandRefused, LinkError) as e:
-            self.log(f"landing where it is: {e}")
+            self.log(f"delivering where it is: {e}")
+
+    def _gripper_drop(self) -> None:
+        """Down to ``DROP_HEIGHT_M`` where the vehicle holds, release the parcel (DO_GRIPPER, waiting through its
+        IN_PROGRESS for the final answer), and back up to the cruise altitude, holding there. A release refused
+        or unanswered is kept in ``drop_error``; the vehicle climbs back all the same."""
+        link, d = self.link, self.m.destination
+        here = self.mission_pos(link.telemetry.local)
+        try:
+            self._hold_over((here[0], here[1]), "the vehicle low over the delivery point", DROP_HEIGHT_M)
+            link.command(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_RELEASE, progress_timeout_s=GRIPPER_TIMEOUT_S)
+            at = self.mission_pos(link.telemetry.local)
+            self.result.dropped = True
+            self.result.drop_miss_m = round(math.hypot(at[0] - d.north_m, at[1] - d.east_m), 3)
+            self.log(f"parcel released {self.result.drop_miss_m:.2f} m from the point, {-at[2]:.1f} m up")
+        except (CommandRefused, LinkError) as e:
+            self.result.drop_error = str(e)
+            self.log(f"the gripper did not release: {e}")
+        self._hold_over((here[0], here[1]), "the climb back to the cruise altitude")
 
     def _speed_limits(self) -> VelocityLoop:
         """The velocity limits to decode actions with: the autopilot's (its parameters), where they are below
@@ -513,7 +566,8 @@ class Flight:
 
     def _safe_end(self) -> None:
         """Land (on success over the delivery point itself, by DO_REPOSITION first: the goal radius is larger than
-        an address's clearance from its house; hold first otherwise) and wait for the disarm. A vehicle that
+        an address's clearance from its house; hold first otherwise) and wait for the disarm; or, on success with
+        the gripper, release the parcel there and hold at the cruise altitude (``_gripper_drop``). A vehicle that
         reports a crash once down (HEARTBEAT's system_status) has not landed: the outcome becomes a collision."""
         link = self.link
         try:
@@ -530,6 +584,9 @@ class Flight:
                 return
             if self.result.outcome == "success":  # on the point itself, not anywhere within the goal radius of it
                 self._over_the_point()
+                if self.cfg.drop == "gripper":
+                    self._gripper_drop()
+                    return
             link.land()
             self.log("landing")
             link.until(lambda: not link.telemetry.armed, self.cfg.takeoff_timeout_s, "landing and disarm")
@@ -545,16 +602,21 @@ class Flight:
 
 
 # ---------------------------------------------------------------------- the embedded bridge
+EMBEDDED_PARAMS = {"PD_GRIPPER_EN": 1}
+"""PX4 parameters of the embedded bridge's vehicle: a delivery drone, with a gripper (``--drop gripper``)."""
+
+
 def bridge_config(mission: str, speed: float = math.inf, seed: int = 0, noise: bool = True, vehicles: int = 1,
                   dynamics: str = "reduced", lockstep: bool = True, camera_stream: bool = True):
-    """A bridge on free loopback ports, in lockstep with its companion by default. It waits up to
-    ``EMBEDDED_LOCKSTEP_TIMEOUT_S`` for an answer: it lives and dies with this process, so a long wait
-    hangs nobody, and a loaded machine that stalls the agent for a second must not change the flight."""
+    """A bridge on free loopback ports, in lockstep with its companion by default, its vehicle set up with
+    ``EMBEDDED_PARAMS``. It waits up to ``EMBEDDED_LOCKSTEP_TIMEOUT_S`` for an answer: it lives and dies with
+    this process, so a long wait hangs nobody, and a loaded machine that stalls the agent for a second must not
+    change the flight."""
     from sitl_bridge.server import BridgeConfig
     off, off_bind, gcs, gcs_bind, cam = free_port_blocks(5, vehicles)
     return BridgeConfig(mission=mission, speed=speed, seed=seed, noise=noise, vehicles=vehicles,
                         dynamics=dynamics, lockstep=lockstep, lockstep_timeout_s=EMBEDDED_LOCKSTEP_TIMEOUT_S,
-                        camera_stream=camera_stream,
+                        camera_stream=camera_stream, params=dict(EMBEDDED_PARAMS),
                         offboard_port=off, offboard_bind_port=off_bind, gcs_port=gcs, gcs_bind_port=gcs_bind,
                         camera_port=cam)
 
@@ -758,6 +820,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="embedded bridge: seed of the start jitter and noise")
     p.add_argument("--no-noise", dest="noise", action="store_false", help="embedded bridge: no noise")
     p.add_argument("--dynamics", choices=("reduced", "jsbsim"), default="reduced", help="embedded bridge dynamics")
+    p.add_argument("--drop", choices=DROPS, default="land",
+                   help="land at the point and disarm, or release the parcel from the gripper over it "
+                        "(MAV_CMD_DO_GRIPPER) and hold there (default %(default)s)")
     p.add_argument("--no-plot", dest="plot", action="store_false", help="do not draw the trajectory")
     args = p.parse_args(argv)
     speed = math.inf if args.speed in ("max", "inf") else float(args.speed)
@@ -769,7 +834,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out or REPO / "runs" / "fly" / mission.name)
     try:
         result = fly(args.mission, args.model, args.connect, args.camera, out, speed, args.seed, args.noise,
-                     args.dynamics, plot=args.plot)
+                     args.dynamics, config=FlyConfig(drop=args.drop), plot=args.plot)
     except (ValueError, OSError, LinkError) as e:
         print(f"agent.fly: {e}", file=sys.stderr)
         return 2

@@ -2,7 +2,8 @@
 
 An order names its destination by address (``{"address": "3 Main Street"}``, one of the world's, see
 ``sim.addresses``) or by coordinates (``{"lat_deg": .., "lon_deg": ..}``), with an optional ``drop``
-(``land``: the vehicle lands and disarms there) and an optional idempotency ``key`` (the same key again
+(``land``, the default: the vehicle lands and disarms there; ``gripper``: it hovers low over the point and
+releases the parcel, MAV_CMD_DO_GRIPPER) and an optional idempotency ``key`` (the same key again
 is the same order, never a second delivery). ``parse_order`` checks the request's shape;
 ``OrderBook`` stores orders and walks each through its states:
 
@@ -30,8 +31,8 @@ STATES = (QUEUED, FLYING, DELIVERED, FAILED, RETURNED, CANCELLED)
 NEXT_STATES = {QUEUED: (FLYING, CANCELLED), FLYING: (DELIVERED, FAILED), DELIVERED: (RETURNED,),
                FAILED: (), RETURNED: (), CANCELLED: ()}
 """The transitions an order may make."""
-DROPS = ("land",)
-"""How a parcel is left: ``land`` (land at the address and disarm). A gripper drop is not built yet."""
+DROPS = ("land", "gripper")
+"""How a parcel is left: ``land`` at the address and disarm, or release it from the ``gripper`` over it."""
 KEY_MAX_CHARS = 200
 FIELDS = ("address", "lat_deg", "lon_deg", "drop", "key")
 
@@ -111,7 +112,7 @@ def parse_order(body) -> OrderRequest:
         lat, lon = float(lat), float(lon)
     drop = body.get("drop", "land")
     if drop not in DROPS:
-        raise OrderError("drop", f"expected one of {', '.join(DROPS)} (got {drop!r}; a gripper drop is not built yet)")
+        raise OrderError("drop", f"expected one of {', '.join(DROPS)} (got {drop!r})")
     key = body.get("key")
     if key is not None and (not isinstance(key, str) or not 0 < len(key) <= KEY_MAX_CHARS):
         raise OrderError("key", f"expected a string of 1 to {KEY_MAX_CHARS} characters, got {key!r}")

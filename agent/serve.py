@@ -1,7 +1,10 @@
 """The delivery service: ``python -m agent.serve``, a companion process that takes orders all day.
 
 One vehicle, one autopilot link for the service's whole life (``--connect``; by default an embedded
-``sitl_bridge`` in the mission's world, at 1x). Orders come over HTTP/JSON on loopback
+``sitl_bridge`` in the mission's world, at 1x). ``--world`` bases the vehicle in another world (a generated
+one, ``procedural:SEED`` or ``town:SEED``, or a world file): its home pad is then the street point nearest
+the world's middle that is clear from the ground up, and its fence the world's bounds (``sim.tasks.based_in``);
+``--home LAT,LON[,ALT_M]`` puts the pad's global position (the local origin) elsewhere. Orders come over HTTP/JSON on loopback
 (``--http 127.0.0.1:8080``)::
 
     curl -s -X POST localhost:8080/orders -d '{"address": "9 Main Street", "key": "order-0001"}'
@@ -12,8 +15,12 @@ One vehicle, one autopilot link for the service's whole life (``--connect``; by 
 
 and are flown one after another: from the home pad (the mission's start) the agent flies to the order's
 address with the network (the shipped generalist by default), lands there and disarms (the delivery),
-then takes off again and flies itself home the same way and lands. A failed delivery is landed where it
-is and flown home; the queue goes on only when the vehicle is on the pad, disarmed and healthy. A
+then takes off again and flies itself home the same way and lands. An order with ``"drop": "gripper"``
+is loaded on the pad (MAV_CMD_DO_GRIPPER, grab), released from 2 m over the point (release, as PX4's
+payload deliverer takes it: IN_PROGRESS, then ACCEPTED) and flown home from the air; the service reads
+``PD_GRIPPER_EN`` at its start and refuses gripper orders (422) for a vehicle without one. A failed
+delivery is landed where it is and flown home (one that reached its point but could not release is
+flown home from there with its parcel); the queue goes on only when the vehicle is on the pad, disarmed and healthy. A
 vehicle that cannot be brought home halts the queue (``GET /status`` says why; the orders wait).
 
 Orders live in SQLite (``OUT/orders.sqlite``, ``agent.orders``): a service killed with SIGKILL and
@@ -50,7 +57,7 @@ from agent.orders import (CANCELLED, DELIVERED, FAILED, FLYING, RETURNED, Order,
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
 from pymavlink.dialects.v20 import common as M
 from sim.config import ConfigError
-from sim.mission import Destination, Mission, Start, resolve_mission
+from sim.mission import Destination, Home, Mission, Start, resolve_mission
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode
 from sitl_bridge.server import speed_label
@@ -112,6 +119,8 @@ class Service:
         self.halted: str | None = None
         """Why the queue stopped (the vehicle could not be brought home), or None."""
         self.current: int | None = None
+        self.gripper: bool | None = None
+        """The vehicle has a gripper (PX4's PD_GRIPPER_EN is 1); None until the link is up."""
         self.link: VehicleLink | None = None
         self.camera: DepthCamera | None = None
         self.offset_ned = np.zeros(3)
@@ -120,6 +129,8 @@ class Service:
     # ------------------------------------------------------------------ the dispatcher's side (HTTP threads)
     def submit(self, body) -> tuple[Order, bool]:
         request = parse_order(body)
+        if request.drop == "gripper" and self.gripper is False:
+            raise OrderError("drop", "this vehicle has no gripper (its PD_GRIPPER_EN is not 1)", 422)
         north, east, name = self.dispatcher.place(request)
         return self.book.submit(replace(request, address=name), north, east)
 
@@ -130,7 +141,7 @@ class Service:
         tel = self.link.telemetry if self.link is not None else None
         pos = self.where_ne() if tel is not None else None
         return {"vehicle": self.state, "halted": self.halted, "order": self.current, "orders": counts,
-                "armed": None if tel is None or tel.heartbeat is None else tel.armed,
+                "armed": None if tel is None or tel.heartbeat is None else tel.armed, "gripper": self.gripper,
                 "north_m": None if pos is None else round(pos[0], 2), "east_m": None if pos is None else round(pos[1], 2),
                 "from_pad_m": None if pos is None else round(self.from_pad_m(pos), 2),
                 "mission": self.base.name, "world": self.base.world}
@@ -167,7 +178,13 @@ class Service:
         self.link.wait_autopilot(self.config.connect_timeout_s)
         self.link.wait_health(self.config.connect_timeout_s)
         self.offset_ned = origin_offset_ned(self.link, self.dispatcher.projection, self.base.home.alt_m)
-        self.log(f"connected to system {self.link.target_system} on {self.link.url}")
+        try:
+            self.gripper = self.link.read_param_int("PD_GRIPPER_EN") == 1
+        except LinkError as e:
+            self.log(f"no gripper: {e}")
+            self.gripper = False
+        self.log(f"connected to system {self.link.target_system} on {self.link.url}"
+                 f"{', with a gripper' if self.gripper else ''}")
 
     def _attach_idle(self) -> None:
         """Between flights: every depth frame answered with "hold where you are" (a lockstep bridge waits for
@@ -212,9 +229,9 @@ class Service:
             return None
         return float(local.x + self.offset_ned[0]), float(local.y + self.offset_ned[1])
 
-    def _fly(self, mission: Mission, out: Path, depart_ne=None):
-        result = recorded_flight(mission, self.net, self.meta, self.link, self.camera, out, self.config,
-                                 log=self.log, world=self.world, depart_ne=depart_ne)
+    def _fly(self, mission: Mission, out: Path, depart_ne=None, drop: str = "land"):
+        result = recorded_flight(mission, self.net, self.meta, self.link, self.camera, out,
+                                 replace(self.config, drop=drop), log=self.log, world=self.world, depart_ne=depart_ne)
         self._attach_idle()
         self.log(result.line(mission.name))
         return result
@@ -226,24 +243,49 @@ class Service:
         except StateError:
             return  # cancelled since it was read from the queue
         self.current = order.id
+        if order.drop == "gripper" and not self._load_parcel(order):
+            self.current = None
+            return
         self.state = f"flying order {order.id}"
         self.say(f"order {order.id}: flying to {order.label}")
         mission = replace(self.base, name=f"order {order.id}",
                           destination=Destination(order.north_m, order.east_m, order.address))
-        result = self._fly(mission, record / "delivery")
-        if result.ok and result.landed:
-            self.book.move(order.id, DELIVERED, f"delivered: {result.reason}, landed and disarmed")
+        result = self._fly(mission, record / "delivery", drop=order.drop)
+        if result.ok and (result.landed or result.dropped):
+            how = (f"released by the gripper {result.drop_miss_m:.1f} m from the point" if result.dropped
+                   else "landed and disarmed")
+            self.book.move(order.id, DELIVERED, f"delivered: {result.reason}, {how}")
             self.say(f"order {order.id}: delivered to {order.label}")
         else:
-            why = f"{result.reason}, but did not land there" if result.ok else f"{result.outcome}: {result.reason}"
+            if result.ok:
+                why = (f"{result.reason}, but the gripper did not release: {result.drop_error or 'no answer'}"
+                       if order.drop == "gripper" else f"{result.reason}, but did not land there")
+            else:
+                why = f"{result.outcome}: {result.reason}"
             self.book.move(order.id, FAILED, why)
             self.say(f"order {order.id}: failed ({result.outcome})", M.MAV_SEVERITY_WARNING)
         self.state = f"returning from order {order.id}"
-        home = self._come_home(record / "return", self._way_out(order) if result.ok and result.landed else None)
-        if home and self.book.get(order.id).state == DELIVERED:
-            self.book.move(order.id, RETURNED, "delivered, and the vehicle is home")
+        # from the point (landed there, or holding over it after a drop): out by the address's approach first
+        home = self._come_home(record / "return", self._way_out(order) if result.ok else None,
+                               from_the_air=result.ok and not result.landed)
+        delivered = self.book.get(order.id)
+        if home and delivered.state == DELIVERED:
+            self.book.move(order.id, RETURNED, f"{delivered.reason}; the vehicle is home")
             self.say(f"order {order.id}: home again")
         self.current = None
+
+    def _load_parcel(self, order: Order) -> bool:
+        """On the pad, close the gripper on the order's parcel (DO_GRIPPER grab; ACCEPTED at once if it is closed
+        already). False, and the order failed without a flight, if the vehicle has no gripper or it refuses."""
+        try:
+            if not self.gripper:
+                raise LinkError("this vehicle has no gripper (its PD_GRIPPER_EN is not 1)")
+            self.link.command(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_GRAB)
+        except LinkError as e:  # CommandRefused too
+            self.book.move(order.id, FAILED, f"not flown: the parcel could not be loaded: {e}")
+            self.say(f"order {order.id}: failed (no gripper)", M.MAV_SEVERITY_WARNING)
+            return False
+        return True
 
     def _way_out(self, order: Order) -> tuple[float, float] | None:
         """Where a vehicle that delivered ``order`` first flies after its take-off: for an address, the end of
@@ -253,13 +295,14 @@ class Service:
         from sim.addresses import address_named
         return address_named(self.world, order.address).street_ne
 
-    def _come_home(self, out: Path, depart_ne=None) -> bool:
+    def _come_home(self, out: Path, depart_ne=None, from_the_air: bool = False) -> bool:
         """Bring the vehicle to the pad, landed and disarmed: wait for a vehicle in the air to land (or land
         it), then, if it is not on the pad, fly it home with the agent (by ``depart_ne`` first, if given).
+        ``from_the_air``: a vehicle holding in the air (after a gripper drop) is flown home from there.
         False (and the queue halted) if it cannot be."""
         link, tel = self.link, self.link.telemetry
         try:
-            if tel.armed:
+            if tel.armed and not from_the_air:
                 if tel.mode != FlightMode.LAND:
                     link.land()
                 link.until(lambda: not tel.armed, HOME_TIMEOUT_S, "the vehicle to land and disarm")
@@ -371,6 +414,37 @@ def parse_http(text: str) -> tuple[str, int]:
     return host or "127.0.0.1", int(port)
 
 
+def parse_home(text: str) -> Home:
+    """``LAT,LON`` or ``LAT,LON,ALT_M`` (degrees WGS-84, metres above mean sea level) -> a checked ``Home``."""
+    parts = text.split(",")
+    try:
+        values = [float(x) for x in parts]
+    except ValueError:
+        values = []
+    if len(values) not in (2, 3) or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"--home: expected LAT,LON or LAT,LON,ALT_M in degrees and metres, e.g. 41.2757,1.9871,0 "
+                         f"(got {text!r})")
+    home = Home(*values)
+    try:
+        home.validate()
+    except ConfigError as e:
+        raise ValueError(f"--home: {e.field} {e.reason}") from None
+    return home
+
+
+def service_mission(mission: str, world: str | None = None, home: str | None = None) -> Mission:
+    """The service's base: ``mission`` (its home, pad = its start, fence and rules), based in ``world`` if given
+    and not its own (``sim.tasks.based_in``), with its home at ``home`` (``parse_home``) if given."""
+    from sim.tasks import based_in
+    base = resolve_mission(mission)
+    if world is not None and world != base.world:
+        try:
+            base = based_in(base, world)
+        except ValueError as e:
+            raise ValueError(f"--world: {e}") from None
+    return base if home is None else replace(base, home=parse_home(home))
+
+
 def _interrupt(signum, frame) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: a second one must not break the stopping
     raise KeyboardInterrupt  # SIGTERM stops the service as Ctrl-C does
@@ -384,6 +458,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--camera", default=None, help="depth stream URL (default: the bridge's, udp://0.0.0.0:5600)")
     p.add_argument("--mission", default="missions/D1.yaml",
                    help="the service's world, home, home pad (its start), fence and cruise altitude (default %(default)s)")
+    p.add_argument("--world", default=None,
+                   help="base the vehicle in this world: procedural:SEED, town:SEED or a world file (its pad: the "
+                        "street point nearest its middle; its fence: its bounds)")
+    p.add_argument("--home", default=None, metavar="LAT,LON[,ALT_M]",
+                   help="the pad's global position (default the mission's home)")
     p.add_argument("--model", default=None, help="network file (default: the shipped generalist)")
     p.add_argument("--http", default="127.0.0.1:8080", help="where the orders API listens (port 0: any free port)")
     p.add_argument("--out", default=None, help="folder for orders.sqlite and the flight records (default runs/serve)")
@@ -394,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         host, port = parse_http(args.http)
         speed = math.inf if args.speed in ("max", "inf") else float(args.speed)
-        base = resolve_mission(args.mission)
+        base = service_mission(args.mission, args.world, args.home)
     except (ValueError, ConfigError) as e:
         print(f"agent.serve: {e}", file=sys.stderr)
         return 2

@@ -273,20 +273,27 @@ class VehicleLink:
         self.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
 
     # ------------------------------------------------------------------ commands
-    def command(self, cmd: int, *params: float, timeout_s: float = 3.0, retries: int = 3) -> int:
-        """COMMAND_LONG until acknowledged; returns MAV_RESULT_ACCEPTED or raises CommandRefused/LinkError."""
+    def command(self, cmd: int, *params: float, timeout_s: float = 3.0, retries: int = 3,
+                progress_timeout_s: float = 30.0) -> int:
+        """COMMAND_LONG until acknowledged; returns MAV_RESULT_ACCEPTED or raises CommandRefused/LinkError. An
+        IN_PROGRESS answer is waited through (up to ``progress_timeout_s`` for the final one, without sending
+        again: MAVLink's command protocol), as PX4's payload deliverer answers DO_GRIPPER."""
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
+
+        def answer():
+            return next((a for a in self._acks if a.command == cmd), None)
         for attempt in range(retries):
             self._acks = [a for a in self._acks if a.command != cmd]
             self.mav.command_long_send(self.target_system, self.target_component, cmd, attempt, *p)
             try:
-                ack = self.until(lambda: next((a for a in self._acks if a.command == cmd), None), timeout_s,
-                                  f"the COMMAND_ACK of {command_name(cmd)}")
+                ack = self.until(answer, timeout_s, f"the COMMAND_ACK of {command_name(cmd)}")
             except LinkError:
                 self.resends += 1
                 continue
-            if ack.result == M.MAV_RESULT_IN_PROGRESS:
-                continue
+            while ack.result == M.MAV_RESULT_IN_PROGRESS:
+                self._acks.remove(ack)
+                ack = self.until(answer, progress_timeout_s, f"the final COMMAND_ACK of {command_name(cmd)} "
+                                                             f"(IN_PROGRESS)")
             if ack.result != M.MAV_RESULT_ACCEPTED:
                 raise CommandRefused(command_name(cmd), ack.result)
             return ack.result
@@ -297,7 +304,17 @@ class VehicleLink:
 
     def read_param(self, name: str, timeout_s: float = 2.0, retries: int = 3) -> float:
         """A REAL32 parameter's value (PARAM_REQUEST_READ by name, answered by PARAM_VALUE); LinkError if the
-        autopilot does not answer, or answers with another type."""
+        autopilot does not answer, or answers with another type (``read_param_int``)."""
+        msg = self._param_value(name, M.MAV_PARAM_TYPE_REAL32, timeout_s, retries)
+        return float(msg.param_value)
+
+    def read_param_int(self, name: str, timeout_s: float = 2.0, retries: int = 3) -> int:
+        """An INT32 parameter's value, which PX4 sends bytewise (PARAM_VALUE's float holds the integer's four
+        bytes); LinkError if the autopilot does not answer, or answers with another type."""
+        msg = self._param_value(name, M.MAV_PARAM_TYPE_INT32, timeout_s, retries)
+        return struct.unpack("<i", struct.pack("<f", msg.param_value))[0]
+
+    def _param_value(self, name: str, param_type: int, timeout_s: float, retries: int):
         for _ in range(retries):
             self._params.pop(name, None)
             self.mav.param_request_read_send(self.target_system, self.target_component, name.encode(), -1)
@@ -306,9 +323,10 @@ class VehicleLink:
             except LinkError:
                 self.resends += 1
                 continue
-            if msg.param_type != M.MAV_PARAM_TYPE_REAL32:
-                raise LinkError(f"parameter {name}: expected a REAL32, the autopilot says type {msg.param_type}")
-            return float(msg.param_value)
+            if msg.param_type != param_type:
+                raise LinkError(f"parameter {name}: expected type {param_type}, the autopilot says type "
+                                f"{msg.param_type}")
+            return msg
         raise LinkError(f"no PARAM_VALUE for {name} after {retries} tries")
 
     def set_mode(self, mode: int) -> None:

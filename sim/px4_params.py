@@ -91,6 +91,11 @@ SPECS = (
     ParamSpec("FLW_TGT_ALT_M", INT32, 0, 0, 2, "follow target altitude: 0 above home, 1 above the ground (flat "
                                               "here: as 0), 2 above the target"),
     ParamSpec("FLW_TGT_MAX_VEL", REAL32, 5.0, 0.0, 20.0, "follow target: speed limit, m/s"),
+    ParamSpec("PD_GRIPPER_EN", INT32, 0, 0, 1, "a gripper for payload delivery (MAV_CMD_DO_GRIPPER, "
+                                              "sitl_bridge.gripper); 0: none, the command goes unanswered"),
+    ParamSpec("PD_GRIPPER_TYPE", INT32, 0, -1, 0, "gripper type: -1 undefined, 0 servo"),
+    ParamSpec("PD_GRIPPER_TO", REAL32, 3.0, 0.0, 60.0, "gripper: time for the servo to open or close, taken as "
+                                                      "done (no feedback sensor), s"),
     # served and kept, not acted on here: what ground stations ask for (QGC_REQUIRED) and data-link loss
     ParamSpec("NAV_DLL_ACT", INT32, 0, 0, 6, "data-link-loss action (kept, not acted on: no GCS link loss here)"),
     ParamSpec("COM_DL_LOSS_T", REAL32, 10.0, 5.0, 300.0, "data-link loss time, s (kept, not acted on)"),

@@ -26,15 +26,18 @@ import numpy as np
 
 from sim.addresses import Address
 from sim.config import ConfigError
-from sim.geometry import nearest_obstacle
+from sim.geometry import nearest_obstacle, segment_clearance
 from sim.mission import Destination, Geofence, Mission, Start
-from sim.world import GENERATED, World, compile_world, footprint_corners_ne, generated_spec
+from sim.world import GENERATED, World, compile_world, footprint_corners_ne, generated_ref, generated_spec, load_world
 
 START_SPACING_M = 2.0
 """Start candidates lie every this many metres along each street's centre line and its two lanes."""
 START_CLEARANCE_M = 2.0
 """A start is this far at least from every object at the cruise altitude (the start jitter, 0.5 m by
 default, and the drone's 0.4 m radius fit well inside)."""
+PAD_CLEARANCE_M = 1.5
+"""A home pad's column, from the ground to the cruise altitude, keeps this far from every object (an address's
+clearance: the drone's 0.4 m radius and its landing drift fit inside)."""
 WORLD_CACHE = 2048
 """Pool worlds kept generated (about 20 ms to make one again)."""
 
@@ -270,3 +273,30 @@ RULES = ("step_s", "cruise_alt_m", "goal_radius_m", "time_limit_steps", "depth_m
 def mission_rules(mission: Mission) -> tuple:
     """What a batch of vehicles must share: the mission's ``RULES``."""
     return tuple(getattr(mission, name) for name in RULES)
+
+
+def based_in(base: Mission, ref: str, fence_margin_m: float | None = None) -> Mission:
+    """``base`` (its rules and home) moved to world ``ref`` (a generated world or a world file), for a vehicle
+    based there: its start -- the home pad -- is the street point (``street_starts``) nearest the middle of the
+    world whose column, from the ground to the cruise altitude, keeps ``PAD_CLEARANCE_M`` from every object;
+    its fence is the world's bounds widened by ``fence_margin_m`` (default the task pool's), as a task's; its
+    destination the address farthest from the pad (any; a service flies each order to its own). ValueError if
+    the world has no such point or no address."""
+    world = pool_world(ref, base.cruise_alt_m).world if generated_ref(ref) else load_world(ref)
+    bounds = world_bounds(world)
+    starts = street_starts(world, base.cruise_alt_m, bounds)
+    if not world.addresses:
+        raise ValueError(f"world {ref} has no addresses to deliver to")
+    middle = np.array([(bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2])
+    for k in np.argsort(np.hypot(*(starts - middle).T), kind="stable"):
+        n, e = starts[k]
+        column, _ = segment_clearance(world.kind, world.params, np.array([n, e, 0.0]),
+                                      np.array([n, e, -base.cruise_alt_m]), 0.1)
+        if column > PAD_CLEARANCE_M:
+            break
+    else:
+        raise ValueError(f"world {ref} has no street point clear from the ground to {base.cruise_alt_m:g} m")
+    far = max(world.addresses, key=lambda a: (np.hypot(a.north_m - n, a.east_m - e), a.name))
+    pw = PoolWorld(world, world.addresses, starts, bounds)
+    margin = TaskPool().fence_margin_m if fence_margin_m is None else fence_margin_m
+    return dataclasses.replace(task_mission(base, ref, pw, (n, e), 0.0, far, margin), name=base.name)

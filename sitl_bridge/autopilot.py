@@ -18,6 +18,7 @@ from sitl_bridge.calibration import Calibration
 from sitl_bridge.commands import Commands
 from sitl_bridge.fence import Geofence
 from sitl_bridge.geo import MapProjection
+from sitl_bridge.gripper import Gripper
 from sitl_bridge.guidance import Control
 from sitl_bridge.log_protocol import LogProtocol
 from sitl_bridge.manual_control import ManualControlInput
@@ -43,7 +44,9 @@ class Autopilot(Vehicle):
         self.telemetry.encoders[mavlink.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS] = self.modes.orbit.execution_status
         self.mission = MissionProtocol(self)
         self.calibration = Calibration(self)
-        parts = (Commands(self, self.modes, self.telemetry, self.calibration), OffboardSetpoints(self, self.telemetry),
+        self.gripper = Gripper(self)
+        parts = (Commands(self, self.modes, self.telemetry, self.calibration, self.gripper),
+                 OffboardSetpoints(self, self.telemetry),
                  ParamProtocol(self, on_set=self._apply_params), self.mission, LogProtocol(self),
                  ManualControlInput(self), self.modes.follow)
         self._handlers = {}
@@ -76,6 +79,7 @@ class Autopilot(Vehicle):
         self.now_us = now_us
         self.mission.service_transfers()
         self.calibration.service()
+        self.gripper.service()
         return self.modes.control()
 
     def service_transfers(self) -> None:

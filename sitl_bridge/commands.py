@@ -1,6 +1,7 @@
 """COMMAND_LONG / COMMAND_INT: arm and disarm, take-off, land, return, hold, mode changes, reposition,
-calibrations (``sitl_bridge.calibration``), and requests for messages and streams; every command is
-answered with a COMMAND_ACK (MAV_RESULT)."""
+calibrations (``sitl_bridge.calibration``), the gripper (``sitl_bridge.gripper``), and requests for
+messages and streams; every command is answered with a COMMAND_ACK (MAV_RESULT), but DO_GRIPPER on a
+vehicle without a gripper, which PX4 leaves unanswered."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import math
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_bridge.calibration import Calibration
+from sitl_bridge.gripper import Gripper
 from sitl_bridge.manual_control import manual_fresh
 from sitl_bridge.mission_protocol import set_current_item
 from sitl_bridge.modes import MANUAL_CONTROL_MODES, NO_POSITION_MODES, FlightModes
@@ -28,11 +30,13 @@ ATTITUDE_MODES = (FlightMode.MANUAL, FlightMode.STABILIZED)
 class Commands:
     """The command handler of ``vehicle``: changes go through ``modes``, requested messages come from ``telemetry``."""
 
-    def __init__(self, vehicle: Vehicle, modes: FlightModes, telemetry: Telemetry, calibration: Calibration):
+    def __init__(self, vehicle: Vehicle, modes: FlightModes, telemetry: Telemetry, calibration: Calibration,
+                 gripper: Gripper):
         self.vehicle = vehicle
         self.modes = modes
         self.telemetry = telemetry
         self.calibration = calibration
+        self.gripper = gripper
 
     def handlers(self) -> dict:
         return {"COMMAND_LONG": self.on_command_long, "COMMAND_INT": self.on_command_int}
@@ -46,13 +50,17 @@ class Commands:
 
     def _command(self, msg, link, p, is_int: bool) -> None:
         self.vehicle.commands_received += 1
-        cmd = msg.command
+        cmd, progress = msg.command, 0
         try:
-            result = self.run(cmd, p, link, is_int)
+            if cmd == M.MAV_CMD_DO_GRIPPER:  # the payload deliverer's, answered later too, or never
+                result, progress = self.gripper.command(p, link, msg.get_srcSystem(), msg.get_srcComponent())
+            else:
+                result = self.run(cmd, p, link, is_int)
         except (ValueError, OverflowError, TypeError):
             result = M.MAV_RESULT_DENIED
-        self.vehicle.send(link, link.mav.command_ack_encode(cmd, result, 0, 0, msg.get_srcSystem(),
-                                                            msg.get_srcComponent()))
+        if result is not None:
+            self.vehicle.send(link, link.mav.command_ack_encode(cmd, result, progress, 0, msg.get_srcSystem(),
+                                                                msg.get_srcComponent()))
 
     def run(self, cmd: int, p, link, is_int: bool) -> int:
         """Command ``cmd`` with its seven parameters ``p`` (x, y integers in 1e-7 deg if ``is_int``) -> MAV_RESULT."""

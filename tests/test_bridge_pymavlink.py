@@ -15,6 +15,7 @@ from sitl_bridge.fence import POLYGON_INCLUSION, box_items
 from sitl_bridge.flight_plan import PlanItem
 from sitl_bridge.fuzz import drain, upload_fence, upload_items, upload_mission, wait_msg
 from sitl_bridge.geo import MapProjection
+from sitl_bridge.gripper import CANCELLED
 from sitl_bridge.mavlink import common as M
 from sitl_bridge.mavlink import mavutil
 from sitl_bridge.ports import loopback_config
@@ -930,3 +931,55 @@ def test_failure_injection_answers_and_a_gps_failure_on_the_ground():
         wait_for(m, "GPS_RAW_INT", lambda g: g.fix_type == M.GPS_FIX_TYPE_3D_FIX, timeout_s=5.0)
         wait_for(m, "GLOBAL_POSITION_INT", timeout_s=5.0)
         assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+
+
+def _gripper_acks(m, first_within_s: float, until_s: float) -> list[tuple[int, int]]:
+    """(result, progress) of every DO_GRIPPER COMMAND_ACK: the first within ``first_within_s``, then any that come
+    within ``until_s`` of the call."""
+    acks, end = [], time.monotonic() + until_s
+    first = wait_msg(m, "COMMAND_ACK", lambda a: a.command == M.MAV_CMD_DO_GRIPPER, first_within_s)
+    if first is None:
+        return acks
+    acks.append((first.result, first.progress))
+    while time.monotonic() < end:
+        a = wait_msg(m, "COMMAND_ACK", lambda a: a.command == M.MAV_CMD_DO_GRIPPER, end - time.monotonic())
+        if a is not None:
+            acks.append((a.result, a.progress))
+    return acks
+
+
+def test_do_gripper_as_px4s_payload_deliverer(flying):
+    """Without a gripper (PD_GRIPPER_EN 0, PX4's default) DO_GRIPPER goes unanswered, as PX4's commander leaves it
+    to a module that is not started. With one: a release is IN_PROGRESS (progress unknown), then ACCEPTED after
+    PD_GRIPPER_TO of vehicle time, and the parcel falls where the vehicle is; a repeat while it moves is
+    TEMPORARILY_REJECTED, one in the state it holds ACCEPTED, an unknown action DENIED; a grab cut short by a
+    release is CANCELLED."""
+    bridge, m = flying
+    release, grab, nan = M.GRIPPER_ACTION_RELEASE, M.GRIPPER_ACTION_GRAB, float("nan")
+
+    def gripper(action: int) -> None:
+        m.mav.command_long_send(1, 1, M.MAV_CMD_DO_GRIPPER, 0, 1, action, nan, nan, nan, nan, nan)
+
+    gripper(release)
+    assert _gripper_acks(m, 1.0, 1.0) == []
+    one = struct.unpack("<f", struct.pack("<i", 1))[0]  # an INT32 parameter, bytewise (PX4's encoding)
+    m.mav.param_set_send(1, 1, b"PD_GRIPPER_EN", one, M.MAV_PARAM_TYPE_INT32)
+    wait_for(m, "PARAM_VALUE", lambda p: p.param_id == "PD_GRIPPER_EN")
+    # PD_GRIPPER_TO is 3 s of vehicle time: 0.375 s at 8x
+    gripper(release)
+    gripper(release)
+    acks = _gripper_acks(m, 2.0, 3.0)
+    assert acks == [(M.MAV_RESULT_IN_PROGRESS, 255), (M.MAV_RESULT_TEMPORARILY_REJECTED, 0),
+                    (M.MAV_RESULT_ACCEPTED, 0)], acks
+    drops = bridge.autopilots[0].gripper.drops
+    here = wait_for(m, "LOCAL_POSITION_NED")
+    assert len(drops) == 1 and not drops[0].on_ground
+    assert math.dist(drops[0].pos_ned, (here.x, here.y, here.z)) < 0.5
+    assert command(m, M.MAV_CMD_DO_GRIPPER, 1, release) == M.MAV_RESULT_ACCEPTED  # already open
+    assert command(m, M.MAV_CMD_DO_GRIPPER, 1, 7) == M.MAV_RESULT_DENIED
+    gripper(grab)
+    gripper(release)  # before the grab is done
+    acks = _gripper_acks(m, 2.0, 3.0)
+    assert acks == [(M.MAV_RESULT_IN_PROGRESS, 255), (CANCELLED, 0), (M.MAV_RESULT_IN_PROGRESS, 255),
+                    (M.MAV_RESULT_ACCEPTED, 0)], acks
+    assert len(bridge.autopilots[0].gripper.drops) == 2

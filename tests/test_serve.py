@@ -34,7 +34,7 @@ the generalist's returns from them have not failed (farther ones sometimes do: b
     ({"lat_deg": 91.0, "lon_deg": 1.0}, "lat_deg"),
     ({"lat_deg": "41", "lon_deg": 1.0}, "lat_deg"),
     ({"lat_deg": 41.0, "lon_deg": float("nan")}, "lon_deg"),
-    ({"address": "9 Main Street", "drop": "gripper"}, "drop"),
+    ({"address": "9 Main Street", "drop": "parachute"}, "drop"),
     ({"address": "9 Main Street", "key": ""}, "key"),
     ({"address": "9 Main Street", "key": "k" * 201}, "key"),
 ])
@@ -119,15 +119,20 @@ class Service:
         stop_process(self.proc, 30.0)
 
 
+DROPS = ("land", "gripper", "land")
+"""How the three orders are left: the second by the embedded vehicle's gripper, from the air."""
+
+
 def test_three_orders_over_http_are_delivered_in_order_and_the_vehicle_ends_at_home(tmp_path):
     """Against the embedded bridge (lockstep, as fast as it goes, no noise: the time a vehicle idles between
-    orders depends on the machine, and with noise on it would change the flights): three orders submitted over HTTP are flown
-    one after another (there and back), bad orders are refused with 4xx and a reason and never queued, and
-    the vehicle ends on the pad, disarmed, with every flight's record written."""
+    orders depends on the machine, and with noise on it would change the flights): three orders submitted over
+    HTTP are flown one after another (there and back; the second released by the gripper over its point, and
+    flown home from the air), bad orders are refused with 4xx and a reason and never queued, and the vehicle
+    ends on the pad, disarmed, with every flight's record written."""
     svc = Service("--speed", "max", "--no-noise", out=tmp_path)
     try:
-        for i, address in enumerate(ADDRESSES):
-            status, order = svc.call("POST", "/orders", {"address": address.lower(), "key": f"o{i}"})
+        for i, (address, drop) in enumerate(zip(ADDRESSES, DROPS)):
+            status, order = svc.call("POST", "/orders", {"address": address.lower(), "key": f"o{i}", "drop": drop})
             assert status == 201 and order["state"] == QUEUED and order["address"] == address, order
         status, again = svc.call("POST", "/orders", {"address": ADDRESSES[0], "key": "o0"})
         assert status == 200 and again["id"] == 1  # the same key: the same order, not a second delivery
@@ -146,13 +151,17 @@ def test_three_orders_over_http_are_delivered_in_order_and_the_vehicle_ends_at_h
         assert status["armed"] is False and status["from_pad_m"] <= 4.0, status  # the goal radius + landing drift
         delivered = [line for line in svc.lines if ": delivered to " in line]
         assert delivered == [f"order {i + 1}: delivered to {a}" for i, a in enumerate(ADDRESSES)], svc.output()
+        assert status["gripper"] is True and "released by the gripper" in orders[1]["reason"], (status, orders[1])
     finally:
         svc.stop()
     for o in orders:
         for leg in ("delivery", "return"):
             record = json.loads((Path(o["record"]) / leg / "result.json").read_text())
-            assert record["outcome"] == "success" and record["landed"], (o["id"], leg, record)
+            gripper = leg == "delivery" and o["drop"] == "gripper"
+            assert record["outcome"] == "success" and record["landed"] is not gripper, (o["id"], leg, record)
+            assert record["dropped"] is gripper and (not gripper or record["drop_miss_m"] < 1.0), record
             assert (Path(o["record"]) / leg / "flight.jsonl").stat().st_size > 0
+    assert sum("in the air already" in line for line in svc.lines) == 1, svc.output()  # home from the drop, once
     assert (tmp_path / "orders.sqlite").exists() and (tmp_path / "service.tlog").stat().st_size > 0
 
 
@@ -188,6 +197,8 @@ def test_a_service_killed_during_a_delivery_marks_it_and_goes_on_with_the_queue(
             svc.wait_for(lambda: (svc.call("GET", "/status")[1]["from_pad_m"] or 0.0) > 10.0, 60.0,
                          "the vehicle 10 m from the pad")  # so that it must be flown home after the restart
             assert svc.orders()[1]["state"] == FLYING
+            status, refused = svc.call("POST", "/orders", {"address": ADDRESSES[0], "drop": "gripper"})
+            assert status == 422 and refused["field"] == "drop" and "no gripper" in refused["error"], refused
             svc.proc.kill()
             svc.proc.wait(30)
         finally:
