@@ -103,6 +103,9 @@ class FlyConfig:
     outcome instead (False)."""
     drop: str = "land"
     """On success: ``land`` at the point and disarm, or ``gripper``: release the parcel over it and hold (``DROPS``)."""
+    land_failed: bool = True
+    """A flight that ends otherwise than in success, with the vehicle whole and in the air, lands where it stops
+    (False: it holds there, for a companion that brings it home with the agent, as ``agent.serve`` does)."""
     settle_alt_m: float = 0.05
     settle_speed_mps: float = 0.05
     """After take-off the agent starts once altitude and speed are this close to a hover at the cruise
@@ -128,6 +131,9 @@ class FlightResult:
     """How far from the delivery point the parcel was released (horizontally, metres)."""
     drop_error: str | None = None
     """Why a gripper delivery that reached the point did not release its parcel."""
+    holding: bool = False
+    """The flight left the vehicle holding in the air, armed and whole (after a gripper drop, or a failure with
+    ``FlyConfig.land_failed`` off)."""
     resends: int = 0
     """Commands the autopilot did not answer in time, sent again (a flight with resends may not repeat)."""
     lockstep_misses: int = 0
@@ -574,18 +580,24 @@ class Flight:
             tel = link.telemetry
             if tel.heartbeat is None or not tel.armed:
                 return
-            if (self.result.outcome != "success" or not self.cfg.land) and tel.mode not in (FlightMode.HOLD,
-                                                                                            FlightMode.LAND):
+            failed = self.result.outcome != "success"
+            holding = tel.mode == FlightMode.HOLD
+            if (failed or not self.cfg.land) and tel.mode not in (FlightMode.HOLD, FlightMode.LAND):
                 try:
                     link.set_mode(FlightMode.HOLD)  # the agent lets go of the vehicle
+                    holding = True
                 except (CommandRefused, LinkError) as e:
                     self.log(f"hold: {e}")
-            if not self.cfg.land:
+            if not self.cfg.land or (failed and holding and not self.cfg.land_failed):
+                if failed and holding:
+                    self.log("holding where it stopped")
+                    self.result.holding = self.result.outcome != "collision"
                 return
             if self.result.outcome == "success":  # on the point itself, not anywhere within the goal radius of it
                 self._over_the_point()
                 if self.cfg.drop == "gripper":
                     self._gripper_drop()
+                    self.result.holding = True
                     return
             link.land()
             self.log("landing")

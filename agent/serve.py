@@ -19,8 +19,8 @@ then takes off again and flies itself home the same way and lands. An order with
 is loaded on the pad (MAV_CMD_DO_GRIPPER, grab), released from 2 m over the point (release, as PX4's
 payload deliverer takes it: IN_PROGRESS, then ACCEPTED) and flown home from the air; the service reads
 ``PD_GRIPPER_EN`` at its start and refuses gripper orders (422) for a vehicle without one. A failed
-delivery is landed where it is and flown home (one that reached its point but could not release is
-flown home from there with its parcel); the queue goes on only when the vehicle is on the pad, disarmed and healthy. A
+delivery leaves the vehicle holding where it stopped, and the agent flies it home from there (one that
+crashed, or that the autopilot is landing, is waited for and, once landed, flown home from the ground); the queue goes on only when the vehicle is on the pad, disarmed and healthy. A
 vehicle that cannot be brought home halts the queue (``GET /status`` says why; the orders wait).
 
 Orders live in SQLite (``OUT/orders.sqlite``, ``agent.orders``): a service killed with SIGKILL and
@@ -229,9 +229,10 @@ class Service:
             return None
         return float(local.x + self.offset_ned[0]), float(local.y + self.offset_ned[1])
 
-    def _fly(self, mission: Mission, out: Path, depart_ne=None, drop: str = "land"):
-        result = recorded_flight(mission, self.net, self.meta, self.link, self.camera, out,
-                                 replace(self.config, drop=drop), log=self.log, world=self.world, depart_ne=depart_ne)
+    def _fly(self, mission: Mission, out: Path, depart_ne=None, drop: str = "land", land_failed: bool = True):
+        config = replace(self.config, drop=drop, land_failed=land_failed)
+        result = recorded_flight(mission, self.net, self.meta, self.link, self.camera, out, config, log=self.log,
+                                 world=self.world, depart_ne=depart_ne)
         self._attach_idle()
         self.log(result.line(mission.name))
         return result
@@ -250,7 +251,7 @@ class Service:
         self.say(f"order {order.id}: flying to {order.label}")
         mission = replace(self.base, name=f"order {order.id}",
                           destination=Destination(order.north_m, order.east_m, order.address))
-        result = self._fly(mission, record / "delivery", drop=order.drop)
+        result = self._fly(mission, record / "delivery", drop=order.drop, land_failed=False)  # held: flown home
         if result.ok and (result.landed or result.dropped):
             how = (f"released by the gripper {result.drop_miss_m:.1f} m from the point" if result.dropped
                    else "landed and disarmed")
@@ -265,9 +266,10 @@ class Service:
             self.book.move(order.id, FAILED, why)
             self.say(f"order {order.id}: failed ({result.outcome})", M.MAV_SEVERITY_WARNING)
         self.state = f"returning from order {order.id}"
-        # from the point (landed there, or holding over it after a drop): out by the address's approach first
+        # from the point (landed there, or holding over it after a drop): out by the address's approach first;
+        # from anywhere else, straight from where it holds
         home = self._come_home(record / "return", self._way_out(order) if result.ok else None,
-                               from_the_air=result.ok and not result.landed)
+                               from_the_air=result.holding)
         delivered = self.book.get(order.id)
         if home and delivered.state == DELIVERED:
             self.book.move(order.id, RETURNED, f"{delivered.reason}; the vehicle is home")

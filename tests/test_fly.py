@@ -405,3 +405,37 @@ def test_a_virtual_house_over_an_empty_field_ends_the_flight_as_a_collision(tmp_
         assert not bridge.autopilots[0].crashed and bridge.autopilots[0].armed  # nothing real was hit
     assert result.outcome == "collision" and "virtual world" in result.reason, result.reason
     assert 12.5 < max(p[0] for p in result.path_ned) < 14.5  # at the virtual wall (14 m)
+
+
+def test_a_failed_flight_can_hold_in_the_air_and_the_next_flight_starts_from_there():
+    """``FlyConfig(land_failed=False)``: a flight that times out leaves the vehicle holding in the air, armed;
+    the next flight, finding it in the air, skips arming and take-off and flies from where it holds (as
+    ``agent.serve`` brings a failed delivery home)."""
+    from dataclasses import replace
+
+    from sim.mission import Destination, Start
+    cfg = loopback_config(speed=math.inf, lockstep=True, noise=False)
+    net, meta = load_model(SHIPPED_MODEL)
+    d1 = resolve_mission(cfg.mission)
+    said = []
+    with Bridge(cfg):
+        link = VehicleLink(f"udpin://127.0.0.1:{cfg.offboard_port}")
+        cam = DepthCamera(f"udp://127.0.0.1:{cfg.camera_port}")
+        try:
+            quiet_settle = dict(settle_alt_m=0.001, settle_speed_mps=0.001)
+            failed = Flight(replace(d1, time_limit_steps=5), net, meta, link, cam,
+                            FlyConfig(land_failed=False, **quiet_settle), log=said.append).run()
+            held = link.telemetry
+            assert failed.outcome == "timeout" and failed.holding and not failed.landed
+            link.until(lambda: held.mode == FlightMode.HOLD, 5.0, "the vehicle in hold")
+            assert held.armed and -held.local.z > 4.0, held.local
+            where = failed.path_ned[-1]
+            back = replace(d1, name="back", start=Start(where[0], where[1], 0.0),
+                           destination=Destination(d1.start.north_m, d1.start.east_m))
+            home = Flight(back, net, meta, link, cam, FlyConfig(**quiet_settle), log=said.append).run()
+        finally:
+            link.close()
+            cam.close()
+    assert home.outcome == "success" and home.landed, home.reason
+    assert any("in the air already" in line for line in said) and sum("taking off" in line for line in said) == 1
+    assert sum("Armed by external command" in line for line in said) == 1, said  # armed once, for both flights

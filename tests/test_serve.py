@@ -165,6 +165,40 @@ def test_three_orders_over_http_are_delivered_in_order_and_the_vehicle_ends_at_h
     assert (tmp_path / "orders.sqlite").exists() and (tmp_path / "service.tlog").stat().st_size > 0
 
 
+def test_a_service_based_in_another_world_and_home_delivers_to_a_point_given_by_latitude_and_longitude(tmp_path):
+    """``--world town:3 --home LAT,LON,ALT``: the pad is the street point nearest the world's middle
+    (``based_in``), the embedded vehicle starts on it, and an order given by latitude and longitude (an
+    address's point, projected around the new home) is delivered there by the gripper and flown home: the
+    service, the dispatcher and the autopilot share the home, or the flight would start kilometres outside
+    its fence."""
+    from agent.serve import service_mission
+    from sim.addresses import address_named
+    from sim.world import load_mission_world
+    from sitl_bridge.geo import MapProjection
+    home = "47.3977,8.5456,488"
+    base = service_mission("missions/D1.yaml", "town:3", home)
+    point = address_named(load_mission_world(base), "3 Hill Street")
+    lat, lon = MapProjection(47.3977, 8.5456).reproject(point.north_m, point.east_m)
+    svc = Service("--world", "town:3", "--home", home, "--speed", "max", "--no-noise", out=tmp_path)
+    try:
+        status = svc.wait_for(lambda: (s := svc.call("GET", "/status")[1])["vehicle"] == "idle" and s, 60.0, "idle")
+        assert status["world"] == "town:3" and status["from_pad_m"] < 0.5, status
+        assert abs(status["north_m"] - base.start.north_m) < 0.5 and abs(status["east_m"] - base.start.east_m) < 0.5
+        status, order = svc.call("POST", "/orders", {"lat_deg": lat, "lon_deg": lon, "drop": "gripper"})
+        assert status == 201 and abs(order["north_m"] - point.north_m) < 0.01, order
+        orders = svc.wait_for(lambda: (o := svc.orders())[0]["state"] == RETURNED and o, 300.0,
+                              "the delivery and the return")
+    finally:
+        svc.stop()
+    record = json.loads((Path(orders[0]["record"]) / "delivery" / "result.json").read_text())
+    assert record["outcome"] == "success" and record["dropped"] and record["drop_miss_m"] < 1.0, record
+    for flag, value in (("--world", "atlantis:3"), ("--home", "47.3977"), ("--home", "95,8.5")):
+        bad = subprocess.run([sys.executable, "-m", "agent.serve", flag, value, "--out", str(tmp_path / "bad")],
+                             cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert bad.returncode == 2 and "agent.serve:" in bad.stderr, (flag, value, bad.stderr)
+    assert "--home" in bad.stderr and "lat_deg" in bad.stderr, bad.stderr
+
+
 def test_a_service_killed_during_a_delivery_marks_it_and_goes_on_with_the_queue(tmp_path):
     """agent.serve against ``sitl_bridge serve`` (an autopilot that outlives its companion, as a PX4 does; in
     lockstep, which lets the clock run on 1 s after a companion stops answering), killed with SIGKILL while the second order is in the air, then started again: the second order is
