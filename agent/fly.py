@@ -588,10 +588,11 @@ class Flight:
                     holding = True
                 except (CommandRefused, LinkError) as e:
                     self.log(f"hold: {e}")
-            if not self.cfg.land or (failed and holding and not self.cfg.land_failed):
-                if failed and holding:
-                    self.log("holding where it stopped")
-                    self.result.holding = self.result.outcome != "collision"
+            if not self.cfg.land:
+                return
+            if failed and holding and not self.cfg.land_failed and self.result.outcome != "collision":
+                self.log("holding where it stopped")
+                self.result.holding = True
                 return
             if self.result.outcome == "success":  # on the point itself, not anywhere within the goal radius of it
                 self._over_the_point()

@@ -1,11 +1,11 @@
 """The delivery service: ``python -m agent.serve``, a companion process that takes orders all day.
 
 One vehicle, one autopilot link for the service's whole life (``--connect``; by default an embedded
-``sitl_bridge`` in the mission's world, at 1x). ``--world`` bases the vehicle in another world (a generated
-one, ``procedural:SEED`` or ``town:SEED``, or a world file): its home pad is then the street point nearest
-the world's middle that is clear from the ground up, and its fence the world's bounds (``sim.tasks.based_in``);
-``--home LAT,LON[,ALT_M]`` puts the pad's global position (the local origin) elsewhere. Orders come over HTTP/JSON on loopback
-(``--http 127.0.0.1:8080``)::
+``sitl_bridge`` in the mission's world, at 1x). ``--world`` bases the vehicle in another world (a
+generated one, ``procedural:SEED`` or ``town:SEED``, or a world file): its home pad is then the street
+point nearest the world's middle that is clear from the ground up, and its fence the world's bounds
+(``sim.tasks.based_in``); ``--home LAT,LON[,ALT_M]`` puts the pad's global position (the local origin)
+elsewhere. Orders come over HTTP/JSON on loopback (``--http 127.0.0.1:8080``)::
 
     curl -s -X POST localhost:8080/orders -d '{"address": "9 Main Street", "key": "order-0001"}'
     curl -s localhost:8080/orders          # every order, oldest first
@@ -20,8 +20,9 @@ is loaded on the pad (MAV_CMD_DO_GRIPPER, grab), released from 2 m over the poin
 payload deliverer takes it: IN_PROGRESS, then ACCEPTED) and flown home from the air; the service reads
 ``PD_GRIPPER_EN`` at its start and refuses gripper orders (422) for a vehicle without one. A failed
 delivery leaves the vehicle holding where it stopped, and the agent flies it home from there (one that
-crashed, or that the autopilot is landing, is waited for and, once landed, flown home from the ground); the queue goes on only when the vehicle is on the pad, disarmed and healthy. A
-vehicle that cannot be brought home halts the queue (``GET /status`` says why; the orders wait).
+crashed, or that the autopilot is landing, is waited for and, once landed, flown home from the ground);
+the queue goes on only when the vehicle is on the pad, disarmed and healthy. A vehicle that cannot be
+brought home halts the queue (``GET /status`` says why; the orders wait).
 
 Orders live in SQLite (``OUT/orders.sqlite``, ``agent.orders``): a service killed with SIGKILL and
 started again marks the order that was flying as failed, brings the vehicle home and goes on with the
@@ -285,7 +286,7 @@ class Service:
             self.link.command(M.MAV_CMD_DO_GRIPPER, 1, M.GRIPPER_ACTION_GRAB)
         except LinkError as e:  # CommandRefused too
             self.book.move(order.id, FAILED, f"not flown: the parcel could not be loaded: {e}")
-            self.say(f"order {order.id}: failed (no gripper)", M.MAV_SEVERITY_WARNING)
+            self.say(f"order {order.id}: failed (the parcel could not be loaded)", M.MAV_SEVERITY_WARNING)
             return False
         return True
 
