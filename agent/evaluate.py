@@ -23,7 +23,7 @@ from agent.policy import greedy_actions
 from sim.config import ConfigError
 from sim.dynamics import VelocityLoop
 from sim.env import DeliveryVecEnv
-from sim.mission import resolve_mission
+from sim.mission import CAMERA_MODELS, resolve_mission, with_camera
 from sim.task import OUTCOMES, mission_best_return
 from sim.world import load_mission_world
 
@@ -144,6 +144,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--camera", choices=("stream", "virtual"), default="stream",
                         help="--over-mavlink: the bridge's depth stream, or each agent's own rendering from the "
                              "mission's world at the pose its autopilot reports (as against a real PX4)")
+    parser.add_argument("--camera-model", choices=CAMERA_MODELS, default=None,
+                        help="override the missions' depth camera: raycast (exact) or stereo (a rendered pair matched "
+                             "by StereoSGBM, sim.stereo); results get a _stereo suffix")
     parser.add_argument("--suite", metavar="FAMILY:A-B",
                         help="the held-out suite instead of --mission: generated worlds A to B of FAMILY procedural "
                              "(one street plan) or town (plans drawn too), none in the model's training pool; "
@@ -158,20 +161,25 @@ def main(argv: list[str] | None = None) -> int:
         return suite_main(args)
     try:
         net, meta = load_model(args.model)
-        mission = resolve_mission(args.mission)
+        mission = with_camera(resolve_mission(args.mission), args.camera_model)
         if args.over_mavlink:
             result = evaluate_over_mavlink(net, meta, mission, args.episodes, args.seed, args.batch,
                                            virtual_camera=args.camera == "virtual")
         else:
             result = evaluate(net, meta, mission, args.episodes, args.seed)
         path = write_outputs(result, Path(args.model), Path(args.out or Path(args.model).parent), mission,
-                             suffix="_mavlink" if args.over_mavlink else "")
+                             suffix=("_mavlink" if args.over_mavlink else "") + camera_suffix(args))
     except (ConfigError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(row(result, f"{meta.task.state} {Path(args.model).stem}{' MAVLink' if args.over_mavlink else ''}"))
     print(f"wrote {path}")
     return 0
+
+
+def camera_suffix(args) -> str:
+    """The results' name suffix of a camera other than the ray-cast one (``_stereo``)."""
+    return f"_{args.camera_model}" if args.camera_model not in (None, "raycast") else ""
 
 
 def suite_main(args) -> int:
@@ -181,17 +189,18 @@ def suite_main(args) -> int:
         net, meta = load_model(args.model)
         worlds = suite.parse_worlds(args.suite, "suite")
         suite.check_held_out(worlds, meta, args.model)
-        base = resolve_mission(args.mission)
+        base = with_camera(resolve_mission(args.mission), args.camera_model)
         tasks = suite.suite_tasks(base, worlds, args.addresses_per_world, args.seed,
                                   tuple(args.distance) if args.distance else suite.DEFAULT_DISTANCE_M)
         result, paths = suite.run_suite(net, meta, tasks, args.seed, args.over_mavlink, args.camera == "virtual")
         record = {"model": str(args.model), "suite": args.suite, "addresses_per_world": args.addresses_per_world,
                   "seed": args.seed, "rules": base.name, "over_mavlink": args.over_mavlink,
+                  "camera": base.camera.model,
                   **suite.suite_result(tasks, result, paths, args.seed)}
         if args.over_mavlink:
             for row_, reason in zip(record["rows"], result["reasons"]):
                 row_["reason"] = reason
-        out = Path(args.out or Path(args.model).parent / f"suite_{args.suite.replace(':', '_')}")
+        out = Path(args.out or Path(args.model).parent / f"suite_{args.suite.replace(':', '_')}{camera_suffix(args)}")
         out.mkdir(parents=True, exist_ok=True)
         path = atomic_write(out / "suite.json", lambda tmp: Path(tmp).write_text(json.dumps(record, indent=1)))
         suite.world_plots(tasks, paths, result["outcome_per_episode"], out,

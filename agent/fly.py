@@ -50,7 +50,7 @@ from pymavlink.dialects.v20 import common as M
 from sim.camera import CameraModel
 from sim.config import ConfigError
 from sim.dynamics import EVENT_NONE, Setpoint, VelocityLoop
-from sim.mission import Mission, resolve_mission
+from sim.mission import CAMERA_MODELS, Mission, resolve_mission, with_camera
 from sim.observe import Observer
 from sim.task import EVENT_OUTCOMES, ActionDecoder, Judge, TaskSpec, compile_kernels
 from sim.world import load_mission_world
@@ -750,7 +750,7 @@ def fly(mission, model: str | Path | None = None, connect: str | None = None, ca
     try:
         link = VehicleLink(connect, tlog=str(out / "flight.tlog") if out else None)
         if virtual:
-            cam = VirtualCamera(link, world, CameraModel(max_range_m=m.depth_max_m))
+            cam = VirtualCamera(link, world, CameraModel(max_range_m=m.depth_max_m), sensor=m.camera)
         else:
             cam = DepthCamera(camera or "udp://0.0.0.0:5600")
         result = recorded_flight(m, net, meta, link, cam, out, config, log, world, plot=plot)
@@ -800,7 +800,8 @@ def fly_many(mission: Mission, net, meta: ModelMeta, first_seed: int, count: int
 
         def one(i: int) -> None:
             link = VehicleLink(f"udpin://127.0.0.1:{c.offboard_port + i}")
-            cam = (VirtualCamera(link, world, CameraModel(max_range_m=mission.depth_max_m)) if virtual_camera
+            cam = (VirtualCamera(link, world, CameraModel(max_range_m=mission.depth_max_m), sensor=mission.camera)
+                   if virtual_camera
                    else DepthCamera(f"udp://127.0.0.1:{c.camera_port + i}"))
             try:
                 results[i] = Flight(mission, net, meta, link, cam, config, log=lambda text: None).run()
@@ -833,6 +834,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="embedded bridge: seed of the start jitter and noise")
     p.add_argument("--no-noise", dest="noise", action="store_false", help="embedded bridge: no noise")
     p.add_argument("--dynamics", choices=("reduced", "jsbsim"), default="reduced", help="embedded bridge dynamics")
+    p.add_argument("--camera-model", choices=CAMERA_MODELS, default=None,
+                   help="override the mission's depth camera (the embedded bridge's stream, or --camera virtual): "
+                        "raycast (exact) or stereo (a rendered pair matched by StereoSGBM, sim.stereo)")
     p.add_argument("--drop", choices=DROPS, default="land",
                    help="land at the point and disarm, or release the parcel from the gripper over it "
                         "(MAV_CMD_DO_GRIPPER) and hold there (default %(default)s)")
@@ -840,13 +844,13 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     speed = math.inf if args.speed in ("max", "inf") else float(args.speed)
     try:
-        mission = resolve_mission(args.mission)
+        mission = with_camera(resolve_mission(args.mission), args.camera_model)
     except ConfigError as e:
         print(f"agent.fly: {e}", file=sys.stderr)
         return 2
     out = Path(args.out or REPO / "runs" / "fly" / mission.name)
     try:
-        result = fly(args.mission, args.model, args.connect, args.camera, out, speed, args.seed, args.noise,
+        result = fly(mission, args.model, args.connect, args.camera, out, speed, args.seed, args.noise,
                      args.dynamics, config=FlyConfig(drop=args.drop), plot=args.plot)
     except (ValueError, OSError, LinkError) as e:
         print(f"agent.fly: {e}", file=sys.stderr)

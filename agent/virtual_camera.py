@@ -20,7 +20,9 @@ import time
 import numpy as np
 
 from agent.vehicle_link import VehicleLink
-from sim.camera import CameraModel, render_depth
+from sim.camera import CameraModel
+from sim.depth import sense_depth
+from sim.mission import Camera
 from sim.geometry import segment_clearance
 from sim.task import DRONE_RADIUS_M
 from sim.world import World
@@ -38,8 +40,9 @@ class VirtualCamera:
     """Its frames are made from the telemetry: ``VehicleLink.wait`` reads them after the telemetry."""
     collision_reason = "the vehicle met an object of the virtual world"
 
-    def __init__(self, link: VehicleLink, world: World, camera: CameraModel = CameraModel(), hz: float = 10.0):
-        self.link, self.world, self.camera = link, world, camera
+    def __init__(self, link: VehicleLink, world: World, camera: CameraModel = CameraModel(), hz: float = 10.0,
+                 sensor: Camera = Camera()):
+        self.link, self.world, self.camera, self.sensor = link, world, camera, sensor
         self.period_ms = int(round(1000.0 / hz))
         self.offset_ned: np.ndarray | None = None
         self.next_ms = 0
@@ -65,7 +68,7 @@ class VirtualCamera:
         offset = self.offset_ned if self.offset_ned is not None else np.zeros(3)
         pos = np.array([local.x, local.y, local.z], dtype=np.float64) + offset
         yaw = float(att.yaw)
-        render_depth(self.world, pos[None], np.array([yaw]), self.camera, out=self._depth)
+        sense_depth(self.world, pos[None], np.array([yaw]), self.camera, self.sensor, out=self._depth)
         start = self.last_pos if self.last_pos is not None else pos
         clearance, _ = segment_clearance(self.world.kind, self.world.params, start, pos, SWEEP_STEP_M)
         self.last_pos = pos

@@ -34,7 +34,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from sim.camera import CameraModel, frame_keys, render_depth
+from sim.camera import CameraModel, frame_keys
+from sim.depth import sense_depth
 from sim.dynamics import VehicleState, VelocityLoop, fly
 from sim.mission import Mission, resolve_mission
 from sim.observe import SCALAR_BOUND, Observer
@@ -187,8 +188,8 @@ class DeliveryVecEnv(VectorEnv):
         """Render the cameras and push the new frame of every vehicle (of ``only``, if given); ``fresh``
         vehicles fill their whole stack with it."""
         keys = frame_keys(self.depth_key, self.judge.steps)
-        render_depth(self.world, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.camera, keys,
-                     self.noise.depth_frac, out=self._depth, span=self.world_span)
+        sense_depth(self.world, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.camera, self.mission.camera, keys,
+                    self.noise.depth_frac, out=self._depth, span=self.world_span)
         self.observer.push(self._depth, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.judge.goal_ned, fresh,
                            self.decoder.vel_sp_frd, mask=only)
 

@@ -166,6 +166,26 @@ class Noise:
                 raise ConfigError(f.name, f"must be >= 0 (got {getattr(self, f.name)})")
 
 
+CAMERA_MODELS = ("raycast", "stereo")
+
+
+@dataclass(frozen=True)
+class Camera:
+    """The forward depth camera: ``raycast`` (exact ray-cast depth with the ``noise`` block's ``depth_frac``: the
+    default and the reference) or ``stereo`` (``sim.stereo``: a rendered pair ``baseline_m`` apart matched by
+    OpenCV's StereoSGBM; its own errors and holes, and no added noise)."""
+
+    model: str = "raycast"
+    baseline_m: float = 0.095
+    """Stereo: between the two cameras, metres."""
+
+    def validate(self) -> None:
+        if self.model not in CAMERA_MODELS:
+            raise ConfigError("model", f"expected one of {', '.join(CAMERA_MODELS)} (got {self.model!r})")
+        if not 0.01 <= self.baseline_m <= 1.0:
+            raise ConfigError("baseline_m", f"must be within [0.01, 1] metres (got {self.baseline_m})")
+
+
 @dataclass(frozen=True)
 class Mission:
     """One delivery task: a world, a start, a destination and the rules of the episode."""
@@ -191,6 +211,7 @@ class Mission:
     """Duration of one agent step, seconds of flight."""
     depth_max_m: float = 20.0
     """Depth camera clip range, metres."""
+    camera: Camera = field(default_factory=Camera)
     wind: Wind = field(default_factory=Wind)
     noise: Noise = field(default_factory=Noise)
 
@@ -284,6 +305,16 @@ def place_destination(mission: Mission) -> Mission:
         raise ConfigError(err.field, f"{err.reason} (the address {a.name!r} is at north {a.north_m:g}, "
                                      f"east {a.east_m:g})") from None
     return placed
+
+
+def with_camera(mission: Mission, model: str | None) -> Mission:
+    """``mission`` with its camera's model replaced by ``model`` (``CAMERA_MODELS``), unchanged for None: the
+    ``--camera-model`` of the command lines."""
+    if model is None:
+        return mission
+    camera = dataclasses.replace(mission.camera, model=model)
+    camera.validate()
+    return dataclasses.replace(mission, camera=camera)
 
 
 REPO_MISSIONS = Path(__file__).resolve().parent.parent / "missions"

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.camera import CameraModel, render_depth
+from sim.camera import CameraModel
+from sim.depth import sense_depth
 from sim.config import ConfigError
 from sim.draw import map_figure, save
 from sim.mission import resolve_mission
@@ -47,8 +48,8 @@ def show(mission_path: str, out: str, trajectories: list[str] = (), world_ref: s
         mission = in_world(mission, world_ref)
     world = load_mission_world(mission)
     start_ned = np.array([[mission.start.north_m, mission.start.east_m, -mission.cruise_alt_m]])
-    depth = render_depth(world, start_ned, np.array([math.radians(mission.start.yaw_deg)]),
-                         CameraModel(max_range_m=mission.depth_max_m))[0]
+    depth = sense_depth(world, start_ned, np.array([math.radians(mission.start.yaw_deg)]),
+                        CameraModel(max_range_m=mission.depth_max_m), mission.camera)[0]
     points = {"start": (mission.start.north_m, mission.start.east_m)}
     if world.name == "neighborhood":
         points.update(PAPER_DESTINATIONS)

@@ -16,12 +16,13 @@ import select
 import socket
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.camera import CameraModel, frame_keys, render_depth
+from sim.depth import sense_depth
 from sim.dynamics import EVENT_COLLISION, Setpoint, VehicleState, VelocityLoop, fly
 from sim.geometry import nearest_obstacle, segment_clearance
 from sim.mission import Mission, resolve_mission
@@ -74,6 +75,8 @@ class BridgeConfig:
     mission: str = "missions/D1.yaml"
     world: str | None = None
     """Overrides the mission's world (``neighborhood``, ``procedural:SEED``, ``town:SEED`` or a file)."""
+    camera_model: str | None = None
+    """Overrides the mission's camera model (``raycast`` or ``stereo``, ``sim.mission.Camera``)."""
     speed: float = 1.0
     """Sim-time factor: 1.0 real time, 20.0 twenty times faster, ``inf`` as fast as it goes."""
     dynamics: str = "reduced"
@@ -140,6 +143,8 @@ class Bridge:
         self.tick_us = int(round(1e6 / config.tick_hz))
         self.camera_every = int(round(config.tick_hz / config.camera_hz))
         self.camera = CameraModel(max_range_m=m.depth_max_m)
+        self.sensor = m.camera if config.camera_model is None else replace(m.camera, model=config.camera_model)
+        self.sensor.validate()
         self.projection = MapProjection(m.home.lat_deg, m.home.lon_deg)
         n = config.vehicles
         noise = m.noise if config.noise else QUIET
@@ -408,8 +413,8 @@ class Bridge:
             self.frame_counter += advance
             return
         keys = frame_keys(self.depth_key, self.frame_counter)
-        render_depth(self.world, self.state.pos_ned, self.state.yaw_rad, self.camera, keys, self.depth_noise,
-                     out=self._depth)
+        sense_depth(self.world, self.state.pos_ned, self.state.yaw_rad, self.camera, self.sensor, keys,
+                    self.depth_noise, out=self._depth)
         for i, ap in enumerate(self.autopilots):
             roll, pitch, yaw = ap.attitude()
             pose = (*map(float, self.state.pos_ned[i]), roll, pitch, yaw)

@@ -89,3 +89,65 @@ def test_a_bad_stereo_model_is_refused_naming_the_field():
                        (StereoModel(block_size=4), "block_size"), (StereoModel(upsample=0), "upsample")):
         with pytest.raises(ValueError, match=field):
             bad.validate()
+
+
+# ---------------------------------------------------------------------- a mission's camera: one depth everywhere
+def test_a_mission_names_its_camera_strictly(tmp_path):
+    from sim.mission import MissionError, load_mission
+    path = tmp_path / "m.yaml"
+    path.write_text("name: S\ndestination: {north_m: 30, east_m: 0}\ncamera: {model: stereo, baseline_m: 0.05}\n")
+    assert load_mission(path).camera.model == "stereo" and load_mission(path).camera.baseline_m == 0.05
+    path.write_text("name: S\ndestination: {north_m: 30, east_m: 0}\ncamera: {model: lidar}\n")
+    with pytest.raises(MissionError, match=r"camera\.model.*raycast, stereo"):
+        load_mission(path)
+
+
+def test_the_environment_sees_what_a_stereo_camera_gives():
+    """``camera: {model: stereo}``: the environments' depth band is ``render_stereo_depth`` at the vehicles' poses
+    (no added noise), not the ray-cast band."""
+    from dataclasses import replace
+
+    from sim.env import DeliveryVecEnv
+    from sim.mission import with_camera
+    mission = with_camera(resolve_mission("missions/D1.yaml"), "stereo")
+    env = DeliveryVecEnv(num_envs=3, mission=mission, state="jnn3d")
+    env.reset(seed=4)
+    pos, yaw = env.vehicle.pos_ned.copy(), env.vehicle.yaw_rad.copy()
+    stereo = render_stereo_depth(env.world, pos, yaw, CameraModel(max_range_m=mission.depth_max_m))
+    assert np.array_equal(env._depth, stereo)
+    exact = render_depth(env.world, pos, yaw, CameraModel(max_range_m=mission.depth_max_m))
+    assert not np.array_equal(stereo, exact)
+    with pytest.raises(ValueError, match="model"):
+        with_camera(mission, "sonar")
+    assert replace(mission.camera, model="raycast") == with_camera(mission, "raycast").camera
+
+
+def test_the_bridge_streams_stereo_depth_with_camera_model_stereo():
+    """``sitl_bridge serve --camera-model stereo``: the depth stream carries the stereo band at the frame's pose
+    (to the stream's millimetres, but where a pose sent as float32 moves a match)."""
+    from agent.vehicle_link import DepthCamera, VehicleLink
+    from sitl_bridge import Bridge
+    from sitl_bridge.ports import loopback_config
+    from sitl_bridge.px4 import FlightMode
+    cfg = loopback_config(speed=8.0, noise=False, camera_model="stereo")
+    with Bridge(cfg) as bridge:
+        link = VehicleLink(f"udpin://127.0.0.1:{cfg.offboard_port}")
+        cam = DepthCamera(f"udp://127.0.0.1:{cfg.camera_port}")
+        try:
+            link.wait_autopilot(10.0)
+            link.wait_health(10.0)
+            link.arm()
+            link.takeoff(bridge.mission.home.alt_m + 5.0)
+            tel = link.telemetry
+            link.until(lambda: tel.mode == FlightMode.HOLD and tel.local is not None and -tel.local.z > 4.9, 60.0,
+                       "the take-off")
+            cam.frames()  # what came during the climb
+            frame = link.until(lambda: next(iter(cam.frames()), None), 10.0, "a depth frame")
+        finally:
+            link.close()
+            cam.close()
+    pos, yaw = np.array([frame.pose[:3]]), np.array([frame.pose[5]])
+    world = load_mission_world(resolve_mission(cfg.mission))
+    stereo = render_stereo_depth(world, pos, yaw, CAMERA)[0]
+    assert np.mean(np.abs(frame.depth_m - stereo) < 0.01) > 0.95
+    assert np.mean(np.abs(frame.depth_m - render_depth(world, pos, yaw, CAMERA)[0]) > 0.01) > 0.2
