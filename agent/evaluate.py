@@ -20,10 +20,10 @@ import torch
 
 from agent.checkpoint import ModelMeta, atomic_write, load_model
 from agent.policy import greedy_actions
-from sim.config import ConfigError
+from sim.config import ConfigError, to_dict
 from sim.dynamics import VelocityLoop
 from sim.env import DeliveryVecEnv
-from sim.mission import CAMERA_MODELS, resolve_mission, with_camera
+from sim.mission import CAMERA_MODELS, load_sensors, resolve_mission, with_camera, with_sensors
 from sim.task import OUTCOMES, mission_best_return
 from sim.world import load_mission_world
 
@@ -120,10 +120,11 @@ def write_outputs(result: dict, model_path: Path, out_dir: Path, mission, suffix
 
     stem = f"eval_{model_path.stem}_{result['mission']}{suffix}"
     public = {k: v for k, v in result.items() if not k.startswith("_")}
+    m = resolve_mission(mission)
+    public["sensors"] = {"camera": to_dict(m.camera), "gnss": to_dict(m.gnss)}  # what the drone sensed with
     path = atomic_write(out_dir / f"{stem}.json", lambda tmp: Path(tmp).write_text(json.dumps(public, indent=1)))
     title = f"{result['net']} {model_path.stem} on {result['mission']}: {100 * result['success_rate']:.0f} % success"
     episode_scatter(result["returns"], result["outcome_per_episode"], out_dir / f"{stem}_episodes.png", title)
-    m = resolve_mission(mission)
     fig = map_figure(load_mission_world(m), m, {"start": (m.start.north_m, m.start.east_m),
                                     m.name: (m.destination.north_m, m.destination.east_m)},
                      paths=result["_paths"], outcomes=result["outcome_per_episode"], title=title)
@@ -147,6 +148,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--camera-model", choices=CAMERA_MODELS, default=None,
                         help="override the missions' depth camera: raycast (exact) or stereo (a rendered pair matched "
                              "by StereoSGBM, sim.stereo); results get a _stereo suffix")
+    parser.add_argument("--sensors", metavar="FILE", default=None,
+                        help="a YAML overlay with camera: and/or gnss: blocks (as in a mission) to fly every mission "
+                             "with, e.g. stereo depth and a GNSS error; results get the file's name as a suffix")
     parser.add_argument("--suite", metavar="FAMILY:A-B",
                         help="the held-out suite instead of --mission: generated worlds A to B of FAMILY procedural "
                              "(one street plan) or town (plans drawn too), none in the model's training pool; "
@@ -161,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
         return suite_main(args)
     try:
         net, meta = load_model(args.model)
-        mission = with_camera(resolve_mission(args.mission), args.camera_model)
+        mission = with_camera(with_sensors(resolve_mission(args.mission), sensors_of(args)), args.camera_model)
         if args.over_mavlink:
             result = evaluate_over_mavlink(net, meta, mission, args.episodes, args.seed, args.batch,
                                            virtual_camera=args.camera == "virtual")
@@ -178,8 +182,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def camera_suffix(args) -> str:
-    """The results' name suffix of a camera other than the ray-cast one (``_stereo``)."""
-    return f"_{args.camera_model}" if args.camera_model not in (None, "raycast") else ""
+    """The results' name suffix of a sensor overlay (``_FILESTEM``) and of a camera other than the ray-cast one
+    (``_stereo``)."""
+    overlay = f"_{Path(args.sensors).stem}" if args.sensors else ""
+    return overlay + (f"_{args.camera_model}" if args.camera_model not in (None, "raycast") else "")
+
+
+def sensors_of(args):
+    """``--sensors`` loaded (``sim.mission.load_sensors``), or None."""
+    return load_sensors(args.sensors) if args.sensors else None
 
 
 def suite_main(args) -> int:
@@ -189,7 +200,7 @@ def suite_main(args) -> int:
         net, meta = load_model(args.model)
         worlds = suite.parse_worlds(args.suite, "suite")
         suite.check_held_out(worlds, meta, args.model)
-        base = with_camera(resolve_mission(args.mission), args.camera_model)
+        base = with_camera(with_sensors(resolve_mission(args.mission), sensors_of(args)), args.camera_model)
         tasks = suite.suite_tasks(base, worlds, args.addresses_per_world, args.seed,
                                   tuple(args.distance) if args.distance else suite.DEFAULT_DISTANCE_M)
         result, paths = suite.run_suite(net, meta, tasks, args.seed, args.over_mavlink, args.camera == "virtual")

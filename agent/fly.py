@@ -80,6 +80,14 @@ CRASHED_STATES = (M.MAV_STATE_EMERGENCY, M.MAV_STATE_FLIGHT_TERMINATION)
 DROP_HEIGHT_M = 2.0
 """A gripper drop releases the parcel this high above the ground (home's altitude), metres: low enough to drop
 a parcel, high enough above an address's clear 1.5 m column that the drone's 0.4 m never touches the ground."""
+GNSS_LOSS_LIMIT_S = 2.0
+"""A flight whose autopilot reports no 3D fix (GPS_RAW_INT) for this long, of vehicle time, ends: its position is
+unusable (it holds what it last knew), so the agent stops and the vehicle lands where it is. PX4 itself dead
+reckons for EKF2_NOAID_TOUT (5 s) and then descends without a position: landing at 2 s, in hold, is the
+gentler of the two."""
+GNSS_SETTLE_SIGMAS = 3.0
+"""With a GNSS that reports its accuracy (GPS_RAW_INT h_acc, v_acc), a hold counts as reached within this many
+times it (metres, and metres per second of speed): the position it holds jumps with every fix."""
 GRIPPER_TIMEOUT_S = 30.0
 """Wall seconds a release may stay IN_PROGRESS (PX4's PD_GRIPPER_TO is 3 s of vehicle time by default)."""
 """HEARTBEAT system_status of a vehicle that crashed or was terminated (the bridge's and PX4's)."""
@@ -298,6 +306,9 @@ class Flight:
         self.in_offboard = False
         self.t0_ms: int | None = None
         self.setpoint: tuple | None = None  # (mask, z, vel, yaw rate); None: frames are answered "hold where you are"
+        self.gnss_accuracy_m = (0.0, 0.0)
+        """(horizontal, vertical) accuracy the autopilot's GNSS reports (GPS_RAW_INT h_acc, v_acc; 0: unknown)."""
+        self.no_fix_since_us: int | None = None
         self.action, self.setpoint_log = None, None
         compile_kernels()  # before the link: a lockstepped bridge would wait on us (and give up) meanwhile
         link.on_message = self._on_message
@@ -312,6 +323,8 @@ class Flight:
         """Decisions from standard MAVLink only: positions (the task's own checks), SYS_STATUS, HEARTBEAT (armed,
         mode). STATUSTEXT is logged (``on_statustext``), never read for a decision: its wording is the autopilot's."""
         t = msg.get_type()
+        if t == "GPS_RAW_INT":
+            self._gnss(msg)
         if t == "LOCAL_POSITION_NED" and self.in_offboard:
             pos = self.mission_pos(msg)
             self.result.path_ned.append(pos.tolist())
@@ -328,6 +341,27 @@ class Flight:
                 self.event = ("collision", "the vehicle disarmed in flight")
             elif msg.custom_mode != FlightMode.OFFBOARD:
                 self.event = self._left_offboard(msg.custom_mode)
+
+    def _gnss(self, msg) -> None:
+        """GPS_RAW_INT: its accuracy (for the settle checks), and in offboard a fix lost for ``GNSS_LOSS_LIMIT_S``."""
+        if msg.fix_type >= M.GPS_FIX_TYPE_3D_FIX:
+            self.no_fix_since_us = None
+            self.gnss_accuracy_m = (getattr(msg, "h_acc", 0) / 1000.0, getattr(msg, "v_acc", 0) / 1000.0)
+            return
+        if self.no_fix_since_us is None:
+            self.no_fix_since_us = msg.time_usec
+        lost_s = (msg.time_usec - self.no_fix_since_us) / 1e6
+        if self.in_offboard and self.event is None and lost_s >= GNSS_LOSS_LIMIT_S:
+            self.event = ("failsafe", f"no GNSS fix for {lost_s:.1f} s (GPS_RAW_INT fix type {msg.fix_type}): the "
+                                      f"position is unusable, landing where it is")
+
+    def _tolerances(self) -> tuple[float, float, float]:
+        """(horizontal m, vertical m, speed m/s) within which a hold counts as reached: the configured ones, widened
+        to ``GNSS_SETTLE_SIGMAS`` times the GNSS accuracy the autopilot reports."""
+        h, v = self.gnss_accuracy_m
+        k = GNSS_SETTLE_SIGMAS
+        return (max(DEPART_TOLERANCE_M, k * h), max(self.cfg.settle_alt_m, k * v),
+                max(self.cfg.settle_speed_mps, k * h))
 
     def _left_offboard(self, mode: int) -> tuple[str, str]:
         """The autopilot took the vehicle out of offboard: its geofence, if it is at the fence, else a failsafe."""
@@ -416,7 +450,8 @@ class Flight:
                 if tel.mode != FlightMode.HOLD or tel.local is None:
                     return False
                 v = math.sqrt(tel.local.vx ** 2 + tel.local.vy ** 2 + tel.local.vz ** 2)
-                return abs(tel.local.z - z_cruise) < cfg.settle_alt_m and v < cfg.settle_speed_mps
+                _, alt_tol, speed_tol = self._tolerances()
+                return abs(tel.local.z - z_cruise) < alt_tol and v < speed_tol
             link.until(settled, cfg.takeoff_timeout_s, "take-off to the cruise altitude")
         if self.depart_ne is not None:
             self.log(f"departing to ({self.depart_ne[0]:.1f}, {self.depart_ne[1]:.1f}) before the agent takes control")
@@ -452,8 +487,9 @@ class Flight:
             if tel.mode != FlightMode.HOLD or tel.local is None:
                 return False
             v = math.sqrt(tel.local.vx ** 2 + tel.local.vy ** 2 + tel.local.vz ** 2)
-            return (math.hypot(tel.local.x - target[0], tel.local.y - target[1]) < DEPART_TOLERANCE_M
-                    and abs(tel.local.z - z_cruise) < max(cfg.settle_alt_m, 0.05) and v < max(cfg.settle_speed_mps, 0.05))
+            hor_tol, alt_tol, speed_tol = self._tolerances()
+            return (math.hypot(tel.local.x - target[0], tel.local.y - target[1]) < hor_tol
+                    and abs(tel.local.z - z_cruise) < max(alt_tol, 0.05) and v < max(speed_tol, 0.05))
         link.until(there, cfg.takeoff_timeout_s, what)
 
     def _over_the_point(self) -> None:

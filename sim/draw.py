@@ -20,7 +20,8 @@ from matplotlib import patches  # noqa: E402
 from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, LABEL_ID, LABELS, OBOX, World, footprint_corners_ne  # noqa: E402
 
 COLORS = {"house": "#b5651d", "roof": "#8b3a0e", "trunk": "#5b3a1a", "canopy": "#3c8d2f", "pole": "#444444",
-          "cable": "#111111", "car": "#3b6fb6", "fence": "#9a8f7a"}
+          "cable": "#111111", "car": "#3b6fb6", "fence": "#9a8f7a",
+          "person": "#d67a1a"}
 OUTCOME_COLORS = {"success": "#1a9e1a", "collision": "#d62728", "geofence": "#d62728", "timeout": "#e6b800",
                   None: "#1f77b4"}
 

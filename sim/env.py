@@ -36,6 +36,8 @@ from gymnasium.vector.utils import batch_space
 
 from sim.camera import CameraModel, frame_keys
 from sim.depth import sense_depth
+from sim.gnss import GnssTrack, gnss_keys
+from sim.traffic import place_traffic, plan_traffic, with_traffic
 from sim.dynamics import VehicleState, VelocityLoop, fly
 from sim.mission import Mission, resolve_mission
 from sim.observe import SCALAR_BOUND, Observer
@@ -79,7 +81,11 @@ class DeliveryVecEnv(VectorEnv):
         self.missions = each or [m] * num_envs
         """What each vehicle flies now: ``mission``, its own of a list, or with a task pool its episode's task."""
         self._worlds = [load_mission_world(x) for x in each] if each else [world if world is not None else load_mission_world(m)] * num_envs
+        self._fixed_worlds = list(self._worlds)
+        """Each vehicle's world without its traffic (``_worlds`` has it, when the mission has any)."""
         self.world, self.world_span = (stack_worlds(self._worlds) if each else (self._worlds[0], None))
+        self.traffic: list = [None] * num_envs
+        """Each vehicle's moving obstacles (``sim.traffic.TrafficPlan``) with the mission's ``traffic`` block."""
         """``world``: the primitives the kernels see -- the mission's world, or the vehicles' worlds stacked;
         ``world_span``: (N, 2) each vehicle's rows of it, or None when every vehicle sees all of it."""
         self.num_envs, self.render_mode = num_envs, render_mode
@@ -109,6 +115,11 @@ class DeliveryVecEnv(VectorEnv):
         self.depth_key = np.zeros(n, dtype=np.uint64)
         self._rngs = [np.random.default_rng() for _ in range(n)]
         self._depth = np.zeros((n, self.camera.band_rows, self.camera.width), dtype=np.float32)
+        self.gnss = (GnssTrack(m.gnss, np.zeros(n, dtype=np.uint64), m.time_limit_steps * m.step_s + 60.0)
+                     if m.gnss.active else None)
+        """The position the agents know (``sim.gnss``), when the mission's ``gnss`` block has errors."""
+        self.known_pos_ned = self.vehicle.pos_ned.copy()
+        """(N, 3) the positions the last observation was built from: the truth, or the GNSS fix."""
 
     def _spaces(self) -> None:
         t = self.task
@@ -146,6 +157,13 @@ class DeliveryVecEnv(VectorEnv):
         start = draw_starts([self.missions[i] for i in idx], self.noise, [self._rngs[i] for i in idx])
         pos = np.column_stack([start.north_east_m, np.full(idx.size, -self.mission.cruise_alt_m)])
         self.motion_key[idx], self.depth_key[idx] = start.motion_key, start.depth_key
+        if self.gnss is not None:
+            self.gnss.reset(idx, gnss_keys(start.depth_key))
+        if self.mission.traffic.active:
+            for i, key in zip(idx, start.depth_key):
+                self.traffic[i] = plan_traffic(self._fixed_worlds[i], self.missions[i].traffic, int(key))
+                self._worlds[i] = with_traffic(self._fixed_worlds[i], self.traffic[i])
+            self.world, self.world_span = stack_worlds(self._worlds)  # each vehicle its own traffic
         self.vehicle.copy_from(VehicleState.hovering(pos, start.yaw_rad), mask)
         self.decoder.reset(mask, self.vehicle.yaw_rad)
         self.judge.reset(mask, self.vehicle.pos_ned)
@@ -155,7 +173,7 @@ class DeliveryVecEnv(VectorEnv):
         """A new task for each vehicle in ``idx`` from its generator, and its world into the stack."""
         for i in idx:
             task = self.missions[i] = self.tasks.draw(self.mission, self._rngs[i])
-            self._worlds[i] = load_mission_world(task)
+            self._worlds[i] = self._fixed_worlds[i] = load_mission_world(task)
             self.judge.assign(i, task)
             self.observer.fence_ned[i] = task.geofence.box_ned()
         self.world, self.world_span = stack_worlds(self._worlds)
@@ -171,6 +189,7 @@ class DeliveryVecEnv(VectorEnv):
         active = ~resetting
 
         setpoint = self.last_setpoint = self.decoder.decode(actions, self.vehicle.yaw_rad, active)
+        self._move_traffic(0.5)  # where the traffic is half way through the step, for its collisions
         event, _, _ = fly(self.vehicle, setpoint, self.step_s, self.loop, self.world, active=active,
                           wind_ned=self.wind_ned, radius_m=DRONE_RADIUS_M, fence_ned=self.judge.fence_ned,
                           goal_ne=self.judge.goal_ned[:, :2], goal_radius_m=self.mission.goal_radius_m,
@@ -184,13 +203,27 @@ class DeliveryVecEnv(VectorEnv):
         return self.observer.obs(), reward, terminated, truncated, self._info(event, self.prev_done)
 
     # ------------------------------------------------------------------ observations
+    def _move_traffic(self, steps_ahead: float = 0.0) -> None:
+        """Each vehicle's traffic to its flight time (plus ``steps_ahead`` agent steps), in place."""
+        if not self.mission.traffic.active:
+            return
+        for i, plan in enumerate(self.traffic):
+            hi = int(self.world_span[i, 1])
+            place_traffic(self.world, slice(hi - len(plan), hi), plan, (self.judge.steps[i] + steps_ahead) * self.step_s)
+
     def _observe(self, fresh: np.ndarray, only: np.ndarray | None = None) -> None:
         """Render the cameras and push the new frame of every vehicle (of ``only``, if given); ``fresh``
         vehicles fill their whole stack with it."""
+        self._move_traffic()
         keys = frame_keys(self.depth_key, self.judge.steps)
         sense_depth(self.world, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.camera, self.mission.camera, keys,
                     self.noise.depth_frac, out=self._depth, span=self.world_span)
-        self.observer.push(self._depth, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.judge.goal_ned, fresh,
+        known = self.vehicle.pos_ned
+        if self.gnss is not None:  # north and east from the GNSS; the height is the barometer's (sim.gnss)
+            fix, _ = self.gnss.measure(known, self.judge.steps * self.step_s)
+            known = np.column_stack([fix[:, :2], known[:, 2]])
+        self.known_pos_ned = known.copy()
+        self.observer.push(self._depth, known, self.vehicle.yaw_rad, self.judge.goal_ned, fresh,
                            self.decoder.vel_sp_frd, mask=only)
 
     def _info(self, event: np.ndarray, done: np.ndarray) -> dict[str, Any]:

@@ -166,6 +166,82 @@ class Noise:
                 raise ConfigError(f.name, f"must be >= 0 (got {getattr(self, f.name)})")
 
 
+@dataclass(frozen=True)
+class Outage:
+    """A GNSS outage: from ``start_s`` seconds after the start of the flight (the environment's reset, the
+    bridge's arming), for ``duration_s`` seconds."""
+
+    start_s: float
+    duration_s: float
+
+    def validate(self) -> None:
+        if not self.start_s >= 0.0:
+            raise ConfigError("start_s", f"must be >= 0 (got {self.start_s})")
+        if not self.duration_s > 0.0:
+            raise ConfigError("duration_s", f"must be > 0 (got {self.duration_s})")
+
+
+@dataclass(frozen=True)
+class Gnss:
+    """The error of the position the drone knows (``sim.gnss``): white noise on every fix, a slowly wandering bias
+    (first-order Gauss-Markov), and outages during which the position holds its last value and the autopilot
+    reports no fix. The physics and the collision check keep the truth. All zero by default: the exact position."""
+
+    horizontal_std_m: float = 0.0
+    """White noise on north and east of each fix, std dev, metres."""
+    vertical_std_m: float = 0.0
+    """White noise on down, std dev, metres."""
+    bias_std_m: float = 0.0
+    """The wandering bias on north and east (half of it on down), std dev, metres."""
+    bias_tau_s: float = 60.0
+    """Its correlation time, seconds."""
+    outages: tuple[Outage, ...] = ()
+    """Outages at given times."""
+    outage_rate_per_min: float = 0.0
+    """Outages drawn at random too (from the vehicle's seed), this many a minute on average ..."""
+    outage_duration_s: tuple[float, float] = (2.0, 8.0)
+    """... each lasting uniformly between these, seconds."""
+
+    @property
+    def active(self) -> bool:
+        return bool(self.horizontal_std_m or self.vertical_std_m or self.bias_std_m or self.outages
+                    or self.outage_rate_per_min)
+
+    def validate(self) -> None:
+        for name in ("horizontal_std_m", "vertical_std_m", "bias_std_m", "outage_rate_per_min"):
+            if not getattr(self, name) >= 0.0:
+                raise ConfigError(name, f"must be >= 0 (got {getattr(self, name)})")
+        if not self.bias_tau_s > 0.0:
+            raise ConfigError("bias_tau_s", f"must be > 0 (got {self.bias_tau_s})")
+        lo, hi = self.outage_duration_s
+        if not 0.0 < lo <= hi:
+            raise ConfigError("outage_duration_s", f"expected [min, max] with 0 < min <= max (got {[lo, hi]})")
+
+
+@dataclass(frozen=True)
+class Traffic:
+    """Moving obstacles (``sim.traffic``): ``cars`` driving along the streets and ``people`` walking their edges,
+    each at a speed drawn within its range, from the vehicle's seed. None by default."""
+
+    cars: int = 0
+    car_speed_mps: tuple[float, float] = (2.0, 6.0)
+    people: int = 0
+    walk_speed_mps: tuple[float, float] = (0.8, 1.6)
+
+    @property
+    def active(self) -> bool:
+        return self.cars + self.people > 0
+
+    def validate(self) -> None:
+        for name in ("cars", "people"):
+            if not 0 <= getattr(self, name) <= 200:
+                raise ConfigError(name, f"must be within [0, 200] (got {getattr(self, name)})")
+        for name in ("car_speed_mps", "walk_speed_mps"):
+            lo, hi = getattr(self, name)
+            if not 0.0 <= lo <= hi <= 30.0:
+                raise ConfigError(name, f"expected [min, max] with 0 <= min <= max <= 30 (got {[lo, hi]})")
+
+
 CAMERA_MODELS = ("raycast", "stereo")
 
 
@@ -212,6 +288,8 @@ class Mission:
     depth_max_m: float = 20.0
     """Depth camera clip range, metres."""
     camera: Camera = field(default_factory=Camera)
+    gnss: Gnss = field(default_factory=Gnss)
+    traffic: Traffic = field(default_factory=Traffic)
     wind: Wind = field(default_factory=Wind)
     noise: Noise = field(default_factory=Noise)
 
@@ -305,6 +383,30 @@ def place_destination(mission: Mission) -> Mission:
         raise ConfigError(err.field, f"{err.reason} (the address {a.name!r} is at north {a.north_m:g}, "
                                      f"east {a.east_m:g})") from None
     return placed
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """A sensor overlay (``--sensors FILE``): the ``camera``, ``gnss`` and ``traffic`` blocks to fly missions with,
+    in place of their own (a block left out keeps the mission's)."""
+
+    camera: Camera | None = None
+    gnss: Gnss | None = None
+    traffic: Traffic | None = None
+
+
+def load_sensors(path: str | Path) -> Sensors:
+    """A sensor overlay YAML file, strictly (a ``ConfigError`` naming the file and the field)."""
+    return load_yaml(Sensors, path, error=MissionError)
+
+
+def with_sensors(mission: Mission, sensors: Sensors | None) -> Mission:
+    """``mission`` with the overlay's blocks in place of its own."""
+    if sensors is None:
+        return mission
+    changes = {name: getattr(sensors, name) for name in ("camera", "gnss", "traffic")
+               if getattr(sensors, name) is not None}
+    return dataclasses.replace(mission, **changes)
 
 
 def with_camera(mission: Mission, model: str | None) -> Mission:

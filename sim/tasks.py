@@ -266,7 +266,7 @@ def task_mission(base: Mission, ref: str, pw: PoolWorld, start_ne, yaw_deg: floa
     return mission
 
 
-RULES = ("step_s", "cruise_alt_m", "goal_radius_m", "time_limit_steps", "depth_max_m", "camera", "wind", "noise")
+RULES = ("step_s", "cruise_alt_m", "goal_radius_m", "time_limit_steps", "depth_max_m", "camera", "gnss", "traffic", "wind", "noise")
 """The fields of a mission that are a batch's rules rather than a task's."""
 
 

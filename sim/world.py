@@ -38,7 +38,7 @@ from sim.config import ConfigError, load_yaml, to_dict
 BOX, CYLINDER, ELLIPSOID, CAPSULE, OBOX = 0, 1, 2, 3, 4
 KIND_NAMES = ("box", "cylinder", "ellipsoid", "capsule", "oriented box")
 
-LABELS = ("house", "roof", "trunk", "canopy", "pole", "cable", "car", "fence")
+LABELS = ("house", "roof", "trunk", "canopy", "pole", "cable", "car", "fence", "person")
 LABEL_ID = {name: i for i, name in enumerate(LABELS)}
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "worlds"

@@ -86,7 +86,9 @@ class Autopilot(Vehicle):
         self.mission.service_transfers()
 
     def after_physics(self, collided: bool, obstacle: str, ctl: Control) -> None:
-        """Crash, ground contact, landed state, auto-disarm and the geofence, once per tick."""
+        """The GNSS fix; crash, ground contact, landed state, auto-disarm and the geofence, once per tick."""
+        if self.gnss is not None:
+            self.gnss.tick()
         self.modes.after_physics(collided, obstacle, ctl)
 
     def velocity_loop(self) -> VelocityLoop:

@@ -50,11 +50,22 @@ class FailureInjection:
         return M.MAV_RESULT_ACCEPTED
 
     def _off_for_us(self) -> int:
-        return -1 if self.gps_off_us is None else self.vehicle.now_us - self.gps_off_us
+        """How long the position has had no GNSS: the GPS switched off, or a GNSS outage (``gnss_receiver``)."""
+        v = self.vehicle
+        off = -1 if self.gps_off_us is None else v.now_us - self.gps_off_us
+        outage = v.gnss.outage_since_us if v.gnss is not None else None
+        return off if outage is None else max(off, v.now_us - outage)
+
+    @property
+    def in_outage(self) -> bool:
+        """A GNSS outage: the receiver works but has no fix (GPS_RAW_INT fix type NO_FIX)."""
+        g = self.vehicle.gnss
+        return g is not None and not g.fix
 
     @property
     def gps_fix(self) -> bool:
-        return self._off_for_us() < NO_FIX_AFTER_US
+        off = -1 if self.gps_off_us is None else self.vehicle.now_us - self.gps_off_us
+        return off < NO_FIX_AFTER_US and not self.in_outage
 
     @property
     def global_position_valid(self) -> bool:

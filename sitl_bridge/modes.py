@@ -439,7 +439,7 @@ class FlightModes:
             return None
         v.state.vel_ned[i, :2] = 0.0
         v.state.vel_ned[i, 2] += GRAVITY_MPS2 * dt
-        v.pos[2] = min(v.pos[2] + v.state.vel_ned[i, 2] * dt, 0.0)
+        v.true_pos[2] = min(v.true_pos[2] + v.state.vel_ned[i, 2] * dt, 0.0)
         if v.pos[2] >= 0.0:
             impact = float(v.state.vel_ned[i, 2])
             v.state.vel_ned[i] = 0.0
@@ -466,7 +466,7 @@ class FlightModes:
         """On the ground, at rest; the first tick of it is the touchdown."""
         v = self.vehicle
         i = v.index
-        v.pos[2] = 0.0
+        v.true_pos[2] = 0.0
         v.state.vel_ned[i] = 0.0
         v.state.acc_ned[i] = 0.0
         v.state.vel_int[i] = 0.0

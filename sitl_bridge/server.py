@@ -25,6 +25,8 @@ from sim.camera import CameraModel, frame_keys, render_depth
 from sim.depth import sense_depth
 from sim.dynamics import EVENT_COLLISION, Setpoint, VehicleState, VelocityLoop, fly
 from sim.geometry import nearest_obstacle, segment_clearance
+from sim.gnss import gnss_keys
+from sim.traffic import place_traffic, plan_traffic, with_traffic
 from sim.mission import Mission, resolve_mission
 from sim.task import DRONE_RADIUS_M, QUIET, draw_starts
 from sim.world import LABELS, World, load_mission_world
@@ -32,6 +34,7 @@ from sitl_bridge.autopilot import Autopilot
 from sitl_bridge.camera_stream import FLAG_COLLIDED, encode_frame
 from sitl_bridge.fence import Geofence, box_items, parse_items
 from sitl_bridge.geo import MapProjection
+from sitl_bridge.gnss_receiver import GnssReceiver
 from sitl_bridge.link import UdpLink, signing_key
 from sitl_bridge.mavlink import STATUSTEXT_CHUNK
 from sitl_bridge.params import Params
@@ -140,6 +143,8 @@ class Bridge:
         self.mission: Mission = resolve_mission(config.mission)
         m = self.mission
         self.world: World = load_mission_world(m, config.world)
+        self.traffic = None
+        """(plan, rows) of the moving obstacles (``sim.traffic``), moved every tick to the bridge's time."""
         self.tick_us = int(round(1e6 / config.tick_hz))
         self.camera_every = int(round(config.tick_hz / config.camera_hz))
         self.camera = CameraModel(max_range_m=m.depth_max_m)
@@ -150,6 +155,10 @@ class Bridge:
         noise = m.noise if config.noise else QUIET
         start = draw_starts(m, noise, [np.random.default_rng(config.seed + i) for i in range(n)])
         self.motion_key, self.depth_key = start.motion_key, start.depth_key
+        if m.traffic.active:  # one street for every vehicle: the traffic of vehicle 0's key
+            plan = plan_traffic(self.world, m.traffic, int(self.depth_key[0]))
+            self.world = with_traffic(self.world, plan)
+            self.traffic = (plan, slice(self.world.size - len(plan), self.world.size))
         self.accel_noise, self.depth_noise = noise.accel_mps2, noise.depth_frac
         self.state = VehicleState.hovering(np.column_stack([start.north_east_m, np.zeros(n)]), start.yaw_rad)
         self.wind_ned = np.array([m.wind.north_mps, m.wind.east_mps, m.wind.down_mps])
@@ -190,8 +199,11 @@ class Bridge:
             params = Params({**overrides, "MAV_SYS_ID": 1 + i})
             fence = Geofence(parse_items(fence_items, self.projection), list(fence_items),
                              params["GF_MAX_HOR_DIST"], params["GF_MAX_VER_DIST"])
-            self.autopilots.append(Autopilot(i, 1 + i, self.state, self.projection, m.home.alt_m, fence, params,
-                                             log=self.log))
+            ap = Autopilot(i, 1 + i, self.state, self.projection, m.home.alt_m, fence, params, log=self.log)
+            if m.gnss.active:
+                ap.gnss = GnssReceiver(ap, m.gnss, int(gnss_keys(self.depth_key[i:i + 1])[0]))
+                ap.gnss.tick()
+            self.autopilots.append(ap)
             h = c.host
             onboard = UdpLink("offboard", 1 + i, (h, c.offboard_bind_port + i), (h, c.offboard_port + i),
                               ONBOARD_RATES_HZ, key, link_id=0, min_interval_us=self.tick_us)
@@ -349,6 +361,8 @@ class Bridge:
     def tick(self) -> bool:
         """One physics step of every vehicle, then telemetry and camera. Returns whether frames went out."""
         n = len(self.autopilots)
+        if self.traffic is not None:
+            place_traffic(self.world, self.traffic[1], self.traffic[0], (self.now_us + self.tick_us / 2) / 1e6)
         controls = [ap.control(self.now_us) for ap in self.autopilots]
         active = np.array([c.active for c in controls])
         collided = np.zeros(n, dtype=bool)

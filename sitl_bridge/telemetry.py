@@ -181,13 +181,18 @@ class Telemetry:
 
     def gps_raw_int(self, mav):
         v = self.vehicle
+        if v.failures.in_outage:  # a receiver that sees too few satellites: at once
+            return mav.gps_raw_int_encode(v.now_us, M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 65535, 65535, 65535, 65535, 3,
+                                          0, 0, 0, 0, 0, 0)
         if not v.failures.gps_fix:  # as PX4 sends it a second after the last sample
             return mav.gps_raw_int_encode(v.now_us, M.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, 65535, 65535, 65535, 65535, 255)
         vel = v.vel
-        lat, lon, alt = self._global(v.pos)
+        lat, lon, alt = self._global(v.true_pos + v.gnss.raw_error_ned if v.gnss is not None else v.pos)
         speed = round(math.hypot(vel[0], vel[1]) * 100.0)
         cog = round(math.degrees(math.atan2(vel[1], vel[0])) * 100.0) % 36000 if speed > 0 else 0
-        return mav.gps_raw_int_encode(v.now_us, M.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 70, 90, speed, cog, 16)
+        h_acc, v_acc = v.gnss.accuracy_m if v.gnss is not None else (0.0, 0.0)  # exact: "unknown" (0), as before
+        return mav.gps_raw_int_encode(v.now_us, M.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 70, 90, speed, cog, 16,
+                                      0, round(h_acc * 1000), round(v_acc * 1000), 0, 0, 0)
 
     def gps_global_origin(self, mav):
         lat, lon, alt = self._global(np.zeros(3))

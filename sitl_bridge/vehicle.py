@@ -39,6 +39,8 @@ class Vehicle:
         self.params = params
         self.geofence = geofence
         self.log = log or (lambda text: None)
+        self.gnss = None
+        """The GNSS receiver (``sitl_bridge.gnss_receiver.GnssReceiver``) when the mission has a GNSS error."""
         self.armed = False
         self.mode = int(FlightMode.HOLD)
         self.landed = LandedState.ON_GROUND
@@ -109,6 +111,15 @@ class Vehicle:
     # ------------------------------------------------------------------ views on the physics state
     @property
     def pos(self) -> np.ndarray:
+        """The position the autopilot knows (local NED, m): the truth, or with a GNSS error the truth plus it
+        (``sitl_bridge.gnss_receiver``; then a copy: write the truth through ``true_pos``)."""
+        if self.gnss is None:
+            return self.state.pos_ned[self.index]
+        return self.state.pos_ned[self.index] + self.gnss.error_ned
+
+    @property
+    def true_pos(self) -> np.ndarray:
+        """Where the vehicle is (a view on the physics state)."""
         return self.state.pos_ned[self.index]
 
     @property

@@ -1,0 +1,140 @@
+"""GNSS error: the position a drone knows, from the position it has (a mission's ``gnss`` block).
+
+A receiver gives a fix every ``FIX_PERIOD_S`` (5 Hz, as PX4's GPS drivers are usually set). Each fix is the
+truth plus a bias and white noise: the bias wanders as a first-order Gauss-Markov process (std dev
+``bias_std_m`` on north and east, half of it on down, correlation time ``bias_tau_s``), the noise is drawn
+afresh for every fix (``horizontal_std_m``, ``vertical_std_m``). During an outage there is no fix: the
+position holds its last value. Outages come at given times (``outages``) and, at ``outage_rate_per_min``, at
+times drawn from the vehicle's key.
+
+Every number is a counter-based draw from the vehicle's key (``sim.camera`` hash), by fix index: the same
+key gives the same errors in the environment and in the bridge, however each steps its clock. Time is
+the flight's: seconds since the environment's reset, or since the bridge's vehicle armed. The physics,
+the collision check and the judge keep the truth; what the agent sees (the environments' observation,
+the bridge's LOCAL_POSITION_NED, GLOBAL_POSITION_INT and GPS_RAW_INT) carries the error on north and
+east. The height the drone knows is the barometer's, as PX4's by default (EKF2_HGT_REF): exact here; the
+vertical error shows in the receiver's own altitude (GPS_RAW_INT) alone.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from sim.camera import _uniform, splitmix64
+from sim.geometry import _JIT
+from sim.mission import Gnss
+
+FIX_PERIOD_S = 0.2
+GNSS_KEY_SALT = np.uint64(0x6A09E667F3BCC908)
+"""Mixed into a vehicle's depth key to make its GNSS key (so the two never share draws)."""
+MAX_RANDOM_OUTAGES = 64
+
+
+@nb.njit(**_JIT)
+def _normal(key, counter):
+    """A standard normal from the counter-based uniform (Box-Muller): the same (key, counter), the same number."""
+    u1 = _uniform(key, counter * np.uint64(2))
+    u2 = _uniform(key, counter * np.uint64(2) + np.uint64(1))
+    return math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
+
+
+@nb.njit(**_JIT)
+def _advance(keys, fix_index, target, bias, a, bias_std, out_noise, noise_std):
+    """Step each vehicle's bias (N, 3) from fix ``fix_index`` (N,) up to ``target`` (N,), and draw the noise (N, 3)
+    of its last fix."""
+    b = math.sqrt(max(1.0 - a * a, 0.0))
+    for n in range(keys.shape[0]):
+        k = fix_index[n]
+        while k < target[n]:
+            k += 1
+            for axis in range(3):
+                bias[n, axis] = a * bias[n, axis] + b * bias_std[axis] * _normal(keys[n], np.uint64(k * 8 + axis))
+        fix_index[n] = k
+        for axis in range(3):
+            out_noise[n, axis] = noise_std[axis] * _normal(keys[n], np.uint64(k * 8 + 3 + axis))
+
+
+def gnss_keys(depth_key: np.ndarray) -> np.ndarray:
+    """(N,) uint64 GNSS keys from the vehicles' depth keys."""
+    return np.array([int(splitmix64(np.uint64(k) ^ GNSS_KEY_SALT)) for k in np.asarray(depth_key, dtype=np.uint64)],
+                    dtype=np.uint64)
+
+
+def random_outages(spec: Gnss, key: int, horizon_s: float) -> list[tuple[float, float]]:
+    """The outages of one vehicle drawn at ``spec.outage_rate_per_min`` (exponential gaps) until ``horizon_s``:
+    [(start s, duration s)], from ``key`` alone."""
+    if spec.outage_rate_per_min <= 0.0:
+        return []
+    out, t, lo, hi = [], 0.0, *spec.outage_duration_s
+    mean_gap_s = 60.0 / spec.outage_rate_per_min
+    key = np.uint64(key) ^ np.uint64(0x3C6EF372FE94F82B)
+    for j in range(MAX_RANDOM_OUTAGES):
+        t += -mean_gap_s * math.log(1.0 - _uniform(key, np.uint64(2 * j)))
+        if t >= horizon_s:
+            break
+        duration = lo + (hi - lo) * _uniform(key, np.uint64(2 * j + 1))
+        out.append((t, duration))
+        t += duration
+    return out
+
+
+class GnssTrack:
+    """The GNSS of N vehicles: ``measure`` the known positions from the true ones at each one's flight time."""
+
+    def __init__(self, spec: Gnss, keys: np.ndarray, horizon_s: float = 3600.0):
+        self.spec = spec
+        self.horizon_s = horizon_s
+        n = len(keys)
+        self.keys = np.zeros(n, dtype=np.uint64)
+        self.fix_index = np.zeros(n, dtype=np.int64)
+        self.bias = np.zeros((n, 3))
+        self.last = np.zeros((n, 3))
+        self.has_last = np.zeros(n, dtype=bool)
+        self.outages: list[list[tuple[float, float]]] = [[] for _ in range(n)]
+        self.reset(np.arange(n), keys)
+
+    def reset(self, rows: np.ndarray, keys: np.ndarray) -> None:
+        """Vehicles ``rows`` start a flight (time 0) with GNSS ``keys``: the bias drawn from its stationary spread."""
+        s = self.spec
+        std = np.array([s.bias_std_m, s.bias_std_m, 0.5 * s.bias_std_m])
+        for row, key in zip(np.asarray(rows), np.asarray(keys, dtype=np.uint64)):
+            self.keys[row] = key
+            self.fix_index[row] = 0
+            self.bias[row] = std * np.array([_normal(np.uint64(key), np.uint64(8 * 10**9 + axis)) for axis in range(3)])
+            self.has_last[row] = False
+            given = [(o.start_s, o.duration_s) for o in s.outages]
+            self.outages[row] = sorted(given + random_outages(s, int(key), self.horizon_s))
+
+    def in_outage(self, t_s: np.ndarray) -> np.ndarray:
+        """(N,) bool: no fix at flight time ``t_s`` (N,)."""
+        return np.array([any(a <= t < a + d for a, d in self.outages[i]) for i, t in enumerate(np.asarray(t_s))],
+                        dtype=bool)
+
+    def measure(self, truth_ned: np.ndarray, t_s: np.ndarray, rows: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """(known positions (N, 3) NED metres, fix (N,) bool) from the true positions (N, 3) at flight times ``t_s``
+        (N,), of every vehicle or of ``rows``; the others are returned as last measured."""
+        s = self.spec
+        rows = np.arange(len(self.keys)) if rows is None else np.asarray(rows)
+        target = np.floor(np.maximum(np.asarray(t_s, dtype=np.float64)[rows], 0.0) / FIX_PERIOD_S).astype(np.int64)
+        noise = np.zeros((len(rows), 3))
+        fix_index = self.fix_index[rows].copy()
+        bias = self.bias[rows].copy()
+        a = math.exp(-FIX_PERIOD_S / s.bias_tau_s)
+        _advance(self.keys[rows], fix_index, target, bias, a,
+                 np.array([s.bias_std_m, s.bias_std_m, 0.5 * s.bias_std_m]), noise,
+                 np.array([s.horizontal_std_m, s.horizontal_std_m, s.vertical_std_m]))
+        self.fix_index[rows], self.bias[rows] = fix_index, bias
+        fix = ~self.in_outage(np.asarray(t_s, dtype=np.float64))[rows]
+        measured = np.asarray(truth_ned, dtype=np.float64)[rows] + bias + noise
+        held = ~fix & self.has_last[rows]
+        seen = np.where(held[:, None], self.last[rows], measured)
+        self.last[rows] = seen
+        self.has_last[rows] |= True
+        out_seen = self.last.copy()
+        out_fix = np.ones(len(self.keys), dtype=bool)
+        out_fix[rows] = fix
+        return out_seen, out_fix
