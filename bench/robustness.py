@@ -65,6 +65,7 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--force", action="store_true", help="run cells whose JSON exists again")
+    p.add_argument("--table-only", action="store_true", help="run nothing: the table of the cells that exist")
     p.add_argument("--out", default=str(REPO_ROOT / "results" / "robustness"))
     args = p.parse_args()
     torch.set_num_threads(1)
@@ -75,6 +76,8 @@ def main() -> None:
         for mission in args.missions.split(","):
             for condition in args.conditions.split(","):
                 path = cell_path(out, model, mission, condition)
+                if args.table_only and not path.exists():
+                    continue
                 if args.force or not path.exists():
                     run_cell(out, model, mission, condition, args.episodes, args.seed)
                 r = json.loads(path.read_text())
@@ -89,11 +92,16 @@ def main() -> None:
         for mission in args.missions.split(","):
             row = []
             for condition in conditions:
-                c = next(c for c in cells if (c["model"], c["mission"], c["condition"]) == (model, mission, condition))
+                c = next((c for c in cells if (c["model"], c["mission"], c["condition"]) == (model, mission, condition)),
+                         None)
+                if c is None:
+                    row.append("not run")
+                    continue
                 o = c["outcomes"]
                 fails = ", ".join(f"{o[k]} {k}" for k in ("collision", "geofence", "timeout") if o.get(k))
                 row.append(f"{100 * c['success_rate']:.0f} % of {c['episodes']}" + (f" ({fails})" if fails else ""))
-            lines.append(f"| {model} | {mission} | " + " | ".join(row) + " |")
+            if any(r != "not run" for r in row):
+                lines.append(f"| {model} | {mission} | " + " | ".join(row) + " |")
     table = "\n".join(lines)
     print(table)
     result = {"bench": "robustness", "cells": cells, "table_md": table}
