@@ -444,15 +444,7 @@ class Flight:
             link.takeoff(m.home.alt_m + m.cruise_alt_m)
             self.log(f"taking off to {m.cruise_alt_m:g} m")
             z_cruise = -m.cruise_alt_m - self.offset_ned[2]  # in the autopilot's local frame
-
-            def settled():
-                tel = link.telemetry
-                if tel.mode != FlightMode.HOLD or tel.local is None:
-                    return False
-                v = math.sqrt(tel.local.vx ** 2 + tel.local.vy ** 2 + tel.local.vz ** 2)
-                _, alt_tol, speed_tol = self._tolerances()
-                return abs(tel.local.z - z_cruise) < alt_tol and v < speed_tol
-            link.until(settled, cfg.takeoff_timeout_s, "take-off to the cruise altitude")
+            link.until(lambda: self._holding_at(z_cruise), cfg.takeoff_timeout_s, "take-off to the cruise altitude")
         if self.depart_ne is not None:
             self.log(f"departing to ({self.depart_ne[0]:.1f}, {self.depart_ne[1]:.1f}) before the agent takes control")
             self._hold_over(self.depart_ne, "the departure to its point")
@@ -480,17 +472,20 @@ class Flight:
         link.command(M.MAV_CMD_DO_REPOSITION, -1, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, lat, lon,
                      m.home.alt_m + alt_m)
         target = np.asarray(ne) - self.offset_ned[:2]  # in the autopilot's local frame
-        z_cruise = -alt_m - self.offset_ned[2]
+        z_target = -alt_m - self.offset_ned[2]
+        link.until(lambda: self._holding_at(z_target, target, floor=0.05), cfg.takeoff_timeout_s, what)
 
-        def there():
-            tel = link.telemetry
-            if tel.mode != FlightMode.HOLD or tel.local is None:
-                return False
-            v = math.sqrt(tel.local.vx ** 2 + tel.local.vy ** 2 + tel.local.vz ** 2)
-            hor_tol, alt_tol, speed_tol = self._tolerances()
-            return (math.hypot(tel.local.x - target[0], tel.local.y - target[1]) < hor_tol
-                    and abs(tel.local.z - z_cruise) < max(alt_tol, 0.05) and v < max(speed_tol, 0.05))
-        link.until(there, cfg.takeoff_timeout_s, what)
+    def _holding_at(self, z_local: float, ne_local=None, floor: float = 0.0) -> bool:
+        """The vehicle holds still (HOLD) at ``z_local`` (and over ``ne_local``, if given), both in the autopilot's
+        local frame, within ``_tolerances`` (each at least ``floor``)."""
+        tel = self.link.telemetry
+        if tel.mode != FlightMode.HOLD or tel.local is None:
+            return False
+        v = math.sqrt(tel.local.vx ** 2 + tel.local.vy ** 2 + tel.local.vz ** 2)
+        hor_tol, alt_tol, speed_tol = self._tolerances()
+        if ne_local is not None and math.hypot(tel.local.x - ne_local[0], tel.local.y - ne_local[1]) >= hor_tol:
+            return False
+        return abs(tel.local.z - z_local) < max(alt_tol, floor) and v < max(speed_tol, floor)
 
     def _over_the_point(self) -> None:
         """Before the delivery's landing or drop: over the delivery point, where the line to it is clear

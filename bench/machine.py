@@ -1,4 +1,5 @@
-"""Machine-load readings shared by the benchmarks (so a contended figure says it was contended)."""
+"""What the benchmarks share: machine-load readings (so a contended figure says it was contended) and the
+best-of-repeats rate."""
 
 from __future__ import annotations
 
@@ -39,3 +40,19 @@ class LoadMeter:
             print(f"machine        other processes used {other_cores:.2f} cores on average during the {wall_s:.0f} s "
                   f"run ({os.cpu_count()} CPUs){'  -- figures are contended' if other_cores > 0.2 else ''}")
         return wall_s
+
+
+def best_rate(run_once, items_per_call: int, min_s: float, repeats: int) -> float:
+    """Best over ``repeats`` of (items per second), each repeat calling ``run_once(i)`` for >= min_s."""
+    best_per_s = 0.0
+    for _ in range(repeats):
+        calls = 0
+        t0 = time.perf_counter()
+        while True:
+            run_once(calls)
+            calls += 1
+            elapsed_s = time.perf_counter() - t0
+            if elapsed_s >= min_s:
+                break
+        best_per_s = max(best_per_s, calls * items_per_call / elapsed_s)
+    return best_per_s

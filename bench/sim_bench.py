@@ -39,7 +39,6 @@ import inspect
 import json
 import math
 import platform
-import time
 from pathlib import Path
 
 import numba
@@ -47,7 +46,7 @@ import numba
 numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
 
 import numpy as np  # noqa: E402
-from machine import LoadMeter  # noqa: E402  (bench/machine.py, next to this script)
+from machine import LoadMeter, best_rate  # noqa: E402  (bench/machine.py, next to this script)
 
 from sim.camera import CABLE_WIDEN_PX, CameraModel, render_depth  # noqa: E402
 from sim.env import DeliveryVecEnv  # noqa: E402
@@ -88,22 +87,6 @@ def random_poses(world: World, n: int, rng: np.random.Generator) -> tuple[np.nda
                     break
     yaw_rad = rng.uniform(-math.pi, math.pi, size=n)
     return pos_ned, yaw_rad
-
-
-def best_rate(run_once, items_per_call: int, min_s: float, repeats: int) -> float:
-    """Best over ``repeats`` of (items per second), each repeat calling ``run_once(i)`` for >= min_s."""
-    best_per_s = 0.0
-    for _ in range(repeats):
-        calls = 0
-        t0 = time.perf_counter()
-        while True:
-            run_once(calls)
-            calls += 1
-            elapsed_s = time.perf_counter() - t0
-            if elapsed_s >= min_s:
-                break
-        best_per_s = max(best_per_s, calls * items_per_call / elapsed_s)
-    return best_per_s
 
 
 # ---------------------------------------------------------------------------------------------

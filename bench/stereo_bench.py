@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -33,7 +32,7 @@ numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
-from machine import LoadMeter  # noqa: E402  (bench/machine.py, next to this script)
+from machine import LoadMeter, best_rate  # noqa: E402  (bench/machine.py, next to this script)
 from record import write_record  # noqa: E402
 
 from sim.camera import CameraModel, render_depth  # noqa: E402
@@ -44,6 +43,8 @@ from sim.world import load_mission_world  # noqa: E402
 
 cv2.setNumThreads(2)
 REPO_ROOT = Path(__file__).resolve().parent.parent
+REPEATS = 3
+"""Each speed is the best of this many timings."""
 BINS_M = ((0.0, 2.0), (2.0, 5.0), (5.0, 10.0), (10.0, 15.0), (15.0, 20.0))
 
 
@@ -96,31 +97,17 @@ def accuracy(scenes, camera: CameraModel, stereo: StereoModel) -> dict:
             "pair": errors_by_bin(np.concatenate(pair_depths), np.concatenate(pair_truths), camera.max_range_m)}
 
 
-def best_rate(fn, frames: int, min_s: float, repeats: int = 3) -> float:
-    best = 0.0
-    for _ in range(repeats):
-        calls, t0 = 0, time.perf_counter()
-        while True:
-            fn()
-            calls += 1
-            dt = time.perf_counter() - t0
-            if dt >= min_s:
-                break
-        best = max(best, calls * frames / dt)
-    return best
-
-
 def speed(world, camera: CameraModel, stereo: StereoModel, batch: int, min_s: float, seed: int) -> dict:
     rng = np.random.default_rng(seed)
     pos = np.c_[rng.uniform(0, 150, batch), rng.uniform(-60, 10, batch), np.full(batch, -5.0)]
     yaw = rng.uniform(-np.pi, np.pi, batch)
     left, right, _ = render_pair(world, pos, yaw, camera, stereo)
     depth = match_depth(left, right, stereo.focal_px(camera), stereo)
-    ray = best_rate(lambda: render_depth(world, pos, yaw, camera), batch, min_s)
-    pair = best_rate(lambda: render_pair(world, pos, yaw, camera, stereo), batch, min_s)
-    match = best_rate(lambda: match_depth(left, right, stereo.focal_px(camera), stereo), batch, min_s)
-    pool = best_rate(lambda: band_from_pair_depth(depth, stereo.upsample, stereo.num_disparities,
-                                                  camera.max_range_m), batch, min_s)
+    ray = best_rate(lambda _: render_depth(world, pos, yaw, camera), batch, min_s, REPEATS)
+    pair = best_rate(lambda _: render_pair(world, pos, yaw, camera, stereo), batch, min_s, REPEATS)
+    match = best_rate(lambda _: match_depth(left, right, stereo.focal_px(camera), stereo), batch, min_s, REPEATS)
+    pool = best_rate(lambda _: band_from_pair_depth(depth, stereo.upsample, stereo.num_disparities,
+                                                    camera.max_range_m), batch, min_s, REPEATS)
     total = 1.0 / (1.0 / pair + 1.0 / match + 1.0 / pool)
     print(f"speed batch {batch:3d}  ray-cast {ray:8.0f} frames/s   stereo {total:6.1f} frames/s (pair {pair:.1f}, "
           f"match {match:.1f}, pool {pool:.0f})   ray-cast / stereo {ray / total:.0f}x")

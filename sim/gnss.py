@@ -113,28 +113,19 @@ class GnssTrack:
         return np.array([any(a <= t < a + d for a, d in self.outages[i]) for i, t in enumerate(np.asarray(t_s))],
                         dtype=bool)
 
-    def measure(self, truth_ned: np.ndarray, t_s: np.ndarray, rows: np.ndarray | None = None
-                ) -> tuple[np.ndarray, np.ndarray]:
+    def measure(self, truth_ned: np.ndarray, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(known positions (N, 3) NED metres, fix (N,) bool) from the true positions (N, 3) at flight times ``t_s``
-        (N,), of every vehicle or of ``rows``; the others are returned as last measured."""
+        (N,)."""
         s = self.spec
-        rows = np.arange(len(self.keys)) if rows is None else np.asarray(rows)
-        target = np.floor(np.maximum(np.asarray(t_s, dtype=np.float64)[rows], 0.0) / FIX_PERIOD_S).astype(np.int64)
-        noise = np.zeros((len(rows), 3))
-        fix_index = self.fix_index[rows].copy()
-        bias = self.bias[rows].copy()
-        a = math.exp(-FIX_PERIOD_S / s.bias_tau_s)
-        _advance(self.keys[rows], fix_index, target, bias, a,
+        t_s = np.asarray(t_s, dtype=np.float64)
+        target = np.floor(np.maximum(t_s, 0.0) / FIX_PERIOD_S).astype(np.int64)
+        noise = np.zeros((len(self.keys), 3))
+        _advance(self.keys, self.fix_index, target, self.bias, math.exp(-FIX_PERIOD_S / s.bias_tau_s),
                  np.array([s.bias_std_m, s.bias_std_m, 0.5 * s.bias_std_m]), noise,
                  np.array([s.horizontal_std_m, s.horizontal_std_m, s.vertical_std_m]))
-        self.fix_index[rows], self.bias[rows] = fix_index, bias
-        fix = ~self.in_outage(np.asarray(t_s, dtype=np.float64))[rows]
-        measured = np.asarray(truth_ned, dtype=np.float64)[rows] + bias + noise
-        held = ~fix & self.has_last[rows]
-        seen = np.where(held[:, None], self.last[rows], measured)
-        self.last[rows] = seen
-        self.has_last[rows] |= True
-        out_seen = self.last.copy()
-        out_fix = np.ones(len(self.keys), dtype=bool)
-        out_fix[rows] = fix
-        return out_seen, out_fix
+        fix = ~self.in_outage(t_s)
+        measured = np.asarray(truth_ned, dtype=np.float64) + self.bias + noise
+        held = ~fix & self.has_last  # in an outage: the last fix (or, with none yet, this one)
+        self.last = np.where(held[:, None], self.last, measured)
+        self.has_last[:] = True
+        return self.last.copy(), fix

@@ -16,7 +16,7 @@ import select
 import socket
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -27,7 +27,7 @@ from sim.dynamics import EVENT_COLLISION, Setpoint, VehicleState, VelocityLoop, 
 from sim.geometry import nearest_obstacle, segment_clearance
 from sim.gnss import gnss_keys
 from sim.traffic import place_traffic, plan_traffic, with_traffic
-from sim.mission import Mission, resolve_mission
+from sim.mission import Mission, resolve_mission, with_camera
 from sim.task import DRONE_RADIUS_M, QUIET, draw_starts
 from sim.world import LABELS, World, load_mission_world
 from sitl_bridge.autopilot import Autopilot
@@ -148,8 +148,7 @@ class Bridge:
         self.tick_us = int(round(1e6 / config.tick_hz))
         self.camera_every = int(round(config.tick_hz / config.camera_hz))
         self.camera = CameraModel(max_range_m=m.depth_max_m)
-        self.sensor = m.camera if config.camera_model is None else replace(m.camera, model=config.camera_model)
-        self.sensor.validate()
+        self.sensor = with_camera(m, config.camera_model).camera
         self.projection = MapProjection(m.home.lat_deg, m.home.lon_deg)
         n = config.vehicles
         noise = m.noise if config.noise else QUIET
