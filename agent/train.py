@@ -9,7 +9,8 @@ procedural world of the pool, a start on its streets, an address -- and ``missio
 Writes into the run folder: ``config.yaml``, ``episodes.csv``, ``learning_curve.png``, ``best.pt``
 (each time a training episode beats the best return so far; over a task pool, each time the share of
 successes in the last 100 episodes beats the best so far -- or, with a ``validation:`` block, each time
-a greedy evaluation on worlds outside the pool beats the best so far, logged in ``validation.csv``),
+a greedy evaluation on worlds outside the pool beats the best so far, logged in ``validation.csv``;
+with a ``randomise:`` block, ``sim.randomise``, each episode's sensors are drawn too),
 ``last.pt`` (the end) and, every
 ``checkpoint_every`` steps, ``resume.pt`` + ``replay-STEP.npz`` so that ``--resume`` continues a killed
 run from the last saved step (network, target, optimizer, replay, RNG states, counters, episode log, and
@@ -42,6 +43,7 @@ from sim.config import ConfigError, from_dict, to_dict
 from sim.env import DeliveryVecEnv
 from sim.mission import resolve_mission
 from sim.task import TaskSpec, nest_task
+from sim.randomise import SensorRandomisation
 from sim.tasks import TaskPool
 
 EPISODE_FIELDS = ("episode", "end_step", "return", "length", "outcome", "epsilon", "wall_s", "task")
@@ -83,6 +85,9 @@ class TrainConfig:
     """Not in the paper: train over a pool of tasks (``sim.tasks.TaskPool``: procedural worlds, starts on their
     streets, their addresses), each episode its own; ``mission`` then gives the rules alone (step, cruise
     altitude, goal radius, time limit, wind, noise). None: every episode flies ``mission``."""
+    randomise: SensorRandomisation | None = None
+    """Not in the paper: each episode draws its camera (exact, or the fitted stereo camera), GNSS error and
+    traffic (``sim.randomise.SensorRandomisation``). None: every episode senses as ``mission`` says."""
     validation: Validation | None = None
     """Not in the paper: ``best.pt`` chosen on worlds outside the pool (``Validation``); needs ``tasks``. None:
     chosen by the training episodes."""
@@ -207,7 +212,8 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
     rng, replay_seed, env_seed = seed_streams(cfg)
 
     # ---- environment, networks, optimizer, memory
-    env = DeliveryVecEnv(num_envs=cfg.num_envs, mission=cfg.mission, task=cfg.task, tasks=cfg.tasks)
+    env = DeliveryVecEnv(num_envs=cfg.num_envs, mission=cfg.mission, task=cfg.task, tasks=cfg.tasks,
+                         randomise=cfg.randomise)
     online, target, optimizer, memory, meta = _learner(cfg, env, replay_seed)
 
     # best_return: what best.pt was chosen by -- an episode's return, or over a task pool a success rate

@@ -8,9 +8,10 @@ agent's 100 x 20 band; numba limited to 2 threads, OpenCV to 2):
    ``--seed``: per range bin of the ray-cast band (the truth), the median and 90th-percentile relative
    error of the stereo band, and the fraction of its pixels that read the camera's range though the truth
    is nearer (holes, or a match beyond the range); the same for the full-resolution pair (its holes are
-   NaN). Also for the 5 cm baseline beside the default 9.5 cm, as the choice of baseline rests on it.
+   NaN). Also for the 5 cm baseline beside the default 9.5 cm, as the choice of baseline rests on it, and
+   for ``sim.stereo_fit`` (the training camera fitted to these figures) on the same views.
 2. Speed: frames/s of ``render_stereo_depth`` (pair rendering, matching, pooling, each timed) and of
-   ``render_depth`` at batch 1 and 64 in the same run, and their ratio.
+   ``render_depth`` at batch 1 and 64 in the same run, and their ratio; ``stereo_fit``'s beside them.
 
 Run:  python bench/stereo_bench.py           (about a minute on 2 free cores)
       python bench/stereo_bench.py --quick   (a smoke run)
@@ -35,8 +36,9 @@ import numpy as np  # noqa: E402
 from machine import LoadMeter, best_rate  # noqa: E402  (bench/machine.py, next to this script)
 from record import write_record  # noqa: E402
 
-from sim.camera import CameraModel, render_depth  # noqa: E402
-from sim.mission import resolve_mission  # noqa: E402
+from sim.camera import CameraModel, frame_keys, render_depth  # noqa: E402
+from sim.depth import sense_depth  # noqa: E402
+from sim.mission import Camera, resolve_mission  # noqa: E402
 from sim.stereo import StereoModel, band_from_pair_depth, match_depth, render_pair  # noqa: E402
 from sim.tasks import based_in, street_starts, world_bounds  # noqa: E402
 from sim.world import load_mission_world  # noqa: E402
@@ -97,6 +99,22 @@ def accuracy(scenes, camera: CameraModel, stereo: StereoModel) -> dict:
             "pair": errors_by_bin(np.concatenate(pair_depths), np.concatenate(pair_truths), camera.max_range_m)}
 
 
+def accuracy_fit(scenes, camera: CameraModel, stereo: StereoModel, seed: int) -> dict:
+    """The same figures for ``sim.stereo_fit`` (the training camera fitted to SGBM's band) on the same views."""
+    bands, truths = [], []
+    for k, (_, world, pos, yaw) in enumerate(scenes):
+        truth = render_depth(world, pos, yaw, camera)
+        keys = frame_keys(np.full(len(pos), seed, dtype=np.uint64), np.arange(len(pos), dtype=np.uint64) + 1000 * k)
+        bands.append(sense_depth(world, pos, yaw, camera, Camera("stereo_fit", stereo.baseline_m), keys))
+        truths.append(truth)
+    band, truth = np.concatenate(bands), np.concatenate(truths)
+    within = (truth < 10.0) & (truth > 0.0)
+    err10 = np.abs(band[within] - truth[within]) / truth[within]
+    return {"stereo": {"model": "stereo_fit", "baseline_m": stereo.baseline_m}, "band": errors_by_bin(band, truth, camera.max_range_m),
+            "band_within_10m": {"median_rel_error": round(float(np.median(err10)), 4),
+                                "p90_rel_error": round(float(np.percentile(err10, 90)), 4), "pixels": int(within.sum())}}
+
+
 def speed(world, camera: CameraModel, stereo: StereoModel, batch: int, min_s: float, seed: int) -> dict:
     rng = np.random.default_rng(seed)
     pos = np.c_[rng.uniform(0, 150, batch), rng.uniform(-60, 10, batch), np.full(batch, -5.0)]
@@ -104,15 +122,19 @@ def speed(world, camera: CameraModel, stereo: StereoModel, batch: int, min_s: fl
     left, right, _ = render_pair(world, pos, yaw, camera, stereo)
     depth = match_depth(left, right, stereo.focal_px(camera), stereo)
     ray = best_rate(lambda _: render_depth(world, pos, yaw, camera), batch, min_s, REPEATS)
+    keys = np.arange(batch, dtype=np.uint64)
+    fit = best_rate(lambda _: sense_depth(world, pos, yaw, camera, Camera("stereo_fit", stereo.baseline_m), keys),
+                    batch, min_s, REPEATS)
     pair = best_rate(lambda _: render_pair(world, pos, yaw, camera, stereo), batch, min_s, REPEATS)
     match = best_rate(lambda _: match_depth(left, right, stereo.focal_px(camera), stereo), batch, min_s, REPEATS)
     pool = best_rate(lambda _: band_from_pair_depth(depth, stereo.upsample, stereo.num_disparities,
                                                     camera.max_range_m), batch, min_s, REPEATS)
     total = 1.0 / (1.0 / pair + 1.0 / match + 1.0 / pool)
     print(f"speed batch {batch:3d}  ray-cast {ray:8.0f} frames/s   stereo {total:6.1f} frames/s (pair {pair:.1f}, "
-          f"match {match:.1f}, pool {pool:.0f})   ray-cast / stereo {ray / total:.0f}x")
+          f"match {match:.1f}, pool {pool:.0f})   ray-cast / stereo {ray / total:.0f}x   stereo_fit {fit:8.0f} frames/s")
     return {"batch": batch, "raycast_fps": round(ray, 1), "stereo_fps": round(total, 2), "pair_render_fps": round(pair, 2),
-            "match_fps": round(match, 2), "pool_fps": round(pool, 1), "raycast_over_stereo": round(ray / total, 1)}
+            "match_fps": round(match, 2), "pool_fps": round(pool, 1), "raycast_over_stereo": round(ray / total, 1),
+            "stereo_fit_fps": round(fit, 1)}
 
 
 def picture(world, camera: CameraModel, stereo: StereoModel, path: Path) -> None:
@@ -161,7 +183,8 @@ def main() -> None:
               "worlds": args.worlds.split(","), "views_per_world": per_world, "seed": args.seed}
     result["accuracy"] = accuracy(scenes, camera, stereo)
     result["accuracy_5cm_baseline"] = accuracy(scenes, camera, replace(stereo, baseline_m=0.05))
-    for name in ("accuracy", "accuracy_5cm_baseline"):
+    result["accuracy_stereo_fit"] = accuracy_fit(scenes, camera, stereo, args.seed)
+    for name in ("accuracy", "accuracy_5cm_baseline", "accuracy_stereo_fit"):
         a = result[name]
         print(f"{name:22s} baseline {a['stereo']['baseline_m']:.3f} m: within 10 m median "
               f"{a['band_within_10m']['median_rel_error']:.3f}, p90 {a['band_within_10m']['p90_rel_error']:.3f}")

@@ -18,7 +18,8 @@ episode of each vehicle draws its own task -- a world of the pool, a start on it
 and ``mission`` gives the rules alone (step, cruise altitude, goal radius, time limit, wind, noise). The
 vehicles' worlds are stacked into one primitive array (``sim.world.stack_worlds``), each vehicle seeing
 its own rows, so the physics and the cameras stay one kernel call for the batch. ``env.missions`` holds
-what each vehicle flies now, and ``info["task"]`` names it.
+what each vehicle flies now, and ``info["task"]`` names it. With ``randomise=SensorRandomisation(...)`` (``sim.randomise``)
+each episode of each vehicle draws its camera, GNSS error and traffic as well, into its ``env.missions``.
 """
 
 from __future__ import annotations
@@ -43,11 +44,15 @@ from sim.mission import Mission, resolve_mission
 from sim.observe import SCALAR_BOUND, Observer
 from sim.task import (DRONE_RADIUS_M, QUIET, ActionDecoder, Judge, TaskSpec, draw_starts, mission_best_return,
                       outcomes)
+from sim.randomise import SensorRandomisation
 from sim.tasks import TaskPool, mission_rules
 from sim.world import World, load_mission_world, stack_worlds
 
 __all__ = ["DeliveryEnv", "DeliveryVecEnv"]
 
+
+SENSOR_STREAM = 0x5E
+"""With ``reset(seed=s)``, vehicle i's sensor draws come from ``default_rng([s + i, SENSOR_STREAM])``."""
 
 class DeliveryVecEnv(VectorEnv):
     """N drones flying one mission. See the module docstring, ``sim.task`` and ``sim.observe``."""
@@ -56,10 +61,12 @@ class DeliveryVecEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, mission: str | Path | Mission | Sequence[str | Path | Mission] = "missions/D1.yaml",
                  task: TaskSpec | None = None, *, world: World | None = None, loop: VelocityLoop | None = None,
-                 noise: bool = True, render_mode: str | None = None, tasks: TaskPool | None = None, **task_options):
+                 noise: bool = True, render_mode: str | None = None, tasks: TaskPool | None = None,
+                 randomise: SensorRandomisation | None = None, **task_options):
         """``task`` says what the agent observes and does; or give its fields as keywords (``state="jnn2d"``,
         ``frame_stack=4``, ``observe_bearing=True``, ...: ``sim.task.TaskSpec``), as ``gymnasium.make`` does.
-        ``tasks``: a pool to draw each episode's task from (module docstring)."""
+        ``tasks``: a pool to draw each episode's task from (module docstring). ``randomise``: draw each
+        episode's camera, GNSS and traffic too (``sim.randomise``)."""
         if task is not None and task_options:
             raise TypeError(f"give either task= or its fields, not both (got {sorted(task_options)})")
         if tasks is not None and world is not None:
@@ -77,15 +84,17 @@ class DeliveryVecEnv(VectorEnv):
             if mission_rules(other) != mission_rules(m):
                 raise ValueError(f"missions {m.name!r} and {other.name!r} fly by different rules "
                                  f"({mission_rules(m)} and {mission_rules(other)}): one batch has one set")
-        self.tasks = tasks
-        self.missions = each or [m] * num_envs
+        self.tasks, self.randomise = tasks, randomise
+        self._given = each or [m] * num_envs
+        """Each vehicle's mission as given (with a task pool, its base): what ``randomise`` draws sensors for."""
+        self.missions = list(self._given)
         """What each vehicle flies now: ``mission``, its own of a list, or with a task pool its episode's task."""
         self._worlds = [load_mission_world(x) for x in each] if each else [world if world is not None else load_mission_world(m)] * num_envs
         self._fixed_worlds = list(self._worlds)
         """Each vehicle's world without its traffic (``_worlds`` has it, when the mission has any)."""
         self.world, self.world_span = (stack_worlds(self._worlds) if each else (self._worlds[0], None))
         self.traffic: list = [None] * num_envs
-        """Each vehicle's moving obstacles (``sim.traffic.TrafficPlan``) with the mission's ``traffic`` block."""
+        """Each vehicle's moving obstacles (``sim.traffic.TrafficPlan``) when its mission's ``traffic`` block has any."""
         """``world``: the primitives the kernels see -- the mission's world, or the vehicles' worlds stacked;
         ``world_span``: (N, 2) each vehicle's rows of it, or None when every vehicle sees all of it."""
         self.num_envs, self.render_mode = num_envs, render_mode
@@ -114,10 +123,14 @@ class DeliveryVecEnv(VectorEnv):
         self.motion_key = np.zeros(n, dtype=np.uint64)
         self.depth_key = np.zeros(n, dtype=np.uint64)
         self._rngs = [np.random.default_rng() for _ in range(n)]
+        self._sensor_rngs = [np.random.default_rng() for _ in range(n)]
+        """``randomise``'s draws: streams of their own, so a vehicle's tasks and starts are those of the same seed
+        without it."""
         self._depth = np.zeros((n, self.camera.band_rows, self.camera.width), dtype=np.float32)
         self.gnss = (GnssTrack(m.gnss, np.zeros(n, dtype=np.uint64), m.time_limit_steps * m.step_s + 60.0)
-                     if m.gnss.active else None)
-        """The position the agents know (``sim.gnss``), when the mission's ``gnss`` block has errors."""
+                     if m.gnss.active or randomise is not None else None)
+        """The position the agents know (``sim.gnss``), when the mission's ``gnss`` block has errors (or may have:
+        ``randomise``)."""
         self.known_pos_ned = self.vehicle.pos_ned.copy()
         """(N, 3) the positions the last observation was built from: the truth, or the GNSS fix."""
 
@@ -141,6 +154,7 @@ class DeliveryVecEnv(VectorEnv):
         super().reset(seed=seed)
         if seed is not None:
             self._rngs = [np.random.default_rng(seed + i) for i in range(self.num_envs)]
+            self._sensor_rngs = [np.random.default_rng([seed + i, SENSOR_STREAM]) for i in range(self.num_envs)]
         mask = np.ones(self.num_envs, dtype=bool)
         if options and options.get("reset_mask") is not None:
             mask = np.asarray(options["reset_mask"], dtype=bool)
@@ -154,15 +168,20 @@ class DeliveryVecEnv(VectorEnv):
         idx = np.flatnonzero(mask)
         if self.tasks is not None:
             self._draw_tasks(idx)
+        if self.randomise is not None:
+            for i in idx:
+                base = self.missions[i] if self.tasks is not None else self._given[i]
+                self.missions[i] = self.randomise.draw(base, self._sensor_rngs[i])
         start = draw_starts([self.missions[i] for i in idx], self.noise, [self._rngs[i] for i in idx])
         pos = np.column_stack([start.north_east_m, np.full(idx.size, -self.mission.cruise_alt_m)])
         self.motion_key[idx], self.depth_key[idx] = start.motion_key, start.depth_key
         if self.gnss is not None:
-            self.gnss.reset(idx, gnss_keys(start.depth_key))
-        if self.mission.traffic.active:
+            self.gnss.reset(idx, gnss_keys(start.depth_key), [self.missions[i].gnss for i in idx])
+        if any(self.missions[i].traffic.active or self.traffic[i] is not None for i in idx):
             for i, key in zip(idx, start.depth_key):
-                self.traffic[i] = plan_traffic(self._fixed_worlds[i], self.missions[i].traffic, int(key))
-                self._worlds[i] = with_traffic(self._fixed_worlds[i], self.traffic[i])
+                busy = self.missions[i].traffic.active
+                self.traffic[i] = plan_traffic(self._fixed_worlds[i], self.missions[i].traffic, int(key)) if busy else None
+                self._worlds[i] = with_traffic(self._fixed_worlds[i], self.traffic[i]) if busy else self._fixed_worlds[i]
             self.world, self.world_span = stack_worlds(self._worlds)  # each vehicle its own traffic
         self.vehicle.copy_from(VehicleState.hovering(pos, start.yaw_rad), mask)
         self.decoder.reset(mask, self.vehicle.yaw_rad)
@@ -205,9 +224,9 @@ class DeliveryVecEnv(VectorEnv):
     # ------------------------------------------------------------------ observations
     def _move_traffic(self, steps_ahead: float = 0.0) -> None:
         """Each vehicle's traffic to its flight time (plus ``steps_ahead`` agent steps), in place."""
-        if not self.mission.traffic.active:
-            return
         for i, plan in enumerate(self.traffic):
+            if plan is None:
+                continue
             hi = int(self.world_span[i, 1])
             place_traffic(self.world, slice(hi - len(plan), hi), plan, (self.judge.steps[i] + steps_ahead) * self.step_s)
 
@@ -216,7 +235,8 @@ class DeliveryVecEnv(VectorEnv):
         vehicles fill their whole stack with it."""
         self._move_traffic()
         keys = frame_keys(self.depth_key, self.judge.steps)
-        sense_depth(self.world, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.camera, self.mission.camera, keys,
+        cameras = [x.camera for x in self.missions] if self.randomise is not None else self.mission.camera
+        sense_depth(self.world, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.camera, cameras, keys,
                     self.noise.depth_frac, out=self._depth, span=self.world_span)
         known = self.vehicle.pos_ned
         if self.gnss is not None:  # north and east from the GNSS; the height is the barometer's (sim.gnss)

@@ -43,18 +43,19 @@ def _normal(key, counter):
 
 @nb.njit(**_JIT)
 def _advance(keys, fix_index, target, bias, a, bias_std, out_noise, noise_std):
-    """Step each vehicle's bias (N, 3) from fix ``fix_index`` (N,) up to ``target`` (N,), and draw the noise (N, 3)
-    of its last fix."""
-    b = math.sqrt(max(1.0 - a * a, 0.0))
+    """Step each vehicle's bias (N, 3) from fix ``fix_index`` (N,) up to ``target`` (N,), with its decay per fix
+    ``a`` (N,) and spread ``bias_std`` (N, 3), and draw the noise (N, 3) of its last fix (std dev ``noise_std``
+    (N, 3))."""
     for n in range(keys.shape[0]):
+        b = math.sqrt(max(1.0 - a[n] * a[n], 0.0))
         k = fix_index[n]
         while k < target[n]:
             k += 1
             for axis in range(3):
-                bias[n, axis] = a * bias[n, axis] + b * bias_std[axis] * _normal(keys[n], np.uint64(k * 8 + axis))
+                bias[n, axis] = a[n] * bias[n, axis] + b * bias_std[n, axis] * _normal(keys[n], np.uint64(k * 8 + axis))
         fix_index[n] = k
         for axis in range(3):
-            out_noise[n, axis] = noise_std[axis] * _normal(keys[n], np.uint64(k * 8 + 3 + axis))
+            out_noise[n, axis] = noise_std[n, axis] * _normal(keys[n], np.uint64(k * 8 + 3 + axis))
 
 
 def gnss_keys(depth_key: np.ndarray) -> np.ndarray:
@@ -82,28 +83,34 @@ def random_outages(spec: Gnss, key: int, horizon_s: float) -> list[tuple[float, 
 
 
 class GnssTrack:
-    """The GNSS of N vehicles: ``measure`` the known positions from the true ones at each one's flight time."""
+    """The GNSS of N vehicles: ``measure`` the known positions from the true ones at each one's flight time. Each
+    vehicle has its receiver's ``Gnss`` block (``spec`` for all, or its own from ``reset``)."""
 
     def __init__(self, spec: Gnss, keys: np.ndarray, horizon_s: float = 3600.0):
-        self.spec = spec
         self.horizon_s = horizon_s
         n = len(keys)
+        self.specs: list[Gnss] = [spec] * n
         self.keys = np.zeros(n, dtype=np.uint64)
         self.fix_index = np.zeros(n, dtype=np.int64)
         self.bias = np.zeros((n, 3))
         self.last = np.zeros((n, 3))
         self.has_last = np.zeros(n, dtype=bool)
         self.outages: list[list[tuple[float, float]]] = [[] for _ in range(n)]
+        self._decay, self._bias_std, self._noise_std = np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3))
         self.reset(np.arange(n), keys)
 
-    def reset(self, rows: np.ndarray, keys: np.ndarray) -> None:
-        """Vehicles ``rows`` start a flight (time 0) with GNSS ``keys``: the bias drawn from its stationary spread."""
-        s = self.spec
-        std = np.array([s.bias_std_m, s.bias_std_m, 0.5 * s.bias_std_m])
-        for row, key in zip(np.asarray(rows), np.asarray(keys, dtype=np.uint64)):
+    def reset(self, rows: np.ndarray, keys: np.ndarray, specs: list[Gnss] | None = None) -> None:
+        """Vehicles ``rows`` start a flight (time 0) with GNSS ``keys`` (and blocks ``specs``, one a row; their
+        own so far if None): the bias drawn from its stationary spread."""
+        for j, (row, key) in enumerate(zip(np.asarray(rows), np.asarray(keys, dtype=np.uint64))):
+            s = self.specs[row] = self.specs[row] if specs is None else specs[j]
+            self._decay[row] = math.exp(-FIX_PERIOD_S / s.bias_tau_s)
+            self._bias_std[row] = (s.bias_std_m, s.bias_std_m, 0.5 * s.bias_std_m)
+            self._noise_std[row] = (s.horizontal_std_m, s.horizontal_std_m, s.vertical_std_m)
             self.keys[row] = key
             self.fix_index[row] = 0
-            self.bias[row] = std * np.array([_normal(np.uint64(key), np.uint64(8 * 10**9 + axis)) for axis in range(3)])
+            self.bias[row] = self._bias_std[row] * np.array([_normal(np.uint64(key), np.uint64(8 * 10**9 + axis))
+                                                             for axis in range(3)])
             self.has_last[row] = False
             given = [(o.start_s, o.duration_s) for o in s.outages]
             self.outages[row] = sorted(given + random_outages(s, int(key), self.horizon_s))
@@ -116,13 +123,10 @@ class GnssTrack:
     def measure(self, truth_ned: np.ndarray, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(known positions (N, 3) NED metres, fix (N,) bool) from the true positions (N, 3) at flight times ``t_s``
         (N,)."""
-        s = self.spec
         t_s = np.asarray(t_s, dtype=np.float64)
         target = np.floor(np.maximum(t_s, 0.0) / FIX_PERIOD_S).astype(np.int64)
         noise = np.zeros((len(self.keys), 3))
-        _advance(self.keys, self.fix_index, target, self.bias, math.exp(-FIX_PERIOD_S / s.bias_tau_s),
-                 np.array([s.bias_std_m, s.bias_std_m, 0.5 * s.bias_std_m]), noise,
-                 np.array([s.horizontal_std_m, s.horizontal_std_m, s.vertical_std_m]))
+        _advance(self.keys, self.fix_index, target, self.bias, self._decay, self._bias_std, noise, self._noise_std)
         fix = ~self.in_outage(t_s)
         measured = np.asarray(truth_ned, dtype=np.float64) + self.bias + noise
         held = ~fix & self.has_last  # in an outage: the last fix (or, with none yet, this one)

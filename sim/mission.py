@@ -242,14 +242,15 @@ class Traffic:
                 raise ConfigError(name, f"expected [min, max] with 0 <= min <= max <= 30 (got {[lo, hi]})")
 
 
-CAMERA_MODELS = ("raycast", "stereo")
+CAMERA_MODELS = ("raycast", "stereo", "stereo_fit")
 
 
 @dataclass(frozen=True)
 class Camera:
     """The forward depth camera: ``raycast`` (exact ray-cast depth with the ``noise`` block's ``depth_frac``: the
     default and the reference) or ``stereo`` (``sim.stereo``: a rendered pair ``baseline_m`` apart matched by
-    OpenCV's StereoSGBM; its own errors and holes, and no added noise)."""
+    OpenCV's StereoSGBM; its own errors and holes, and no added noise) or ``stereo_fit`` (``sim.stereo_fit``: the
+    exact band with the stereo camera's errors drawn from a model fitted to it, for training: 300 x faster)."""
 
     model: str = "raycast"
     baseline_m: float = 0.095

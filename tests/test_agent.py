@@ -22,6 +22,7 @@ from agent.train import TrainConfig, Validation, config_differences, seed_stream
 from sim.config import ConfigError, from_dict, to_dict
 from sim.env import DeliveryVecEnv
 from sim.mission import resolve_mission
+from sim.randomise import SensorRandomisation
 from sim.task import TaskSpec
 from sim.tasks import TaskPool
 
@@ -365,9 +366,10 @@ def test_a_run_saved_before_a_setting_existed_resumes_with_its_default(tmp_path,
 def test_a_run_over_a_task_pool_resumes_and_refuses_another_pool(tmp_path):
     pool = TaskPool(worlds="procedural:0-4", distance_m=(10.0, 30.0))
     validation = Validation(worlds="town:100-102", addresses_per_world=1, every_steps=100)
+    sensors = SensorRandomisation(cars=(2, 6))  # each episode its own camera, GNSS error and traffic too
     cfg = TrainConfig(task=TaskSpec(state="jnn3d", actions="horizontal", observe_bearing=True), tasks=pool,
-                      validation=validation, total_steps=300, learning_starts=50, checkpoint_every=150, num_envs=2,
-                      replay_size=2000, seed=0)
+                      validation=validation, randomise=sensors, total_steps=300, learning_starts=50,
+                      checkpoint_every=150, num_envs=2, replay_size=2000, seed=0)
     out = tmp_path / "run"
     train(cfg, out, progress=False)
 
@@ -389,6 +391,9 @@ def test_a_run_over_a_task_pool_resumes_and_refuses_another_pool(tmp_path):
         assert {r["task"].split()[0] for r in csv.DictReader(f)} <= {f"procedural:{w}" for w in range(5)}
     with pytest.raises(ConfigError, match="tasks: differs from the run being resumed"):
         train(replace(cfg, tasks=replace(pool, worlds="procedural:5-9")), out, resume=True, progress=False)
+    with pytest.raises(ConfigError, match="randomise: differs from the run being resumed"):
+        train(replace(cfg, randomise=replace(sensors, cars=(0, 6))), out, resume=True, progress=False)
+    assert train_config(yaml.safe_load((out / "config.yaml").read_text())).randomise == sensors
 
 
 def test_a_runs_generators_are_independent_streams_and_its_record_says_which():
