@@ -9,11 +9,16 @@ from torch import nn
 
 
 def double_dqn_target(reward: torch.Tensor, terminated: torch.Tensor, next_q_online: torch.Tensor,
-                      next_q_target: torch.Tensor, gamma: float | torch.Tensor) -> torch.Tensor:
+                      next_q_target: torch.Tensor, gamma: float | torch.Tensor,
+                      next_allowed: torch.Tensor | None = None) -> torch.Tensor:
     """y = r + gamma * (1 - terminated) * Q_target(s', argmax_a' Q_online(s', a')).   All [B] but Q [B, A].
 
-    ``gamma`` is the bootstrap's discount: a float, or [B] (gamma ** n for n-step returns).
+    ``gamma`` is the bootstrap's discount: a float, or [B] (gamma ** n for n-step returns). ``next_allowed``
+    [B, A] bool: a' ranges over the actions allowed in s' alone (``agent.shield``; the policy cannot take the
+    others there).
     """
+    if next_allowed is not None:
+        next_q_online = next_q_online.masked_fill(~next_allowed, -torch.inf)
     best = next_q_online.argmax(dim=1, keepdim=True)  # [B, 1]
     value = next_q_target.gather(1, best).squeeze(1)  # [B]
     return reward + gamma * (1.0 - terminated.float()) * value
@@ -50,12 +55,14 @@ def to_tensors(batch: dict) -> dict[str, torch.Tensor]:
 
 def ddqn_update(online: nn.Module, target: nn.Module, optimizer: torch.optim.Optimizer, batch: dict[str, torch.Tensor],
                 gamma: float, tau: float) -> float:
-    """One learning step on a batch (n-step when ``batch["steps"]`` > 1); returns the loss."""
+    """One learning step on a batch (n-step when ``batch["steps"]`` > 1; with ``batch["next_allowed"]``, the
+    shield's actions in s' alone); returns the loss."""
     with torch.no_grad():
         next_online = online(batch["next_image"], batch["next_scalars"])  # [B, A]
         next_target = target(batch["next_image"], batch["next_scalars"])  # [B, A]
         discount = torch.pow(gamma, batch["steps"].float())  # [B] gamma ** n (one-step: exactly gamma)
-        y = double_dqn_target(batch["reward"], batch["terminated"], next_online, next_target, discount)  # [B]
+        y = double_dqn_target(batch["reward"], batch["terminated"], next_online, next_target, discount,
+                              batch.get("next_allowed"))  # [B]
     q = online(batch["image"], batch["scalars"]).gather(1, batch["action"].unsqueeze(1)).squeeze(1)  # [B]
     loss = F.smooth_l1_loss(q, y)
     optimizer.zero_grad(set_to_none=True)

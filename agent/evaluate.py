@@ -20,6 +20,8 @@ import torch
 
 from agent.checkpoint import ModelMeta, atomic_write, load_model
 from agent.policy import greedy_actions
+from agent.shield import CollisionPrevention, add_flag, allowed_actions, shield_for
+from sim.camera import CameraModel
 from sim.config import ConfigError, to_dict
 from sim.dynamics import VelocityLoop
 from sim.env import DeliveryVecEnv
@@ -29,10 +31,12 @@ from sim.world import load_mission_world
 
 
 def evaluate_over_mavlink(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, batch: int = 10,
-                          speed: float = float("inf"), progress: bool = True, virtual_camera: bool = False) -> dict:
+                          speed: float = float("inf"), progress: bool = True, virtual_camera: bool = False,
+                          prevention: CollisionPrevention | None = None) -> dict:
     """The same protocol flown through the bridge over MAVLink: ``batch`` vehicles per bridge, episode
     e flown by a vehicle seeded ``seed + e``, each agent as ``agent.fly`` flies (ending at the outcome);
-    with ``virtual_camera`` each agent renders its own depth (``agent.fly --camera virtual``)."""
+    with ``virtual_camera`` each agent renders its own depth (``agent.fly --camera virtual``); with
+    ``prevention`` its shield (``agent.shield``) over the network."""
     from tqdm import tqdm
 
     from agent.fly import fly_many
@@ -42,7 +46,8 @@ def evaluate_over_mavlink(net, meta: ModelMeta, mission, episodes: int = 100, se
     bar = tqdm(total=episodes, unit="episode", desc=f"{meta.task.state} on {mission.name} over MAVLink", disable=not progress)
     for first in range(0, episodes, batch):
         n = min(batch, episodes - first)
-        flights += fly_many(mission, net, meta, seed + first, n, speed, virtual_camera=virtual_camera)
+        flights += fly_many(mission, net, meta, seed + first, n, speed, virtual_camera=virtual_camera,
+                            prevention=prevention)
         bar.update(n)
     bar.close()
     paths = [np.asarray(f.path_ned)[::10] if f.path_ned else np.zeros((1, 3)) for f in flights]
@@ -50,13 +55,16 @@ def evaluate_over_mavlink(net, meta: ModelMeta, mission, episodes: int = 100, se
                        [f.steps for f in flights], paths, mission_best_return(mission, meta.task.actions, VelocityLoop()))
     result["over_mavlink"] = True
     result["reasons"] = [f.reason for f in flights]
+    result["collision_prevention"] = None if prevention is None else to_dict(prevention)
     return result
 
 
-def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, batch: int = 100) -> dict:
+def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, batch: int = 100,
+             prevention: CollisionPrevention | None = None) -> dict:
     """Run ``episodes`` greedy episodes; returns the result dict (with per-episode lists and paths). ``mission``
     may be a list of missions sharing their rules (``sim.tasks.mission_rules``), one episode each
-    (``episodes`` is then their number)."""
+    (``episodes`` is then their number). ``prevention``: the shield over the network (``agent.shield``), or
+    None (the network's greedy action always)."""
     several = isinstance(mission, (list, tuple))
     if several:
         episodes = len(mission)
@@ -72,8 +80,11 @@ def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, 
         track = [[p.copy()] for p in info["pos_ned"]]
         done = np.zeros(n, dtype=bool)
         result = [None] * n
+        camera = CameraModel(max_range_m=env.mission.depth_max_m)
         while not done.all():
-            obs, _, term, trunc, info = env.step(greedy_actions(net, obs))
+            allowed = (None if prevention is None else
+                       allowed_actions(obs, meta.task, camera, env.mission.goal_radius_m, prevention))
+            obs, _, term, trunc, info = env.step(greedy_actions(net, obs, allowed))
             for i in np.flatnonzero(~done):
                 track[i].append(info["pos_ned"][i].copy())
                 if term[i] or trunc[i]:
@@ -84,7 +95,9 @@ def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, 
             outcomes.append(result[i][1])
             lengths.append(result[i][2])
             paths.append(np.array(track[i]))
-    return summarize(meta, mission, seed, returns, outcomes, lengths, paths, best_possible)
+    result = summarize(meta, mission, seed, returns, outcomes, lengths, paths, best_possible)
+    result["collision_prevention"] = None if prevention is None else to_dict(prevention)
+    return result
 
 
 def summarize(meta: ModelMeta, mission, seed: int, returns, outcomes, lengths, paths, best_possible) -> dict:
@@ -156,6 +169,7 @@ def main(argv: list[str] | None = None) -> int:
                              "(one street plan) or town (plans drawn too), none in the model's training pool; "
                              "--addresses-per-world each, drawn with --seed; writes "
                              "OUT/suite.json and a map per world (agent.suite). --mission then gives the rules alone")
+    add_flag(parser)
     parser.add_argument("--addresses-per-world", type=int, default=4, metavar="K")
     parser.add_argument("--distance", type=float, nargs=2, metavar=("MIN_M", "MAX_M"),
                         help="--suite: start-to-address distances (default: the task pool's, 20 150)")
@@ -166,11 +180,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         net, meta = load_model(args.model)
         mission = with_camera(with_sensors(resolve_mission(args.mission), sensors_of(args)), args.camera_model)
+        shield = shield_for(meta.task, args.collision_prevention)
         if args.over_mavlink:
             result = evaluate_over_mavlink(net, meta, mission, args.episodes, args.seed, args.batch,
-                                           virtual_camera=args.camera == "virtual")
+                                           virtual_camera=args.camera == "virtual", prevention=shield)
         else:
-            result = evaluate(net, meta, mission, args.episodes, args.seed)
+            result = evaluate(net, meta, mission, args.episodes, args.seed, prevention=shield)
         path = write_outputs(result, Path(args.model), Path(args.out or Path(args.model).parent), mission,
                              suffix=("_mavlink" if args.over_mavlink else "") + camera_suffix(args))
     except (ConfigError, ValueError, OSError) as err:
@@ -203,10 +218,12 @@ def suite_main(args) -> int:
         base = with_camera(with_sensors(resolve_mission(args.mission), sensors_of(args)), args.camera_model)
         tasks = suite.suite_tasks(base, worlds, args.addresses_per_world, args.seed,
                                   tuple(args.distance) if args.distance else suite.DEFAULT_DISTANCE_M)
-        result, paths = suite.run_suite(net, meta, tasks, args.seed, args.over_mavlink, args.camera == "virtual")
+        shield = shield_for(meta.task, args.collision_prevention)
+        result, paths = suite.run_suite(net, meta, tasks, args.seed, args.over_mavlink, args.camera == "virtual",
+                                        prevention=shield)
         record = {"model": str(args.model), "suite": args.suite, "addresses_per_world": args.addresses_per_world,
                   "seed": args.seed, "rules": base.name, "over_mavlink": args.over_mavlink,
-                  "camera": base.camera.model,
+                  "camera": base.camera.model, "collision_prevention": None if shield is None else to_dict(shield),
                   **suite.suite_result(tasks, result, paths, args.seed)}
         if args.over_mavlink:
             for row_, reason in zip(record["rows"], result["reasons"]):

@@ -44,6 +44,7 @@ import torch
 from agent.checkpoint import ModelMeta, atomic_write, load_model
 from agent.orders import DROPS
 from agent.policy import greedy_actions
+from agent.shield import CollisionPrevention, add_flag, allowed_actions, shield_for
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
 from agent.virtual_camera import VirtualCamera
 from pymavlink.dialects.v20 import common as M
@@ -114,6 +115,9 @@ class FlyConfig:
     land_failed: bool = True
     """A flight that ends otherwise than in success, with the vehicle whole and in the air, lands where it stops
     (False: it holds there, for a companion that brings it home with the agent, as ``agent.serve`` does)."""
+    prevention: CollisionPrevention | None = None
+    """The shield over the network's choice (``agent.shield``: no forward step into what the camera shows
+    ahead), or None: the network's greedy action always."""
     settle_alt_m: float = 0.05
     settle_speed_mps: float = 0.05
     """After take-off the agent starts once altitude and speed are this close to a hover at the cruise
@@ -184,11 +188,12 @@ class Pilot:
     so a flight decides and scores as a training episode does."""
 
     def __init__(self, mission: Mission, net, task: TaskSpec, loop: VelocityLoop = VelocityLoop(),
-                 trained_loop: VelocityLoop = VelocityLoop()):
+                 trained_loop: VelocityLoop = VelocityLoop(), prevention: CollisionPrevention | None = None):
         """``loop``: the autopilot's velocity limits; ``trained_loop``: those the network was trained with
-        (they scale the observed setpoint)."""
-        self.mission, self.net, self.task = mission, net, task
-        camera = CameraModel(max_range_m=mission.depth_max_m)
+        (they scale the observed setpoint); ``prevention``: the shield over the network's choice
+        (``agent.shield``), or None."""
+        self.mission, self.net, self.task, self.prevention = mission, net, task, prevention
+        self.camera = camera = CameraModel(max_range_m=mission.depth_max_m)
         self.observer = Observer(task, camera, mission.geofence, 1, trained_loop.MPC_XY_VEL_MAX)
         self.decoder = ActionDecoder(task.actions, 1, mission.step_s, mission.cruise_alt_m, loop)
         self.judge = Judge(mission, 1)
@@ -217,7 +222,10 @@ class Pilot:
         pos_b, yaw_b = pos_ned[None], np.array([yaw_rad])
         self.observer.push(depth_m[None], pos_b, yaw_b, self.judge.goal_ned, np.array([self.steps == 0]),
                            self.decoder.vel_sp_frd)
-        action = int(greedy_actions(self.net, self.observer.obs())[0])
+        obs = self.observer.obs()
+        allowed = (None if self.prevention is None else
+                   allowed_actions(obs, self.task, self.camera, self.mission.goal_radius_m, self.prevention))
+        action = int(greedy_actions(self.net, obs, allowed)[0])
         self.setpoint = self.decoder.decode(np.array([action]), yaw_b)
         self.steps += 1
         return action, self.setpoint
@@ -425,7 +433,7 @@ class Flight:
         link.wait_health(cfg.connect_timeout_s)
         self.offset_ned = origin_offset_ned(link, self.projection, m.home.alt_m)
         self.camera.align(self.offset_ned)
-        self.pilot = Pilot(m, self.net, self.meta.task, self._speed_limits())
+        self.pilot = Pilot(m, self.net, self.meta.task, self._speed_limits(), prevention=self.cfg.prevention)
         # 2. the geo-fence: upload, read back
         f = m.geofence
         items = box_items(self.projection, f.north_min_m, f.north_max_m, f.east_min_m, f.east_max_m)
@@ -818,11 +826,13 @@ def recorded_flight(m: Mission, net, meta: ModelMeta, link: VehicleLink, cam, ou
 def fly_many(mission: Mission, net, meta: ModelMeta, first_seed: int, count: int, speed: float = math.inf,
              noise: bool = True, dynamics: str = "reduced",
              config: FlyConfig = FlyConfig(land=False, settle_alt_m=0.02, settle_speed_mps=0.02),
-             virtual_camera: bool = False) -> list[FlightResult]:
+             virtual_camera: bool = False, prevention: CollisionPrevention | None = None) -> list[FlightResult]:
     """``count`` flights at once: one embedded bridge with ``count`` vehicles (vehicle i seeded
     ``first_seed + i``), one agent thread per vehicle, all in lockstep with the bridge's clock; with
-    ``virtual_camera`` each agent renders its own depth and the bridge sends no stream."""
+    ``virtual_camera`` each agent renders its own depth and the bridge sends no stream; ``prevention``
+    (``agent.shield``) replaces ``config``'s."""
     import threading
+    config = replace(config, prevention=prevention)
     results: list[FlightResult | None] = [None] * count
     world = load_mission_world(mission) if virtual_camera else None
     with EmbeddedBridge(bridge_config(mission, speed, first_seed, noise, vehicles=count, dynamics=dynamics,
@@ -872,17 +882,19 @@ def main(argv: list[str] | None = None) -> int:
                    help="land at the point and disarm, or release the parcel from the gripper over it "
                         "(MAV_CMD_DO_GRIPPER) and hold there (default %(default)s)")
     p.add_argument("--no-plot", dest="plot", action="store_false", help="do not draw the trajectory")
+    add_flag(p)
     args = p.parse_args(argv)
     speed = math.inf if args.speed in ("max", "inf") else float(args.speed)
     try:
         mission = with_camera(resolve_mission(args.mission), args.camera_model)
-    except ConfigError as e:
+        shield = shield_for(load_model(args.model or SHIPPED_MODEL)[1].task, args.collision_prevention)
+    except (ConfigError, ValueError, OSError) as e:
         print(f"agent.fly: {e}", file=sys.stderr)
         return 2
     out = Path(args.out or REPO / "runs" / "fly" / mission.name)
     try:
         result = fly(mission, args.model, args.connect, args.camera, out, speed, args.seed, args.noise,
-                     args.dynamics, config=FlyConfig(drop=args.drop), plot=args.plot)
+                     args.dynamics, config=FlyConfig(drop=args.drop, prevention=shield), plot=args.plot)
     except (ValueError, OSError, LinkError) as e:
         print(f"agent.fly: {e}", file=sys.stderr)
         return 2

@@ -17,17 +17,28 @@ def obs_to_tensors(obs: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tens
 
 
 @torch.no_grad()
-def greedy_actions(net: QNetwork, obs: dict[str, np.ndarray]) -> np.ndarray:
-    """argmax_a Q(s, a) for a batch of observations: [N] int64."""
+def greedy_actions(net: QNetwork, obs: dict[str, np.ndarray], allowed: np.ndarray | None = None) -> np.ndarray:
+    """argmax_a Q(s, a) for a batch of observations: [N] int64; over the ``allowed`` actions (N, A) bool alone
+    where given (``agent.shield``)."""
     image, scalars = obs_to_tensors(obs)
-    return net(image, scalars).argmax(dim=1).numpy()
+    q = net(image, scalars)
+    if allowed is not None:
+        q = q.masked_fill(~torch.from_numpy(np.asarray(allowed, dtype=bool)), -torch.inf)
+    return q.argmax(dim=1).numpy()
 
 
 def epsilon_greedy(net: QNetwork, obs: dict[str, np.ndarray], epsilon: float, n_actions: int,
-                   rng: np.random.Generator) -> np.ndarray:
-    actions = greedy_actions(net, obs)
+                   rng: np.random.Generator, allowed: np.ndarray | None = None) -> np.ndarray:
+    """Greedy, or with probability ``epsilon`` an action drawn uniformly (among the ``allowed`` (N, A) alone
+    where given: ``agent.shield``)."""
+    actions = greedy_actions(net, obs, allowed)
     explore = rng.random(actions.shape[0]) < epsilon
-    actions[explore] = rng.integers(0, n_actions, int(explore.sum()))
+    if allowed is None:
+        actions[explore] = rng.integers(0, n_actions, int(explore.sum()))
+        return actions
+    for i in np.flatnonzero(explore):
+        choices = np.flatnonzero(allowed[i])
+        actions[i] = choices[rng.integers(0, choices.size)]
     return actions
 
 

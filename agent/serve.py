@@ -55,6 +55,7 @@ from agent.fly import (EMBEDDED_SETTLE_M, EMBEDDED_SETTLE_QUIET_M, REPO, SHIPPED
                        bridge_config, origin_offset_ned, recorded_flight)
 from agent.orders import (CANCELLED, DELIVERED, FAILED, FLYING, RETURNED, Order, OrderBook, OrderError, StateError,
                           parse_order)
+from agent.shield import add_flag, shield_for
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
 from pymavlink.dialects.v20 import common as M
 from sim.config import ConfigError
@@ -472,6 +473,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--speed", default="1", help="embedded bridge: sim-time factor or 'max' (default 1)")
     p.add_argument("--seed", type=int, default=0, help="embedded bridge: seed of the start jitter and noise")
     p.add_argument("--no-noise", dest="noise", action="store_false", help="embedded bridge: no noise")
+    add_flag(p)
     args = p.parse_args(argv)
     try:
         host, port = parse_http(args.http)
@@ -485,9 +487,14 @@ def main(argv: list[str] | None = None) -> int:
     from agent.checkpoint import load_model
     torch.set_num_threads(1)
     net, meta = load_model(args.model or SHIPPED_MODEL)
+    try:
+        shield = shield_for(meta.task, args.collision_prevention)
+    except ValueError as e:
+        print(f"agent.serve: {e}", file=sys.stderr)
+        return 2
     out = Path(args.out or REPO / "runs" / "serve")
     book = OrderBook(out / "orders.sqlite")
-    config, bridge = FlyConfig(), None
+    config, bridge = FlyConfig(prevention=shield), None
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         if args.connect is None:

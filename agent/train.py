@@ -38,7 +38,9 @@ from agent.checkpoint import ModelMeta, atomic_write, save_model
 from agent.dqn import ddqn_update, make_optimizer, to_tensors
 from agent.networks import QNetwork, count_parameters
 from agent.policy import epsilon_greedy, linear_epsilon
+from agent.shield import CollisionPrevention, allowed_actions, supports
 from agent.replay import ReplayMemory, quantize
+from sim.camera import CameraModel
 from sim.config import ConfigError, from_dict, to_dict
 from sim.env import DeliveryVecEnv
 from sim.mission import resolve_mission
@@ -112,6 +114,11 @@ class TrainConfig:
     """Not in the paper (it learns from one-step targets): bootstrap from n-step returns (Rainbow's multi-step)."""
     dueling: bool = False
     """Not in the paper: a dueling head, Q = V + A - mean A (``agent.networks``)."""
+    collision_prevention: bool = False
+    """Not in the paper: learn under the shield that flights fly with (``agent.shield``: no forward step into what
+    the camera shows ahead): the actions taken, the explored ones too, are the shield's, and the Double DQN
+    target's argmax ranges over the actions the shield allows in s'. Needs the horizontal actions and a state
+    with the goal's offset."""
     torch_threads: int = 1
     """Torch intra-op threads: one is fastest for these small networks on a CPU."""
     checkpoint_every: int = 25_000
@@ -133,6 +140,9 @@ class TrainConfig:
             raise ConfigError("tau", f"must be in (0, 1] (got {self.tau})")
         if not 0.0 <= self.gamma <= 1.0:
             raise ConfigError("gamma", f"must be in [0, 1] (got {self.gamma})")
+        if self.collision_prevention and not supports(self.task):
+            raise ConfigError("collision_prevention", f"needs the horizontal actions and a state with the goal's offset "
+                              f"(jnn2d, jnn3d), not {self.task.actions} actions and state {self.task.state}")
         if self.seeding not in SEEDINGS:
             raise ConfigError("seeding", f"expected one of {SEEDINGS} (got {self.seeding})")
         if self.validation is not None:
@@ -227,6 +237,8 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
                                                                               memory)
     else:
         _begin(out, cfg, resume)
+    shield = CollisionPrevention() if cfg.collision_prevention else None
+    camera = CameraModel(max_range_m=env.mission.depth_max_m)
     validator = _Validator(cfg, env.mission, out, resumed_at=step) if cfg.validation is not None else None
     if validator is not None:
         best_return = validator.best[0]
@@ -244,7 +256,8 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
     while step < cfg.total_steps:
         # ---- act
         epsilon = linear_epsilon(step, cfg.epsilon_start, cfg.epsilon_end, cfg.epsilon_anneal_steps)
-        actions = epsilon_greedy(online, obs, epsilon, cfg.task.n_actions, rng)
+        allowed = None if shield is None else allowed_actions(obs, cfg.task, camera, env.mission.goal_radius_m, shield)
+        actions = epsilon_greedy(online, obs, epsilon, cfg.task.n_actions, rng, allowed)
         obs, reward, terminated, truncated, info = env.step(actions)
         # ---- remember (the autoreset step is no transition)
         memory.add_step(actions, reward, terminated, ~resetting)
@@ -271,7 +284,11 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
         # ---- learn
         if step >= cfg.learning_starts:
             for _ in range(cfg.num_envs):
-                batch = to_tensors(memory.sample(cfg.batch_size, cfg.n_step, cfg.gamma))
+                sampled = memory.sample(cfg.batch_size, cfg.n_step, cfg.gamma)
+                batch = to_tensors(sampled)
+                if shield is not None:
+                    batch["next_allowed"] = torch.from_numpy(next_allowed(sampled, cfg.task, camera,
+                                                                          env.mission.goal_radius_m, shield))
                 loss = ddqn_update(online, target, optimizer, batch, cfg.gamma, cfg.tau)
 
         # ---- validate, report and checkpoint
@@ -285,6 +302,13 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
     bar.close()
     save_model(out / "last.pt", online, replace(meta, step=step))
     return _finish(out, cfg, episodes, step, best_return, wall_before + time.time() - t_start)
+
+
+def next_allowed(sampled: dict, task, camera: CameraModel, goal_radius_m: float, shield: CollisionPrevention) -> np.ndarray:
+    """(B, A) bool: what the shield allows in a replay batch's bootstrap observations (their newest frames, from
+    the memory's uint8 images)."""
+    newest = {"image": sampled["next_image"][:, -1:].astype(np.float32) / 255.0, "scalars": sampled["next_scalars"]}
+    return allowed_actions(newest, task, camera, goal_radius_m, shield)
 
 
 def _trained_on(cfg: TrainConfig, mission_name: str) -> str:
@@ -362,6 +386,7 @@ class _Validator:
         self.tasks = suite_tasks(rules, parse_worlds(v.worlds, "validation.worlds"), v.addresses_per_world, v.seed,
                                  cfg.tasks.distance_m, cfg.tasks.fence_margin_m)
         self.seed = v.seed
+        self.prevention = CollisionPrevention() if cfg.collision_prevention else None
         self.rows = []
         if resumed_at and (out / "validation.csv").exists():
             with open(out / "validation.csv", newline="") as f:
@@ -376,7 +401,7 @@ class _Validator:
     def run(self, online, meta: ModelMeta, step: int, wall_s: float) -> float:
         """Fly the suite with the online network; ``best.pt`` if it is the best so far. Returns the best success rate."""
         from agent.evaluate import evaluate
-        result = evaluate(online, meta, self.tasks, seed=self.seed)
+        result = evaluate(online, meta, self.tasks, seed=self.seed, prevention=self.prevention)
         row = {"step": step, "success_rate": round(result["success_rate"], 4),
                "mean_return": round(result["mean_return"], 4), **{k: result["outcomes"][k] for k in
                                                                   ("success", "collision", "geofence", "timeout")},
