@@ -143,6 +143,8 @@ class FlightResult:
     """How far from the delivery point the parcel was released (horizontally, metres)."""
     drop_error: str | None = None
     """Why a gripper delivery that reached the point did not release its parcel."""
+    refused: int | None = None
+    """With collision prevention (``FlyConfig.prevention``), the forward steps it refused; None without it."""
     holding: bool = False
     """The flight left the vehicle holding in the air, armed and whole (after a gripper drop, or a failure with
     ``FlyConfig.land_failed`` off)."""
@@ -167,6 +169,7 @@ class FlightResult:
                 f"{f', dropped {self.drop_miss_m:.2f} m from the point' if self.dropped else ''}"
                 f"{f', not dropped: {self.drop_error}' if self.drop_error else ''}"
                 f"{f', {self.resends} resends' if self.resends else ''}"
+                f"{f', {self.refused} forward steps refused' if self.refused else ''}"
                 + (f", {self.lockstep_misses} lockstep frames missed (not repeatable)" if self.lockstep_misses else ""))
 
 
@@ -193,6 +196,8 @@ class Pilot:
         (they scale the observed setpoint); ``prevention``: the shield over the network's choice
         (``agent.shield``), or None."""
         self.mission, self.net, self.task, self.prevention = mission, net, task, prevention
+        self.refused = 0
+        """Decisions whose network choice the shield refused."""
         self.camera = camera = CameraModel(max_range_m=mission.depth_max_m)
         self.observer = Observer(task, camera, mission.geofence, 1, trained_loop.MPC_XY_VEL_MAX)
         self.decoder = ActionDecoder(task.actions, 1, mission.step_s, mission.cruise_alt_m, loop)
@@ -223,9 +228,12 @@ class Pilot:
         self.observer.push(depth_m[None], pos_b, yaw_b, self.judge.goal_ned, np.array([self.steps == 0]),
                            self.decoder.vel_sp_frd)
         obs = self.observer.obs()
-        allowed = (None if self.prevention is None else
-                   allowed_actions(obs, self.task, self.camera, self.mission.goal_radius_m, self.prevention))
-        action = int(greedy_actions(self.net, obs, allowed)[0])
+        action = int(greedy_actions(self.net, obs)[0])
+        if self.prevention is not None:
+            allowed = allowed_actions(obs, self.task, self.camera, self.mission.goal_radius_m, self.prevention)
+            if not allowed[0, action]:  # the network's choice refused: the best of what the shield allows
+                self.refused += 1
+                action = int(greedy_actions(self.net, obs, allowed)[0])
         self.setpoint = self.decoder.decode(np.array([action]), yaw_b)
         self.steps += 1
         return action, self.setpoint
@@ -417,6 +425,8 @@ class Flight:
             self.in_offboard = False
             if self.pilot is not None:
                 self.result.episode_return = self.pilot.episode_return
+                if self.pilot.prevention is not None:
+                    self.result.refused = self.pilot.refused
             self._safe_end()
             self.result.resends = self.link.resends
             self.result.wall_s = time.monotonic() - wall0
@@ -442,6 +452,8 @@ class Flight:
         if [(i.command, i.x, i.y) for i in back] != [(i.command, i.x, i.y) for i in items]:
             raise LinkError("the fence read back from the autopilot differs from the one uploaded")
         self.log(f"geo-fence uploaded and verified ({len(items)} vertices)")
+        if cfg.prevention is not None:
+            self.log(f"collision prevention on: no forward step with an obstacle within {cfg.prevention.clear_m:g} m ahead")
         # 3. arm and take off to the cruise altitude (or, in the air already, go to it); wait until it holds still
         if self._airborne():
             here = self.mission_pos(link.telemetry.local)

@@ -1,4 +1,5 @@
-"""The robustness table: the shipped networks on D1-D3 with exact sensors and with a street's.
+"""The robustness table: the shipped networks on D1-D3 with exact sensors and with a street's, before and after
+training with randomised sensors.
 
 Conditions (sensor overlays, ``missions/sensors/``): ``exact`` (the ray-cast band, the exact position, a
 still street), ``stereo`` (stereo depth, ``sim.stereo``), ``gnss`` (a GNSS error with outages, ``sim.gnss``),
@@ -36,7 +37,10 @@ from sim.mission import load_sensors, resolve_mission, with_sensors  # noqa: E40
 REPO_ROOT = Path(__file__).resolve().parent.parent
 CONDITIONS = {"exact": None, "stereo": "missions/sensors/stereo.yaml", "gnss": "missions/sensors/gnss.yaml",
               "traffic": "missions/sensors/traffic.yaml", "street": "missions/sensors/street.yaml"}
-MODELS = {"generalist": "models/generalist/last.pt", "jnn3d": "models/jnn3d/best.pt"}
+MODELS = {"generalist": "models/generalist/last.pt", "generalist_sensors": "models/generalist_sensors/last.pt",
+          "jnn3d": "models/jnn3d/best.pt"}
+"""The networks: the generalist (trained with exact sensors), the same run with randomised sensors
+(``randomise:``, ``sim.randomise``: the "after" rows), the D1 specialist. Each flies bare (no ``agent.shield``)."""
 
 
 def cell_path(out: Path, model: str, mission: str, condition: str) -> Path:
@@ -59,7 +63,7 @@ def run_cell(out: Path, model: str, mission: str, condition: str, episodes: int,
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--models", default="generalist,jnn3d")
+    p.add_argument("--models", default="generalist,generalist_sensors,jnn3d")
     p.add_argument("--missions", default="D1,D2,D3")
     p.add_argument("--conditions", default="exact,stereo,gnss,traffic,street")
     p.add_argument("--episodes", type=int, default=100)

@@ -29,7 +29,8 @@ and 3-step returns):
    ``procedural:0-999``: the shipped ``models/generalist``), its env
    steps/s and learner updates/s, and the projected wall time of its ``total_steps``; and the
    environment alone, random actions, 8 vehicles, stepping D1 and stepping the pool (each episode a
-   new task: a world drawn, its columns cleared, the stack rebuilt), with their ratio.
+   new task: a world drawn, its columns cleared, the stack rebuilt), with their ratio. The same loop under
+   collision prevention and with randomised sensors (``VARIANTS``), with their ratios to it.
 
 Each update rate is the best of 3 repeats of >= 1 s (``--quick``: best of 2, >= 0.3 s), after a
 warm-up. Timings are wall-clock; the CPU time other processes took during the run is printed,
@@ -64,6 +65,7 @@ from agent.train import TrainConfig, train
 from machine import LoadMeter  # bench/machine.py, next to this script
 from sim.env import DeliveryVecEnv
 from sim.task import TaskSpec
+from sim.randomise import SensorRandomisation
 from sim.tasks import TaskPool
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -204,9 +206,14 @@ GENERALIST = TrainConfig(task=TaskSpec(state="jnn3d", actions="horizontal", fram
 """The shipped generalist's training configuration (issue 13, ``models/generalist/config.yaml``)."""
 
 
-def bench_generalist_train(total_steps: int, learning_starts: int, seed: int) -> dict:
+VARIANTS = {"shield": {"collision_prevention": True}, "sensors": {"randomise": SensorRandomisation()}}
+"""The generalist's configuration trained under collision prevention (``agent.shield``; the fifth run,
+``results/generalist/gen5_shield``) and with randomised sensors (``sim.randomise``; ``models/generalist_sensors``)."""
+
+
+def bench_generalist_train(total_steps: int, learning_starts: int, seed: int, **changes) -> dict:
     cfg = dataclasses.replace(GENERALIST, mission=MISSION, total_steps=total_steps, learning_starts=learning_starts,
-                              replay_size=10_000, checkpoint_every=total_steps + 1, seed=seed)
+                              replay_size=10_000, checkpoint_every=total_steps + 1, seed=seed, **changes)
     with tempfile.TemporaryDirectory(prefix="train_bench_generalist_") as out:
         return train(cfg, out, progress=False)
 
@@ -298,6 +305,13 @@ def main() -> None:
     print(f"generalist     {gen_sps:9,.1f} env steps/s in the train loop ({summary['episodes']} episodes), learner "
           f"{gen_ups:,.1f} updates/s  -> its {GENERALIST.total_steps:,} steps in "
           f"{result['generalist_projected_min']:,.1f} min")
+    for name, changes in VARIANTS.items():
+        sps = float(bench_generalist_train(total_steps, learning_starts, args.seed, **changes)["steps_per_s"])
+        result.update({f"generalist_{name}_train_sps": sps, f"generalist_{name}_projected_min":
+                       GENERALIST.total_steps / sps / 60.0, f"ratio_generalist_{name}_vs_generalist": sps / gen_sps})
+        print(f"generalist     {name:<8s}{sps:9,.1f} env steps/s in the train loop  ratio to the generalist's "
+              f"{sps / gen_sps:5.2f} x  -> {GENERALIST.total_steps:,} steps in "
+              f"{result[f'generalist_{name}_projected_min']:,.1f} min")
     env_steps = 30 if args.quick else 150
     d1_sps, pool_sps = env_steps_per_s(None, env_steps, args.seed), env_steps_per_s(GENERALIST.tasks, env_steps, args.seed)
     result.update(env_sps_d1=d1_sps, env_sps_pool=pool_sps, ratio_env_pool_vs_d1=pool_sps / d1_sps)

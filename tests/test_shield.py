@@ -103,7 +103,7 @@ def test_the_flight_code_refuses_what_the_environment_refuses(repo_root):
     takes, step by step, the environment's masked greedy action, and the shield refuses some steps on the way."""
     net, meta = load_model(repo_root / "models" / "generalist" / "last.pt")
     shield = CollisionPrevention()
-    refused = 0
+    refused = pilot_refused = 0
     for seed in range(4):
         task = TaskPool(worlds="procedural:10000-10049").draw(resolve_mission("D1"), np.random.default_rng(seed))
         env = DeliveryVecEnv(1, task, meta.task, noise=False)
@@ -115,14 +115,16 @@ def test_the_flight_code_refuses_what_the_environment_refuses(repo_root):
             pilot.step_ended(pos)
             allowed = allowed_actions(obs, meta.task, env.camera, env.mission.goal_radius_m, shield)
             expected = int(greedy_actions(net, obs, allowed)[0])
-            refused += int(not allowed[0, FORWARD])
+            wanted = int(greedy_actions(net, obs)[0])
+            refused += int(not allowed[0, wanted])
             depth = render_depth(env.world, pos[None], np.array([yaw]), env.camera)[0]
             action, _ = pilot.decide(depth, pos, yaw)
             assert action == expected
             obs, _, term, trunc, info = env.step(np.array([action]))
             if term[0] or trunc[0]:
                 break
-    assert refused > 0
+        pilot_refused += pilot.refused
+    assert refused > 0 and pilot_refused == refused  # the network's choices it refused, counted as a flight counts them
 
 
 def test_the_command_lines_default_is_on_where_the_policy_allows_it():
