@@ -12,7 +12,8 @@ pixels are holes anywhere (occlusion borders, texture the matcher misses). The s
 Fitted to the bench's 192 street views (``results/stereo/bench.json``, 9.5 cm baseline): SGBM's band
 median relative error 1.6 / 3.3 / 6.3 / 10.8 % at 2-5 / 5-10 / 10-15 / 15-20 m, a disparity error of
 0.19-0.26 px (the median of a Gaussian's magnitude is 0.674 of its std dev); this model's figures sit
-beside SGBM's in the same bench run. What it leaves out: errors correlated over a surface, blurred
+beside SGBM's in the same bench run: 2.9 % within 10 m against 2.7 %, 6.9 % at 15-20 m against 10.8 %
+(its far holes take the tail there), 18 % holes at 15-20 m in both. What it leaves out: errors correlated over a surface, blurred
 edges, cables lost at distance. It is a training camera: evaluate with ``stereo``.
 
 Counter-based (``sim.camera`` hash) from the frame's key: the same frame, the same errors.
