@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sim.draw import OUTCOME_COLORS, save  # noqa: E402
+from sim.draw import OTHER_OUTCOME_COLOR, OUTCOME_COLORS, save  # noqa: E402
 
 
 def learning_curve(episodes: list[dict], cfg, out: str | Path, title: str = "", validation: list[dict] = ()) -> Path:
@@ -45,7 +45,7 @@ def episode_scatter(returns, outcomes, out: str | Path, title: str = "") -> Path
     """One dot per test episode: green success, red failure, yellow timeout (paper Figures 6b, 6c, 8)."""
     fig, ax = plt.subplots(figsize=(8, 4))
     x = np.arange(1, len(returns) + 1)
-    ax.scatter(x, returns, c=[OUTCOME_COLORS[o] for o in outcomes], s=16)
+    ax.scatter(x, returns, c=[OUTCOME_COLORS.get(o, OTHER_OUTCOME_COLOR) for o in outcomes], s=16)
     ax.set_xlabel("test episode")
     ax.set_ylabel("return")
     ax.set_title(title)

@@ -24,6 +24,8 @@ COLORS = {"house": "#b5651d", "roof": "#8b3a0e", "trunk": "#5b3a1a", "canopy": "
           "person": "#d67a1a"}
 OUTCOME_COLORS = {"success": "#1a9e1a", "collision": "#d62728", "geofence": "#d62728", "timeout": "#e6b800",
                   None: "#1f77b4"}
+OTHER_OUTCOME_COLOR = "#7f7f7f"
+"""A flight's outcomes that are not the task's (failsafe, error, interrupted: ``agent.fly``)."""
 
 
 def draw_world(ax, world: World, fence=None, alt_m: float | None = None) -> None:
@@ -89,8 +91,8 @@ def draw_trajectories(ax, paths: Iterable[np.ndarray], outcomes: Sequence[str | 
     outcomes = list(outcomes) if outcomes is not None else [None] * len(paths)
     for path, outcome in zip(paths, outcomes):
         path = np.asarray(path)
-        ax.plot(path[:, 1], path[:, 0], color=OUTCOME_COLORS.get(outcome, "#1f77b4"), lw=1.2, alpha=alpha)
-        ax.plot(path[-1, 1], path[-1, 0], marker="o", ms=3, color=OUTCOME_COLORS.get(outcome, "#1f77b4"))
+        ax.plot(path[:, 1], path[:, 0], color=OUTCOME_COLORS.get(outcome, OTHER_OUTCOME_COLOR), lw=1.2, alpha=alpha)
+        ax.plot(path[-1, 1], path[-1, 0], marker="o", ms=3, color=OUTCOME_COLORS.get(outcome, OTHER_OUTCOME_COLOR))
 
 
 def draw_depth(ax, image: np.ndarray, title: str = "", vmax: float | None = None) -> None:

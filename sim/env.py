@@ -54,6 +54,7 @@ __all__ = ["DeliveryEnv", "DeliveryVecEnv"]
 SENSOR_STREAM = 0x5E
 """With ``reset(seed=s)``, vehicle i's sensor draws come from ``default_rng([s + i, SENSOR_STREAM])``."""
 
+
 class DeliveryVecEnv(VectorEnv):
     """N drones flying one mission. See the module docstring, ``sim.task`` and ``sim.observe``."""
 

@@ -423,3 +423,11 @@ def test_every_reader_of_a_runs_config_refuses_a_key_it_does_not_know():
     with pytest.raises(ConfigError, match="run/config.yaml: learning_rat: unknown key"):
         config_differences({"learning_rat": 0.1}, TrainConfig(), "run/config.yaml")
 
+
+
+def test_an_evaluations_plot_draws_the_outcomes_only_a_flight_has(tmp_path):
+    """Over MAVLink a flight can end in a failsafe or an error (a GNSS outage, a refused arming): the episode plot
+    draws them (grey) rather than failing after the record is written."""
+    from agent.plots import episode_scatter
+    path = episode_scatter([190.0, -3.0, 0.0], ["success", "failsafe", "error"], tmp_path / "episodes.png", "t")
+    assert path.exists() and path.stat().st_size > 1000
