@@ -20,8 +20,7 @@ import torch
 
 from agent.checkpoint import ModelMeta, atomic_write, load_model
 from agent.policy import greedy_actions
-from agent.shield import CollisionPrevention, add_flag, allowed_actions, shield_for
-from sim.camera import CameraModel
+from agent.shield import CollisionPrevention, add_flag, allowed_actions, as_record, shield_for
 from sim.config import ConfigError, to_dict
 from sim.dynamics import VelocityLoop
 from sim.env import DeliveryVecEnv
@@ -55,7 +54,7 @@ def evaluate_over_mavlink(net, meta: ModelMeta, mission, episodes: int = 100, se
                        [f.steps for f in flights], paths, mission_best_return(mission, meta.task.actions, VelocityLoop()))
     result["over_mavlink"] = True
     result["reasons"] = [f.reason for f in flights]
-    result["collision_prevention"] = None if prevention is None else to_dict(prevention)
+    result["collision_prevention"] = as_record(prevention)
     return result
 
 
@@ -80,10 +79,9 @@ def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, 
         track = [[p.copy()] for p in info["pos_ned"]]
         done = np.zeros(n, dtype=bool)
         result = [None] * n
-        camera = CameraModel(max_range_m=env.mission.depth_max_m)
         while not done.all():
             allowed = (None if prevention is None else
-                       allowed_actions(obs, meta.task, camera, env.mission.goal_radius_m, prevention))
+                       allowed_actions(obs, meta.task, env.camera, env.mission.goal_radius_m, prevention))
             obs, _, term, trunc, info = env.step(greedy_actions(net, obs, allowed))
             for i in np.flatnonzero(~done):
                 track[i].append(info["pos_ned"][i].copy())
@@ -96,7 +94,7 @@ def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, 
             lengths.append(result[i][2])
             paths.append(np.array(track[i]))
     result = summarize(meta, mission, seed, returns, outcomes, lengths, paths, best_possible)
-    result["collision_prevention"] = None if prevention is None else to_dict(prevention)
+    result["collision_prevention"] = as_record(prevention)
     return result
 
 
@@ -223,7 +221,7 @@ def suite_main(args) -> int:
                                         prevention=shield)
         record = {"model": str(args.model), "suite": args.suite, "addresses_per_world": args.addresses_per_world,
                   "seed": args.seed, "rules": base.name, "over_mavlink": args.over_mavlink,
-                  "camera": base.camera.model, "collision_prevention": None if shield is None else to_dict(shield),
+                  "camera": base.camera.model, "collision_prevention": as_record(shield),
                   **suite.suite_result(tasks, result, paths, args.seed)}
         if args.over_mavlink:
             for row_, reason in zip(record["rows"], result["reasons"]):

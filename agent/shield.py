@@ -20,6 +20,7 @@ horizontal actions and a state with the goal's offset. Agent-side: nothing of it
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +57,17 @@ def supports(task: TaskSpec) -> bool:
     return task.actions == "horizontal" and task.state in SCALAR_NAMES
 
 
+def unsupported(task: TaskSpec) -> str:
+    """Why the shield cannot guard ``task``'s policy, in words (for the errors that refuse it)."""
+    return (f"needs the horizontal actions and a state with the goal's offset (jnn2d, jnn3d), not {task.actions} "
+            f"actions and state {task.state}")
+
+
+def as_record(shield: CollisionPrevention | None) -> dict | None:
+    """What an evaluation's record says of the shield it flew with (None: the bare network)."""
+    return None if shield is None else dataclasses.asdict(shield)
+
+
 def corridor_clearance_m(depth_m: np.ndarray, camera: CameraModel, half_width_m: float,
                          half_height_m: float) -> np.ndarray:
     """(N,) metres ahead to the nearest point of the depth bands ``depth_m`` (N, rows, W) planar metres inside
@@ -71,8 +83,7 @@ def allowed_actions(obs: dict[str, np.ndarray], task: TaskSpec, camera: CameraMo
                     shield: CollisionPrevention) -> np.ndarray:
     """(N, 3) bool: the actions the shield lets the N drones of the batched observation ``obs`` take."""
     if not supports(task):
-        raise ValueError(f"collision prevention needs the horizontal actions and a state with the goal's offset "
-                         f"(jnn2d, jnn3d); this policy has {task.actions} actions and state {task.state}")
+        raise ValueError(f"collision prevention {unsupported(task)}")
     rows = camera.band_rows
     depth = obs["image"][:, -1, :rows] * camera.max_range_m
     clear = corridor_clearance_m(depth, camera, shield.half_width_m, shield.half_height_m)
@@ -93,8 +104,7 @@ def shield_for(task: TaskSpec, wanted: bool | None) -> CollisionPrevention | Non
     if wanted is None:
         return CollisionPrevention() if supports(task) else None
     if wanted and not supports(task):
-        raise ValueError(f"--collision-prevention needs the horizontal actions and a state with the goal's offset "
-                         f"(jnn2d, jnn3d); this model has {task.actions} actions and state {task.state}")
+        raise ValueError(f"--collision-prevention {unsupported(task)}")
     return CollisionPrevention() if wanted else None
 
 

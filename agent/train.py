@@ -38,7 +38,7 @@ from agent.checkpoint import ModelMeta, atomic_write, save_model
 from agent.dqn import ddqn_update, make_optimizer, to_tensors
 from agent.networks import QNetwork, count_parameters
 from agent.policy import epsilon_greedy, linear_epsilon
-from agent.shield import CollisionPrevention, allowed_actions, supports
+from agent.shield import CollisionPrevention, allowed_actions, supports, unsupported
 from agent.replay import ReplayMemory, quantize
 from sim.camera import CameraModel
 from sim.config import ConfigError, from_dict, to_dict
@@ -141,8 +141,7 @@ class TrainConfig:
         if not 0.0 <= self.gamma <= 1.0:
             raise ConfigError("gamma", f"must be in [0, 1] (got {self.gamma})")
         if self.collision_prevention and not supports(self.task):
-            raise ConfigError("collision_prevention", f"needs the horizontal actions and a state with the goal's offset "
-                              f"(jnn2d, jnn3d), not {self.task.actions} actions and state {self.task.state}")
+            raise ConfigError("collision_prevention", unsupported(self.task))
         if self.seeding not in SEEDINGS:
             raise ConfigError("seeding", f"expected one of {SEEDINGS} (got {self.seeding})")
         if self.validation is not None:
@@ -238,7 +237,6 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
     else:
         _begin(out, cfg, resume)
     shield = CollisionPrevention() if cfg.collision_prevention else None
-    camera = CameraModel(max_range_m=env.mission.depth_max_m)
     validator = _Validator(cfg, env.mission, out, resumed_at=step) if cfg.validation is not None else None
     if validator is not None:
         best_return = validator.best[0]
@@ -256,7 +254,7 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
     while step < cfg.total_steps:
         # ---- act
         epsilon = linear_epsilon(step, cfg.epsilon_start, cfg.epsilon_end, cfg.epsilon_anneal_steps)
-        allowed = None if shield is None else allowed_actions(obs, cfg.task, camera, env.mission.goal_radius_m, shield)
+        allowed = None if shield is None else allowed_actions(obs, cfg.task, env.camera, env.mission.goal_radius_m, shield)
         actions = epsilon_greedy(online, obs, epsilon, cfg.task.n_actions, rng, allowed)
         obs, reward, terminated, truncated, info = env.step(actions)
         # ---- remember (the autoreset step is no transition)
@@ -287,7 +285,7 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
                 sampled = memory.sample(cfg.batch_size, cfg.n_step, cfg.gamma)
                 batch = to_tensors(sampled)
                 if shield is not None:
-                    batch["next_allowed"] = torch.from_numpy(next_allowed(sampled, cfg.task, camera,
+                    batch["next_allowed"] = torch.from_numpy(next_allowed(sampled, cfg.task, env.camera,
                                                                           env.mission.goal_radius_m, shield))
                 loss = ddqn_update(online, target, optimizer, batch, cfg.gamma, cfg.tau)
 

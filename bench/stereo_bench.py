@@ -80,6 +80,14 @@ def errors_by_bin(measured: np.ndarray, truth: np.ndarray, far_m: float) -> list
     return rows
 
 
+def within_10m(band: np.ndarray, truth: np.ndarray) -> dict:
+    """Median and 90th-percentile relative error of ``band`` where the truth lies within 10 m."""
+    within = (truth < 10.0) & (truth > 0.0)
+    err = np.abs(band[within] - truth[within]) / truth[within]
+    return {"median_rel_error": round(float(np.median(err)), 4), "p90_rel_error": round(float(np.percentile(err, 90)), 4),
+            "pixels": int(within.sum())}
+
+
 def accuracy(scenes, camera: CameraModel, stereo: StereoModel) -> dict:
     bands, truths, pair_depths, pair_truths = [], [], [], []
     for _, world, pos, yaw in scenes:
@@ -91,11 +99,8 @@ def accuracy(scenes, camera: CameraModel, stereo: StereoModel) -> dict:
         pair_depths.append(depth[:, :, m:-m])
         pair_truths.append(pair_truth[:, :, m:-m])
     band, truth = np.concatenate(bands), np.concatenate(truths)
-    within = (truth < 10.0) & (truth > 0.0)
-    err10 = np.abs(band[within] - truth[within]) / truth[within]
     return {"stereo": asdict(stereo), "band": errors_by_bin(band, truth, camera.max_range_m),
-            "band_within_10m": {"median_rel_error": round(float(np.median(err10)), 4),
-                                "p90_rel_error": round(float(np.percentile(err10, 90)), 4), "pixels": int(within.sum())},
+            "band_within_10m": within_10m(band, truth),
             "pair": errors_by_bin(np.concatenate(pair_depths), np.concatenate(pair_truths), camera.max_range_m)}
 
 
@@ -108,11 +113,8 @@ def accuracy_fit(scenes, camera: CameraModel, stereo: StereoModel, seed: int) ->
         bands.append(sense_depth(world, pos, yaw, camera, Camera("stereo_fit", stereo.baseline_m), keys))
         truths.append(truth)
     band, truth = np.concatenate(bands), np.concatenate(truths)
-    within = (truth < 10.0) & (truth > 0.0)
-    err10 = np.abs(band[within] - truth[within]) / truth[within]
-    return {"stereo": {"model": "stereo_fit", "baseline_m": stereo.baseline_m}, "band": errors_by_bin(band, truth, camera.max_range_m),
-            "band_within_10m": {"median_rel_error": round(float(np.median(err10)), 4),
-                                "p90_rel_error": round(float(np.percentile(err10, 90)), 4), "pixels": int(within.sum())}}
+    return {"stereo": {"model": "stereo_fit", "baseline_m": stereo.baseline_m},
+            "band": errors_by_bin(band, truth, camera.max_range_m), "band_within_10m": within_10m(band, truth)}
 
 
 def speed(world, camera: CameraModel, stereo: StereoModel, batch: int, min_s: float, seed: int) -> dict:

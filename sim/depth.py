@@ -33,10 +33,10 @@ def sense_depth(world: World, pos_ned: np.ndarray, yaw_rad: np.ndarray, camera: 
         return _sense(world, pos_ned, yaw_rad, camera, sensor[0], noise_key, noise_frac, out, span)
     if out is None:
         out = np.empty((len(pos_ned), camera.band_rows, camera.width), dtype=np.float32)
-    keys = np.zeros(len(pos_ned), dtype=np.uint64) if noise_key is None else np.asarray(noise_key, dtype=np.uint64)
     for one in dict.fromkeys(sensor):
         rows = np.flatnonzero([s == one for s in sensor])
-        out[rows] = _sense(world, pos_ned[rows], yaw_rad[rows], camera, one, keys[rows], noise_frac, None,
+        out[rows] = _sense(world, pos_ned[rows], yaw_rad[rows], camera, one,
+                           None if noise_key is None else np.asarray(noise_key)[rows], noise_frac, None,
                            None if span is None else span[rows])
     return out
 
