@@ -19,6 +19,9 @@ import numpy as np
 import torch
 
 from agent.checkpoint import ModelMeta, atomic_write, load_model
+from agent.navigator import Navigation, Navigator, navigation_for, retarget
+from agent.navigator import add_flag as add_navigation_flag
+from agent.navigator import as_record as navigation_record
 from agent.policy import greedy_actions
 from agent.shield import CollisionPrevention, add_flag, allowed_actions, as_record, shield_for
 from sim.config import ConfigError, to_dict
@@ -31,11 +34,12 @@ from sim.world import load_mission_world
 
 def evaluate_over_mavlink(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, batch: int = 10,
                           speed: float = float("inf"), progress: bool = True, virtual_camera: bool = False,
-                          prevention: CollisionPrevention | None = None) -> dict:
+                          prevention: CollisionPrevention | None = None, navigation: Navigation | None = None) -> dict:
     """The same protocol flown through the bridge over MAVLink: ``batch`` vehicles per bridge, episode
     e flown by a vehicle seeded ``seed + e``, each agent as ``agent.fly`` flies (ending at the outcome);
     with ``virtual_camera`` each agent renders its own depth (``agent.fly --camera virtual``); with
-    ``prevention`` its shield (``agent.shield``) over the network."""
+    ``prevention`` its shield (``agent.shield``) over the network, with ``navigation`` its navigator
+    (``agent.navigator``)."""
     from tqdm import tqdm
 
     from agent.fly import fly_many
@@ -46,7 +50,7 @@ def evaluate_over_mavlink(net, meta: ModelMeta, mission, episodes: int = 100, se
     for first in range(0, episodes, batch):
         n = min(batch, episodes - first)
         flights += fly_many(mission, net, meta, seed + first, n, speed, virtual_camera=virtual_camera,
-                            prevention=prevention)
+                            prevention=prevention, navigation=navigation)
         bar.update(n)
     bar.close()
     paths = [np.asarray(f.path_ned)[::10] if f.path_ned else np.zeros((1, 3)) for f in flights]
@@ -55,15 +59,18 @@ def evaluate_over_mavlink(net, meta: ModelMeta, mission, episodes: int = 100, se
     result["over_mavlink"] = True
     result["reasons"] = [f.reason for f in flights]
     result["collision_prevention"] = as_record(prevention)
+    result["navigation"] = navigation_record(navigation)
+    result["navigated"] = [f.navigated for f in flights]
     return result
 
 
 def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, batch: int = 100,
-             prevention: CollisionPrevention | None = None) -> dict:
+             prevention: CollisionPrevention | None = None, navigation: Navigation | None = None) -> dict:
     """Run ``episodes`` greedy episodes; returns the result dict (with per-episode lists and paths). ``mission``
     may be a list of missions sharing their rules (``sim.tasks.mission_rules``), one episode each
     (``episodes`` is then their number). ``prevention``: the shield over the network (``agent.shield``), or
-    None (the network's greedy action always)."""
+    None (the network's greedy action always); ``navigation``: waypoints round what each drone has seen
+    (``agent.navigator``), or None (the network sees the goal)."""
     several = isinstance(mission, (list, tuple))
     if several:
         episodes = len(mission)
@@ -79,10 +86,16 @@ def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, 
         track = [[p.copy()] for p in info["pos_ned"]]
         done = np.zeros(n, dtype=bool)
         result = [None] * n
+        guides = None if navigation is None else [
+            Navigator(env.observer.fence_ned[i], env.judge.goal_ned[i], env.camera, navigation) for i in range(n)]
         while not done.all():
             allowed = (None if prevention is None else
                        allowed_actions(obs, meta.task, env.camera, env.mission.goal_radius_m, prevention))
-            obs, _, term, trunc, info = env.step(greedy_actions(net, obs, allowed))
+            shown = obs
+            if guides is not None:
+                shown, steer = guided(obs, meta.task, env, guides, info["yaw_rad"], done)
+                allowed = steer if allowed is None else allowed & steer
+            obs, _, term, trunc, info = env.step(greedy_actions(net, shown, allowed))
             for i in np.flatnonzero(~done):
                 track[i].append(info["pos_ned"][i].copy())
                 if term[i] or trunc[i]:
@@ -95,7 +108,22 @@ def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, 
             paths.append(np.array(track[i]))
     result = summarize(meta, mission, seed, returns, outcomes, lengths, paths, best_possible)
     result["collision_prevention"] = as_record(prevention)
+    result["navigation"] = navigation_record(navigation)
     return result
+
+
+def guided(obs, task, env, guides, yaw_rad, done):
+    """Each running drone's navigator updated (``agent.navigator``): (the observation with its goal replaced by the
+    navigator's waypoint, (N, 3) bool the actions the navigators allow)."""
+    rows = env.camera.band_rows
+    depth = obs["image"][:, -1, :rows].astype(np.float64) * env.camera.max_range_m
+    pos = env.known_pos_ned
+    goals = env.judge.goal_ned.copy()
+    allowed = np.ones((len(guides), 3), dtype=bool)
+    for i in np.flatnonzero(~done):
+        goals[i] = guides[i].update(depth[i], pos[i], yaw_rad[i])
+        allowed[i] = guides[i].allowed()
+    return retarget(obs, task, pos, yaw_rad, goals, env.observer.fence_ned), allowed
 
 
 def summarize(meta: ModelMeta, mission, seed: int, returns, outcomes, lengths, paths, best_possible) -> dict:
@@ -168,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
                              "--addresses-per-world each, drawn with --seed; writes "
                              "OUT/suite.json and a map per world (agent.suite). --mission then gives the rules alone")
     add_flag(parser)
+    add_navigation_flag(parser)
     parser.add_argument("--addresses-per-world", type=int, default=4, metavar="K")
     parser.add_argument("--distance", type=float, nargs=2, metavar=("MIN_M", "MAX_M"),
                         help="--suite: start-to-address distances (default: the task pool's, 20 150)")
@@ -179,11 +208,13 @@ def main(argv: list[str] | None = None) -> int:
         net, meta = load_model(args.model)
         mission = with_camera(with_sensors(resolve_mission(args.mission), sensors_of(args)), args.camera_model)
         shield = shield_for(meta.task, args.collision_prevention)
+        navigation = navigation_for(meta.task, args.navigation)
         if args.over_mavlink:
             result = evaluate_over_mavlink(net, meta, mission, args.episodes, args.seed, args.batch,
-                                           virtual_camera=args.camera == "virtual", prevention=shield)
+                                           virtual_camera=args.camera == "virtual", prevention=shield,
+                                           navigation=navigation)
         else:
-            result = evaluate(net, meta, mission, args.episodes, args.seed, prevention=shield)
+            result = evaluate(net, meta, mission, args.episodes, args.seed, prevention=shield, navigation=navigation)
         path = write_outputs(result, Path(args.model), Path(args.out or Path(args.model).parent), mission,
                              suffix=("_mavlink" if args.over_mavlink else "") + camera_suffix(args))
     except (ConfigError, ValueError, OSError) as err:
@@ -217,11 +248,13 @@ def suite_main(args) -> int:
         tasks = suite.suite_tasks(base, worlds, args.addresses_per_world, args.seed,
                                   tuple(args.distance) if args.distance else suite.DEFAULT_DISTANCE_M)
         shield = shield_for(meta.task, args.collision_prevention)
+        navigation = navigation_for(meta.task, args.navigation)
         result, paths = suite.run_suite(net, meta, tasks, args.seed, args.over_mavlink, args.camera == "virtual",
-                                        prevention=shield)
+                                        prevention=shield, navigation=navigation)
         record = {"model": str(args.model), "suite": args.suite, "addresses_per_world": args.addresses_per_world,
                   "seed": args.seed, "rules": base.name, "over_mavlink": args.over_mavlink,
                   "camera": base.camera.model, "collision_prevention": as_record(shield),
+                  "navigation": navigation_record(navigation),
                   **suite.suite_result(tasks, result, paths, args.seed)}
         if args.over_mavlink:
             for row_, reason in zip(record["rows"], result["reasons"]):

@@ -42,6 +42,8 @@ import numpy as np
 import torch
 
 from agent.checkpoint import ModelMeta, atomic_write, load_model
+from agent.navigator import Navigation, Navigator, navigation_for, retarget
+from agent.navigator import add_flag as add_navigation_flag
 from agent.orders import DROPS
 from agent.policy import greedy_actions
 from agent.shield import CollisionPrevention, add_flag, allowed_actions, shield_for
@@ -118,6 +120,9 @@ class FlyConfig:
     prevention: CollisionPrevention | None = None
     """The shield over the network's choice (``agent.shield``: no forward step into what the camera shows
     ahead), or None: the network's greedy action always."""
+    navigation: Navigation | None = None
+    """Waypoints round what the drone has seen, shown to the network in place of the goal once it makes no
+    progress (``agent.navigator``), or None: the network always sees the goal."""
     settle_alt_m: float = 0.05
     settle_speed_mps: float = 0.05
     """After take-off the agent starts once altitude and speed are this close to a hover at the cruise
@@ -145,6 +150,9 @@ class FlightResult:
     """Why a gripper delivery that reached the point did not release its parcel."""
     refused: int | None = None
     """With collision prevention (``FlyConfig.prevention``), the forward steps it refused; None without it."""
+    navigated: int | None = None
+    """With navigation (``FlyConfig.navigation``), the decisions made toward a waypoint in place of the goal; None
+    without it."""
     holding: bool = False
     """The flight left the vehicle holding in the air, armed and whole (after a gripper drop, or a failure with
     ``FlyConfig.land_failed`` off)."""
@@ -170,6 +178,7 @@ class FlightResult:
                 f"{f', not dropped: {self.drop_error}' if self.drop_error else ''}"
                 f"{f', {self.resends} resends' if self.resends else ''}"
                 f"{f', {self.refused} forward steps refused' if self.refused else ''}"
+                f"{f', {self.navigated} decisions toward waypoints' if self.navigated else ''}"
                 + (f", {self.lockstep_misses} lockstep frames missed (not repeatable)" if self.lockstep_misses else ""))
 
 
@@ -191,17 +200,22 @@ class Pilot:
     so a flight decides and scores as a training episode does."""
 
     def __init__(self, mission: Mission, net, task: TaskSpec, loop: VelocityLoop = VelocityLoop(),
-                 trained_loop: VelocityLoop = VelocityLoop(), prevention: CollisionPrevention | None = None):
+                 trained_loop: VelocityLoop = VelocityLoop(), prevention: CollisionPrevention | None = None,
+                 navigation: Navigation | None = None):
         """``loop``: the autopilot's velocity limits; ``trained_loop``: those the network was trained with
         (they scale the observed setpoint); ``prevention``: the shield over the network's choice
-        (``agent.shield``), or None."""
+        (``agent.shield``), or None; ``navigation``: the waypoints it is shown (``agent.navigator``), or None."""
         self.mission, self.net, self.task, self.prevention = mission, net, task, prevention
         self.refused = 0
         """Decisions whose network choice the shield refused."""
+        self.navigated = 0
+        """Decisions made toward a waypoint in place of the goal."""
         self.camera = camera = CameraModel(max_range_m=mission.depth_max_m)
         self.observer = Observer(task, camera, mission.geofence, 1, trained_loop.MPC_XY_VEL_MAX)
         self.decoder = ActionDecoder(task.actions, 1, mission.step_s, mission.cruise_alt_m, loop)
         self.judge = Judge(mission, 1)
+        self.navigator = (None if navigation is None else
+                          Navigator(self.observer.fence_ned[0], self.judge.goal_ned[0], camera, navigation))
         self.steps = 0
         self.episode_return = 0.0
         self.setpoint = self.decoder.current()
@@ -227,13 +241,20 @@ class Pilot:
         pos_b, yaw_b = pos_ned[None], np.array([yaw_rad])
         self.observer.push(depth_m[None], pos_b, yaw_b, self.judge.goal_ned, np.array([self.steps == 0]),
                            self.decoder.vel_sp_frd)
-        obs = self.observer.obs()
-        action = int(greedy_actions(self.net, obs)[0])
-        if self.prevention is not None:
+        obs = shown = self.observer.obs()
+        steer = None
+        if self.navigator is not None:  # marked from the depth the network sees, as agent.evaluate marks it
+            depth = obs["image"][0, -1, :self.camera.band_rows].astype(np.float64) * self.camera.max_range_m
+            goal = self.navigator.update(depth, pos_ned, yaw_rad)
+            shown = retarget(obs, self.task, pos_b, yaw_b, goal[None], self.observer.fence_ned)
+            self.navigated += int(self.navigator.waypoint_ne is not None)
+            steer = self.navigator.allowed()[None]
+        action = int(greedy_actions(self.net, shown, steer)[0])
+        if self.prevention is not None:  # the shield judges by the goal itself (agent.shield)
             allowed = allowed_actions(obs, self.task, self.camera, self.mission.goal_radius_m, self.prevention)
             if not allowed[0, action]:  # the network's choice refused: the best of what the shield allows
                 self.refused += 1
-                action = int(greedy_actions(self.net, obs, allowed)[0])
+                action = int(greedy_actions(self.net, shown, allowed if steer is None else allowed & steer)[0])
         self.setpoint = self.decoder.decode(np.array([action]), yaw_b)
         self.steps += 1
         return action, self.setpoint
@@ -427,6 +448,8 @@ class Flight:
                 self.result.episode_return = self.pilot.episode_return
                 if self.pilot.prevention is not None:
                     self.result.refused = self.pilot.refused
+                if self.pilot.navigator is not None:
+                    self.result.navigated = self.pilot.navigated
             self._safe_end()
             self.result.resends = self.link.resends
             self.result.wall_s = time.monotonic() - wall0
@@ -443,7 +466,8 @@ class Flight:
         link.wait_health(cfg.connect_timeout_s)
         self.offset_ned = origin_offset_ned(link, self.projection, m.home.alt_m)
         self.camera.align(self.offset_ned)
-        self.pilot = Pilot(m, self.net, self.meta.task, self._speed_limits(), prevention=self.cfg.prevention)
+        self.pilot = Pilot(m, self.net, self.meta.task, self._speed_limits(), prevention=self.cfg.prevention,
+                           navigation=self.cfg.navigation)
         # 2. the geo-fence: upload, read back
         f = m.geofence
         items = box_items(self.projection, f.north_min_m, f.north_max_m, f.east_min_m, f.east_max_m)
@@ -454,6 +478,9 @@ class Flight:
         self.log(f"geo-fence uploaded and verified ({len(items)} vertices)")
         if cfg.prevention is not None:
             self.log(f"collision prevention on: no forward step with an obstacle within {cfg.prevention.clear_m:g} m ahead")
+        if cfg.navigation is not None:
+            self.log(f"navigation on: waypoints round what the camera has seen after {cfg.navigation.patience_steps} "
+                     f"decisions without progress")
         # 3. arm and take off to the cruise altitude (or, in the air already, go to it); wait until it holds still
         if self._airborne():
             here = self.mission_pos(link.telemetry.local)
@@ -610,8 +637,12 @@ class Flight:
         self.setpoint_log = [round(float(v), 4) for v in vel] + [round(yaw_rate, 5)]
         self.result.steps = self.pilot.steps
         latency_ms = (time.monotonic() - frame.received_s) * 1000.0  # frame in -> setpoint chosen
-        self.result.decisions.append({"time_boot_ms": t_ms, "pos_ned": pos.tolist(), "yaw_rad": yaw, "action": action,
-                                      "latency_ms": round(latency_ms, 3)})
+        decision = {"time_boot_ms": t_ms, "pos_ned": pos.tolist(), "yaw_rad": yaw, "action": action,
+                    "latency_ms": round(latency_ms, 3)}
+        nav = self.pilot.navigator
+        if nav is not None and nav.waypoint_ne is not None:
+            decision["waypoint_ne"] = [round(float(v), 3) for v in nav.waypoint_ne]
+        self.result.decisions.append(decision)
 
     def _finish(self) -> None:
         outcome, reason = self.event
@@ -838,13 +869,14 @@ def recorded_flight(m: Mission, net, meta: ModelMeta, link: VehicleLink, cam, ou
 def fly_many(mission: Mission, net, meta: ModelMeta, first_seed: int, count: int, speed: float = math.inf,
              noise: bool = True, dynamics: str = "reduced",
              config: FlyConfig = FlyConfig(land=False, settle_alt_m=0.02, settle_speed_mps=0.02),
-             virtual_camera: bool = False, prevention: CollisionPrevention | None = None) -> list[FlightResult]:
+             virtual_camera: bool = False, prevention: CollisionPrevention | None = None,
+             navigation: Navigation | None = None) -> list[FlightResult]:
     """``count`` flights at once: one embedded bridge with ``count`` vehicles (vehicle i seeded
     ``first_seed + i``), one agent thread per vehicle, all in lockstep with the bridge's clock; with
     ``virtual_camera`` each agent renders its own depth and the bridge sends no stream; ``prevention``
-    (``agent.shield``) replaces ``config``'s."""
+    (``agent.shield``) and ``navigation`` (``agent.navigator``) replace ``config``'s."""
     import threading
-    config = replace(config, prevention=prevention)
+    config = replace(config, prevention=prevention, navigation=navigation)
     results: list[FlightResult | None] = [None] * count
     world = load_mission_world(mission) if virtual_camera else None
     with EmbeddedBridge(bridge_config(mission, speed, first_seed, noise, vehicles=count, dynamics=dynamics,
@@ -895,18 +927,21 @@ def main(argv: list[str] | None = None) -> int:
                         "(MAV_CMD_DO_GRIPPER) and hold there (default %(default)s)")
     p.add_argument("--no-plot", dest="plot", action="store_false", help="do not draw the trajectory")
     add_flag(p)
+    add_navigation_flag(p)
     args = p.parse_args(argv)
     speed = math.inf if args.speed in ("max", "inf") else float(args.speed)
     try:
         mission = with_camera(resolve_mission(args.mission), args.camera_model)
-        shield = shield_for(load_model(args.model or SHIPPED_MODEL)[1].task, args.collision_prevention)
+        task = load_model(args.model or SHIPPED_MODEL)[1].task
+        shield = shield_for(task, args.collision_prevention)
+        navigation = navigation_for(task, args.navigation)
     except (ConfigError, ValueError, OSError) as e:
         print(f"agent.fly: {e}", file=sys.stderr)
         return 2
     out = Path(args.out or REPO / "runs" / "fly" / mission.name)
     try:
         result = fly(mission, args.model, args.connect, args.camera, out, speed, args.seed, args.noise,
-                     args.dynamics, config=FlyConfig(drop=args.drop, prevention=shield), plot=args.plot)
+                     args.dynamics, config=FlyConfig(drop=args.drop, prevention=shield, navigation=navigation), plot=args.plot)
     except (ValueError, OSError, LinkError) as e:
         print(f"agent.fly: {e}", file=sys.stderr)
         return 2

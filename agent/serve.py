@@ -53,6 +53,8 @@ import numpy as np
 
 from agent.fly import (EMBEDDED_SETTLE_M, EMBEDDED_SETTLE_QUIET_M, REPO, SHIPPED_MODEL, EmbeddedBridge, FlyConfig,
                        bridge_config, origin_offset_ned, recorded_flight)
+from agent.navigator import add_flag as add_navigation_flag
+from agent.navigator import navigation_for
 from agent.orders import (CANCELLED, DELIVERED, FAILED, FLYING, RETURNED, Order, OrderBook, OrderError, StateError,
                           parse_order)
 from agent.shield import add_flag, shield_for
@@ -474,6 +476,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="embedded bridge: seed of the start jitter and noise")
     p.add_argument("--no-noise", dest="noise", action="store_false", help="embedded bridge: no noise")
     add_flag(p)
+    add_navigation_flag(p)
     args = p.parse_args(argv)
     try:
         host, port = parse_http(args.http)
@@ -489,12 +492,13 @@ def main(argv: list[str] | None = None) -> int:
     net, meta = load_model(args.model or SHIPPED_MODEL)
     try:
         shield = shield_for(meta.task, args.collision_prevention)
+        navigation = navigation_for(meta.task, args.navigation)
     except ValueError as e:
         print(f"agent.serve: {e}", file=sys.stderr)
         return 2
     out = Path(args.out or REPO / "runs" / "serve")
     book = OrderBook(out / "orders.sqlite")
-    config, bridge = FlyConfig(prevention=shield), None
+    config, bridge = FlyConfig(prevention=shield, navigation=navigation), None
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         if args.connect is None:

@@ -146,21 +146,24 @@ def suite_result(tasks: list[Mission], result: dict, paths, seed: int) -> dict:
 
 
 def run_suite(net, meta: ModelMeta, tasks: list[Mission], seed: int, over_mavlink: bool = False,
-              virtual_camera: bool = False, progress: bool = True, prevention=None) -> tuple[dict, list[np.ndarray]]:
+              virtual_camera: bool = False, progress: bool = True, prevention=None,
+              navigation=None) -> tuple[dict, list[np.ndarray]]:
     """Fly the suite's tasks greedily, episode j seeded ``seed + j``: in-process (batched) or over MAVLink
     (one embedded bridge per task, as ``agent.fly`` flies). Returns (the evaluation's result, each episode's
     positions at every agent step and at its end, (K, 3) NED). ``prevention``: the shield over the network
-    (``agent.shield.CollisionPrevention``), or None."""
+    (``agent.shield.CollisionPrevention``), or None; ``navigation``: the waypoints shown to it
+    (``agent.navigator.Navigation``), or None."""
     from agent.evaluate import evaluate, summarize
     if not over_mavlink:
-        result = evaluate(net, meta, tasks, seed=seed, prevention=prevention)
+        result = evaluate(net, meta, tasks, seed=seed, prevention=prevention, navigation=navigation)
         return result, result["_paths"]
     from tqdm import tqdm
 
     from agent.fly import fly_many
     flights = []
     for j, task in enumerate(tqdm(tasks, unit="episode", desc="suite over MAVLink", disable=not progress)):
-        flights += fly_many(task, net, meta, seed + j, 1, virtual_camera=virtual_camera, prevention=prevention)
+        flights += fly_many(task, net, meta, seed + j, 1, virtual_camera=virtual_camera, prevention=prevention,
+                            navigation=navigation)
     paths = [np.array([d["pos_ned"] for d in f.decisions] + f.path_ned[-1:]).reshape(-1, 3) for f in flights]
     result = summarize(meta, tasks, seed, [f.episode_return for f in flights], [f.outcome for f in flights],
                        [f.steps for f in flights], paths, None)
