@@ -13,7 +13,8 @@ shortest way round what was seen -- the cells not seen count as free, so the way
 unknown, where new frames may close it and the next plan goes round that too -- and the policy is shown a
 waypoint in place of the goal: on the way's first leg, at least ``lead_m`` ahead. While the waypoint lies
 more than ``turn_deg`` off the heading the drone only turns, toward it (PX4 too yaws to face its next
-waypoint). Where the line to the goal is clear of what was seen, or no way is left, the goal is shown.
+waypoint). The plan keeps ``fence_margin_m`` inside the fence. Where the line to the goal is clear of what was
+seen, or no way is left, the goal is shown.
 
 It reads only what a real drone has: its depth frames, its own position and heading, the goal and the
 fence, so ``agent.evaluate`` (in-process and the suite) and ``agent.fly``'s Pilot (over MAVLink) show the
@@ -56,6 +57,8 @@ class Navigation:
     """A marked cell blocks the plan within this distance (the drone's 0.4 m radius and a margin)."""
     lead_m: float = 6.0
     """The waypoint shown lies at least this far ahead."""
+    fence_margin_m: float = 3.0
+    """The plan keeps this far inside the fence (the coast after a step is 2.6 m)."""
     turn_deg: float = 60.0
     """While the waypoint lies more than this off the heading the drone only turns, toward it (as PX4 yaws to face
     its next waypoint; 180: the policy chooses)."""
@@ -73,6 +76,8 @@ class Navigation:
             raise ValueError(f"patience_steps must be an integer >= 0 (got {self.patience_steps!r})")
         if not self.progress_m >= 0.0:
             raise ValueError(f"progress_m must be >= 0 (got {self.progress_m})")
+        if not self.fence_margin_m >= 0.0:
+            raise ValueError(f"fence_margin_m must be >= 0 (got {self.fence_margin_m})")
         if not self.inflate_m >= 0.0:
             raise ValueError(f"inflate_m must be >= 0 (got {self.inflate_m})")
 
@@ -107,6 +112,11 @@ class Navigator:
         """Cells where a depth frame showed something at flight level."""
         self.blocked = np.zeros(self.shape, dtype=bool)
         """``seen`` grown by ``inflate_m``: where the plan may not go."""
+        self.edge = np.zeros(self.shape, dtype=bool)
+        """The cells whose centres lie within ``fence_margin_m`` of the fence: where the plan would rather not go."""
+        k = int(math.ceil(navigation.fence_margin_m / cell - 0.5))
+        if k > 0:
+            self.edge[:k], self.edge[-k:], self.edge[:, :k], self.edge[:, -k:] = True, True, True, True
         r = navigation.inflate_m / cell
         k = int(math.ceil(r))
         di, dj = np.mgrid[-k:k + 1, -k:k + 1]
@@ -155,22 +165,33 @@ class Navigator:
         self.blocked[gi[ok], gj[ok]] = True
 
     def plan(self, pos_ned: np.ndarray) -> np.ndarray | None:
-        """The waypoint to show from ``pos_ned`` (3,), north/east m, or None for the goal itself."""
+        """The waypoint to show from ``pos_ned`` (3,), north/east m, or None for the goal itself. The fence's margin is
+        kept where a way round what was seen keeps it (not when the drone or the goal lies in it)."""
         (si, sj), (gi, gj) = self.cell(pos_ned[0], pos_ned[1]), self.cell(self.goal_ned[0], self.goal_ned[1])
-        blocked = self.blocked
-        if blocked[si, sj] or blocked[gi, gj]:
-            # the goal's cell is never a wall; nor, near the drone, what is only the margin round what it saw:
-            # it may leave a margin it stands in
-            blocked = blocked.copy()
-            blocked[gi, gj] = False
-            di, dj = self._disc
-            ci, cj = si + di, sj + dj
-            ok = (ci >= 0) & (cj >= 0) & (ci < self.shape[0]) & (cj < self.shape[1])
-            ci, cj = ci[ok], cj[ok]
-            blocked[ci, cj] = self.seen[ci, cj]
-            blocked[si, sj] = False
-        if _visible(blocked, float(si), float(sj), float(gi), float(gj), 0.25):
-            return None
+        for blocked in (self.blocked | self.edge, self.blocked):
+            if blocked[si, sj] or blocked[gi, gj]:
+                # the goal's cell is never a wall; nor, near the drone, what is only a margin (round what it saw,
+                # or the fence's): it may leave a margin it stands in
+                blocked = blocked.copy()
+                blocked[gi, gj] = False
+                di, dj = self._disc
+                ci, cj = si + di, sj + dj
+                ok = (ci >= 0) & (cj >= 0) & (ci < self.shape[0]) & (cj < self.shape[1])
+                ci, cj = ci[ok], cj[ok]
+                blocked[ci, cj] = self.seen[ci, cj]
+                blocked[si, sj] = False
+            if _visible(blocked, float(si), float(sj), float(gi), float(gj), 0.25):
+                return None
+            corner = self._first_corner(blocked, si, sj, gi, gj)
+            if corner is not None:
+                leg = corner - pos_ned[:2]
+                dist = float(np.hypot(*leg))
+                return None if dist < 1e-6 else pos_ned[:2] + leg * (max(dist, self.nav.lead_m) / dist)
+        return None
+
+    def _first_corner(self, blocked: np.ndarray, si: int, sj: int, gi: int, gj: int) -> np.ndarray | None:
+        """The first corner (north/east m) of the taut A* way over ``blocked`` from cell (si, sj) to (gi, gj); None
+        if there is none."""
         w = self.shape[1]
         came = np.full(self.shape[0] * w, -1, dtype=np.int64)
         if not math.isfinite(_astar(blocked, si, sj, gi, gj, came)):
@@ -182,12 +203,7 @@ class Navigator:
         ci, cj = chain // w, chain % w
         corners = _taut(blocked, ci, cj)
         k = corners[1] if corners.shape[0] > 1 else corners[0]
-        corner = np.array([self.n0 + (ci[k] + 0.5) * self.nav.cell_m, self.e0 + (cj[k] + 0.5) * self.nav.cell_m])
-        leg = corner - pos_ned[:2]
-        dist = float(np.hypot(*leg))
-        if dist < 1e-6:
-            return None
-        return pos_ned[:2] + leg * (max(dist, self.nav.lead_m) / dist)
+        return np.array([self.n0 + (ci[k] + 0.5) * self.nav.cell_m, self.e0 + (cj[k] + 0.5) * self.nav.cell_m])
 
     def allowed(self) -> np.ndarray:
         """(3,) bool: the actions the navigator lets the drone take after the last update (all, or one turn)."""

@@ -116,6 +116,37 @@ def test_a_waypoint_far_off_the_heading_is_turned_to_first(tmp_path):
         assert nav.allowed().tolist() == allowed, math.degrees(yaw - side)
 
 
+def test_the_plan_keeps_inside_the_fence_but_lets_a_drone_near_it_leave(tmp_path):
+    """The fence's 3 m margin is kept out of the plan from the start (and nothing else is); a drone standing in the
+    margin, the wall ahead and the goal in the margin too, is still shown a way round."""
+    nav = Navigator(FENCE.box_ned(), np.array([30.0, 0.0, -5.0]), CAMERA, Navigation(patience_steps=0))
+    assert nav.edge[:3].all() and nav.edge[-3:].all() and nav.edge[:, :3].all() and nav.edge[:, -3:].all()
+    assert not nav.edge[3:-3, 3:-3].any() and not nav.blocked.any()
+    assert not Navigator(FENCE.box_ned(), nav.goal_ned, CAMERA, Navigation(fence_margin_m=0.0)).edge.any()
+    path = tmp_path / "w.yaml"
+    path.write_text("name: w\nhouses: [{north_m: 13, east_m: -30, length_m: 6, width_m: 40, height_m: 12}]\n")
+    pos = np.array([5.0, -48.5, -5.0])  # 1.5 m from the fence's west side
+    nav = Navigator(FENCE.box_ned(), np.array([30.0, -48.5, -5.0]), CAMERA, Navigation(patience_steps=0))
+    nav.update(render_depth(load_world(str(path)), pos[None], np.zeros(1), CAMERA)[0], pos, 0.0)
+    assert nav.seen.any() and nav.waypoint_ne is not None and nav.waypoint_ne[1] > pos[1]  # east, away from it
+
+
+def test_a_gap_along_the_fence_is_taken_only_when_no_other_way_is_known(tmp_path):
+    """A wall across the field but for a 4 m gap at the fence's east side and a 6 m gap at its west: from east of the
+    middle the plan goes round by the east gap without the fence's margin, by the west gap with it."""
+    path = tmp_path / "w.yaml"
+    path.write_text("name: w\nhouses: [{north_m: 13, east_m: 1, length_m: 6, width_m: 90, height_m: 12}]\n")
+    world, goal = load_world(str(path)), np.array([30.0, 30.0, -5.0])
+    east = {}
+    for margin in (0.0, 3.0):
+        nav = Navigator(FENCE.box_ned(), goal, CAMERA, Navigation(fence_margin_m=margin))
+        for e in range(-40, 45, 4):  # having flown along the wall, facing it
+            pos = np.array([2.0, float(e), -5.0])
+            nav.mark(render_depth(world, pos[None], np.zeros(1), CAMERA)[0], pos, 0.0)
+        east[margin] = nav.plan(np.array([5.0, 30.0, -5.0]))[1]
+    assert east[0.0] > 30.0 and east[3.0] < 30.0, east
+
+
 def test_an_open_field_shows_the_goal_however_long_it_takes():
     nav = Navigator(FENCE.box_ned(), np.array([30.0, 0.0, -5.0]), CAMERA, Navigation(patience_steps=0))
     empty = np.full((CAMERA.band_rows, CAMERA.width), CAMERA.max_range_m)
