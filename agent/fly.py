@@ -83,11 +83,12 @@ CRASHED_STATES = (M.MAV_STATE_EMERGENCY, M.MAV_STATE_FLIGHT_TERMINATION)
 DROP_HEIGHT_M = 2.0
 """A gripper drop releases the parcel this high above the ground (home's altitude), metres: low enough to drop
 a parcel, high enough above an address's clear 1.5 m column that the drone's 0.4 m never touches the ground."""
-GNSS_LOSS_LIMIT_S = 2.0
-"""A flight whose autopilot reports no 3D fix (GPS_RAW_INT) for this long, of vehicle time, ends: its position is
-unusable (it holds what it last knew), so the agent stops and the vehicle lands where it is. PX4 itself dead
-reckons for EKF2_NOAID_TOUT (5 s) and then descends without a position: landing at 2 s, in hold, is the
-gentler of the two."""
+GNSS_LOSS_LIMIT_S = 4.0
+"""While the autopilot reports no 3D fix (GPS_RAW_INT) its position is unusable (it holds what it last knew): the
+agent makes no decision and holds the vehicle where it is (zero velocity at the cruise altitude), and goes on
+when the fix returns. A fix lost for this long, of vehicle time, ends the flight: the vehicle lands where it
+is. PX4 itself dead reckons for EKF2_NOAID_TOUT (5 s) and then descends without a position: landing short of
+it, in hold, is the gentler of the two. (A street's outages last 2-8 s.)"""
 GNSS_SETTLE_SIGMAS = 3.0
 """With a GNSS that reports its accuracy (GPS_RAW_INT h_acc, v_acc), a hold counts as reached within this many
 times it (metres, and metres per second of speed): the position it holds jumps with every fix."""
@@ -153,6 +154,8 @@ class FlightResult:
     navigated: int | None = None
     """With navigation (``FlyConfig.navigation``), the decisions made toward a waypoint in place of the goal; None
     without it."""
+    held_without_fix: int = 0
+    """Steps the agent held the vehicle, deciding nothing, while the GNSS had no fix (``GNSS_LOSS_LIMIT_S``)."""
     holding: bool = False
     """The flight left the vehicle holding in the air, armed and whole (after a gripper drop, or a failure with
     ``FlyConfig.land_failed`` off)."""
@@ -179,6 +182,7 @@ class FlightResult:
                 f"{f', {self.resends} resends' if self.resends else ''}"
                 f"{f', {self.refused} forward steps refused' if self.refused else ''}"
                 f"{f', {self.navigated} decisions toward waypoints' if self.navigated else ''}"
+                f"{f', held {self.held_without_fix} steps without a GNSS fix' if self.held_without_fix else ''}"
                 + (f", {self.lockstep_misses} lockstep frames missed (not repeatable)" if self.lockstep_misses else ""))
 
 
@@ -487,6 +491,9 @@ class Flight:
             self.log(f"in the air already: to {m.cruise_alt_m:g} m where it is")
             self._hold_over((here[0], here[1]), "the cruise altitude where the vehicle is")
         else:
+            if self.no_fix_since_us is not None:  # the autopilot refuses to arm without a fix (PX4 does): let it pass
+                self.log("waiting for a GNSS fix to arm")
+                link.until(lambda: self.no_fix_since_us is None, cfg.connect_timeout_s, "a GNSS fix to arm")
             link.arm()
             link.takeoff(m.home.alt_m + m.cruise_alt_m)
             self.log(f"taking off to {m.cruise_alt_m:g} m")
@@ -626,8 +633,17 @@ class Flight:
                     pos, yaw = self.mission_pos(tel.local), float(tel.attitude.yaw)
                     if self.pilot.step_ended(pos):
                         raise FlightEnded("timeout", f"time limit of {m.time_limit_steps} steps")
-                    self._decide(frame, pos, yaw, t_ms)
+                    if self.no_fix_since_us is None:
+                        self._decide(frame, pos, yaw, t_ms)
+                    else:
+                        self._hold_without_fix()
                     next_ms += step_ms
+
+    def _hold_without_fix(self) -> None:
+        """A step without a GNSS fix (``GNSS_LOSS_LIMIT_S``): no decision; hold where it is, at the cruise altitude."""
+        self.setpoint = (VELOCITY_XY_Z_YAW_RATE_MASK, -self.m.cruise_alt_m - float(self.offset_ned[2]), np.zeros(3), 0.0)
+        self.action, self.setpoint_log = None, [0.0, 0.0, 0.0, 0.0]
+        self.result.held_without_fix += 1
 
     def _decide(self, frame, pos: np.ndarray, yaw: float, t_ms: int) -> None:
         action, setpoint = self.pilot.decide(frame.depth_m, pos, yaw)
