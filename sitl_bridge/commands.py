@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_bridge.calibration import Calibration
@@ -99,6 +100,10 @@ class Commands:
             return self.vehicle.failures.command(p)
         if cmd == M.MAV_CMD_PREFLIGHT_CALIBRATION:
             return self.calibration.command(p)
+        if cmd == M.MAV_CMD_DO_SET_HOME:
+            return self.set_home(p, is_int)
+        if cmd == M.MAV_CMD_DO_FLIGHTTERMINATION:
+            return self.terminate(p[0])
         if cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
             return M.MAV_RESULT_ACCEPTED if set_current_item(self.vehicle, int(p[0])) else M.MAV_RESULT_DENIED
         return M.MAV_RESULT_UNSUPPORTED
@@ -165,7 +170,8 @@ class Commands:
             return M.MAV_RESULT_DENIED
         v.armed, v.armed_us = True, v.now_us
         v.attitude_vel_sp = v.manual_vel_sp = v.manual_tick_us = None
-        v.home_ned, v.home_yaw = v.pos.copy(), v.yaw
+        if not v.manual_home:  # PX4 sets home at arming, unless a client set it (DO_SET_HOME with coordinates)
+            v.home_ned, v.home_yaw = v.pos.copy(), v.yaw
         v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
         v.last_safe_pos = v.pos.copy()
         v.touchdown_us = None
@@ -180,6 +186,45 @@ class Commands:
             v.statustext(M.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
             return M.MAV_RESULT_DENIED
         self.modes.disarm("Disarmed by external command")
+        return M.MAV_RESULT_ACCEPTED
+
+    # ------------------------------------------------------------------ home and termination
+    def set_home(self, p, is_int: bool) -> int:
+        """MAV_CMD_DO_SET_HOME as PX4's commander takes it: param 1 > 0.5, home where the vehicle is; else home at
+        latitude p[4], longitude p[5] (1e-7 degrees in COMMAND_INT), altitude AMSL p[6], heading p[3] degrees (kept
+        if NaN), DENIED unless all three are finite and on the globe. TEMPORARILY_REJECTED without a global
+        position. The new home is announced (HOME_POSITION); one set by coordinates is kept through arming
+        (PX4's manual home), one set where the vehicle is is not."""
+        v = self.vehicle
+        if p[0] > 0.5:
+            if not v.failures.global_position_valid:
+                return M.MAV_RESULT_TEMPORARILY_REJECTED
+            v.home_ned, v.home_yaw, v.manual_home = v.pos.copy(), v.yaw, False
+        else:
+            lat, lon, alt = (p[4] * 1e-7, p[5] * 1e-7, p[6]) if is_int else (p[4], p[5], p[6])
+            if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)):
+                return M.MAV_RESULT_DENIED
+            if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+                return M.MAV_RESULT_DENIED
+            if not v.failures.global_position_valid:
+                return M.MAV_RESULT_TEMPORARILY_REJECTED
+            north, east = v.projection.project(lat, lon)
+            v.home_ned = np.array([north, east, v.origin_alt_amsl_m - alt])
+            if math.isfinite(p[3]):
+                v.home_yaw = math.radians(p[3])
+            v.manual_home = True
+        v.announce(M.MAVLINK_MSG_ID_HOME_POSITION)
+        return M.MAV_RESULT_ACCEPTED
+
+    def terminate(self, param1: float) -> int:
+        """MAV_CMD_DO_FLIGHTTERMINATION as PX4's commander takes it: param 1 > 0.5 on an armed vehicle terminates
+        the flight (motors off: it falls; HEARTBEAT's system status FLIGHT_TERMINATION; no mode is accepted
+        again); DENIED otherwise."""
+        v = self.vehicle
+        if not param1 > 0.5 or not v.armed:
+            return M.MAV_RESULT_DENIED
+        self.modes.crash("Flight termination commanded")
+        v.terminated = True
         return M.MAV_RESULT_ACCEPTED
 
     # ------------------------------------------------------------------ navigation

@@ -31,8 +31,9 @@ system id 77, so the checker's 245 and the mission flyer's 246 are strangers to 
 - ``burst``      several of the above glued into one datagram, with garbage between.
 
 The fuzz never sends a *valid* arm command (param1 exactly 1), nor a forced disarm (param2 21196, the
-kill switch: in the air the vehicle falls and is wrecked, as the bridge's tests check), and never
-changes the ATTITUDE stream interval: the vehicle stays on the ground unless a phase flies it, and can
+kill switch: in the air the vehicle falls and is wrecked, as the bridge's tests check), nor a flight
+termination (DO_FLIGHTTERMINATION param1 > 0.5: the same), nor a home by coordinates (DO_SET_HOME: it
+outlives arming and would move the check flight's take-off), and never changes the ATTITUDE stream interval: the vehicle stays on the ground unless a phase flies it, and can
 fly after the fuzz, so the checks after it stay meaningful. It does try to change HEARTBEAT's (off,
 absurd rates), which the bridge must refuse.
 Most datagrams come from sockets bound to the ports the bridge sends to (its peers stay there); a few
@@ -217,6 +218,11 @@ class Fuzzer:
             p[0] = self.rng.choice((0.0, 2.0, math.nan, -1.0, 1.0 + 1e-6))  # never a valid arm
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM and math.isfinite(p[1]) and int(p[1]) == FORCE_MAGIC:
             p[1] = self.rng.choice((0.0, float(FORCE_MAGIC) + 1.0, math.nan))  # nor the kill switch
+        if cmd == M.MAV_CMD_DO_FLIGHTTERMINATION and p[0] > 0.5:
+            p[0] = self.rng.choice((0.0, 0.5, -1.0, math.nan))  # never a termination: nothing would be left to fly
+        if cmd == M.MAV_CMD_DO_SET_HOME and not p[0] > 0.5:
+            p[4] = self.rng.choice((math.nan, math.inf, 91.0, -1e38))  # never a home by coordinates (nor in
+            p[6] = math.nan  # COMMAND_INT's x, y): it outlives arming, and an absurd one moves the check's take-off
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL and math.isfinite(p[0]) and int(p[0] + 0.5) in PROTECTED_STREAMS:
             p[0] = self.rng.choice((math.nan, 1e9, -1.0, float(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)))
         if cmd == M.MAV_CMD_DO_SET_MODE and self.rng.random() < 0.5:

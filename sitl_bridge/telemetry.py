@@ -148,7 +148,9 @@ class Telemetry:
             base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED
         if v.mode in GUIDED_MODES:
             base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
-        if v.crashed:
+        if v.terminated:
+            status = M.MAV_STATE_FLIGHT_TERMINATION
+        elif v.crashed:
             status = M.MAV_STATE_EMERGENCY
         elif v.failsafe_at_us is not None or v.descending:
             status = M.MAV_STATE_CRITICAL

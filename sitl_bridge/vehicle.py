@@ -51,6 +51,10 @@ class Vehicle:
         """When a crashed vehicle's fall was last stepped (sim clock)."""
         self.home_ned = self.pos.copy()
         self.home_yaw = float(self.yaw)
+        self.manual_home = False
+        """Home was set by a client's coordinates (DO_SET_HOME): arming keeps it, as PX4 keeps a manual home."""
+        self.terminated = False
+        """A client terminated the flight (DO_FLIGHTTERMINATION): crashed, and HEARTBEAT says FLIGHT_TERMINATION."""
         self.target: OffboardTarget | None = None
         self.hold_pos = self.pos.copy()
         self.hold_yaw = float(self.yaw)

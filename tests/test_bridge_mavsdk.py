@@ -561,3 +561,38 @@ def test_mavsdk_failure_injection_example_flow(tmp_path):
             assert math.hypot(n - n0, e - e0) < 2.0 and d > -0.2, (n, e, d)
         finally:
             del sdk
+
+
+def test_mavsdk_set_home_and_terminate():
+    """MAVSDK's Action.set_home (DO_SET_HOME by coordinates) moves the home Telemetry reports, and arming keeps it
+    (PX4's manual home); Action.terminate in the air stops the motors: the vehicle falls, disarmed, and does not
+    arm again."""
+    cfg = loopback_config(speed=SPEED, noise=False)
+    with Bridge(cfg) as bridge:
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.gcs_port}") == ConnectionResult.SUCCESS
+            system = sdk.first_autopilot(10.0)
+            assert system is not None, "MAVSDK found no autopilot"
+            tel, action = Telemetry(system), Action(system)
+            wait_until(lambda: (h := tel.health()).is_global_position_ok and h.is_home_position_ok, 10.0, "health ok")
+            ap = bridge.autopilots[0]
+            lat, lon = ap.projection.reproject(15.0, 5.0)
+            action.set_home(False, lat, lon, ap.origin_alt_amsl_m)
+
+            def home_ne():
+                n, e = ap.projection.project(tel.home().latitude_deg, tel.home().longitude_deg)
+                return math.hypot(n - 15.0, e - 5.0) < 0.05
+
+            wait_until(home_ne, 10.0, "Telemetry's home 15 m north, 5 m east")
+            action.arm()
+            action.takeoff()
+            wait_until(lambda: tel.flight_mode() == FlightMode.HOLD and ned(tel)[2] < -2.0, 30.0, "the take-off")
+            assert home_ne() and abs(ap.home_ned[0] - 15.0) < 0.05  # arming kept it
+            action.terminate()
+            wait_until(lambda: tel.landed_state() == LandedState.ON_GROUND and not tel.armed(), 10.0, "the fall")
+            assert abs(ned(tel)[2]) < 0.1 and ap.terminated and ap.crashed
+            with pytest.raises(Exception):
+                action.arm()
+        finally:
+            del sdk

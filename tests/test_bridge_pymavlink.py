@@ -983,3 +983,54 @@ def test_do_gripper_as_px4s_payload_deliverer(flying):
     assert acks == [(M.MAV_RESULT_IN_PROGRESS, 255), (CANCELLED, 0), (M.MAV_RESULT_IN_PROGRESS, 255),
                     (M.MAV_RESULT_ACCEPTED, 0)], acks
     assert len(bridge.autopilots[0].gripper.drops) == 2
+
+
+def test_flight_termination_as_px4s_commander(flying):
+    """DO_FLIGHTTERMINATION: param 1 of 0 DENIED; 1 ACCEPTED in the air: the motors stop, it falls straight down and
+    is wrecked, HEARTBEAT says FLIGHT_TERMINATION, and no mode or arming is taken again; disarmed, DENIED."""
+    bridge, m = flying
+    start = wait_for(m, "LOCAL_POSITION_NED")
+    assert command(m, M.MAV_CMD_DO_FLIGHTTERMINATION, 0) == M.MAV_RESULT_DENIED
+    assert command(m, M.MAV_CMD_DO_FLIGHTTERMINATION, 1) == M.MAV_RESULT_ACCEPTED
+    wait_for(m, "EXTENDED_SYS_STATE", lambda s: s.landed_state == M.MAV_LANDED_STATE_ON_GROUND, timeout_s=10.0)
+    pos = wait_for(m, "LOCAL_POSITION_NED")
+    assert abs(pos.z) < 0.05 and math.hypot(pos.x - start.x, pos.y - start.y) < 0.5
+    assert (pos.time_boot_ms - start.time_boot_ms) / 1e3 < 3.0  # a fall, not a descent
+    hb = wait_for(m, "HEARTBEAT")
+    assert hb.system_status == M.MAV_STATE_FLIGHT_TERMINATION and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert set_mode(m, FlightMode.HOLD) == M.MAV_RESULT_DENIED
+    assert command(m, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_DENIED
+    assert command(m, M.MAV_CMD_DO_FLIGHTTERMINATION, 1) == M.MAV_RESULT_DENIED  # nothing left armed to terminate
+
+
+def test_set_home_by_coordinates_outlives_arming_and_return_lands_there():
+    """DO_SET_HOME as PX4's commander takes it: coordinates (COMMAND_LONG degrees, COMMAND_INT 1e-7 degrees) set
+    home there, announced in HOME_POSITION, and arming keeps it: the return lands there. Coordinates off the globe
+    or not finite are DENIED; param 1 of 1 sets home where the vehicle is, and arming sets it again."""
+    cfg = loopback_config(**FAST)
+    nan = float("nan")
+    with Bridge(cfg) as bridge:
+        m = connect(cfg.offboard_port)
+        ap = bridge.autopilots[0]
+        lat, lon = ap.projection.reproject(20.0, -10.0)
+        alt = ap.origin_alt_amsl_m
+        assert command(m, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, nan, nan, lon, alt) == M.MAV_RESULT_DENIED
+        assert command(m, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, nan, 95.0, lon, alt) == M.MAV_RESULT_DENIED
+        assert command(m, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, nan, lat, lon, alt) == M.MAV_RESULT_ACCEPTED
+        home = wait_for(m, "HOME_POSITION", lambda h: abs(h.x - 20.0) < 0.5, timeout_s=5.0)  # float32 degrees
+        assert abs(home.y + 10.0) < 0.5 and abs(home.z) < 0.05
+        m.mav.command_int_send(m.target_system, m.target_component, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_SET_HOME, 0, 0,
+                               0, 0, 0, nan, round(lat * 1e7), round(lon * 1e7), alt)
+        assert wait_for(m, "COMMAND_ACK", lambda a: a.command == M.MAV_CMD_DO_SET_HOME).result == M.MAV_RESULT_ACCEPTED
+        home = wait_for(m, "HOME_POSITION", lambda h: abs(h.x - 20.0) < 0.02, timeout_s=5.0)  # 1e-7 degrees
+        assert abs(home.y + 10.0) < 0.02
+        take_off(m)
+        assert abs(ap.home_ned[0] - 20.0) < 0.05  # arming kept it
+        assert set_mode(m, FlightMode.RETURN) == M.MAV_RESULT_ACCEPTED
+        wait_for(m, "EXTENDED_SYS_STATE", lambda s: s.landed_state == M.MAV_LANDED_STATE_ON_GROUND, timeout_s=60.0)
+        pos = wait_for(m, "LOCAL_POSITION_NED")
+        assert math.hypot(pos.x - 20.0, pos.y + 10.0) < 1.0, (pos.x, pos.y)  # landed at the home it was given
+        assert command(m, M.MAV_CMD_DO_SET_HOME, 1) == M.MAV_RESULT_ACCEPTED
+        wait_for(m, "HOME_POSITION", lambda h: math.hypot(h.x - pos.x, h.y - pos.y) < 0.5, timeout_s=5.0)
+        assert not ap.manual_home
+        m.close()
