@@ -45,7 +45,7 @@ from agent.checkpoint import ModelMeta, atomic_write, load_model
 from agent.navigator import Navigation, Navigator, navigation_for, retarget
 from agent.navigator import add_flag as add_navigation_flag
 from agent.orders import DROPS
-from agent.policy import greedy_actions
+from agent.policy import best_allowed, q_values
 from agent.shield import CollisionPrevention, add_flag, allowed_actions, shield_for
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
 from agent.virtual_camera import VirtualCamera
@@ -253,12 +253,13 @@ class Pilot:
             shown = retarget(obs, self.task, pos_b, yaw_b, goal[None], self.observer.fence_ned)
             self.navigated += int(self.navigator.waypoint_ne is not None)
             steer = self.navigator.allowed()[None]
-        action = int(greedy_actions(self.net, shown, steer)[0])
+        q = q_values(self.net, shown)
+        action = int(best_allowed(q, steer)[0])
         if self.prevention is not None:  # the shield judges by the goal itself (agent.shield)
             allowed = allowed_actions(obs, self.task, self.camera, self.mission.goal_radius_m, self.prevention)
             if not allowed[0, action]:  # the network's choice refused: the best of what the shield allows
                 self.refused += 1
-                action = int(greedy_actions(self.net, shown, allowed if steer is None else allowed & steer)[0])
+                action = int(best_allowed(q, allowed if steer is None else allowed & steer)[0])
         self.setpoint = self.decoder.decode(np.array([action]), yaw_b)
         self.steps += 1
         return action, self.setpoint

@@ -17,14 +17,24 @@ def obs_to_tensors(obs: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tens
 
 
 @torch.no_grad()
+def q_values(net: QNetwork, obs: dict[str, np.ndarray]) -> np.ndarray:
+    """Q(s, .) for a batch of observations: (N, A) float32."""
+    image, scalars = obs_to_tensors(obs)
+    return net(image, scalars).numpy()
+
+
+def best_allowed(q: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray:
+    """argmax_a of ``q`` (N, A): [N] int64; over the ``allowed`` actions (N, A) bool alone where given (the first
+    of equal values, as torch's argmax)."""
+    if allowed is not None:
+        q = np.where(np.asarray(allowed, dtype=bool), q, -np.inf)
+    return q.argmax(axis=1).astype(np.int64)
+
+
 def greedy_actions(net: QNetwork, obs: dict[str, np.ndarray], allowed: np.ndarray | None = None) -> np.ndarray:
     """argmax_a Q(s, a) for a batch of observations: [N] int64; over the ``allowed`` actions (N, A) bool alone
-    where given (``agent.shield``)."""
-    image, scalars = obs_to_tensors(obs)
-    q = net(image, scalars)
-    if allowed is not None:
-        q = q.masked_fill(~torch.from_numpy(np.asarray(allowed, dtype=bool)), -torch.inf)
-    return q.argmax(dim=1).numpy()
+    where given (``agent.shield``, ``agent.navigator``)."""
+    return best_allowed(q_values(net, obs), allowed)
 
 
 def epsilon_greedy(net: QNetwork, obs: dict[str, np.ndarray], epsilon: float, n_actions: int,
