@@ -208,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
         net, meta = load_model(args.model)
         mission = with_camera(with_sensors(resolve_mission(args.mission), sensors_of(args)), args.camera_model)
         shield = shield_for(meta.task, args.collision_prevention)
-        navigation = navigation_for(meta.task, args.navigation)
+        navigation = navigation_for(meta.task, args.navigation, mission.camera.model)
         if args.over_mavlink:
             result = evaluate_over_mavlink(net, meta, mission, args.episodes, args.seed, args.batch,
                                            virtual_camera=args.camera == "virtual", prevention=shield,
@@ -248,7 +248,7 @@ def suite_main(args) -> int:
         tasks = suite.suite_tasks(base, worlds, args.addresses_per_world, args.seed,
                                   tuple(args.distance) if args.distance else suite.DEFAULT_DISTANCE_M)
         shield = shield_for(meta.task, args.collision_prevention)
-        navigation = navigation_for(meta.task, args.navigation)
+        navigation = navigation_for(meta.task, args.navigation, base.camera.model)
         result, paths = suite.run_suite(net, meta, tasks, args.seed, args.over_mavlink, args.camera == "virtual",
                                         prevention=shield, navigation=navigation)
         record = {"model": str(args.model), "suite": args.suite, "addresses_per_world": args.addresses_per_world,

@@ -951,7 +951,7 @@ def main(argv: list[str] | None = None) -> int:
         mission = with_camera(resolve_mission(args.mission), args.camera_model)
         task = load_model(args.model or SHIPPED_MODEL)[1].task
         shield = shield_for(task, args.collision_prevention)
-        navigation = navigation_for(task, args.navigation)
+        navigation = navigation_for(task, args.navigation, mission.camera.model)
     except (ConfigError, ValueError, OSError) as e:
         print(f"agent.fly: {e}", file=sys.stderr)
         return 2

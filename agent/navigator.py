@@ -62,6 +62,8 @@ class Navigation:
     turn_deg: float = 60.0
     """While the waypoint lies more than this off the heading the drone only turns, toward it (as PX4 yaws to face
     its next waypoint; 180: the policy chooses)."""
+    confirm_frames: int = 1
+    """A cell is marked once this many frames have shown something at flight level in it (1: the first)."""
     patience_steps: int = 10
     """The navigator takes over once the drone has come no nearer the goal by ``progress_m`` in this many decisions
     (0: from the first); until then the policy sees the goal."""
@@ -72,6 +74,8 @@ class Navigation:
         for name in ("cell_m", "band_m", "range_m", "lead_m", "turn_deg"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
+        if not (isinstance(self.confirm_frames, int) and 1 <= self.confirm_frames <= 255):
+            raise ValueError(f"confirm_frames must be an integer in [1, 255] (got {self.confirm_frames!r})")
         if not (isinstance(self.patience_steps, int) and self.patience_steps >= 0):
             raise ValueError(f"patience_steps must be an integer >= 0 (got {self.patience_steps!r})")
         if not self.progress_m >= 0.0:
@@ -109,6 +113,8 @@ class Navigator:
         self.n0, self.e0, cell = float(f[0]), float(f[1]), navigation.cell_m
         self.shape = (max(int(math.ceil((f[3] - f[0]) / cell)), 1), max(int(math.ceil((f[4] - f[1]) / cell)), 1))
         self.seen = np.zeros(self.shape, dtype=bool)
+        self.hits = np.zeros(self.shape, dtype=np.uint8)
+        """Frames that have shown something in each cell not yet ``seen`` (``confirm_frames``)."""
         """Cells where a depth frame showed something at flight level."""
         self.blocked = np.zeros(self.shape, dtype=bool)
         """``seen`` grown by ``inflate_m``: where the plan may not go."""
@@ -158,6 +164,14 @@ class Navigator:
         if not new.any():
             return
         i, j = i[new], j[new]
+        if self.nav.confirm_frames > 1:  # a cell counts once that many frames have shown something in it
+            flat = np.unique(i * self.shape[1] + j)
+            i, j = flat // self.shape[1], flat % self.shape[1]
+            self.hits[i, j] += 1
+            sure = self.hits[i, j] >= self.nav.confirm_frames
+            i, j = i[sure], j[sure]
+            if i.size == 0:
+                return
         self.seen[i, j] = True
         gi = (i[:, None] + self._disc[0][None, :]).ravel()
         gj = (j[:, None] + self._disc[1][None, :]).ravel()
@@ -233,14 +247,21 @@ class Navigator:
         return np.array([self.waypoint_ne[0], self.waypoint_ne[1], self.goal_ned[2]])
 
 
-def navigation_for(task: TaskSpec, wanted: bool | None) -> Navigation | None:
+STEREO = Navigation(range_m=10.0, confirm_frames=2)
+"""The settings for a stereo camera (``sim.stereo``'s SGBM pair, or ``stereo_fit``): its depth errs by metres at
+10-20 m and speckles, and points marked from one frame walled in the way (docs/RESULTS.md, "Navigation")."""
+
+
+def navigation_for(task: TaskSpec, wanted: bool | None, camera_model: str = "raycast") -> Navigation | None:
     """The command lines' ``--navigation`` (True), ``--no-navigation`` (False) or neither (None: on where the policy
-    supports it) -> the navigation to fly with, or None. ValueError when asked for a policy it cannot guide."""
-    if wanted is None:
-        return Navigation() if supports(task) else None
-    if wanted and not supports(task):
+    supports it) -> the navigation to fly with, or None: the defaults for the ray-cast camera, ``STEREO`` for a
+    stereo one (``camera_model``, ``sim.mission.Camera.model``). ValueError when asked for a policy it cannot
+    guide."""
+    if wanted is not None and wanted and not supports(task):
         raise ValueError(f"--navigation {unsupported(task)}")
-    return Navigation() if wanted else None
+    if wanted is False or (wanted is None and not supports(task)):
+        return None
+    return Navigation() if camera_model == "raycast" else STEREO
 
 
 def add_flag(parser) -> None:

@@ -492,7 +492,7 @@ def main(argv: list[str] | None = None) -> int:
     net, meta = load_model(args.model or SHIPPED_MODEL)
     try:
         shield = shield_for(meta.task, args.collision_prevention)
-        navigation = navigation_for(meta.task, args.navigation)
+        navigation = navigation_for(meta.task, args.navigation, base.camera.model)
     except ValueError as e:
         print(f"agent.serve: {e}", file=sys.stderr)
         return 2

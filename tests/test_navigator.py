@@ -12,7 +12,7 @@ import torch
 from agent.checkpoint import ModelMeta, load_model
 from agent.evaluate import evaluate, guided
 from agent.fly import Pilot
-from agent.navigator import Navigation, Navigator, navigation_for, retarget
+from agent.navigator import STEREO, Navigation, Navigator, navigation_for, retarget
 from agent.policy import greedy_actions
 from agent.shield import CollisionPrevention, allowed_actions
 from sim.camera import CameraModel, render_depth
@@ -212,12 +212,28 @@ def test_the_flight_code_navigates_as_the_environment_does(repo_root):
     assert navigated > 0
 
 
+def test_a_cell_seen_in_one_frame_only_waits_for_a_second_with_confirm_frames(tmp_path):
+    """With ``confirm_frames`` 2 (the stereo camera's setting) a wall seen once is not yet marked; seen again, it is."""
+    world = load_world(str(wall_world(tmp_path)))
+    pos = np.array([5.0, 0.0, -5.0])
+    depth = render_depth(world, pos[None], np.zeros(1), CAMERA)[0]
+    nav = Navigator(FENCE.box_ned(), np.array([30.0, 0.0, -5.0]), CAMERA, STEREO)
+    nav.mark(depth, pos, 0.0)
+    once = nav.hits > 0
+    assert STEREO.confirm_frames == 2 and not nav.seen.any() and once.any()
+    nav.mark(depth, pos, 0.0)
+    assert np.array_equal(nav.seen, once)  # the same frame again: every cell it showed is now marked
+
+
 def test_the_command_lines_default_is_on_for_the_generalists_state():
     assert navigation_for(TASK, None) == Navigation()
+    assert navigation_for(TASK, None, "stereo") == navigation_for(TASK, True, "stereo_fit") == STEREO
     assert navigation_for(TaskSpec(state="cnn"), None) is None
     assert navigation_for(TASK, False) is None
     with pytest.raises(ValueError, match="--navigation needs a policy whose goal is in its scalars"):
         navigation_for(TaskSpec(state="jnn2d"), True)
     with pytest.raises(ValueError, match="patience_steps"):
         Navigation(patience_steps=-1)
+    with pytest.raises(ValueError, match="confirm_frames"):
+        Navigation(confirm_frames=0)
     assert replace(Navigation(), lead_m=5.0).lead_m == 5.0
