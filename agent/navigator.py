@@ -13,13 +13,14 @@ shortest way round what was seen -- the cells not seen count as free, so the way
 unknown, where new frames may close it and the next plan goes round that too -- and the policy is shown a
 waypoint in place of the goal: on the way's first leg, at least ``lead_m`` ahead. While the waypoint lies
 more than ``turn_deg`` off the heading the drone only turns, toward it (PX4 too yaws to face its next
-waypoint). The plan keeps ``fence_margin_m`` inside the fence. Where the line to the goal is clear of what was
-seen, or no way is left, the goal is shown.
+waypoint). The plan keeps ``fence_margin_m`` inside the fence where a way does. Where the line to the goal is
+clear of what was seen, or no way is left, the goal is shown. A cell is marked once ``confirm_frames`` frames
+have shown it; with a stereo camera (``STEREO``) two, nearer than 10 m: its depth errs by metres far off.
 
 It reads only what a real drone has: its depth frames, its own position and heading, the goal and the
 fence, so ``agent.evaluate`` (in-process and the suite) and ``agent.fly``'s Pilot (over MAVLink) show the
 same waypoints; nothing of it is asked of the autopilot. The settings were chosen on validation worlds
-(procedural:5000-5099, never trained on, not in the held-out suite; docs/RESULTS.md). The goal's offset lives
+(procedural:5000-5099 and town:5000-5099, never trained on, not in the held-out suites; docs/RESULTS.md). The goal's offset lives
 in the scalars of ``jnn3d`` alone (``jnn2d`` and ``cnn`` draw the bearing into every stacked image), and
 the turns are the horizontal actions', so it guides ``jnn3d`` policies with the horizontal actions (the
 generalist). Moving traffic leaves marks where it was seen.
@@ -102,7 +103,8 @@ def as_record(navigation: Navigation | None) -> dict | None:
 
 
 class Navigator:
-    """One drone's map and plan for one episode: ``update`` each decision, then ``shown_goal_ned``."""
+    """One drone's map and plan for one episode: each decision ``update`` gives the goal to show the policy, and
+    ``allowed`` the actions the navigator lets it take."""
 
     def __init__(self, fence_ned: np.ndarray, goal_ned: np.ndarray, camera: CameraModel,
                  navigation: Navigation = Navigation()):
@@ -113,9 +115,9 @@ class Navigator:
         self.n0, self.e0, cell = float(f[0]), float(f[1]), navigation.cell_m
         self.shape = (max(int(math.ceil((f[3] - f[0]) / cell)), 1), max(int(math.ceil((f[4] - f[1]) / cell)), 1))
         self.seen = np.zeros(self.shape, dtype=bool)
+        """Cells where a depth frame showed something at flight level."""
         self.hits = np.zeros(self.shape, dtype=np.uint8)
         """Frames that have shown something in each cell not yet ``seen`` (``confirm_frames``)."""
-        """Cells where a depth frame showed something at flight level."""
         self.blocked = np.zeros(self.shape, dtype=bool)
         """``seen`` grown by ``inflate_m``: where the plan may not go."""
         self.edge = np.zeros(self.shape, dtype=bool)
