@@ -121,7 +121,7 @@ def guided(obs, task, env, guides, yaw_rad, done):
     goals = env.judge.goal_ned.copy()
     allowed = np.ones((len(guides), 3), dtype=bool)
     for i in np.flatnonzero(~done):
-        goals[i] = guides[i].update(depth[i], pos[i], yaw_rad[i])
+        goals[i] = guides[i].update(depth[i], pos[i], yaw_rad[i], bool(env.known_fix[i]))
         allowed[i] = guides[i].allowed()
     return retarget(obs, task, pos, yaw_rad, goals, env.observer.fence_ned), allowed
 

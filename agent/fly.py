@@ -641,8 +641,11 @@ class Flight:
                     next_ms += step_ms
 
     def _hold_without_fix(self) -> None:
-        """A step without a GNSS fix (``GNSS_LOSS_LIMIT_S``): no decision; hold where it is, at the cruise altitude."""
-        self.setpoint = (VELOCITY_XY_Z_YAW_RATE_MASK, -self.m.cruise_alt_m - float(self.offset_ned[2]), np.zeros(3), 0.0)
+        """A step without a GNSS fix (``GNSS_LOSS_LIMIT_S``): no decision; hold where it is, at its altitude (the
+        barometer's: it stays good)."""
+        local = self.link.telemetry.local
+        z = float(local.z) if local is not None else -self.m.cruise_alt_m - float(self.offset_ned[2])
+        self.setpoint = (VELOCITY_XY_Z_YAW_RATE_MASK, z, np.zeros(3), 0.0)
         self.action, self.setpoint_log = None, [0.0, 0.0, 0.0, 0.0]
         self.result.held_without_fix += 1
 

@@ -229,10 +229,12 @@ class Navigator:
             out[self.turn] = True
         return out
 
-    def update(self, depth_m: np.ndarray, pos_ned: np.ndarray, yaw_rad: float) -> np.ndarray:
-        """Mark the newest frame and plan: the goal to show the policy, (3,) NED."""
+    def update(self, depth_m: np.ndarray, pos_ned: np.ndarray, yaw_rad: float, fix: bool = True) -> np.ndarray:
+        """Mark the newest frame (not without a GNSS ``fix``: the position is the last fix's, and the points would
+        land off where they are) and plan: the goal to show the policy, (3,) NED."""
         pos = np.asarray(pos_ned, dtype=np.float64)
-        self.mark(depth_m, pos, float(yaw_rad))
+        if fix:
+            self.mark(depth_m, pos, float(yaw_rad))
         dist = float(np.hypot(*(self.goal_ned[:2] - pos[:2])))
         if dist < self.best_m - self.nav.progress_m or not math.isfinite(self.best_m):
             self.best_m, self.since_best = dist, 0

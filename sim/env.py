@@ -134,6 +134,9 @@ class DeliveryVecEnv(VectorEnv):
         ``randomise``)."""
         self.known_pos_ned = self.vehicle.pos_ned.copy()
         """(N, 3) the positions the last observation was built from: the truth, or the GNSS fix."""
+        self.known_fix = np.ones(n, dtype=bool)
+        """(N,) whether each vehicle's GNSS had a fix at its last observation (False in an outage: the known
+        position is the last fix's)."""
 
     def _spaces(self) -> None:
         t = self.task
@@ -240,9 +243,10 @@ class DeliveryVecEnv(VectorEnv):
         sense_depth(self.world, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.camera, cameras, keys,
                     self.noise.depth_frac, out=self._depth, span=self.world_span)
         known = self.vehicle.pos_ned
+        self.known_fix = np.ones(self.num_envs, dtype=bool)
         if self.gnss is not None:  # north and east from the GNSS; the height is the barometer's (sim.gnss)
-            fix, _ = self.gnss.measure(known, self.judge.steps * self.step_s)
-            known = np.column_stack([fix[:, :2], known[:, 2]])
+            measured, self.known_fix = self.gnss.measure(known, self.judge.steps * self.step_s)
+            known = np.column_stack([measured[:, :2], known[:, 2]])
         self.known_pos_ned = known.copy()
         self.observer.push(self._depth, known, self.vehicle.yaw_rad, self.judge.goal_ned, fresh,
                            self.decoder.vel_sp_frd, mask=only)

@@ -192,9 +192,9 @@ class Commands:
     def set_home(self, p, is_int: bool) -> int:
         """MAV_CMD_DO_SET_HOME as PX4's commander takes it: param 1 > 0.5, home where the vehicle is; else home at
         latitude p[4], longitude p[5] (1e-7 degrees in COMMAND_INT), altitude AMSL p[6], heading p[3] degrees (kept
-        if NaN), DENIED unless all three are finite and on the globe. TEMPORARILY_REJECTED without a global
-        position. The new home is announced (HOME_POSITION); one set by coordinates is kept through arming
-        (PX4's manual home), one set where the vehicle is is not."""
+        if NaN, where PX4 stores NaN), DENIED unless all three are finite and on the globe. Where the vehicle is
+        needs a position (TEMPORARILY_REJECTED without). The new home is announced (HOME_POSITION); one set by
+        coordinates is kept through arming (PX4's manual home), one set where the vehicle is is not."""
         v = self.vehicle
         if p[0] > 0.5:
             if not v.failures.global_position_valid:
@@ -204,14 +204,12 @@ class Commands:
             lat, lon, alt = (p[4] * 1e-7, p[5] * 1e-7, p[6]) if is_int else (p[4], p[5], p[6])
             if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)):
                 return M.MAV_RESULT_DENIED
-            if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            if not (-90 <= lat <= 90 and -180 <= lon <= 180):  # stricter than PX4, which projects whatever it gets
                 return M.MAV_RESULT_DENIED
-            if not v.failures.global_position_valid:
-                return M.MAV_RESULT_TEMPORARILY_REJECTED
-            north, east = v.projection.project(lat, lon)
+            north, east = v.projection.project(lat, lon)  # the local frame's reference is always set here
             v.home_ned = np.array([north, east, v.origin_alt_amsl_m - alt])
             if math.isfinite(p[3]):
-                v.home_yaw = math.radians(p[3])
+                v.home_yaw = math.radians(p[3]) % (2 * math.pi)
             v.manual_home = True
         v.announce(M.MAVLINK_MSG_ID_HOME_POSITION)
         return M.MAV_RESULT_ACCEPTED

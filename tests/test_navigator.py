@@ -147,6 +147,17 @@ def test_a_gap_along_the_fence_is_taken_only_when_no_other_way_is_known(tmp_path
     assert east[0.0] > 30.0 and east[3.0] < 30.0, east
 
 
+def test_without_a_gnss_fix_nothing_is_marked(tmp_path):
+    """In an outage the known position is the last fix's: a frame marked from it would put the wall off where it is."""
+    world = load_world(str(wall_world(tmp_path)))
+    pos = np.array([5.0, 0.0, -5.0])
+    nav = Navigator(FENCE.box_ned(), np.array([30.0, 0.0, -5.0]), CAMERA)
+    nav.update(render_depth(world, pos[None], np.zeros(1), CAMERA)[0], pos, 0.0, fix=False)
+    assert not nav.seen.any()
+    nav.update(render_depth(world, pos[None], np.zeros(1), CAMERA)[0], pos, 0.0)
+    assert nav.seen.any()
+
+
 def test_an_open_field_shows_the_goal_however_long_it_takes():
     nav = Navigator(FENCE.box_ned(), np.array([30.0, 0.0, -5.0]), CAMERA, Navigation(patience_steps=0))
     empty = np.full((CAMERA.band_rows, CAMERA.width), CAMERA.max_range_m)
