@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from agent.checkpoint import ModelMeta, atomic_write, load_model
-from agent.navigator import Navigation, Navigator, navigation_for, retarget
+from agent.navigator import Navigation, Navigator, guide, navigation_for
 from agent.navigator import add_flag as add_navigation_flag
 from agent.navigator import as_record as navigation_record
 from agent.policy import greedy_actions
@@ -113,17 +113,10 @@ def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, 
 
 
 def guided(obs, task, env, guides, yaw_rad, done):
-    """Each running drone's navigator updated (``agent.navigator``): (the observation with its goal replaced by the
-    navigator's waypoint, (N, 3) bool the actions the navigators allow)."""
-    rows = env.camera.band_rows
-    depth = obs["image"][:, -1, :rows].astype(np.float64) * env.camera.max_range_m
-    pos = env.known_pos_ned
-    goals = env.judge.goal_ned.copy()
-    allowed = np.ones((len(guides), 3), dtype=bool)
-    for i in np.flatnonzero(~done):
-        goals[i] = guides[i].update(depth[i], pos[i], yaw_rad[i], bool(env.known_fix[i]))
-        allowed[i] = guides[i].allowed()
-    return retarget(obs, task, pos, yaw_rad, goals, env.observer.fence_ned), allowed
+    """Each running drone's navigator updated (``agent.navigator.guide``, from the environment's known positions and
+    fixes): (the observation with its goal replaced by the navigator's waypoint, (N, 3) bool the actions allowed)."""
+    return guide(obs, task, env.camera, guides, env.known_pos_ned, yaw_rad, env.observer.fence_ned, env.known_fix,
+                 running=~done)
 
 
 def summarize(meta: ModelMeta, mission, seed: int, returns, outcomes, lengths, paths, best_possible) -> dict:

@@ -42,7 +42,7 @@ import numpy as np
 import torch
 
 from agent.checkpoint import ModelMeta, atomic_write, load_model
-from agent.navigator import Navigation, Navigator, navigation_for, retarget
+from agent.navigator import Navigation, Navigator, guide, navigation_for
 from agent.navigator import add_flag as add_navigation_flag
 from agent.orders import DROPS
 from agent.policy import best_allowed, q_values
@@ -247,12 +247,9 @@ class Pilot:
                            self.decoder.vel_sp_frd)
         obs = shown = self.observer.obs()
         steer = None
-        if self.navigator is not None:  # marked from the depth the network sees, as agent.evaluate marks it
-            depth = obs["image"][0, -1, :self.camera.band_rows].astype(np.float64) * self.camera.max_range_m
-            goal = self.navigator.update(depth, pos_ned, yaw_rad)
-            shown = retarget(obs, self.task, pos_b, yaw_b, goal[None], self.observer.fence_ned)
+        if self.navigator is not None:  # as agent.evaluate guides (no decision is made without a GNSS fix)
+            shown, steer = guide(obs, self.task, self.camera, [self.navigator], pos_b, yaw_b, self.observer.fence_ned)
             self.navigated += int(self.navigator.waypoint_ne is not None)
-            steer = self.navigator.allowed()[None]
         q = q_values(self.net, shown)
         action = int(best_allowed(q, steer)[0])
         if self.prevention is not None:  # the shield judges by the goal itself (agent.shield)

@@ -36,7 +36,7 @@ import numpy as np
 
 from sim.actions import HORIZONTAL_ACTION_NAMES
 from sim.camera import CameraModel
-from sim.observe import SCALAR_NAMES, build_scalars, relative_bearing
+from sim.observe import SCALAR_NAMES, build_scalars, newest_depth_m, relative_bearing
 from sim.planner import _astar, _taut, _visible
 from sim.task import TaskSpec
 
@@ -274,6 +274,22 @@ def add_flag(parser) -> None:
     parser.add_argument("--navigation", action=argparse.BooleanOptionalAction, default=None,
                         help="waypoints round what the camera has seen, shown to the network in place of the goal once "
                              "it makes no progress (agent.navigator); default: on for jnn3d policies (the generalist)")
+
+
+def guide(obs: dict[str, np.ndarray], task: TaskSpec, camera: CameraModel, navigators: list[Navigator],
+          pos_ned: np.ndarray, yaw_rad: np.ndarray, fence_ned: np.ndarray, fix: np.ndarray | None = None,
+          running: np.ndarray | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The navigators of a batch updated from its observation ``obs`` (made at ``pos_ned`` (N, 3), ``yaw_rad`` (N,),
+    each drone's GNSS ``fix`` (N,) bool, default all): (the observation with each goal replaced by what its
+    navigator shows, (N, 3) bool the actions they allow). Only the ``running`` (N,) bool drones (default all) are
+    updated. The one way both ``agent.evaluate`` and ``agent.fly``'s Pilot guide their policy."""
+    depth = newest_depth_m(obs, camera.max_range_m, camera.band_rows, np.float64)
+    goals = np.array([nav.goal_ned for nav in navigators])
+    allowed = np.ones((len(navigators), len(HORIZONTAL_ACTION_NAMES)), dtype=bool)
+    for i in range(len(navigators)) if running is None else np.flatnonzero(running):
+        goals[i] = navigators[i].update(depth[i], pos_ned[i], float(yaw_rad[i]), True if fix is None else bool(fix[i]))
+        allowed[i] = navigators[i].allowed()
+    return retarget(obs, task, pos_ned, yaw_rad, goals, fence_ned), allowed
 
 
 def retarget(obs: dict[str, np.ndarray], task: TaskSpec, pos_ned: np.ndarray, yaw_rad: np.ndarray,

@@ -27,7 +27,7 @@ import numpy as np
 
 from sim.actions import HORIZONTAL_ACTION_NAMES
 from sim.camera import CameraModel
-from sim.observe import SCALAR_NAMES, XY_SCALE_M
+from sim.observe import SCALAR_NAMES, XY_SCALE_M, newest_depth_m
 from sim.task import TaskSpec
 
 FORWARD = HORIZONTAL_ACTION_NAMES.index("forward")
@@ -84,8 +84,7 @@ def allowed_actions(obs: dict[str, np.ndarray], task: TaskSpec, camera: CameraMo
     """(N, 3) bool: the actions the shield lets the N drones of the batched observation ``obs`` take."""
     if not supports(task):
         raise ValueError(f"collision prevention {unsupported(task)}")
-    rows = camera.band_rows
-    depth = obs["image"][:, -1, :rows] * camera.max_range_m
+    depth = newest_depth_m(obs, camera.max_range_m, camera.band_rows)
     clear = corridor_clearance_m(depth, camera, shield.half_width_m, shield.half_height_m)
     names = SCALAR_NAMES[task.state]
     gx = obs["scalars"][:, names.index("dx")].astype(np.float64) * XY_SCALE_M

@@ -64,6 +64,13 @@ def build_image(state: str, depth_m: np.ndarray, max_range_m: float, goal_column
     return out
 
 
+def newest_depth_m(obs: dict[str, np.ndarray], max_range_m: float, band_rows: int,
+                   dtype=np.float32) -> np.ndarray:
+    """The depth bands (N, band_rows, W) metres of the newest frames of a batched observation (``build_image``'s
+    rows, back in metres), as ``dtype``."""
+    return obs["image"][:, -1, :band_rows].astype(dtype) * max_range_m
+
+
 def build_scalars(state: str, pos_ned: np.ndarray, yaw_rad: np.ndarray, goal_ned: np.ndarray,
                   fence_ned: np.ndarray) -> np.ndarray:
     """Scalars of ``state`` (N, 9 or 10) float32; ``goal_ned`` (N, 3); ``fence_ned`` the fence box, (6,) or each
