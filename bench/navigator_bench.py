@@ -56,9 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     timings: list[tuple[float, bool]] = []  # (seconds, planned)
     update = Navigator.update
 
-    def timed(self, depth_m, pos_ned, yaw_rad):
+    def timed(self, *args, **kwargs):
         t0 = time.perf_counter()
-        out = update(self, depth_m, pos_ned, yaw_rad)
+        out = update(self, *args, **kwargs)
         timings.append((time.perf_counter() - t0, self.engaged))
         return out
 
