@@ -2,7 +2,8 @@
 
 A model file (``best.pt``, ``last.pt``) holds the network weights and its ``ModelMeta``: what is needed
 to rebuild the network and its task (``sim.task.TaskSpec``: the state, the action set, the frame stack,
-the observation options), the mission it was trained on and the training config. A resume file (``resume.pt`` + the ``replay-STEP.npz`` it names) holds
+the observation options), the mission it was trained on and the training config. A resume file
+(``resume.pt`` + the ``replay-STEP.npz`` it names) holds
 everything else a killed run needs to continue: target network, optimizer, replay memory, RNG states,
 counters, the episode log and the environment mid-episode (``agent.train._save_resume``).
 """
@@ -67,7 +68,7 @@ class ModelMeta:
         return spaces.Dict(obs)
 
     @classmethod
-    def from_saved(cls, saved: dict[str, Any], source: str = "") -> "ModelMeta":
+    def from_saved(cls, saved: dict[str, Any], source: str = "") -> ModelMeta:
         """From a model file's metadata; a file from before the task spec (flat ``net``, ``actions``, ...
         keys) is read with the defaults it had then. Raises ``ConfigError`` naming ``source``."""
         try:

@@ -20,7 +20,8 @@ have shown it; with a stereo camera (``STEREO``) two, nearer than 10 m: its dept
 It reads only what a real drone has: its depth frames, its own position and heading, the goal and the
 fence, so ``agent.evaluate`` (in-process and the suite) and ``agent.fly``'s Pilot (over MAVLink) show the
 same waypoints; nothing of it is asked of the autopilot. The settings were chosen on validation worlds
-(procedural:5000-5099 and town:5000-5099, never trained on, not in the held-out suites; docs/RESULTS.md). The goal's offset lives
+(procedural:5000-5099 and town:5000-5099, never trained on, not in the held-out suites; docs/RESULTS.md).
+The goal's offset lives
 in the scalars of ``jnn3d`` alone (``jnn2d`` and ``cnn`` draw the bearing into every stacked image), and
 the turns are the horizontal actions', so it guides ``jnn3d`` policies with the horizontal actions (the
 generalist). Moving traffic leaves marks where it was seen.
@@ -37,7 +38,7 @@ import numpy as np
 from sim.actions import HORIZONTAL_ACTION_NAMES
 from sim.camera import CameraModel
 from sim.observe import SCALAR_NAMES, build_scalars, newest_depth_m, relative_bearing
-from sim.planner import _astar, _taut, _visible
+from sim.planner import astar_grid, grid_visible, taut_corners
 from sim.task import TaskSpec
 
 LEFT, RIGHT = HORIZONTAL_ACTION_NAMES.index("left"), HORIZONTAL_ACTION_NAMES.index("right")
@@ -196,7 +197,7 @@ class Navigator:
                 ci, cj = ci[ok], cj[ok]
                 blocked[ci, cj] = self.seen[ci, cj]
                 blocked[si, sj] = False
-            if _visible(blocked, float(si), float(sj), float(gi), float(gj), 0.25):
+            if grid_visible(blocked, float(si), float(sj), float(gi), float(gj), 0.25):
                 return None
             corner = self._first_corner(blocked, si, sj, gi, gj)
             if corner is not None:
@@ -210,14 +211,14 @@ class Navigator:
         if there is none."""
         w = self.shape[1]
         came = np.full(self.shape[0] * w, -1, dtype=np.int64)
-        if not math.isfinite(_astar(blocked, si, sj, gi, gj, came)):
+        if not math.isfinite(astar_grid(blocked, si, sj, gi, gj, came)):
             return None
         chain = [gi * w + gj]
         while chain[-1] != si * w + sj:
             chain.append(int(came[chain[-1]]))
         chain = np.array(chain[::-1], dtype=np.int64)
         ci, cj = chain // w, chain % w
-        corners = _taut(blocked, ci, cj)
+        corners = taut_corners(blocked, ci, cj)
         k = corners[1] if corners.shape[0] > 1 else corners[0]
         return np.array([self.n0 + (ci[k] + 0.5) * self.nav.cell_m, self.e0 + (cj[k] + 0.5) * self.nav.cell_m])
 

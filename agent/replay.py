@@ -48,7 +48,8 @@ class ReplayMemory:
             self.scalars[self.ptr] = scalars
         self.valid[self.ptr] = False
 
-    def add_step(self, action: np.ndarray, reward: np.ndarray, terminated: np.ndarray, is_transition: np.ndarray) -> None:
+    def add_step(self, action: np.ndarray, reward: np.ndarray, terminated: np.ndarray,
+                 is_transition: np.ndarray) -> None:
         """Record what happened from the current row's observation, then move to the next row."""
         self.action[self.ptr] = action
         self.reward[self.ptr] = reward

@@ -125,8 +125,8 @@ def eval_job(out: str, net: str, seed: int, checkpoint: str, mission: str, episo
     import torch
 
     from agent.checkpoint import load_model
-    from agent.evaluate import evaluate, write_outputs
-    from sim.mission import resolve_mission
+    from agent.evaluation import evaluate, write_outputs
+    from sim.mission_loader import resolve_mission
     run = Path(out) / "runs" / f"{net}_s{seed}"
     path = run / f"eval_{checkpoint}_{mission}.json"
     if path.exists():
@@ -272,8 +272,9 @@ def write_results(out: str | Path, protocol: Protocol, report: str | Path | None
 def _report_head(out: Path, protocol: Protocol) -> list[str]:
     lines = ["# Results: the paper's protocol, reproduced", "",
              f"Made by `python -m agent.reproduce --out {out}` from the files under `{out}/runs/` "
-             f"(protocol: {len(protocol.seeds)} seed(s) {list(protocol.seeds)}, {protocol.total_steps:,} training steps on D1, "
-             f"{protocol.episodes} test episodes per checkpoint and destination, test seeds 0-{protocol.episodes - 1}). "
+             f"(protocol: {len(protocol.seeds)} seed(s) {list(protocol.seeds)}, {protocol.total_steps:,} training "
+             f"steps on D1, {protocol.episodes} test episodes per checkpoint and destination, test seeds "
+             f"0-{protocol.episodes - 1}). "
              "Our cells: success % and mean return [max, min]; success, mean and share are the mean ± standard "
              "deviation over the seeds, max and min over all their episodes. The paper's cells beside them.", ""]
     for net, settings in protocol.beyond_paper.items():
@@ -286,7 +287,8 @@ def _training_table(runs: dict) -> list[str]:
     lines = ["", "## Training: time to the first successes, time to learn, wall time", "",
              f"'Learned at' is the step at which the mean return of 100 consecutive training episodes first reached "
              f"{LEARNED_RETURN:.0f}.", "",
-             "| run | episodes | first success at step | learned at step | successes in the last 100 | steps/s | wall time |",
+             "| run | episodes | first success at step | learned at step | successes in the last 100 | steps/s "
+             "| wall time |",
              "|---|---:|---:|---:|---:|---:|---|"]
     total_s = 0.0
     for (net, s), run in runs.items():
@@ -372,7 +374,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, nargs="+", help="override the seeds (default 0 1 2)")
     p.add_argument("--nets", nargs="+", choices=NETS, help="only these networks (default all three)")
     p.add_argument("--report", default=None,
-                   help=f"the report's path (default {REPORT} for the full protocol in results/paper, else OUT/RESULTS.md)")
+                   help=f"the report's path (default {REPORT} for the full protocol in results/paper, else "
+                        "OUT/RESULTS.md)")
     p.add_argument("--ray", action="store_true", help="dispatch the jobs as Ray tasks (pip install ray)")
     p.add_argument("--address", default=None, help="with --ray: join this Ray cluster instead of starting one")
     args = p.parse_args(argv)

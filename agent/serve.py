@@ -50,18 +50,31 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import numpy as np
+from pymavlink.dialects.v20 import common as M
 
-from agent.fly import (EMBEDDED_SETTLE_M, EMBEDDED_SETTLE_QUIET_M, REPO, SHIPPED_MODEL, EmbeddedBridge, FlyConfig,
-                       bridge_config, origin_offset_ned, recorded_flight)
+from agent.flight.config import REPO, SHIPPED_MODEL, FlyConfig
+from agent.flight.embedded import EMBEDDED_SETTLE_M, EMBEDDED_SETTLE_QUIET_M, EmbeddedBridge, bridge_config
+from agent.flight.link import origin_offset_ned
+from agent.flight.records import recorded_flight
 from agent.navigator import add_flag as add_navigation_flag
 from agent.navigator import navigation_for
-from agent.orders import (CANCELLED, DELIVERED, FAILED, FLYING, RETURNED, Order, OrderBook, OrderError, StateError,
-                          parse_order)
+from agent.orders import (
+    CANCELLED,
+    DELIVERED,
+    FAILED,
+    FLYING,
+    RETURNED,
+    Order,
+    OrderBook,
+    OrderError,
+    StateError,
+    parse_order,
+)
 from agent.shield import add_flag, shield_for
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
-from pymavlink.dialects.v20 import common as M
 from sim.config import ConfigError
-from sim.mission import Destination, Home, Mission, Start, resolve_mission
+from sim.mission import Destination, Home, Mission, Start
+from sim.mission_loader import resolve_mission
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode
 from sitl_bridge.server import speed_label
@@ -112,7 +125,7 @@ class Service:
 
     def __init__(self, base: Mission, book: OrderBook, net, meta, out: Path, connect: str, camera: str,
                  config: FlyConfig = FlyConfig(), log=print):
-        from sim.world import load_mission_world
+        from sim.world_loader import load_mission_world
         self.base, self.book, self.net, self.meta, self.out = base, book, net, meta, Path(out)
         self.connect_url, self.camera_url, self.config, self.log = connect, camera, config, log
         self.world = load_mission_world(base)
@@ -146,7 +159,8 @@ class Service:
         pos = self.where_ne() if tel is not None else None
         return {"vehicle": self.state, "halted": self.halted, "order": self.current, "orders": counts,
                 "armed": None if tel is None or tel.heartbeat is None else tel.armed, "gripper": self.gripper,
-                "north_m": None if pos is None else round(pos[0], 2), "east_m": None if pos is None else round(pos[1], 2),
+                "north_m": None if pos is None else round(pos[0], 2),
+                "east_m": None if pos is None else round(pos[1], 2),
                 "from_pad_m": None if pos is None else round(self.from_pad_m(pos), 2),
                 "mission": self.base.name, "world": self.base.world}
 
@@ -333,84 +347,93 @@ class Service:
 
 
 # ---------------------------------------------------------------------- HTTP
+class _ApiHandler(BaseHTTPRequestHandler):
+    """The HTTP API's request handler (JSON in and out) for the class attribute ``service`` (``handler_for``)."""
+
+    server_version = "doorstep-agent-serve/1"
+    service: Service
+
+    def log_message(self, fmt, *args) -> None:  # quiet: the service logs what matters
+        pass
+
+    def _send(self, status: int, body: dict) -> None:
+        """Reply ``status`` with ``body`` as indented JSON."""
+        data = (json.dumps(body, indent=1) + "\n").encode()
+        self.send_response(status)
+        self.send_header("Content-Type", "application/json")
+        self.send_header("Content-Length", str(len(data)))
+        self.end_headers()
+        self.wfile.write(data)
+
+    def _error(self, status: int, reason: str, field: str | None = None) -> None:
+        """Reply ``status`` with ``{"error": reason, "field": field}``."""
+        self._send(status, {"error": reason, "field": field})
+
+    def _order_id(self) -> int | None:
+        """The ID of a ``/orders/ID`` path, else None."""
+        parts = self.path.rstrip("/").split("/")
+        if len(parts) == 3 and parts[1] == "orders" and parts[2].isdigit():
+            return int(parts[2])
+        return None
+
+    def do_GET(self) -> None:
+        """``/orders`` (every order), ``/orders/ID`` (one) or ``/status`` (the vehicle and the queue)."""
+        path = self.path.rstrip("/")
+        if path == "/orders":
+            return self._send(200, {"orders": [o.as_json() for o in self.service.book.list()]})
+        if path == "/status":
+            return self._send(200, self.service.status())
+        order_id = self._order_id()
+        if order_id is None:
+            return self._error(404, f"no such resource {self.path!r} (GET /orders, /orders/ID, /status)")
+        order = self.service.book.get(order_id)
+        if order is None:
+            return self._error(404, f"no order {order_id}")
+        return self._send(200, order.as_json())
+
+    def do_POST(self) -> None:
+        """``/orders``: a new order (201), or the one its key placed already (200)."""
+        if self.path.rstrip("/") != "/orders":
+            return self._error(404, f"no such resource {self.path!r} (POST /orders)")
+        try:
+            length = int(self.headers.get("Content-Length", "0"))
+        except ValueError:
+            return self._error(400, "Content-Length is not a number")
+        if length > MAX_BODY_BYTES:
+            return self._error(413, f"the body is {length} bytes; at most {MAX_BODY_BYTES}")
+        raw = self.rfile.read(length)
+        try:
+            body = json.loads(raw)
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            return self._error(400, f"the body is not JSON: {e}")
+        try:
+            order, new = self.service.submit(body)
+        except OrderError as e:
+            return self._error(e.status, e.reason, e.field)
+        return self._send(201 if new else 200, order.as_json())
+
+    def do_DELETE(self) -> None:
+        """``/orders/ID``: cancel a queued order."""
+        order_id = self._order_id()
+        if order_id is None:
+            return self._error(404, f"no such resource {self.path!r} (DELETE /orders/ID)")
+        try:
+            order = self.service.book.move(order_id, CANCELLED, "cancelled by the dispatcher")
+        except KeyError:
+            return self._error(404, f"no order {order_id}")
+        except StateError as e:
+            return self._error(409, str(e))
+        return self._send(200, order.as_json())
+
+    def do_PUT(self) -> None:
+        self._error(HTTPStatus.METHOD_NOT_ALLOWED, "PUT is not supported (POST /orders, DELETE /orders/ID)")
+
+    do_PATCH = do_PUT
+
+
 def handler_for(service: Service):
-    """The request handler class of ``service``'s HTTP API (JSON in and out)."""
-
-    class Handler(BaseHTTPRequestHandler):
-        server_version = "doorstep-agent-serve/1"
-
-        def log_message(self, fmt, *args) -> None:  # quiet: the service logs what matters
-            pass
-
-        def _send(self, status: int, body: dict) -> None:
-            data = (json.dumps(body, indent=1) + "\n").encode()
-            self.send_response(status)
-            self.send_header("Content-Type", "application/json")
-            self.send_header("Content-Length", str(len(data)))
-            self.end_headers()
-            self.wfile.write(data)
-
-        def _error(self, status: int, reason: str, field: str | None = None) -> None:
-            self._send(status, {"error": reason, "field": field})
-
-        def _order_id(self) -> int | None:
-            parts = self.path.rstrip("/").split("/")
-            if len(parts) == 3 and parts[1] == "orders" and parts[2].isdigit():
-                return int(parts[2])
-            return None
-
-        def do_GET(self) -> None:
-            path = self.path.rstrip("/")
-            if path == "/orders":
-                return self._send(200, {"orders": [o.as_json() for o in service.book.list()]})
-            if path == "/status":
-                return self._send(200, service.status())
-            order_id = self._order_id()
-            if order_id is None:
-                return self._error(404, f"no such resource {self.path!r} (GET /orders, /orders/ID, /status)")
-            order = service.book.get(order_id)
-            if order is None:
-                return self._error(404, f"no order {order_id}")
-            return self._send(200, order.as_json())
-
-        def do_POST(self) -> None:
-            if self.path.rstrip("/") != "/orders":
-                return self._error(404, f"no such resource {self.path!r} (POST /orders)")
-            try:
-                length = int(self.headers.get("Content-Length", "0"))
-            except ValueError:
-                return self._error(400, "Content-Length is not a number")
-            if length > MAX_BODY_BYTES:
-                return self._error(413, f"the body is {length} bytes; at most {MAX_BODY_BYTES}")
-            raw = self.rfile.read(length)
-            try:
-                body = json.loads(raw)
-            except (UnicodeDecodeError, json.JSONDecodeError) as e:
-                return self._error(400, f"the body is not JSON: {e}")
-            try:
-                order, new = service.submit(body)
-            except OrderError as e:
-                return self._error(e.status, e.reason, e.field)
-            return self._send(201 if new else 200, order.as_json())
-
-        def do_DELETE(self) -> None:
-            order_id = self._order_id()
-            if order_id is None:
-                return self._error(404, f"no such resource {self.path!r} (DELETE /orders/ID)")
-            try:
-                order = service.book.move(order_id, CANCELLED, "cancelled by the dispatcher")
-            except KeyError:
-                return self._error(404, f"no order {order_id}")
-            except StateError as e:
-                return self._error(409, str(e))
-            return self._send(200, order.as_json())
-
-        def do_PUT(self) -> None:
-            self._error(HTTPStatus.METHOD_NOT_ALLOWED, "PUT is not supported (POST /orders, DELETE /orders/ID)")
-
-        do_PATCH = do_PUT
-
-    return Handler
+    """The request handler class of ``service``'s HTTP API (JSON in and out): ``_ApiHandler`` bound to it."""
+    return type("Handler", (_ApiHandler,), {"service": service})
 
 
 def parse_http(text: str) -> tuple[str, int]:
@@ -457,39 +480,13 @@ def _interrupt(signum, frame) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m agent.serve", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--connect", default=None,
-                   help="autopilot MAVLink URL, e.g. udpin://0.0.0.0:14540; default: an embedded sitl_bridge")
-    p.add_argument("--camera", default=None, help="depth stream URL (default: the bridge's, udp://0.0.0.0:5600)")
-    p.add_argument("--mission", default="missions/D1.yaml",
-                   help="the service's world, home, home pad (its start), fence and cruise altitude (default %(default)s)")
-    p.add_argument("--world", default=None,
-                   help="base the vehicle in this world: procedural:SEED, town:SEED or a world file (its pad: the "
-                        "street point nearest its middle; its fence: its bounds)")
-    p.add_argument("--home", default=None, metavar="LAT,LON[,ALT_M]",
-                   help="the pad's global position (default the mission's home)")
-    p.add_argument("--model", default=None, help="network file (default: the shipped generalist)")
-    p.add_argument("--http", default="127.0.0.1:8080", help="where the orders API listens (port 0: any free port)")
-    p.add_argument("--out", default=None, help="folder for orders.sqlite and the flight records (default runs/serve)")
-    p.add_argument("--speed", default="1", help="embedded bridge: sim-time factor or 'max' (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="embedded bridge: seed of the start jitter and noise")
-    p.add_argument("--no-noise", dest="noise", action="store_false", help="embedded bridge: no noise")
-    add_flag(p)
-    add_navigation_flag(p)
-    args = p.parse_args(argv)
+    args = _parser().parse_args(argv)
     try:
-        host, port = parse_http(args.http)
-        speed = math.inf if args.speed in ("max", "inf") else float(args.speed)
-        base = service_mission(args.mission, args.world, args.home)
+        host, port, speed, base = _settings(args)
     except (ValueError, ConfigError) as e:
         print(f"agent.serve: {e}", file=sys.stderr)
         return 2
-    import torch
-
-    from agent.checkpoint import load_model
-    torch.set_num_threads(1)
-    net, meta = load_model(args.model or SHIPPED_MODEL)
+    net, meta = _load_network(args.model)
     try:
         shield = shield_for(meta.task, args.collision_prevention)
         navigation = navigation_for(meta.task, args.navigation, base.camera.model)
@@ -503,24 +500,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.connect is None:
             bridge = EmbeddedBridge(bridge_config(base, speed, args.seed, args.noise)).__enter__()
-            connect, camera = bridge.connect_url, args.camera or bridge.camera_url
-            settle = EMBEDDED_SETTLE_M if args.noise else EMBEDDED_SETTLE_QUIET_M
-            config = replace(config, settle_alt_m=settle, settle_speed_mps=settle)
-            print(f"embedded sitl_bridge: {connect}, camera {camera}, speed {speed_label(speed)}, lockstep", flush=True)
+            connect, camera, config = _embedded_link(bridge, args, speed, config)
         else:
             connect, camera = args.connect, args.camera or "udp://0.0.0.0:5600"
         service = Service(base, book, net, meta, out, connect, camera, config,
                           log=lambda text: print(text, flush=True))
-        server = ThreadingHTTPServer((host, port), handler_for(service))
-        server.daemon_threads = True
-        threading.Thread(target=server.serve_forever, daemon=True, name="http").start()
-        print(f"orders: http://{host}:{server.server_address[1]}/orders (records and orders.sqlite in {out})",
-              flush=True)
-        worker = threading.Thread(target=service.run, daemon=True, name="deliveries")
-        worker.start()
-        while worker.is_alive():
-            worker.join(0.5)
-        return 1 if service.halted else 0
+        return _serve(service, host, port, out)
     except KeyboardInterrupt:
         print("agent.serve: stopping (an order in the air stays 'flying' until the next start marks it)", flush=True)
         return 0
@@ -528,6 +513,76 @@ def main(argv: list[str] | None = None) -> int:
         if bridge is not None:
             bridge.__exit__()
         book.close()
+
+
+def _parser() -> argparse.ArgumentParser:
+    """The command line's flags (the module docstring its description)."""
+    p = argparse.ArgumentParser(prog="python -m agent.serve", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--connect", default=None,
+                   help="autopilot MAVLink URL, e.g. udpin://0.0.0.0:14540; default: an embedded sitl_bridge")
+    p.add_argument("--camera", default=None, help="depth stream URL (default: the bridge's, udp://0.0.0.0:5600)")
+    p.add_argument("--mission", default="missions/D1.yaml",
+                   help="the service's world, home, home pad (its start), fence and cruise altitude "
+                        "(default %(default)s)")
+    p.add_argument("--world", default=None,
+                   help="base the vehicle in this world: procedural:SEED, town:SEED or a world file (its pad: the "
+                        "street point nearest its middle; its fence: its bounds)")
+    p.add_argument("--home", default=None, metavar="LAT,LON[,ALT_M]",
+                   help="the pad's global position (default the mission's home)")
+    p.add_argument("--model", default=None, help="network file (default: the shipped generalist)")
+    p.add_argument("--http", default="127.0.0.1:8080", help="where the orders API listens (port 0: any free port)")
+    p.add_argument("--out", default=None, help="folder for orders.sqlite and the flight records (default runs/serve)")
+    p.add_argument("--speed", default="1", help="embedded bridge: sim-time factor or 'max' (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="embedded bridge: seed of the start jitter and noise")
+    p.add_argument("--no-noise", dest="noise", action="store_false", help="embedded bridge: no noise")
+    add_flag(p)
+    add_navigation_flag(p)
+    return p
+
+
+def _settings(args: argparse.Namespace) -> tuple[str, int, float, Mission]:
+    """The flags checked: (HTTP host, port, the embedded bridge's sim-time factor (inf: as fast as it goes), the
+    service's base mission). Raises ValueError or ConfigError for a bad one."""
+    host, port = parse_http(args.http)
+    speed = math.inf if args.speed in ("max", "inf") else float(args.speed)
+    base = service_mission(args.mission, args.world, args.home)
+    return host, port, speed, base
+
+
+def _load_network(model: str | None):
+    """(network, ``ModelMeta``) of the file ``model`` (None: the shipped generalist), torch on one thread."""
+    import torch
+
+    from agent.checkpoint import load_model
+    torch.set_num_threads(1)
+    return load_model(model or SHIPPED_MODEL)
+
+
+def _embedded_link(bridge: EmbeddedBridge, args: argparse.Namespace, speed: float,
+                   config: FlyConfig) -> tuple[str, str, FlyConfig]:
+    """The started embedded ``bridge``'s (MAVLink URL, camera URL (``--camera`` if given), ``config`` with the
+    bridge's settle thresholds), announced on stdout."""
+    connect, camera = bridge.connect_url, args.camera or bridge.camera_url
+    settle = EMBEDDED_SETTLE_M if args.noise else EMBEDDED_SETTLE_QUIET_M
+    config = replace(config, settle_alt_m=settle, settle_speed_mps=settle)
+    print(f"embedded sitl_bridge: {connect}, camera {camera}, speed {speed_label(speed)}, lockstep", flush=True)
+    return connect, camera, config
+
+
+def _serve(service: Service, host: str, port: int, out: Path) -> int:
+    """The orders API on ``host:port`` and the deliveries, each on a thread of its own, until the deliveries stop
+    (a halted queue: 1, else 0; Ctrl-C and SIGTERM raise KeyboardInterrupt)."""
+    server = ThreadingHTTPServer((host, port), handler_for(service))
+    server.daemon_threads = True
+    threading.Thread(target=server.serve_forever, daemon=True, name="http").start()
+    print(f"orders: http://{host}:{server.server_address[1]}/orders (records and orders.sqlite in {out})",
+          flush=True)
+    worker = threading.Thread(target=service.run, daemon=True, name="deliveries")
+    worker.start()
+    while worker.is_alive():
+        worker.join(0.5)
+    return 1 if service.halted else 0
 
 
 if __name__ == "__main__":

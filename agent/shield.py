@@ -9,12 +9,13 @@ distance sensors see, this refuses the forward action when the newest depth fram
 drone's corridor (``half_width_m`` either side of its path, ``half_height_m`` above and below) nearer than
 ``clear_m``, what a step and the stop after it need at cruise speed (one distance whatever the drone did
 before: a turn's coast leaves it moving too, and it is what was measured best on the validation worlds
-with a distance from a hover beside it). It lets the step be when the goal lies in the corridor nearer than the obstacle (the delivery
+with a distance from a hover beside it). It lets the step be when the goal lies in the corridor nearer than
+the obstacle (the delivery
 ends on entering the goal radius). The greedy action is then the better of the two turns.
 
 It reads the observation alone -- the newest depth frame and the goal's offset in the heading frame (the
 ``dx, dy`` scalars of ``jnn2d`` and ``jnn3d``) -- so a flight over MAVLink
-(``agent.fly.Pilot``) and an episode in-process (``agent.evaluate``) refuse the same steps. It needs the
+(``agent.flight.pilot.Pilot``) and an episode in-process (``agent.evaluation``) refuse the same steps. It needs the
 horizontal actions and a state with the goal's offset. Agent-side: nothing of it is asked of the autopilot.
 """
 
@@ -108,7 +109,8 @@ def shield_for(task: TaskSpec, wanted: bool | None) -> CollisionPrevention | Non
 
 
 def add_flag(parser) -> None:
-    """``--collision-prevention`` / ``--no-collision-prevention`` on an argparse parser (dest ``collision_prevention``)."""
+    """``--collision-prevention`` / ``--no-collision-prevention`` on an argparse parser
+    (dest ``collision_prevention``)."""
     import argparse
     parser.add_argument("--collision-prevention", action=argparse.BooleanOptionalAction, default=None,
                         help="the shield over the network (agent.shield: no forward step into what the camera shows "

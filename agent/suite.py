@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.checkpoint import ModelMeta
+from agent.evaluation import evaluate, summarize
 from sim.config import ConfigError
 from sim.mission import Mission
 from sim.planner import occupancy, shortest_path
@@ -112,16 +113,16 @@ def path_length_m(path_ned: np.ndarray) -> float:
 def spl(success, shortest_m, flown_m) -> float:
     """Success weighted by path length: mean of S_i * l_i / max(p_i, l_i) (an episode with l_i = 0 and a
     success counts 1)."""
-    s, l, p = (np.asarray(x, float) for x in (success, shortest_m, flown_m))
-    if not (s.shape == l.shape == p.shape) or s.size == 0:
+    s, short, p = (np.asarray(x, float) for x in (success, shortest_m, flown_m))
+    if not (s.shape == short.shape == p.shape) or s.size == 0:
         raise ValueError("spl needs one success, shortest and flown length per episode")
-    longer = np.maximum(p, l)
-    ratio = np.divide(l, longer, out=np.ones_like(l), where=longer > 0.0)
+    longer = np.maximum(p, short)
+    ratio = np.divide(short, longer, out=np.ones_like(short), where=longer > 0.0)
     return float(np.mean(s * ratio))
 
 
 def suite_result(tasks: list[Mission], result: dict, paths, seed: int) -> dict:
-    """The suite's record from an evaluation of its tasks (``agent.evaluate.evaluate`` or ``..._over_mavlink``)
+    """The suite's record from an evaluation of its tasks (``agent.evaluation.evaluate`` or ``..._over_mavlink``)
     and the paths flown, episode by episode."""
     outcomes = result["outcome_per_episode"]
     flown = [path_length_m(p) for p in paths]
@@ -137,7 +138,8 @@ def suite_result(tasks: list[Mission], result: dict, paths, seed: int) -> dict:
     counts = Counter(outcomes)
     finite = [lg for lg in shortest if math.isfinite(lg)]
     return {"success_rate": counts["success"] / len(tasks),
-            "outcomes": {**{k: counts.get(k, 0) for k in OUTCOMES}, **{k: v for k, v in counts.items() if k not in OUTCOMES}},
+            "outcomes": {**{k: counts.get(k, 0) for k in OUTCOMES},
+                         **{k: v for k, v in counts.items() if k not in OUTCOMES}},
             "mean_return": float(np.mean(result["returns"])),
             "spl": spl(success, shortest, flown), "episodes": len(tasks),
             "worlds": sorted({t.world for t in tasks}, key=lambda w: int(w.split(":")[1])),
@@ -153,13 +155,12 @@ def run_suite(net, meta: ModelMeta, tasks: list[Mission], seed: int, over_mavlin
     positions at every agent step and at its end, (K, 3) NED). ``prevention``: the shield over the network
     (``agent.shield.CollisionPrevention``), or None; ``navigation``: the waypoints shown to it
     (``agent.navigator.Navigation``), or None."""
-    from agent.evaluate import evaluate, summarize
     if not over_mavlink:
         result = evaluate(net, meta, tasks, seed=seed, prevention=prevention, navigation=navigation)
         return result, result["_paths"]
     from tqdm import tqdm
 
-    from agent.fly import fly_many
+    from agent.flight.embedded import fly_many
     flights = []
     for j, task in enumerate(tqdm(tasks, unit="episode", desc="suite over MAVLink", disable=not progress)):
         flights += fly_many(task, net, meta, seed + j, 1, virtual_camera=virtual_camera, prevention=prevention,
@@ -174,7 +175,7 @@ def run_suite(net, meta: ModelMeta, tasks: list[Mission], seed: int, over_mavlin
 def world_plots(tasks: list[Mission], paths, outcomes, out_dir: Path, title: str) -> list[Path]:
     """One map per world: its addresses, each episode's start, destination and path, coloured by outcome."""
     from sim.draw import map_figure, save
-    from sim.world import load_mission_world
+    from sim.world_loader import load_mission_world
     written = []
     for world in dict.fromkeys(t.world for t in tasks):
         idx = [j for j, t in enumerate(tasks) if t.world == world]

@@ -38,14 +38,14 @@ from agent.checkpoint import ModelMeta, atomic_write, save_model
 from agent.dqn import ddqn_update, make_optimizer, to_tensors
 from agent.networks import QNetwork, count_parameters
 from agent.policy import epsilon_greedy, linear_epsilon
-from agent.shield import CollisionPrevention, allowed_actions, supports, unsupported
 from agent.replay import ReplayMemory, quantize
+from agent.shield import CollisionPrevention, allowed_actions, supports, unsupported
 from sim.camera import CameraModel
 from sim.config import ConfigError, from_dict, to_dict
 from sim.env import DeliveryVecEnv
-from sim.mission import resolve_mission
-from sim.task import TaskSpec, nest_task
+from sim.mission_loader import resolve_mission
 from sim.randomise import SensorRandomisation
+from sim.task import TaskSpec, nest_task
 from sim.tasks import TaskPool
 
 EPISODE_FIELDS = ("episode", "end_step", "return", "length", "outcome", "epsilon", "wall_s", "task")
@@ -151,7 +151,8 @@ class TrainConfig:
             shared = parse_worlds(self.validation.worlds).overlap(self.tasks.world_set)
             if shared:
                 raise ConfigError("validation.worlds", f"{self.validation.worlds} shares {len(shared)} worlds with the "
-                                  f"training pool {self.tasks.worlds} (the first: {shared[0]}): validation worlds lie outside it")
+                                  f"training pool {self.tasks.worlds} (the first: {shared[0]}): validation worlds lie "
+                                  "outside it")
 
     @property
     def net(self) -> str:
@@ -215,38 +216,23 @@ def train(cfg: TrainConfig, out: str | Path, resume: bool = False, progress: boo
 
 
 def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> dict:
+    """The run (``train``), as one linear loop: act, remember, log the episodes, learn, validate and checkpoint."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(cfg.torch_threads)
     rng, replay_seed, env_seed = seed_streams(cfg)
 
-    # ---- environment, networks, optimizer, memory
+    # ---- environment, networks, optimizer, memory, and the run so far (a new one, or its checkpoint)
     env = DeliveryVecEnv(num_envs=cfg.num_envs, mission=cfg.mission, task=cfg.task, tasks=cfg.tasks,
                          randomise=cfg.randomise)
     online, target, optimizer, memory, meta = _learner(cfg, env, replay_seed)
-
-    # best_return: what best.pt was chosen by -- an episode's return, or over a task pool a success rate
-    step, episodes, best_return, wall_before = 0, [], -np.inf, 0.0
-    carried = None  # a resumed run's environment, observation and autoreset flags, as they were at its checkpoint
-    if resume:  # a run killed while writing a file leaves its temporary copy (atomic_write): not part of the run
-        for stale in out.glob(".*.tmp*"):
-            stale.unlink(missing_ok=True)
-    if resume and (out / "resume.pt").exists():
-        step, episodes, best_return, wall_before, rng, carried = _load_resume(out, cfg, online, target, optimizer,
-                                                                              memory)
-    else:
-        _begin(out, cfg, resume)
+    step, episodes, best_return, wall_before, rng, carried = _run_so_far(out, cfg, resume, rng, online, target,
+                                                                         optimizer, memory)
     shield = CollisionPrevention() if cfg.collision_prevention else None
     validator = _Validator(cfg, env.mission, out, resumed_at=step) if cfg.validation is not None else None
     if validator is not None:
         best_return = validator.best[0]
-
-    if carried is not None:  # the episodes in flight go on: the run continues exactly as if never stopped
-        env, obs, resetting = carried
-    else:  # a new run, or a checkpoint without its environment: every vehicle begins an episode
-        obs, _ = env.reset(seed=env_seed + 1_000_003 * len(episodes))
-        memory.add_observation(quantize(obs["image"]), obs.get("scalars"))
-        resetting = np.zeros(cfg.num_envs, dtype=bool)
+    env, obs, resetting = _first_observation(cfg, env, memory, carried, env_seed + 1_000_003 * len(episodes))
     t_start = time.time()
     bar = tqdm(total=cfg.total_steps, initial=step, disable=not progress, unit="step", dynamic_ncols=True,
                desc=f"{cfg.net} {_trained_on(cfg, env.mission.name)}")
@@ -254,7 +240,8 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
     while step < cfg.total_steps:
         # ---- act
         epsilon = linear_epsilon(step, cfg.epsilon_start, cfg.epsilon_end, cfg.epsilon_anneal_steps)
-        allowed = None if shield is None else allowed_actions(obs, cfg.task, env.camera, env.mission.goal_radius_m, shield)
+        allowed = None if shield is None else allowed_actions(obs, cfg.task, env.camera, env.mission.goal_radius_m,
+                                                              shield)
         actions = epsilon_greedy(online, obs, epsilon, cfg.task.n_actions, rng, allowed)
         obs, reward, terminated, truncated, info = env.step(actions)
         # ---- remember (the autoreset step is no transition)
@@ -263,30 +250,18 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
         step += cfg.num_envs
         bar.update(cfg.num_envs)
         done = terminated | truncated
+        # ---- log the episodes that ended (best.pt when one beats the best so far)
         for i in np.flatnonzero(done):
-            ep_return = float(info["episode_return"][i])
-            episodes.append({"episode": len(episodes) + 1, "end_step": step, "return": round(ep_return, 4),
-                             "length": int(info["episode_steps"][i]), "outcome": info["outcome"][i],
-                             "epsilon": round(epsilon, 4), "wall_s": round(wall_before + time.time() - t_start, 2),
-                             "task": info["task"][i]})
-            if cfg.tasks is None and ep_return > best_return:  # the paper's checkpoint: the best training episode so far
-                best_return = ep_return
-                save_model(out / "best.pt", online, replace(meta, step=step, episode_return=best_return))
-            elif cfg.tasks is not None and validator is None and len(episodes) >= SUCCESS_WINDOW:
-                rate = _success_rate(episodes[-SUCCESS_WINDOW:])
-                if rate > best_return:
-                    best_return = rate
-                    save_model(out / "best.pt", online, replace(meta, step=step, success_rate=rate))
+            wall_s = wall_before + time.time() - t_start
+            episodes.append(_episode_row(info, i, len(episodes) + 1, step, epsilon, wall_s))
+            best_return = _best_after_episode(out, cfg, online, meta, validator, episodes,
+                                              float(info["episode_return"][i]), best_return, step)
         resetting = done
 
         # ---- learn
         if step >= cfg.learning_starts:
             for _ in range(cfg.num_envs):
-                sampled = memory.sample(cfg.batch_size, cfg.n_step, cfg.gamma)
-                batch = to_tensors(sampled)
-                if shield is not None:
-                    batch["next_allowed"] = torch.from_numpy(next_allowed(sampled, cfg.task, env.camera,
-                                                                          env.mission.goal_radius_m, shield))
+                batch = _sample_batch(cfg, memory, env, shield)
                 loss = ddqn_update(online, target, optimizer, batch, cfg.gamma, cfg.tau)
 
         # ---- validate, report and checkpoint
@@ -302,7 +277,72 @@ def _train(cfg: TrainConfig, out: str | Path, resume: bool, progress: bool) -> d
     return _finish(out, cfg, episodes, step, best_return, wall_before + time.time() - t_start)
 
 
-def next_allowed(sampled: dict, task, camera: CameraModel, goal_radius_m: float, shield: CollisionPrevention) -> np.ndarray:
+def _run_so_far(out: Path, cfg: TrainConfig, resume: bool, rng: np.random.Generator, online, target, optimizer,
+                memory):
+    """Where the run starts: (step, episodes, best_return, wall_before, rng, carried) of the checkpoint
+    resumed from (``_load_resume``; its networks, optimizer and memory loaded in place), else those of a
+    new run (``_begin``: step 0, no episodes, best -inf, 0 s, ``rng`` itself, nothing carried).
+    ``best_return`` is what best.pt was chosen by -- an episode's return, or over a task pool a success rate."""
+    step, episodes, best_return, wall_before = 0, [], -np.inf, 0.0
+    carried = None  # a resumed run's environment, observation and autoreset flags, as they were at its checkpoint
+    if resume:  # a run killed while writing a file leaves its temporary copy (atomic_write): not part of the run
+        for stale in out.glob(".*.tmp*"):
+            stale.unlink(missing_ok=True)
+    if resume and (out / "resume.pt").exists():
+        step, episodes, best_return, wall_before, rng, carried = _load_resume(out, cfg, online, target, optimizer,
+                                                                              memory)
+    else:
+        _begin(out, cfg, resume)
+    return step, episodes, best_return, wall_before, rng, carried
+
+
+def _first_observation(cfg: TrainConfig, env: DeliveryVecEnv, memory: ReplayMemory, carried, seed: int):
+    """The loop's start, (env, obs, resetting): a resumed run's ``carried`` environment as it was; else (a new
+    run, or a checkpoint without its environment) ``env`` reset with ``seed``, every vehicle beginning an
+    episode, its first observation in ``memory``, no vehicle resetting ((N,) bool)."""
+    if carried is not None:  # the episodes in flight go on: the run continues exactly as if never stopped
+        return carried
+    obs, _ = env.reset(seed=seed)
+    memory.add_observation(quantize(obs["image"]), obs.get("scalars"))
+    return env, obs, np.zeros(cfg.num_envs, dtype=bool)
+
+
+def _episode_row(info: dict, i: int, number: int, step: int, epsilon: float, wall_s: float) -> dict:
+    """The ``episodes.csv`` row of vehicle ``i``'s episode that ended at ``step`` (the run's ``number``-th)."""
+    return {"episode": number, "end_step": step, "return": round(float(info["episode_return"][i]), 4),
+            "length": int(info["episode_steps"][i]), "outcome": info["outcome"][i],
+            "epsilon": round(epsilon, 4), "wall_s": round(wall_s, 2), "task": info["task"][i]}
+
+
+def _best_after_episode(out: Path, cfg: TrainConfig, online, meta: ModelMeta, validator, episodes: list[dict],
+                        ep_return: float, best_return: float, step: int) -> float:
+    """``best.pt`` after the newest of ``episodes`` ended (return ``ep_return``) if it beats the best so far --
+    the paper's checkpoint, its return; over a task pool without a validation, the success rate of the last
+    ``SUCCESS_WINDOW`` episodes. Returns the best so far."""
+    if cfg.tasks is None and ep_return > best_return:  # the paper's checkpoint: the best training episode so far
+        best_return = ep_return
+        save_model(out / "best.pt", online, replace(meta, step=step, episode_return=best_return))
+    elif cfg.tasks is not None and validator is None and len(episodes) >= SUCCESS_WINDOW:
+        rate = _success_rate(episodes[-SUCCESS_WINDOW:])
+        if rate > best_return:
+            best_return = rate
+            save_model(out / "best.pt", online, replace(meta, step=step, success_rate=rate))
+    return best_return
+
+
+def _sample_batch(cfg: TrainConfig, memory: ReplayMemory, env: DeliveryVecEnv, shield) -> dict:
+    """A replay minibatch as tensors (``cfg.batch_size`` transitions, ``cfg.n_step`` targets), with the
+    shield's (B, A) ``next_allowed`` of its bootstrap observations when there is one."""
+    sampled = memory.sample(cfg.batch_size, cfg.n_step, cfg.gamma)
+    batch = to_tensors(sampled)
+    if shield is not None:
+        batch["next_allowed"] = torch.from_numpy(next_allowed(sampled, cfg.task, env.camera,
+                                                              env.mission.goal_radius_m, shield))
+    return batch
+
+
+def next_allowed(sampled: dict, task, camera: CameraModel, goal_radius_m: float,
+                 shield: CollisionPrevention) -> np.ndarray:
     """(B, A) bool: what the shield allows in a replay batch's bootstrap observations (their newest frames, from
     the memory's uint8 images)."""
     newest = {"image": sampled["next_image"][:, -1:].astype(np.float32) / 255.0, "scalars": sampled["next_scalars"]}
@@ -320,7 +360,8 @@ def _success_rate(episodes: list[dict]) -> float:
 
 def _show(bar, episodes: list[dict], best_return: float, epsilon: float, loss: float) -> None:
     recent = [e["return"] for e in episodes[-100:]]
-    bar.set_postfix(ep=len(episodes), mean100=f"{np.mean(recent):.1f}", success100=f"{_success_rate(episodes[-100:]):.2f}",
+    bar.set_postfix(ep=len(episodes), mean100=f"{np.mean(recent):.1f}",
+                    success100=f"{_success_rate(episodes[-100:]):.2f}",
                     best=f"{best_return:.2f}", eps=f"{epsilon:.2f}",
                     loss=f"{loss:.3f}", refresh=False)
 
@@ -397,8 +438,9 @@ class _Validator:
                 self.best = (rate, np.inf)
 
     def run(self, online, meta: ModelMeta, step: int, wall_s: float) -> float:
-        """Fly the suite with the online network; ``best.pt`` if it is the best so far. Returns the best success rate."""
-        from agent.evaluate import evaluate
+        """Fly the suite with the online network; ``best.pt`` if it is the best so far. Returns the best success
+        rate."""
+        from agent.evaluation import evaluate
         result = evaluate(online, meta, self.tasks, seed=self.seed, prevention=self.prevention)
         row = {"step": step, "success_rate": round(result["success_rate"], 4),
                "mean_return": round(result["mean_return"], 4), **{k: result["outcomes"][k] for k in
@@ -525,8 +567,8 @@ def main(argv: list[str] | None = None) -> int:
                         "procedural:A-B or town:A-B (the config's tasks.worlds; its other fields from the config or "
                         "their defaults)")
     parser.add_argument("--validation", metavar="WORLDS", help="choose best.pt on these worlds outside the pool, "
-                        "e.g. procedural:5000-5049 (the config's validation.worlds; its other fields from the config or "
-                        "their defaults: 2 addresses per world, every 10,000 steps)")
+                        "e.g. procedural:5000-5049 (the config's validation.worlds; its other fields from the config "
+                        "or their defaults: 2 addresses per world, every 10,000 steps)")
     dests = _add_flags(parser, TrainConfig)  # --net (or --state), --frame-stack, --observe-bearing: the task's
     args = parser.parse_args(argv)
     try:

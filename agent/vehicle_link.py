@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 from sitl_bridge.camera_stream import DepthFrame, FrameAssembler
 from sitl_bridge.fence import FenceItem
-from sitl_bridge.mavlink import common as M  # pymavlink with MAVLink 2 switched on (mission types, extensions)
 from sitl_bridge.mavlink import STATUSTEXT_CHUNK, mavutil
+from sitl_bridge.mavlink import common as M  # pymavlink with MAVLink 2 switched on (mission types, extensions)
 from sitl_bridge.px4 import decode_custom_mode, mode_name
 
 COMPANION_SYSID = 1
@@ -186,7 +186,7 @@ class VehicleLink:
         if self.on_statustext:
             self.on_statustext(msg.severity, text)
 
-    def attach_camera(self, camera: "DepthCamera", answer) -> None:
+    def attach_camera(self, camera: DepthCamera, answer) -> None:
         """Read ``camera`` in every ``wait``; ``answer(frames)`` is called with the frames read by the
         previous ``wait`` when the next one starts -- after the caller has acted on them."""
         self.camera, self.answer = camera, answer
@@ -441,7 +441,8 @@ def _host_port(url: str, default_host: str) -> tuple[str, int]:
 
 
 def _pymavlink_url(url: str) -> str:
-    """MAVSDK-style URLs (``udpin://0.0.0.0:14540``, ``udpout://h:p``, ``serial:///dev/ttyACM0:57600``) for pymavlink."""
+    """MAVSDK-style URLs (``udpin://0.0.0.0:14540``, ``udpout://h:p``, ``serial:///dev/ttyACM0:57600``) for
+    pymavlink."""
     for scheme, prefix in (("udpin://", "udpin:"), ("udpout://", "udpout:"), ("udp://", "udpin:"),
                            ("tcp://", "tcp:"), ("tcpin://", "tcpin:"), ("serial://", "")):
         if url.startswith(scheme):

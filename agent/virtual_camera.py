@@ -22,8 +22,8 @@ import numpy as np
 from agent.vehicle_link import VehicleLink
 from sim.camera import CameraModel
 from sim.depth import sense_depth
-from sim.mission import Camera
 from sim.geometry import segment_clearance
+from sim.mission import Camera
 from sim.task import DRONE_RADIUS_M
 from sim.world import World
 from sitl_bridge.camera_stream import FLAG_COLLIDED, DepthFrame

@@ -57,9 +57,9 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
+from machine import LoadMeter  # bench/machine.py, next to this script
 from pymavlink.dialects.v20 import common as mavlink
 
-from machine import LoadMeter  # bench/machine.py, next to this script
 from sitl_bridge import Bridge, BridgeConfig
 from sitl_bridge.camera_stream import FrameAssembler
 from sitl_bridge.ports import free_port_blocks
@@ -178,7 +178,7 @@ class BridgeProcess:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             return {}
-        lines = [l for l in out.splitlines() if l.startswith("{")]
+        lines = [line for line in out.splitlines() if line.startswith("{")]
         return json.loads(lines[-1]) if lines else {}
 
 
@@ -335,7 +335,7 @@ class Client:
                             (M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))):
             for v in vs:
                 v.command(cmd, *params)
-            if not self.run_for(timeout_s, setpoint_period_s, until=lambda: all(cmd in v.acks for v in vs)):
+            if not self.run_for(timeout_s, setpoint_period_s, until=lambda cmd=cmd: all(cmd in v.acks for v in vs)):
                 raise RuntimeError(f"no COMMAND_ACK to {cmd}")
             bad = [(v.i, v.acks[cmd]) for v in vs if v.acks[cmd] != M.MAV_RESULT_ACCEPTED]
             if bad:
@@ -521,7 +521,8 @@ def vehicles_at_1x(window_s: float, up=(10, 16, 24, 32, 48, 64), down=(8, 6, 4, 
     for n in up:
         t = vehicles_trial(n, window_s)
         trials.append(t)
-        print(f"  {n:3d} vehicles at 1x: {'ok' if t['ok'] else 'FAIL'}; bridge CPU {t['bridge_cpu_fraction']:.2f} core; "
+        print(f"  {n:3d} vehicles at 1x: {'ok' if t['ok'] else 'FAIL'}; "
+              f"bridge CPU {t['bridge_cpu_fraction']:.2f} core; "
               f"worst rate errors % {t['worst_rate_error_pct']}" + ("" if t["ok"] else f"; {t['failures']}"),
               flush=True)
         if not t["ok"]:

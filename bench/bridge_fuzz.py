@@ -1,10 +1,11 @@
 """Fuzz the MAVLink bridge: hostile datagrams on both links, then check that it still flies.
 
-A thin CLI over ``sitl_bridge.fuzz`` (the datagram kinds, the checks after the fuzz and the phases are
-described there). By default two phases over the built-in open field, each on a fresh bridge on free
-loopback ports: ``mission``, a million datagrams at a vehicle that a client flies on an offboard mission
-through them (over the fuzz's own offboard socket), then a fresh client lands it if it is still up and
-flies it again; and ``signed``, the same on links signed with a key the fuzz does not have.
+A thin CLI over ``sitl_bridge.testing.fuzz`` (the phases are described there, the datagram kinds in
+``sitl_bridge.testing.datagrams``, the checks after the fuzz in ``sitl_bridge.testing.checks``). By
+default two phases over the built-in open field, each on a fresh bridge on free loopback ports:
+``mission``, a million datagrams at a vehicle that a client flies on an offboard mission through them
+(over the fuzz's own offboard socket), then a fresh client lands it if it is still up and flies it again;
+and ``signed``, the same on links signed with a key the fuzz does not have.
 
 Run:  python bench/bridge_fuzz.py                     (2 x 1,000,000 datagrams, about 10 min on 2 cores)
       python bench/bridge_fuzz.py --datagrams 5000 --phases ground,hover --seed 2
@@ -28,8 +29,8 @@ import time
 from machine import LoadMeter  # bench/machine.py, next to this script
 from record import write_record
 
-from sitl_bridge.fuzz import PHASES, run
 from sitl_bridge.ports import loopback_config
+from sitl_bridge.testing.fuzz import PHASES, run
 
 HEARTBEAT_GAP_LIMIT_MS = 1500
 """The issue's limit on a heartbeat gap, vehicle time."""
@@ -104,7 +105,7 @@ def main(argv=None) -> int:
     for name in phases:
         t0 = time.perf_counter()
 
-        def progress(sent: int, n: int, vehicle_s: float, rss: float) -> None:
+        def progress(sent: int, n: int, vehicle_s: float, rss: float, name: str = name, t0: float = t0) -> None:
             rate = sent / max(time.perf_counter() - t0, 1e-9)
             print(f"  {name}: {sent}/{n} datagrams, {rate:.0f}/s, ETA {(n - sent) / rate / 60:.1f} min; "
                   f"{vehicle_s:.0f} s of vehicle time, resident {rss} MB", flush=True)

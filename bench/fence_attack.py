@@ -2,7 +2,8 @@
 far any of them gets.
 
 Each flight is a fresh ``sitl_bridge`` (in this process, on free loopback ports, no noise; over an open
-field unless ``--world`` says otherwise) with the mission's box fence (GF_ACTION hold, GF_PREDICT on, PX4's defaults), and a pymavlink client on its
+field unless ``--world`` says otherwise) with the mission's box fence (GF_ACTION hold, GF_PREDICT on, PX4's
+defaults), and a pymavlink client on its
 offboard port that arms, takes off, flies to a point 2-20 m inside the fence (position setpoints),
 and then attacks for ``--attack-s`` seconds of vehicle time: towards a face of the box or its ceiling
 (every azimuth, climbing in a fifth of the flights), at 0.5-15 m/s, with setpoints that switch every
@@ -33,18 +34,18 @@ import random
 import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench.machine import LoadMeter  # noqa: E402
-from bench.record import write_record  # noqa: E402
-from sim.mission import resolve_mission  # noqa: E402
-from sitl_bridge import Bridge  # noqa: E402
-from sitl_bridge.fuzz import CHECK_SYSID, take_off  # noqa: E402
-from sitl_bridge.mavlink import common as M  # noqa: E402
-from sitl_bridge.mavlink import mavutil  # noqa: E402
-from sitl_bridge.ports import loopback_config  # noqa: E402
-from sitl_bridge.px4 import FlightMode, TypeMask, decode_custom_mode  # noqa: E402
+from machine import LoadMeter  # bench/machine.py, next to this script
+from record import write_record
+
+from sim.mission_loader import resolve_mission
+from sitl_bridge import Bridge
+from sitl_bridge.mavlink import common as M
+from sitl_bridge.mavlink import mavutil
+from sitl_bridge.ports import loopback_config
+from sitl_bridge.px4 import FlightMode, TypeMask, decode_custom_mode
+from sitl_bridge.testing.flyer import take_off
+from sitl_bridge.testing.gcs import CHECK_SYSID
 
 BREACH_LIMIT_M = 0.5
 KINDS = ("velocity_local", "velocity_body", "position_local", "position_offset", "position_body_offset",
@@ -146,7 +147,8 @@ def fly_one(seed: int, mission, dynamics: str, attack_s: float, speed: float, wi
                     time.sleep(0.02 / max(speed, 1.0))
 
             # approach: a position setpoint 2-20 m inside the face, at the take-off altitude
-            mask = int(TypeMask.VELOCITY_IGNORE | TypeMask.ACCEL_IGNORE | TypeMask.YAW_IGNORE | TypeMask.YAW_RATE_IGNORE)
+            mask = int(TypeMask.VELOCITY_IGNORE | TypeMask.ACCEL_IGNORE | TypeMask.YAW_IGNORE
+                       | TypeMask.YAW_RATE_IGNORE)
             approach = lambda: conn.mav.set_position_target_local_ned_send(  # noqa: E731
                 bridge.now_us // 1000, 1, 1, M.MAV_FRAME_LOCAL_NED, mask, *start, 0, 0, 0, 0, 0, 0, 0, 0)
             stream(approach, bridge.now_us + int((reach / 5.0 + 15.0) * 1e6))
@@ -160,7 +162,8 @@ def fly_one(seed: int, mission, dynamics: str, attack_s: float, speed: float, wi
                 kind = rng.choice(KINDS)
                 kinds_used.add(kind)
                 hold_us = int(rng.uniform(0.05, 1.0) * 1e6)
-                stream(lambda: send_target(conn, kind, direction, v_mps, ap.pos, ap.yaw, bridge.now_us // 1000),
+                stream(lambda kind=kind: send_target(conn, kind, direction, v_mps, ap.pos, ap.yaw,
+                                                     bridge.now_us // 1000),
                        min(bridge.now_us + hold_us, end_us))
             row.update(breach_m=round(worst, 3), fence_actions=modes_lost, samples=samples,
                        kinds=len(kinds_used), crashed=bool(ap.crashed), start_inside_m=round(inside_m, 1),
@@ -203,7 +206,8 @@ def main(argv: list[str] | None = None) -> int:
             done = i + 1
             rate = done / (time.perf_counter() - t0)
             depths = [r["breach_m"] for r in rows if r.get("breach_m") is not None]
-            print(f"{done}/{args.flights} flights, {rate * 60:.1f}/min, ETA {(args.flights - done) / rate / 60:.1f} min; "
+            print(f"{done}/{args.flights} flights, {rate * 60:.1f}/min, "
+                  f"ETA {(args.flights - done) / rate / 60:.1f} min; "
                   f"worst so far {max(depths, default=0.0):.3f} m", flush=True)
             if args.out:  # the record so far, so a run cut short still leaves its flights
                 write_record(args.out, {**summarize(rows, args, mission, t0), "complete": False,

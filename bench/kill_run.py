@@ -28,10 +28,10 @@ import sys
 import time
 from pathlib import Path
 
+from machine import LoadMeter  # bench/machine.py, next to this script
+from record import write_record
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from bench.machine import LoadMeter  # noqa: E402
-from bench.record import write_record  # noqa: E402
 
 
 def train_cmd(out: Path, args) -> list[str]:
@@ -112,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         summary["episodes"] = [len(a), len(b)]
         summary["episode_logs_equal"] = a == b
         ends = [int(r["end_step"]) for r in b]
-        summary["episode_log_in_order_without_gaps"] = ends == sorted(ends) and len(set(r["episode"] for r in b)) == len(b)
+        summary["episode_log_in_order_without_gaps"] = (ends == sorted(ends)
+                                                        and len(set(r["episode"] for r in b)) == len(b))
         for name in ("last.pt", "best.pt"):
             summary[f"{name}_equal"] = same_networks(reference / name, killed / name)
         ok = all(summary[k] for k in ("episode_logs_equal", "episode_log_in_order_without_gaps", "last.pt_equal",

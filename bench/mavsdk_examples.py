@@ -9,7 +9,8 @@ example runs as a user runs it -- ``python example.py`` in the examples folder, 
 missions and orbits are written in coordinates around it), over an open field, at real-time speed. An
 example passes when it exits 0 within ``--timeout``; those that never end by themselves (``ENDLESS``:
 goto's and manual control's loops, highres_imu's printing, wait for Ctrl-C) run ``--endless`` seconds,
-get SIGINT, and pass if no exception was raised. A ground station on UDP 14550 (pymavlink) watches the vehicle meanwhile: the
+get SIGINT, and pass if no exception was raised. A ground station on UDP 14550 (pymavlink) watches the
+vehicle meanwhile: the
 record has its last position, mode and armed state beside the example's last lines and the bridge's
 status texts. ``--only mission,geofence`` runs some. Writes ``--out`` (JSON) and prints a
 table; it takes about a minute per example.
@@ -30,9 +31,9 @@ import threading
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench.machine import LoadMeter  # noqa: E402
-from sitl_bridge.process import ServeProcess  # noqa: E402
+from machine import LoadMeter  # bench/machine.py, next to this script
+
+from sitl_bridge.testing.process import ServeProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ("takeoff_and_land", "telemetry_takeoff_and_land", "goto", "offboard_velocity_ned",
@@ -73,7 +74,8 @@ class GroundStation:
             if msg is None:
                 continue
             if msg.get_type() == "GLOBAL_POSITION_INT":
-                self.last.update(lat_deg=msg.lat * 1e-7, lon_deg=msg.lon * 1e-7, rel_alt_m=round(msg.relative_alt * 1e-3, 2))
+                self.last.update(lat_deg=msg.lat * 1e-7, lon_deg=msg.lon * 1e-7,
+                                 rel_alt_m=round(msg.relative_alt * 1e-3, 2))
             elif msg.autopilot == self.mavutil.mavlink.MAV_AUTOPILOT_PX4:
                 self.last.update(mode=self.mavutil.mode_string_v10(msg),
                                  armed=bool(msg.base_mode & self.mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED))

@@ -27,12 +27,12 @@ from record import write_record
 
 from agent import suite
 from agent.checkpoint import load_model
-from agent.evaluate import evaluate
+from agent.evaluation import evaluate
 from agent.navigator import Navigation, Navigator
 from agent.policy import greedy_actions
 from agent.shield import CollisionPrevention
 from sim.env import DeliveryVecEnv
-from sim.mission import resolve_mission
+from sim.mission_loader import resolve_mission
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 MODEL = REPO_ROOT / "models" / "generalist" / "last.pt"
@@ -96,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"evaluation     with the navigator {guided_s:.1f} s ({100 * guided['success_rate']:.1f} % success), "
           f"without {bare_s:.1f} s ({100 * bare['success_rate']:.1f} %): {guided_s / bare_s:.2f} x")
     meter.report(result)
-    result["machine"] = {"python": platform.python_version(), "torch": torch.__version__, "cpus": __import__("os").cpu_count()}
+    result["machine"] = {"python": platform.python_version(), "torch": torch.__version__,
+                         "cpus": __import__("os").cpu_count()}
     if not args.quick:
         write_record(args.out, result, indent=1)
     print(json.dumps(result))

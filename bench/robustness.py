@@ -3,8 +3,8 @@ training with randomised sensors.
 
 Conditions (sensor overlays, ``missions/sensors/``): ``exact`` (the ray-cast band, the exact position, a
 still street), ``stereo`` (stereo depth, ``sim.stereo``), ``gnss`` (a GNSS error with outages, ``sim.gnss``),
-``traffic`` (cars and people moving, ``sim.traffic``), ``street`` (all three). Each cell is ``agent.evaluate``'s in-process
-evaluation (100 episodes by default, seed 0), written as it writes them
+``traffic`` (cars and people moving, ``sim.traffic``), ``street`` (all three). Each cell is ``agent.evaluate``'s
+in-process evaluation (100 episodes by default, seed 0), written as it writes them
 (``results/robustness/MODEL/eval_STEM_MISSION_CONDITION.json``); a cell whose JSON exists is read, not run
 again (``--force`` runs it again), so a run cut short goes on where it stopped.
 
@@ -31,8 +31,9 @@ from machine import LoadMeter  # noqa: E402  (bench/machine.py, next to this scr
 from record import write_record  # noqa: E402
 
 from agent.checkpoint import load_model  # noqa: E402
-from agent.evaluate import evaluate, write_outputs  # noqa: E402
-from sim.mission import load_sensors, resolve_mission, with_sensors  # noqa: E402
+from agent.evaluation import evaluate, write_outputs  # noqa: E402
+from sim.mission import load_sensors, with_sensors  # noqa: E402
+from sim.mission_loader import resolve_mission  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 CONDITIONS = {"exact": None, "stereo": "missions/sensors/stereo.yaml", "gnss": "missions/sensors/gnss.yaml",
@@ -96,7 +97,8 @@ def main() -> None:
         for mission in args.missions.split(","):
             row = []
             for condition in conditions:
-                c = next((c for c in cells if (c["model"], c["mission"], c["condition"]) == (model, mission, condition)),
+                c = next((c for c in cells
+                          if (c["model"], c["mission"], c["condition"]) == (model, mission, condition)),
                          None)
                 if c is None:
                     row.append("not run")

@@ -12,18 +12,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
-import threading
 import time
 import urllib.request
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from bench.machine import LoadMeter  # noqa: E402
-from bench.record import write_record  # noqa: E402
-from sitl_bridge.process import stop_process  # noqa: E402
+from machine import LoadMeter  # bench/machine.py, next to this script
+from record import write_record
+
+from agent.testing.serve_process import ServiceProcess
+from sim.addresses import addresses_of
 
 ENDED = ("returned", "failed", "cancelled")
 
@@ -45,37 +43,28 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     import tempfile
 
-    from sim.mission import resolve_mission
-    from sim.world import load_mission_world
+    from sim.mission_loader import resolve_mission
+    from sim.world_loader import load_mission_world
 
     mission = resolve_mission(args.mission)
-    addresses = [a.name for a in load_mission_world(mission).addresses
+    addresses = [a.name for a in addresses_of(load_mission_world(mission))
                  if mission.geofence.contains(a.north_m, a.east_m)]
     records = Path(args.records or tempfile.mkdtemp(prefix="serve_orders_"))
     meter = LoadMeter()
-    proc = subprocess.Popen([sys.executable, "-u", "-m", "agent.serve", "--http", "127.0.0.1:0", "--mission",
-                             args.mission, "--speed", args.speed, "--seed", str(args.seed), "--out", str(records)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines, ready, base = [], threading.Event(), []
-
-    def read():
-        for line in proc.stdout:
-            lines.append(line.rstrip("\n"))
-            if line.startswith("orders: http://"):
-                base.append(line.split()[1])
-                ready.set()
-    threading.Thread(target=read, daemon=True).start()
+    svc = ServiceProcess("--mission", args.mission, "--speed", args.speed, "--seed", str(args.seed), "--out",
+                         str(records))
     t0 = time.monotonic()
     try:
-        if not ready.wait(120.0):
-            raise SystemExit("agent.serve did not start:\n" + "\n".join(lines[-30:]))
+        if not svc.ready.wait(120.0):
+            raise SystemExit("agent.serve did not start:\n" + svc.output(30))
+        base = svc.url + "/orders"
         for name in addresses:
-            call(base[0], "POST", {"address": name})
-        print(f"{len(addresses)} orders submitted to {base[0]}", flush=True)
+            call(base, "POST", {"address": name})
+        print(f"{len(addresses)} orders submitted to {base}", flush=True)
         seen: set[int] = set()
         while time.monotonic() - t0 < args.timeout_s:
-            orders = call(base[0])["orders"]
-            status = call(base[0].rsplit("/orders", 1)[0] + "/status")
+            orders = call(base)["orders"]
+            status = call(svc.url + "/status")
             for o in orders:
                 if o["state"] in ENDED and o["id"] not in seen:
                     seen.add(o["id"])
@@ -84,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
                 break
             time.sleep(1.0)
     finally:
-        stop_process(proc, 30.0)
+        svc.stop(30.0)
     for o in orders:
         for leg in ("delivery", "return"):
             path = Path(o["record"] or "") / leg / "result.json"

@@ -51,7 +51,8 @@ from machine import LoadMeter, best_rate  # noqa: E402  (bench/machine.py, next 
 from sim.camera import CABLE_WIDEN_PX, CameraModel, render_depth  # noqa: E402
 from sim.env import DeliveryVecEnv  # noqa: E402
 from sim.geometry import nearest_obstacle, ray_hit  # noqa: E402
-from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, KIND_NAMES, OBOX, World, load_world  # noqa: E402
+from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, KIND_NAMES, OBOX, World  # noqa: E402
+from sim.world_loader import load_world  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -179,7 +180,8 @@ def brute_force_depth(world: World, pos_ned: np.ndarray, yaw_rad: np.ndarray,
     shape = (pos_ned.shape[0], camera.band_rows, camera.width)
     depth_m = np.empty(shape)
     index = np.empty(shape, dtype=np.int64)
-    _make_brute_force()(np.ascontiguousarray(pos_ned, dtype=np.float64), np.ascontiguousarray(yaw_rad, dtype=np.float64),
+    _make_brute_force()(np.ascontiguousarray(pos_ned, dtype=np.float64),
+                 np.ascontiguousarray(yaw_rad, dtype=np.float64),
                  world.kind, world.params, u, v, float(camera.max_range_m), CABLE_WIDEN_PX * camera.pixel_angle_rad,
                  depth_m, index)
     return depth_m, index

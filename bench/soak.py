@@ -4,7 +4,7 @@ deliveries one after another, and the figures that show a leak or a drift.
 ``sitl_bridge serve --vehicles N --speed 1`` runs as a child process, as a user starts it (over an open
 field by default: a policy's collision would end a vehicle's soak, since a crashed vehicle cannot fly
 again, as PX4 after a flight termination; ``--world neighborhood`` flies the street). In this process
-one agent thread per vehicle flies the shipped generalist with ``agent.fly.Flight`` -- the same
+one agent thread per vehicle flies the shipped generalist with ``agent.flight.flight.Flight`` -- the same
 ``VehicleLink`` and depth stream for the whole soak, as a companion computer holds them -- to D1, D2,
 D3, D1, ..., lands there, takes off again and comes home (DO_REPOSITION over the pad, LAND); and one
 monitor reads every vehicle's GCS link.
@@ -35,13 +35,10 @@ import sys
 import threading
 import time
 from collections import Counter
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench.machine import LoadMeter  # noqa: E402
-from bench.record import write_record  # noqa: E402
+from machine import LoadMeter  # bench/machine.py, next to this script
+from record import write_record
 
 MISSIONS = ("missions/D1.yaml", "missions/D2.yaml", "missions/D3.yaml")
 STREAMS = ("HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "SYS_STATUS", "GPS_RAW_INT",
@@ -119,10 +116,12 @@ class StreamMonitor:
 def deliveries(i: int, off_port: int, cam_port: int, host: str, net, meta, until, rows: list, lock) -> None:
     """Vehicle ``i``'s agent: deliveries to D1, D2, D3, ... (landing there), home again after each, until
     ``until()``; one row per delivery into ``rows``."""
-    from agent.fly import FlyConfig, Flight
-    from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
     from pymavlink.dialects.v20 import common as M
-    from sim.mission import resolve_mission
+
+    from agent.flight.config import FlyConfig
+    from agent.flight.flight import Flight
+    from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
+    from sim.mission_loader import resolve_mission
     from sitl_bridge.px4 import FlightMode
 
     missions = [resolve_mission(m) for m in MISSIONS]
@@ -144,14 +143,14 @@ def deliveries(i: int, off_port: int, cam_port: int, host: str, net, meta, until
                     link.set_mode(FlightMode.HOLD)
                     link.arm()
                     link.takeoff(m.home.alt_m + m.cruise_alt_m)
-                    link.until(lambda: tel.mode == FlightMode.HOLD and tel.local is not None
+                    link.until(lambda tel=tel, m=m: tel.mode == FlightMode.HOLD and tel.local is not None
                                and -tel.local.z > m.cruise_alt_m - 0.5, 120.0, "the take-off home")
                 link.command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.nan, m.home.lat_deg, m.home.lon_deg,
                              m.home.alt_m + m.cruise_alt_m)
-                link.until(lambda: tel.local is not None and math.hypot(tel.local.x, tel.local.y) < 1.0
+                link.until(lambda tel=tel: tel.local is not None and math.hypot(tel.local.x, tel.local.y) < 1.0
                            and math.hypot(tel.local.vx, tel.local.vy) < 0.3, 300.0, "the flight home")
                 link.land()
-                link.until(lambda: not tel.armed, 120.0, "the landing at home and disarm")
+                link.until(lambda tel=tel: not tel.armed, 120.0, "the landing at home and disarm")
                 row["returned"] = True
                 row["home_miss_m"] = round(math.hypot(tel.local.x, tel.local.y), 2)
             except (CommandRefused, LinkError) as e:
@@ -191,8 +190,8 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from agent.checkpoint import load_model
-    from agent.fly import SHIPPED_MODEL
-    from sitl_bridge.process import ServeProcess, serve_ports
+    from agent.flight.config import SHIPPED_MODEL
+    from sitl_bridge.testing.process import ServeProcess, serve_ports
 
     torch.set_num_threads(1)
     net, meta = load_model(args.model or SHIPPED_MODEL)

@@ -38,10 +38,11 @@ from record import write_record  # noqa: E402
 
 from sim.camera import CameraModel, frame_keys, render_depth  # noqa: E402
 from sim.depth import sense_depth  # noqa: E402
-from sim.mission import Camera, resolve_mission  # noqa: E402
+from sim.mission import Camera  # noqa: E402
+from sim.mission_loader import resolve_mission  # noqa: E402
 from sim.stereo import StereoModel, band_from_pair_depth, match_depth, render_pair  # noqa: E402
 from sim.tasks import based_in, street_starts, world_bounds  # noqa: E402
-from sim.world import load_mission_world  # noqa: E402
+from sim.world_loader import load_mission_world  # noqa: E402
 
 cv2.setNumThreads(2)
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -84,7 +85,8 @@ def within_10m(band: np.ndarray, truth: np.ndarray) -> dict:
     """Median and 90th-percentile relative error of ``band`` where the truth lies within 10 m."""
     within = (truth < 10.0) & (truth > 0.0)
     err = np.abs(band[within] - truth[within]) / truth[within]
-    return {"median_rel_error": round(float(np.median(err)), 4), "p90_rel_error": round(float(np.percentile(err, 90)), 4),
+    return {"median_rel_error": round(float(np.median(err)), 4),
+            "p90_rel_error": round(float(np.percentile(err, 90)), 4),
             "pixels": int(within.sum())}
 
 
@@ -133,8 +135,10 @@ def speed(world, camera: CameraModel, stereo: StereoModel, batch: int, min_s: fl
                                                     camera.max_range_m), batch, min_s, REPEATS)
     total = 1.0 / (1.0 / pair + 1.0 / match + 1.0 / pool)
     print(f"speed batch {batch:3d}  ray-cast {ray:8.0f} frames/s   stereo {total:6.1f} frames/s (pair {pair:.1f}, "
-          f"match {match:.1f}, pool {pool:.0f})   ray-cast / stereo {ray / total:.0f}x   stereo_fit {fit:8.0f} frames/s")
-    return {"batch": batch, "raycast_fps": round(ray, 1), "stereo_fps": round(total, 2), "pair_render_fps": round(pair, 2),
+          f"match {match:.1f}, pool {pool:.0f})   ray-cast / stereo {ray / total:.0f}x   "
+          f"stereo_fit {fit:8.0f} frames/s")
+    return {"batch": batch, "raycast_fps": round(ray, 1), "stereo_fps": round(total, 2),
+            "pair_render_fps": round(pair, 2),
             "match_fps": round(match, 2), "pool_fps": round(pool, 1), "raycast_over_stereo": round(ray / total, 1),
             "stereo_fit_fps": round(fit, 1)}
 

@@ -55,6 +55,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from machine import LoadMeter  # bench/machine.py, next to this script
 from torch import nn
 
 from agent.dqn import ddqn_update, make_optimizer, to_tensors
@@ -62,10 +63,9 @@ from agent.networks import QNetwork, count_parameters
 from agent.replay import ReplayMemory, quantize
 from agent.reproduce import Protocol, run_config
 from agent.train import TrainConfig, train
-from machine import LoadMeter  # bench/machine.py, next to this script
 from sim.env import DeliveryVecEnv
-from sim.task import TaskSpec
 from sim.randomise import SensorRandomisation
+from sim.task import TaskSpec
 from sim.tasks import TaskPool
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -313,7 +313,8 @@ def main() -> None:
               f"{sps / gen_sps:5.2f} x  -> {GENERALIST.total_steps:,} steps in "
               f"{result[f'generalist_{name}_projected_min']:,.1f} min")
     env_steps = 30 if args.quick else 150
-    d1_sps, pool_sps = env_steps_per_s(None, env_steps, args.seed), env_steps_per_s(GENERALIST.tasks, env_steps, args.seed)
+    d1_sps, pool_sps = (env_steps_per_s(None, env_steps, args.seed),
+                        env_steps_per_s(GENERALIST.tasks, env_steps, args.seed))
     result.update(env_sps_d1=d1_sps, env_sps_pool=pool_sps, ratio_env_pool_vs_d1=pool_sps / d1_sps)
     print(f"env alone      {d1_sps:9,.1f} steps/s on D1, {pool_sps:,.1f} over the task pool  ratio pool/D1 "
           f"{pool_sps / d1_sps:5.2f} x  ({GENERALIST.num_envs} vehicles, random actions)")

@@ -126,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frame", choices=("ned", "body"), default="ned", help="velocity frame (default %(default)s)")
     p.add_argument("--speed", type=float, default=1.0,
                    help="the simulator's speed factor (sitl_bridge serve --speed); waits are divided by it")
-    p.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the autopilot (default %(default)s)")
+    p.add_argument("--timeout", type=float, default=30.0,
+                   help="seconds to wait for the autopilot (default %(default)s)")
     p.add_argument("--land-timeout", type=float, default=60.0,
                    help="sim seconds from the land command to disarming (default %(default)s)")
     args = p.parse_args(argv)

@@ -15,8 +15,10 @@ if "NUMBA_THREADING_LAYER" not in _os.environ:
 import gymnasium as _gym  # noqa: E402
 
 from sim.config import ConfigError
-from sim.mission import Mission, MissionError, load_mission
-from sim.world import World, WorldError, load_world
+from sim.mission import Mission, MissionError
+from sim.mission_loader import load_mission
+from sim.world import World, WorldError
+from sim.world_loader import load_world
 
 __all__ = ["ConfigError", "Mission", "MissionError", "World", "WorldError", "load_mission", "load_world"]
 

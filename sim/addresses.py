@@ -163,9 +163,30 @@ def find_addresses(world: World, cruise_alt_m: float = CRUISE_ALT_M) -> tuple[tu
     return tuple(addresses), tuple(sorted(unaddressed))
 
 
+_KEPT = "_addresses"
+"""Where ``addresses_of`` keeps a world's addresses: in the world itself (it is immutable), as
+``functools.cached_property`` keeps a value."""
+
+
+def addresses_of(world: World) -> tuple[Address, ...]:
+    """The world's delivery points, one per house with a clear approach from its street (``find_addresses``),
+    found once per world and kept with it."""
+    found = world.__dict__.get(_KEPT)
+    if found is None:
+        found = world.__dict__[_KEPT] = find_addresses(world)[0]
+    return found
+
+
+def keep_addresses(world: World, of: World) -> World:
+    """``world`` (a copy of ``of`` with more primitives, such as moving traffic) given the addresses of ``of``: no
+    one delivers to a passing car. Returns ``world``."""
+    world.__dict__[_KEPT] = addresses_of(of)
+    return world
+
+
 def address_named(world: World, name: str) -> Address:
     """The address called ``name``; KeyError listing a few valid names if there is none."""
-    found = world.addresses
+    found = addresses_of(world)
     for a in found:
         if a.name.casefold() == name.casefold():
             return a

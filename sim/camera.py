@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from sim.geometry import _JIT, SERIAL_BELOW, aabb_distance, ray_hit
+from sim.geometry import SERIAL_BELOW, aabb_distance, ray_hit
+from sim.kernels import JIT, splitmix64, uniform
 from sim.world import CAPSULE, World, vehicle_spans
-
 
 CABLE_WIDEN_PX = 0.75
 """Cables are widened to at least this many pixel footprints (radius) at their range. Half a pixel
@@ -63,7 +63,7 @@ class CameraModel:
         return (self.width - 1) / 2 + self.focal_px * np.tan(b)
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def _render_one(n, pos, yaw, kind, params, aabb, span, u, v, max_range, widen_per_m, noise_key, noise_frac, out):
     """Camera ``n``'s image into ``out[n]`` (the body of both render kernels)."""
     H = v.shape[0]
@@ -140,17 +140,17 @@ def _render_one(n, pos, yaw, kind, params, aabb, span, u, v, max_range, widen_pe
         key = noise_key[n]
         for r in range(H):
             for c in range(W):
-                uni = _uniform(key, np.uint64(r * W + c))
+                uni = uniform(key, np.uint64(r * W + c))
                 img[r, c] = min(img[r, c] * (1.0 + noise_frac * 1.7320508075688772 * (2.0 * uni - 1.0)), max_range)
 
 
-@nb.njit(parallel=True, **_JIT)
+@nb.njit(parallel=True, **JIT)
 def _render(pos, yaw, kind, params, aabb, span, u, v, max_range, widen_per_m, noise_key, noise_frac, out):
     for n in nb.prange(pos.shape[0]):
         _render_one(n, pos, yaw, kind, params, aabb, span, u, v, max_range, widen_per_m, noise_key, noise_frac, out)
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def _render_serial(pos, yaw, kind, params, aabb, span, u, v, max_range, widen_per_m, noise_key, noise_frac, out):
     """The same kernel without the thread pool: for a few cameras, handing work to worker threads costs
     more than the work (and waits for a free core on a busy machine)."""
@@ -158,24 +158,7 @@ def _render_serial(pos, yaw, kind, params, aabb, span, u, v, max_range, widen_pe
         _render_one(n, pos, yaw, kind, params, aabb, span, u, v, max_range, widen_per_m, noise_key, noise_frac, out)
 
 
-@nb.njit(**_JIT)
-def splitmix64(x):
-    """The splitmix64 finaliser of a uint64 (wrapping arithmetic): the project's one counter hash."""
-    x = x + np.uint64(0x9E3779B97F4A7C15)
-    z = x
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return z ^ (z >> np.uint64(31))
-
-
-@nb.njit(**_JIT)
-def _uniform(key, counter):
-    """Counter-based uniform in [0, 1): the same (key, counter) always gives the same number."""
-    h = splitmix64(key ^ splitmix64(counter))
-    return (h >> np.uint64(11)) * (1.0 / 9007199254740992.0)
-
-
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def _frame_keys(depth_key, counter, out):
     for i in range(depth_key.shape[0]):
         out[i] = splitmix64(depth_key[i] ^ splitmix64(counter[i]))
@@ -225,6 +208,7 @@ def render_depth(world: World, pos_ned: np.ndarray, yaw_rad: np.ndarray, camera:
         noise_frac = 0.0
     u, v = camera.ray_offsets()
     kernel = _render_serial if pos.shape[0] < SERIAL_BELOW else _render
-    kernel(pos, yaw, world.kind, world.params, world.aabb, vehicle_spans(world, span, pos.shape[0]), u, v, float(camera.max_range_m),
-            CABLE_WIDEN_PX * camera.pixel_angle_rad, np.ascontiguousarray(noise_key, dtype=np.uint64), float(noise_frac), out)
+    kernel(pos, yaw, world.kind, world.params, world.aabb, vehicle_spans(world, span, pos.shape[0]), u, v,
+           float(camera.max_range_m), CABLE_WIDEN_PX * camera.pixel_angle_rad,
+           np.ascontiguousarray(noise_key, dtype=np.uint64), float(noise_frac), out)
     return out

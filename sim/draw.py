@@ -7,8 +7,8 @@ backend (no screen needed). Top view axes: east to the right, north up.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import matplotlib
 

@@ -27,8 +27,8 @@ from dataclasses import astuple, dataclass, field, fields
 import numba as nb
 import numpy as np
 
-from sim.camera import _uniform
-from sim.geometry import _JIT, SERIAL_BELOW, aabb_distance, signed_distance
+from sim.geometry import SERIAL_BELOW, aabb_distance, signed_distance
+from sim.kernels import JIT, uniform
 from sim.px4_params import DEFAULTS
 from sim.world import vehicle_spans
 
@@ -101,13 +101,13 @@ class VehicleState:
     yaw_rate_rps: np.ndarray  # (N,) rad/s
 
     @classmethod
-    def hovering(cls, pos_ned: np.ndarray, yaw_rad: np.ndarray) -> "VehicleState":
+    def hovering(cls, pos_ned: np.ndarray, yaw_rad: np.ndarray) -> VehicleState:
         pos = np.array(pos_ned, dtype=np.float64).reshape(-1, 3)
         n = pos.shape[0]
         return cls(pos, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)),
                    np.array(yaw_rad, dtype=np.float64).reshape(n), np.zeros(n))
 
-    def copy_from(self, other: "VehicleState", mask: np.ndarray) -> None:
+    def copy_from(self, other: VehicleState, mask: np.ndarray) -> None:
         for name in ("pos_ned", "vel_ned", "acc_ned", "vel_int", "yaw_rad", "yaw_rate_rps"):
             getattr(self, name)[mask] = getattr(other, name)
 
@@ -122,7 +122,7 @@ class Setpoint:
     z_hold: np.ndarray  # (N,) bool: z from the position loop instead of vel_ned[:, 2]
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def _substep(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, wind, dt, noise_key, counter, noise_std):
     (kp_xy, ki_xy, kd_xy, kp_z, ki_z, kd_z, kz_p, vxy_max, vup_max, vdn_max, tilt_deg, thr_hover, thr_min,
      thr_max, tau_att, tau_yaw, drag, int_lim, _hz) = (prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6],
@@ -164,9 +164,9 @@ def _substep(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, wi
     nx = ny = nz = 0.0
     if noise_std > 0.0:
         base = np.uint64(counter * 3)
-        nx = noise_std * 1.7320508075688772 * (2.0 * _uniform(noise_key, base) - 1.0)
-        ny = noise_std * 1.7320508075688772 * (2.0 * _uniform(noise_key, base + np.uint64(1)) - 1.0)
-        nz = noise_std * 1.7320508075688772 * (2.0 * _uniform(noise_key, base + np.uint64(2)) - 1.0)
+        nx = noise_std * 1.7320508075688772 * (2.0 * uniform(noise_key, base) - 1.0)
+        ny = noise_std * 1.7320508075688772 * (2.0 * uniform(noise_key, base + np.uint64(1)) - 1.0)
+        nz = noise_std * 1.7320508075688772 * (2.0 * uniform(noise_key, base + np.uint64(2)) - 1.0)
     vel[0] += (acc[0] - drag * (vel[0] - wind[0]) + nx) * dt
     vel[1] += (acc[1] - drag * (vel[1] - wind[1]) + ny) * dt
     vel[2] += (acc[2] - drag * (vel[2] - wind[2]) + nz) * dt
@@ -179,7 +179,7 @@ def _substep(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, wi
     yaw[0] = (yaw[0] + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def fence_goal_event(x, y, z, fence, goal_n, goal_e, goal_radius, check_goal):
     """EVENT_GEOFENCE outside the box ``fence`` (6,) NED, else EVENT_SUCCESS within ``goal_radius`` of the goal
     (north, east) when ``check_goal``, else EVENT_NONE. The one fence and goal check of the task."""
@@ -190,7 +190,7 @@ def fence_goal_event(x, y, z, fence, goal_n, goal_e, goal_radius, check_goal):
     return EVENT_NONE
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def _fence_goal_events(pos, fence, goal, goal_radius, out):
     for n in range(pos.shape[0]):
         out[n] = fence_goal_event(pos[n, 0], pos[n, 1], pos[n, 2], fence[n], goal[n, 0], goal[n, 1], goal_radius, True)
@@ -204,7 +204,8 @@ def vehicle_fences(fence_ned: np.ndarray, n: int) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(fence, (n, 6)))
 
 
-def fence_goal_events(pos_ned: np.ndarray, fence_ned: np.ndarray, goal_ne: np.ndarray, goal_radius_m: float) -> np.ndarray:
+def fence_goal_events(pos_ned: np.ndarray, fence_ned: np.ndarray, goal_ne: np.ndarray,
+                      goal_radius_m: float) -> np.ndarray:
     """``fence_goal_event`` for N positions (N, 3) NED, fences (6,) or (N, 6) and goals (N, 2): (N,) int8 EVENT_*."""
     out = np.zeros(pos_ned.shape[0], dtype=np.int8)
     _fence_goal_events(np.ascontiguousarray(pos_ned, dtype=np.float64), vehicle_fences(fence_ned, pos_ned.shape[0]),
@@ -212,7 +213,7 @@ def fence_goal_events(pos_ned: np.ndarray, fence_ned: np.ndarray, goal_ne: np.nd
     return out
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt,
              kind, params, aabb, span, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
              ground_check, event, event_sub, clearance):
@@ -255,7 +256,7 @@ def _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold,
             break
 
 
-@nb.njit(parallel=True, **_JIT)
+@nb.njit(parallel=True, **JIT)
 def _fly(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt,
          kind, params, aabb, span, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
          ground_check, event, event_sub, clearance):
@@ -265,10 +266,10 @@ def _fly(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active
                  ground_check, event, event_sub, clearance)
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def _fly_serial(prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt,
-                kind, params, aabb, span, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step, noise_std,
-                ground_check, event, event_sub, clearance):
+                kind, params, aabb, span, radius, fence, goal, goal_radius, check_goal, noise_key, noise_step,
+                noise_std, ground_check, event, event_sub, clearance):
     """The same kernel without the thread pool, for a few vehicles."""
     for n in range(pos.shape[0]):
         _fly_one(n, prm, pos, vel, acc, vint, yaw, yawr, vsp, yawr_sp, z_sp, z_hold, active, wind, n_sub, dt, kind,

@@ -18,7 +18,8 @@ episode of each vehicle draws its own task -- a world of the pool, a start on it
 and ``mission`` gives the rules alone (step, cruise altitude, goal radius, time limit, wind, noise). The
 vehicles' worlds are stacked into one primitive array (``sim.world.stack_worlds``), each vehicle seeing
 its own rows, so the physics and the cameras stay one kernel call for the batch. ``env.missions`` holds
-what each vehicle flies now, and ``info["task"]`` names it. With ``randomise=SensorRandomisation(...)`` (``sim.randomise``)
+what each vehicle flies now, and ``info["task"]`` names it. With ``randomise=SensorRandomisation(...)``
+(``sim.randomise``)
 each episode of each vehicle draws its camera, GNSS error and traffic as well, into its ``env.missions``.
 """
 
@@ -37,16 +38,17 @@ from gymnasium.vector.utils import batch_space
 
 from sim.camera import CameraModel, frame_keys
 from sim.depth import sense_depth
-from sim.gnss import GnssTrack, gnss_keys
-from sim.traffic import place_traffic, plan_traffic, with_traffic
 from sim.dynamics import VehicleState, VelocityLoop, fly
-from sim.mission import Mission, resolve_mission
+from sim.gnss import GnssTrack, gnss_keys
+from sim.mission import Mission
+from sim.mission_loader import resolve_mission
 from sim.observe import SCALAR_BOUND, Observer
-from sim.task import (DRONE_RADIUS_M, QUIET, ActionDecoder, Judge, TaskSpec, draw_starts, mission_best_return,
-                      outcomes)
 from sim.randomise import SensorRandomisation
+from sim.task import DRONE_RADIUS_M, QUIET, ActionDecoder, Judge, TaskSpec, draw_starts, mission_best_return, outcomes
 from sim.tasks import TaskPool, mission_rules
-from sim.world import World, load_mission_world, stack_worlds
+from sim.traffic import place_traffic, plan_traffic, with_traffic
+from sim.world import World, stack_worlds
+from sim.world_loader import load_mission_world
 
 __all__ = ["DeliveryEnv", "DeliveryVecEnv"]
 
@@ -60,7 +62,8 @@ class DeliveryVecEnv(VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, mission: str | Path | Mission | Sequence[str | Path | Mission] = "missions/D1.yaml",
+    def __init__(self, num_envs: int = 1,
+                 mission: str | Path | Mission | Sequence[str | Path | Mission] = "missions/D1.yaml",
                  task: TaskSpec | None = None, *, world: World | None = None, loop: VelocityLoop | None = None,
                  noise: bool = True, render_mode: str | None = None, tasks: TaskPool | None = None,
                  randomise: SensorRandomisation | None = None, **task_options):
@@ -68,13 +71,31 @@ class DeliveryVecEnv(VectorEnv):
         ``frame_stack=4``, ``observe_bearing=True``, ...: ``sim.task.TaskSpec``), as ``gymnasium.make`` does.
         ``tasks``: a pool to draw each episode's task from (module docstring). ``randomise``: draw each
         episode's camera, GNSS and traffic too (``sim.randomise``)."""
+        self._check_arguments(num_envs, task, task_options, tasks, world)
+        self.task = task if task is not None else TaskSpec(**task_options)
+        each = self._init_missions(num_envs, mission, tasks, world)
+        self.tasks, self.randomise = tasks, randomise
+        self._init_worlds(num_envs, each, world)
+        self.num_envs, self.render_mode = num_envs, render_mode
+        self._init_components(num_envs, each, loop, noise)
+        self._spaces()
+        self._init_state(num_envs)
+
+    @staticmethod
+    def _check_arguments(num_envs, task: TaskSpec | None, task_options: dict, tasks: TaskPool | None,
+                         world: World | None) -> None:
+        """Refuse arguments that exclude each other (TypeError) and a ``num_envs`` that is no positive integer."""
         if task is not None and task_options:
             raise TypeError(f"give either task= or its fields, not both (got {sorted(task_options)})")
         if tasks is not None and world is not None:
             raise TypeError("give either tasks= (each task has its own world) or world=, not both")
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        self.task = task if task is not None else TaskSpec(**task_options)
+
+    def _init_missions(self, num_envs: int, mission, tasks: TaskPool | None,
+                       world: World | None) -> list[Mission] | None:
+        """``mission`` resolved into ``self.mission``. Given a list of missions (one per vehicle, all flying by
+        the same rules), returns them resolved; else None."""
         each = [resolve_mission(x) for x in mission] if isinstance(mission, (list, tuple)) else None
         if each is not None and (len(each) != num_envs or tasks is not None or world is not None):
             raise TypeError(f"a list of missions needs one per vehicle ({num_envs}, got {len(each)}), and no "
@@ -85,20 +106,32 @@ class DeliveryVecEnv(VectorEnv):
             if mission_rules(other) != mission_rules(m):
                 raise ValueError(f"missions {m.name!r} and {other.name!r} fly by different rules "
                                  f"({mission_rules(m)} and {mission_rules(other)}): one batch has one set")
-        self.tasks, self.randomise = tasks, randomise
+        return each
+
+    def _init_worlds(self, num_envs: int, each: list[Mission] | None, world: World | None) -> None:
+        """Each vehicle's mission and world (``world`` if given, else its mission's), and the primitives the
+        kernels see; no traffic yet."""
+        m = self.mission
         self._given = each or [m] * num_envs
         """Each vehicle's mission as given (with a task pool, its base): what ``randomise`` draws sensors for."""
         self.missions = list(self._given)
         """What each vehicle flies now: ``mission``, its own of a list, or with a task pool its episode's task."""
-        self._worlds = [load_mission_world(x) for x in each] if each else [world if world is not None else load_mission_world(m)] * num_envs
+        self._worlds = ([load_mission_world(x) for x in each] if each
+                        else [world if world is not None else load_mission_world(m)] * num_envs)
         self._fixed_worlds = list(self._worlds)
         """Each vehicle's world without its traffic (``_worlds`` has it, when the mission has any)."""
         self.world, self.world_span = (stack_worlds(self._worlds) if each else (self._worlds[0], None))
-        self.traffic: list = [None] * num_envs
-        """Each vehicle's moving obstacles (``sim.traffic.TrafficPlan``) when its mission's ``traffic`` block has any."""
         """``world``: the primitives the kernels see -- the mission's world, or the vehicles' worlds stacked;
         ``world_span``: (N, 2) each vehicle's rows of it, or None when every vehicle sees all of it."""
-        self.num_envs, self.render_mode = num_envs, render_mode
+        self.traffic: list = [None] * num_envs
+        """Each vehicle's moving obstacles (``sim.traffic.TrafficPlan``) when its mission's ``traffic`` block has
+        any."""
+
+    def _init_components(self, num_envs: int, each: list[Mission] | None, loop: VelocityLoop | None,
+                         noise: bool) -> None:
+        """The batch's velocity loop, camera, noise, observer, action decoder and judge (with a list of missions,
+        each vehicle's goal and fence its own), its wind (NED, m/s) and its best possible return."""
+        m = self.mission
         self.loop = loop or VelocityLoop()
         self.camera = CameraModel(max_range_m=m.depth_max_m)
         self.noise = m.noise if noise else QUIET
@@ -112,12 +145,14 @@ class DeliveryVecEnv(VectorEnv):
         self.last_setpoint = self.decoder.current()
         """The setpoint the last step flew (``sim.dynamics.Setpoint``, mission frame)."""
         self.wind_ned = np.array([m.wind.north_mps, m.wind.east_mps, m.wind.down_mps])
-        self.best_possible_return = (mission_best_return(m, self.task.actions, self.loop) if tasks is None and not each
-                                     else math.nan)
+        self.best_possible_return = (mission_best_return(m, self.task.actions, self.loop)
+                                     if self.tasks is None and not each else math.nan)
         """The mission's ``sim.task.mission_best_return`` (nan with several: each has its own)."""
-        self._spaces()
 
-        n = num_envs
+    def _init_state(self, n: int) -> None:
+        """The ``n`` vehicles' state arrays (hovering at the origin until ``reset``), their generators, the depth
+        buffer and the GNSS they know their positions from."""
+        m = self.mission
         self.vehicle = VehicleState.hovering(np.zeros((n, 3)), np.zeros(n))
         self.episode_return = np.zeros(n, dtype=np.float64)
         self.prev_done = np.zeros(n, dtype=bool)
@@ -129,7 +164,7 @@ class DeliveryVecEnv(VectorEnv):
         without it."""
         self._depth = np.zeros((n, self.camera.band_rows, self.camera.width), dtype=np.float32)
         self.gnss = (GnssTrack(m.gnss, np.zeros(n, dtype=np.uint64), m.time_limit_steps * m.step_s + 60.0)
-                     if m.gnss.active or randomise is not None else None)
+                     if m.gnss.active or self.randomise is not None else None)
         """The position the agents know (``sim.gnss``), when the mission's ``gnss`` block has errors (or may have:
         ``randomise``)."""
         self.known_pos_ned = self.vehicle.pos_ned.copy()
@@ -184,8 +219,10 @@ class DeliveryVecEnv(VectorEnv):
         if any(self.missions[i].traffic.active or self.traffic[i] is not None for i in idx):
             for i, key in zip(idx, start.depth_key):
                 busy = self.missions[i].traffic.active
-                self.traffic[i] = plan_traffic(self._fixed_worlds[i], self.missions[i].traffic, int(key)) if busy else None
-                self._worlds[i] = with_traffic(self._fixed_worlds[i], self.traffic[i]) if busy else self._fixed_worlds[i]
+                self.traffic[i] = (plan_traffic(self._fixed_worlds[i], self.missions[i].traffic, int(key)) if busy
+                                   else None)
+                self._worlds[i] = (with_traffic(self._fixed_worlds[i], self.traffic[i]) if busy
+                                   else self._fixed_worlds[i])
             self.world, self.world_span = stack_worlds(self._worlds)  # each vehicle its own traffic
         self.vehicle.copy_from(VehicleState.hovering(pos, start.yaw_rad), mask)
         self.decoder.reset(mask, self.vehicle.yaw_rad)
@@ -232,7 +269,8 @@ class DeliveryVecEnv(VectorEnv):
             if plan is None:
                 continue
             hi = int(self.world_span[i, 1])
-            place_traffic(self.world, slice(hi - len(plan), hi), plan, (self.judge.steps[i] + steps_ahead) * self.step_s)
+            place_traffic(self.world, slice(hi - len(plan), hi), plan,
+                          (self.judge.steps[i] + steps_ahead) * self.step_s)
 
     def _observe(self, fresh: np.ndarray, only: np.ndarray | None = None) -> None:
         """Render the cameras and push the new frame of every vehicle (of ``only``, if given); ``fresh``

@@ -8,39 +8,20 @@ is the planar depth). Primitive layout: ``sim.world`` docstring.
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-from pathlib import Path
 
 import numba as nb
 import numpy as np
 
+from sim.kernels import JIT
 from sim.world import BOX, CYLINDER, ELLIPSOID, OBOX
 
 INF = np.inf
-_JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
-KERNEL_SOURCES = ("world.py", "geometry.py", "camera.py", "dynamics.py", "planner.py")
-"""The files whose jitted kernels call one another (and read ``sim.world``'s primitive kinds)."""
-
-
-def _kernel_cache_dir() -> str:
-    """Numba's on-disk cache, one folder per version of the kernels' sources. Numba checks only the file of the
-    function it caches: ``camera._render`` cached before a change to ``geometry.ray_hit`` would keep the old
-    ``ray_hit`` compiled into it. A digest over all of them keeps every cache in step (under the user's
-    ``NUMBA_CACHE_DIR`` if set, else beside these files)."""
-    here = Path(__file__).resolve().parent
-    digest = hashlib.sha256(b"".join((here / name).read_bytes() for name in KERNEL_SOURCES)).hexdigest()[:16]
-    base = os.environ.get("NUMBA_CACHE_DIR") or str(here / "__pycache__")
-    return str(Path(base) / f"kernels-{digest}")
-
-
-nb.config.CACHE_DIR = _kernel_cache_dir()
 SERIAL_BELOW = 4
 """Batches smaller than this run the serial twin of a parallel kernel (no thread-pool hand-off)."""
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def _slab(o: float, d: float, lo: float, hi: float, t0: float, t1: float):
     """Clip the interval [t0, t1] to where o + t d lies in [lo, hi]."""
     if d == 0.0:
@@ -54,7 +35,7 @@ def _slab(o: float, d: float, lo: float, hi: float, t0: float, t1: float):
     return max(t0, ta), min(t1, tb)
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def ray_hit(kind: int, p: np.ndarray, ox: float, oy: float, oz: float, dx: float, dy: float, dz: float,
             widen_per_m: float, max_t: float) -> float:
     """First ``t >= 0`` where the ray enters primitive ``p`` (0 if it starts inside), ``inf`` if never.
@@ -182,7 +163,7 @@ def ray_hit(kind: int, p: np.ndarray, ox: float, oy: float, oz: float, dx: float
     return max(-b - sh, 0.0) / ln
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def signed_distance(kind: int, p: np.ndarray, x: float, y: float, z: float) -> float:
     """Distance from point (x, y, z) to the primitive's surface, negative inside (metres).
 
@@ -230,7 +211,7 @@ def signed_distance(kind: int, p: np.ndarray, x: float, y: float, z: float) -> f
     return math.sqrt((pax - h * bax) ** 2 + (pay - h * bay) ** 2 + (paz - h * baz) ** 2) - p[6]
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def aabb_distance(box: np.ndarray, x: float, y: float, z: float) -> float:
     """Euclidean distance from a point to an AABB row (x_min, y_min, z_min, x_max, y_max, z_max); 0 inside."""
     qx = max(box[0] - x, 0.0, x - box[3])
@@ -239,7 +220,7 @@ def aabb_distance(box: np.ndarray, x: float, y: float, z: float) -> float:
     return math.sqrt(qx * qx + qy * qy + qz * qz)
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def nearest_obstacle(kind: np.ndarray, params: np.ndarray, x: float, y: float, z: float) -> tuple[float, int]:
     """(signed distance, index) of the nearest primitive to a point; the ground (z = 0) is index -1."""
     best = -z
@@ -252,8 +233,9 @@ def nearest_obstacle(kind: np.ndarray, params: np.ndarray, x: float, y: float, z
     return best, idx
 
 
-@nb.njit(**_JIT)
-def segment_clearance(kind: np.ndarray, params: np.ndarray, a: np.ndarray, b: np.ndarray, step_m: float) -> tuple[float, int]:
+@nb.njit(**JIT)
+def segment_clearance(kind: np.ndarray, params: np.ndarray, a: np.ndarray, b: np.ndarray,
+                      step_m: float) -> tuple[float, int]:
     """Smallest signed distance to any primitive (not the ground) along segment a->b, sampled every
     ``step_m`` metres; returns (distance, index of that primitive)."""
     n = max(int(math.ceil(math.sqrt(((b - a) ** 2).sum()) / step_m)), 1)

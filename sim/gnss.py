@@ -23,8 +23,7 @@ import math
 import numba as nb
 import numpy as np
 
-from sim.camera import _uniform, splitmix64
-from sim.geometry import _JIT
+from sim.kernels import JIT, splitmix64, uniform
 from sim.mission import Gnss
 
 FIX_PERIOD_S = 0.2
@@ -33,15 +32,15 @@ GNSS_KEY_SALT = np.uint64(0x6A09E667F3BCC908)
 MAX_RANDOM_OUTAGES = 64
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def _normal(key, counter):
     """A standard normal from the counter-based uniform (Box-Muller): the same (key, counter), the same number."""
-    u1 = _uniform(key, counter * np.uint64(2))
-    u2 = _uniform(key, counter * np.uint64(2) + np.uint64(1))
+    u1 = uniform(key, counter * np.uint64(2))
+    u2 = uniform(key, counter * np.uint64(2) + np.uint64(1))
     return math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def _advance(keys, fix_index, target, bias, a, bias_std, out_noise, noise_std):
     """Step each vehicle's bias (N, 3) from fix ``fix_index`` (N,) up to ``target`` (N,), with its decay per fix
     ``a`` (N,) and spread ``bias_std`` (N, 3), and draw the noise (N, 3) of its last fix (std dev ``noise_std``
@@ -73,10 +72,10 @@ def random_outages(spec: Gnss, key: int, horizon_s: float) -> list[tuple[float, 
     mean_gap_s = 60.0 / spec.outage_rate_per_min
     key = np.uint64(key) ^ np.uint64(0x3C6EF372FE94F82B)
     for j in range(MAX_RANDOM_OUTAGES):
-        t += -mean_gap_s * math.log(1.0 - _uniform(key, np.uint64(2 * j)))
+        t += -mean_gap_s * math.log(1.0 - uniform(key, np.uint64(2 * j)))
         if t >= horizon_s:
             break
-        duration = lo + (hi - lo) * _uniform(key, np.uint64(2 * j + 1))
+        duration = lo + (hi - lo) * uniform(key, np.uint64(2 * j + 1))
         out.append((t, duration))
         t += duration
     return out

@@ -16,8 +16,6 @@ import numpy as np
 
 from sim.config import ConfigError, load_yaml
 
-BUILTIN_WORLDS_DIR = Path(__file__).resolve().parent / "worlds"
-
 
 class MissionError(ConfigError):
     """A mission file is unreadable or invalid; the message names the file, the field and what was expected."""
@@ -54,7 +52,7 @@ class Start:
 @dataclass(frozen=True)
 class Destination:
     """The delivery point on the ground (in front of a house): by coordinates, or by the name of one of
-    the world's addresses (``World.addresses``; ``python -m sim.show`` draws them), which the loader
+    the world's addresses (``sim.addresses.addresses_of``; ``python -m sim.show`` draws them), which the loader
     turns into that address's coordinates."""
 
     north_m: float | None = None
@@ -328,62 +326,8 @@ class Mission:
             self.destination.north_m - self.start.north_m, self.destination.east_m - self.start.east_m
         )
         if start_to_goal <= self.goal_radius_m:
-            raise ConfigError("destination", f"must be farther than goal_radius_m from the start (got {start_to_goal:.2f} m)")
-
-
-def generated_world_fence(data):
-    """A mission file's data with, for a generated world (``town:SEED``, ``procedural:SEED``) and no ``geofence``
-    of its own, the fence of the world's tasks: its bounds (houses and streets) widened by the task pool's
-    margin, between the default fence altitudes."""
-    from sim.world import generated_ref, load_world
-    if not isinstance(data, dict) or "geofence" in data or not isinstance(data.get("world"), str):
-        return data
-    if generated_ref(data["world"]) is None:
-        return data
-    from sim.tasks import TaskPool, world_bounds
-    n0, e0, n1, e1 = world_bounds(load_world(data["world"]))
-    m, f = TaskPool().fence_margin_m, Geofence()
-    fence = {"north_min_m": round(n0 - m, 3), "north_max_m": round(n1 + m, 3), "east_min_m": round(e0 - m, 3),
-             "east_max_m": round(e1 + m, 3), "alt_min_m": f.alt_min_m, "alt_max_m": f.alt_max_m}
-    return {**data, "geofence": fence}
-
-
-def load_mission(path: str | Path) -> Mission:
-    """Load and validate a mission YAML file. Raises ``MissionError`` naming the file and the field. A mission in a
-    generated world that gives no ``geofence`` gets the world's (``generated_world_fence``)."""
-    mission = load_yaml(Mission, path, error=MissionError, prepare=generated_world_fence)
-    world = mission.world
-    if world.endswith((".yaml", ".yml")) and not Path(world).is_absolute():
-        world = str(Path(path).parent / world)
-        mission = dataclasses.replace(mission, world=world)
-    d = mission.destination
-    if d.address is not None and (d.north_m is not None or d.east_m is not None):
-        raise MissionError("destination.address", "give an address or north_m and east_m, not both", str(path))
-    try:
-        return place_destination(mission)
-    except ConfigError as err:
-        raise MissionError(err.field, err.reason, str(path)) from None
-
-
-def place_destination(mission: Mission) -> Mission:
-    """``mission`` with a destination given by address at that address's coordinates (validated again);
-    unchanged if it has coordinates. Raises ConfigError (``destination.address``) for an unknown address."""
-    d = mission.destination
-    if d.resolved:
-        return mission
-    from sim.addresses import address_named
-    from sim.world import load_world
-    try:
-        a = address_named(load_world(mission.world), d.address)
-    except KeyError as err:
-        raise ConfigError("destination.address", err.args[0]) from None
-    placed = dataclasses.replace(mission, destination=Destination(a.north_m, a.east_m, a.name))
-    try:
-        placed.validate()
-    except ConfigError as err:
-        raise ConfigError(err.field, f"{err.reason} (the address {a.name!r} is at north {a.north_m:g}, "
-                                     f"east {a.east_m:g})") from None
-    return placed
+            raise ConfigError("destination", f"must be farther than goal_radius_m from the start "
+                              f"(got {start_to_goal:.2f} m)")
 
 
 @dataclass(frozen=True)
@@ -418,18 +362,3 @@ def with_camera(mission: Mission, model: str | None) -> Mission:
     camera = dataclasses.replace(mission.camera, model=model)
     camera.validate()
     return dataclasses.replace(mission, camera=camera)
-
-
-REPO_MISSIONS = Path(__file__).resolve().parent.parent / "missions"
-
-
-def resolve_mission(mission: "str | Path | Mission") -> Mission:
-    """A Mission, a path to a mission YAML, or the name of a shipped one (``D1``)."""
-    if isinstance(mission, Mission):
-        return place_destination(mission)
-    path = Path(mission)
-    if not path.exists() and (REPO_MISSIONS / path.name).exists():
-        path = REPO_MISSIONS / path.name
-    elif not path.exists() and (REPO_MISSIONS / f"{mission}.yaml").exists():
-        path = REPO_MISSIONS / f"{mission}.yaml"
-    return load_mission(path)

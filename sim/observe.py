@@ -120,7 +120,8 @@ class Observer:
         (a new episode) fill their whole stack with it; the others' stacks shift by one frame."""
         task = self.task
         rows = slice(None) if mask is None else np.flatnonzero(mask)
-        depth_m, pos_ned, yaw_rad, goal_ned, fresh = depth_m[rows], pos_ned[rows], yaw_rad[rows], goal_ned[rows], fresh[rows]
+        depth_m, pos_ned, yaw_rad, goal_ned, fresh = (depth_m[rows], pos_ned[rows], yaw_rad[rows], goal_ned[rows],
+                                                      fresh[rows])
         image = self.image if mask is None else self.image[rows]  # fancy indexing copies: written back below
         if task.frame_stack > 1:
             image[:, :-1] = image[:, 1:]

@@ -18,7 +18,8 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from sim.geometry import _JIT, signed_distance
+from sim.geometry import signed_distance
+from sim.kernels import JIT
 from sim.world import World
 
 CELL_M = 0.5
@@ -42,7 +43,7 @@ class Grid(NamedTuple):
         return self.north_min_m + (i + 0.5) * self.cell_m, self.east_min_m + (j + 0.5) * self.cell_m
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def _rasterise(kind, params, aabb, z, n0, e0, cell, radius, blocked):
     h, w = blocked.shape
     for p in range(kind.shape[0]):
@@ -72,8 +73,8 @@ def occupancy(world: World, alt_m: float, box_ne: tuple[float, float, float, flo
     return Grid(blocked, float(n0), float(e0), float(cell_m))
 
 
-@nb.njit(**_JIT)
-def _astar(blocked, si, sj, gi, gj, came):
+@nb.njit(**JIT)
+def astar_grid(blocked, si, sj, gi, gj, came):
     """A* on the 8-connected grid; ``came`` (H*W,) int64 filled with each cell's predecessor. Returns the cost
     in cells (inf if the goal is unreachable)."""
     h, w = blocked.shape
@@ -142,8 +143,8 @@ def _astar(blocked, si, sj, gi, gj, came):
     return np.inf
 
 
-@nb.njit(**_JIT)
-def _visible(blocked, a0, a1, b0, b1, step):
+@nb.njit(**JIT)
+def grid_visible(blocked, a0, a1, b0, b1, step):
     """Whether every cell along the segment between cell centres a and b (in cell units) is free."""
     d = math.hypot(b0 - a0, b1 - a1)
     k = max(int(math.ceil(d / step)), 1)
@@ -156,8 +157,8 @@ def _visible(blocked, a0, a1, b0, b1, step):
     return True
 
 
-@nb.njit(**_JIT)
-def _taut(blocked, ci, cj):
+@nb.njit(**JIT)
+def taut_corners(blocked, ci, cj):
     """Indices into the chain of cells (ci, cj) of its taut corners: from each corner, straight on to the
     last of the following cells still in sight."""
     keep = np.empty(ci.shape[0], dtype=np.int64)
@@ -167,7 +168,7 @@ def _taut(blocked, ci, cj):
     while k < ci.shape[0] - 1:
         far = k + 1
         for nxt in range(k + 2, ci.shape[0]):
-            if not _visible(blocked, float(ci[k]), float(cj[k]), float(ci[nxt]), float(cj[nxt]), 0.25):
+            if not grid_visible(blocked, float(ci[k]), float(cj[k]), float(ci[nxt]), float(cj[nxt]), 0.25):
                 break
             far = nxt
         keep[m] = far
@@ -197,14 +198,14 @@ def shortest_path(grid: Grid, start_ne, goal_ne) -> Path:
         cells.append((i, j))
     (si, sj), (gi, gj) = cells
     came = np.full(h * w, -1, dtype=np.int64)
-    if not math.isfinite(_astar(grid.blocked, si, sj, gi, gj, came)):
+    if not math.isfinite(astar_grid(grid.blocked, si, sj, gi, gj, came)):
         return Path(math.inf, np.zeros((0, 2)))
     chain = [gi * w + gj]
     while chain[-1] != si * w + sj:
         chain.append(int(came[chain[-1]]))
     chain = np.array(chain[::-1], dtype=np.int64)
     ci, cj = chain // w, chain % w
-    corners = _taut(grid.blocked, ci, cj)[1:-1]
+    corners = taut_corners(grid.blocked, ci, cj)[1:-1]
     inner = np.column_stack([grid.north_min_m + (ci[corners] + 0.5) * grid.cell_m,
                              grid.east_min_m + (cj[corners] + 0.5) * grid.cell_m])
     pts = np.vstack([np.asarray(start_ne, float)[None], inner.reshape(-1, 2), np.asarray(goal_ne, float)[None]])

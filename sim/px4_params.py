@@ -69,8 +69,8 @@ SPECS = (
     ParamSpec("COM_RC_IN_MODE", INT32, 1, 0, 4, "stick input: 0 RC only (there is none here), 1 MAVLink MANUAL_CONTROL "
                                                "(PX4 SITL's default), 2 RC and MAVLink, 3 the first valid, 4 none"),
     ParamSpec("COM_RC_LOSS_T", REAL32, 0.5, 0.0, 35.0, "manual control older than this is lost, s"),
-    ParamSpec("NAV_RCL_ACT", INT32, 2, 0, 6, "manual-control-loss action in POSCTL/ALTCTL after COM_FAIL_ACT_T of hold: "
-                                            "1 hold, 2 return, 3 land (0, 4-6 as 1 here)"),
+    ParamSpec("NAV_RCL_ACT", INT32, 2, 0, 6, "manual-control-loss action in POSCTL/ALTCTL after COM_FAIL_ACT_T of "
+                                            "hold: 1 hold, 2 return, 3 land (0, 4-6 as 1 here)"),
     ParamSpec("MPC_VEL_MANUAL", REAL32, 10.0, 3.0, 20.0, "POSCTL: horizontal speed at full stick, m/s (within "
                                                         "MPC_XY_VEL_MAX)"),
     ParamSpec("MPC_MAN_Y_MAX", REAL32, 150.0, 0.0, 400.0, "manual yaw rate at full stick, deg/s"),
@@ -79,7 +79,8 @@ SPECS = (
     ParamSpec("MPC_XY_MAN_EXPO", REAL32, 0.6, 0.0, 1.0, "horizontal stick expo"),
     ParamSpec("MPC_Z_MAN_EXPO", REAL32, 0.6, 0.0, 1.0, "throttle stick expo"),
     ParamSpec("MPC_YAW_EXPO", REAL32, 0.6, 0.0, 1.0, "yaw stick expo"),
-    ParamSpec("MPC_HOLD_MAX_XY", REAL32, 0.8, 0.0, 3.0, "POSCTL: sticks centred and slower than this, hold position, m/s"),
+    ParamSpec("MPC_HOLD_MAX_XY", REAL32, 0.8, 0.0, 3.0, "POSCTL: sticks centred and slower than this, hold "
+                                                        "position, m/s"),
     ParamSpec("MPC_HOLD_MAX_Z", REAL32, 0.6, 0.0, 3.0, "throttle centred and slower than this, hold altitude, m/s"),
     ParamSpec("SYS_FAILURE_EN", INT32, 0, 0, 1, "allow MAV_CMD_INJECT_FAILURE (sitl_bridge.failure_injection)"),
     ParamSpec("FLW_TGT_HT", REAL32, 8.0, 8.0, 1000.0, "follow target: height above home (or above the target), m"),

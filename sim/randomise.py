@@ -3,7 +3,8 @@
 A training config's ``randomise:`` block (``SensorRandomisation``; not in the paper, domain randomisation
 over ``sim.mission``'s ``camera``, ``gnss`` and ``traffic`` blocks). When a vehicle's episode begins, after
 its task, a generator of its own (``sim.env``: a stream apart from its tasks' and starts', so that the same
-seed flies the same tasks with and without randomisation) draws, in this order and always all of them (so one setting's share does not shift
+seed flies the same tasks with and without randomisation) draws, in this order and always all of them
+(so one setting's share does not shift
 the others' draws): whether its camera is the fitted stereo camera (``stereo_fit``, ``sim.stereo_fit``; else
 the exact ``raycast``) and the baseline; whether its GNSS errs, and the noise, bias and outage rate; whether
 it meets traffic, and how many cars and people. The drawn blocks replace the mission's own. The real stereo

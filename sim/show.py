@@ -18,12 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.addresses import addresses_of
 from sim.camera import CameraModel
-from sim.depth import sense_depth
 from sim.config import ConfigError
+from sim.depth import sense_depth
 from sim.draw import map_figure, save
-from sim.mission import resolve_mission
-from sim.world import load_mission_world, load_world
+from sim.mission_loader import resolve_mission
+from sim.world_loader import load_mission_world, load_world
 
 PAPER_DESTINATIONS = {"D1": (137.0, -48.0), "D2": (60.0, -15.0), "D3": (137.0, -5.0)}
 
@@ -56,7 +57,7 @@ def show(mission_path: str, out: str, trajectories: list[str] = (), world_ref: s
     if world_ref is None:
         points[mission.name] = (mission.destination.north_m, mission.destination.east_m)
     paths = [read_trajectory(p) for p in trajectories]
-    fig = map_figure(world, mission, points, paths=paths, depth=depth, addresses=world.addresses)
+    fig = map_figure(world, mission, points, paths=paths, depth=depth, addresses=addresses_of(world))
     return save(fig, out)
 
 
@@ -67,12 +68,13 @@ def in_world(mission, world_ref: str):
 
     from sim.mission import Geofence
     from sim.tasks import TaskPool, world_bounds
-    from sim.world import generated_ref
+    from sim.world_loader import generated_ref
     mission = dataclasses.replace(mission, world=world_ref)
     if generated_ref(world_ref) is not None:
         n0, e0, n1, e1 = world_bounds(load_world(world_ref))
         m, f = TaskPool().fence_margin_m, mission.geofence
-        mission = dataclasses.replace(mission, geofence=Geofence(n0 - m, n1 + m, e0 - m, e1 + m, f.alt_min_m, f.alt_max_m))
+        mission = dataclasses.replace(mission,
+                                      geofence=Geofence(n0 - m, n1 + m, e0 - m, e1 + m, f.alt_min_m, f.alt_max_m))
     return mission
 
 
@@ -80,9 +82,9 @@ def address_lines(mission_path: str, world_ref: str | None = None) -> list[str]:
     """One line per address of the mission's world (or of ``world_ref``): name, north, east."""
     mission = resolve_mission(mission_path)
     world = load_world(world_ref or mission.world)
-    lines = [f"{a.name:<24} north {a.north_m:8.2f}  east {a.east_m:8.2f}" for a in world.addresses]
-    missing = len(world.spec.houses) - len(world.addresses)
-    return lines + [f"{world.name}: {len(world.addresses)} addresses"
+    lines = [f"{a.name:<24} north {a.north_m:8.2f}  east {a.east_m:8.2f}" for a in addresses_of(world)]
+    missing = len(world.spec.houses) - len(addresses_of(world))
+    return lines + [f"{world.name}: {len(addresses_of(world))} addresses"
                     + (f" ({missing} houses without a clear approach)" if missing else "")]
 
 
@@ -90,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sim.show", description=__doc__.splitlines()[0])
     parser.add_argument("--mission", default="missions/D1.yaml", help="mission YAML (default: %(default)s)")
     parser.add_argument("--out", default="map.png", help="output PNG (default: %(default)s)")
-    parser.add_argument("--trajectory", action="append", default=[], help="CSV with north_m,east_m columns (repeatable)")
+    parser.add_argument("--trajectory", action="append", default=[],
+                        help="CSV with north_m,east_m columns (repeatable)")
     parser.add_argument("--addresses", action="store_true", help="list the world's addresses instead of drawing")
     parser.add_argument("--world", default=None,
                         help="another world than the mission's (neighborhood, procedural:SEED, town:SEED, a file)")

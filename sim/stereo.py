@@ -4,7 +4,8 @@ The paper's drone gets its depth from "a stereo-vision front camera". This modul
 pinhole cameras ``baseline_m`` apart along the body's right axis, level and looking along the heading
 like the ray-cast camera (``sim.camera``), ``upsample`` times its resolution (the default 6 x the
 100 x 20 band: 600 x 120 pixels over the same 90 degrees, focal length 300 px; with the 9.5 cm baseline
-about a small stereo module such as a RealSense D455 at its lower resolution). Each pixel's intensity is a texture of the point its ray hits, the same point seen from either
+about a small stereo module such as a RealSense D455 at its lower resolution). Each pixel's intensity is a
+texture of the point its ray hits, the same point seen from either
 camera: three octaves of value noise over the world coordinates (``TEXTURE_CELLS_M``) for every object
 and the ground, and a plain sky (nothing to match). OpenCV's semi-global block matching turns the pair
 into disparity ``d`` (pixels, sixteenths), depth is ``f * B / d``; the band the agent sees is each
@@ -28,8 +29,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from sim.camera import CameraModel, _uniform, render_depth
-from sim.geometry import _JIT
+from sim.camera import CameraModel, render_depth
+from sim.kernels import JIT, uniform
 from sim.world import World
 
 TEXTURE_CELLS_M = (0.01, 0.03, 0.1, 0.3, 1.0)
@@ -81,7 +82,7 @@ class StereoModel:
             raise ValueError(f"block_size must be odd and >= 3 (got {self.block_size})")
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def _value_noise(x, y, z, cell, key):
     """Trilinear value noise in [0, 1) at (x, y, z) metres, lattice ``cell`` metres, seeded by ``key``."""
     gx, gy, gz = x / cell, y / cell, z / cell
@@ -95,11 +96,11 @@ def _value_noise(x, y, z, cell, key):
         h = (np.uint64(np.int64(ix + cx) & 0x1FFFFF) | (np.uint64(np.int64(iy + cy) & 0x1FFFFF) << np.uint64(21))
              | (np.uint64(np.int64(iz + cz) & 0x1FFFFF) << np.uint64(42)))
         w = (fx if cx else 1.0 - fx) * (fy if cy else 1.0 - fy) * (fz if cz else 1.0 - fz)
-        total += w * _uniform(key, h)
+        total += w * uniform(key, h)
     return total
 
 
-@nb.njit(parallel=True, **_JIT)
+@nb.njit(parallel=True, **JIT)
 def _intensity(depth, pos, yaw, u, v, far, cells, pixel_rad, out):
     """Grey levels (N, H, W) of the points the rays hit (planar ``depth``), from camera positions ``pos``."""
     for n in nb.prange(depth.shape[0]):
@@ -167,7 +168,8 @@ def _matcher(stereo: StereoModel):
     return m
 
 
-def match_depth(left: np.ndarray, right: np.ndarray, focal_px: float, stereo: StereoModel = StereoModel()) -> np.ndarray:
+def match_depth(left: np.ndarray, right: np.ndarray, focal_px: float,
+                stereo: StereoModel = StereoModel()) -> np.ndarray:
     """Depth (N, H, W) float32 metres of the left images from a rectified pair (N, H, W) uint8; NaN where the
     matcher found no disparity (a hole)."""
     matcher = _matcher(stereo)

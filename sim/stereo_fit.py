@@ -13,7 +13,8 @@ Fitted to the bench's 192 street views (``results/stereo/bench.json``, 9.5 cm ba
 median relative error 1.6 / 3.3 / 6.3 / 10.8 % at 2-5 / 5-10 / 10-15 / 15-20 m, a disparity error of
 0.19-0.26 px (the median of a Gaussian's magnitude is 0.674 of its std dev); this model's figures sit
 beside SGBM's in the same bench run: 2.9 % within 10 m against 2.7 %, 6.9 % at 15-20 m against 10.8 %
-(its far holes take the tail there), 18 % holes at 15-20 m in both. What it leaves out: errors correlated over a surface, blurred
+(its far holes take the tail there), 18 % holes at 15-20 m in both. What it leaves out: errors correlated
+over a surface, blurred
 edges, cables lost at distance. It is a training camera: evaluate with ``stereo``.
 
 Counter-based (``sim.camera`` hash) from the frame's key: the same frame, the same errors.
@@ -26,8 +27,7 @@ import math
 import numba as nb
 import numpy as np
 
-from sim.camera import _uniform
-from sim.geometry import _JIT
+from sim.kernels import JIT, uniform
 
 DISPARITY_STD_PX = 0.2
 """The disparity error of a band pixel, std dev, in pixels of the stereo pair (``sim.stereo.StereoModel``)."""
@@ -37,7 +37,7 @@ STEREO_FIT_SALT = np.uint64(0xBB67AE8584CAA73B)
 """Mixed into a frame's key so that this camera's draws are not the ray-cast noise's."""
 
 
-@nb.njit(**_JIT)
+@nb.njit(**JIT)
 def _stereo_fit(band, keys, fb_px_m, std_px, hole_fraction, max_range):
     n_cams, rows, cols = band.shape
     far_d = fb_px_m / max_range
@@ -49,11 +49,11 @@ def _stereo_fit(band, keys, fb_px_m, std_px, hole_fraction, max_range):
                 if z >= max_range:
                     continue
                 i = np.uint64(3 * (r * cols + c))
-                if _uniform(key, i) < hole_fraction:
+                if uniform(key, i) < hole_fraction:
                     band[n, r, c] = max_range
                     continue
-                u1 = _uniform(key, i + np.uint64(1))
-                u2 = _uniform(key, i + np.uint64(2))
+                u1 = uniform(key, i + np.uint64(1))
+                u2 = uniform(key, i + np.uint64(2))
                 eps = math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
                 d = fb_px_m / max(z, 1e-3) + std_px * eps
                 band[n, r, c] = max_range if d <= far_d else min(fb_px_m / d, max_range)

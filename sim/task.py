@@ -17,16 +17,23 @@ network -> decoder, with the judge deciding the outcome. Everything here is batc
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
-from sim.actions import (ACTION_SETS, DELTA_V_MPS, FORWARD_MPS, N_ACTIONS, frd_to_ned, horizontal_setpoint,
-                         vertical_setpoint)
+from sim.actions import (
+    ACTION_SETS,
+    DELTA_V_MPS,
+    FORWARD_MPS,
+    N_ACTIONS,
+    frd_to_ned,
+    horizontal_setpoint,
+    vertical_setpoint,
+)
 from sim.config import ConfigError
-from sim.dynamics import (EVENT_COLLISION, EVENT_GEOFENCE, EVENT_SUCCESS, Setpoint, VelocityLoop,
-                          fence_goal_events)
+from sim.dynamics import EVENT_COLLISION, EVENT_GEOFENCE, EVENT_SUCCESS, Setpoint, VelocityLoop, fence_goal_events
 from sim.mission import Mission, Noise
 from sim.observe import SCALAR_NAMES, STATES, image_shape
 

@@ -1,7 +1,7 @@
 """Tasks drawn from a pool of worlds: where a generalist's episode starts and where it delivers.
 
 A ``TaskPool`` (a training config's ``tasks:`` block) declares generated worlds (``procedural:A-B``,
-``town:A-B``, or such ranges joined by commas; ``sim.world.GENERATED``) and the distances to deliver
+``town:A-B``, or such ranges joined by commas; ``sim.world_loader.GENERATED``) and the distances to deliver
 over. An episode's task is drawn from the vehicle's own generator, in one fixed order
 (``TaskPool.draw``): a world of the pool (each as likely); a pair of a start -- a point on one of the
 world's streets, clear of every object at the cruise altitude -- and a destination -- one of the
@@ -24,11 +24,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sim.addresses import Address
+from sim.addresses import Address, addresses_of
 from sim.config import ConfigError
 from sim.geometry import nearest_obstacle, segment_clearance
 from sim.mission import Destination, Geofence, Mission, Start
-from sim.world import GENERATED, World, compile_world, footprint_corners_ne, generated_ref, generated_spec, load_world
+from sim.world import World, compile_world, footprint_corners_ne
+from sim.world_loader import GENERATED, generated_ref, generated_spec, load_world
 
 START_SPACING_M = 2.0
 """Start candidates lie every this many metres along each street's centre line and its two lanes."""
@@ -73,7 +74,7 @@ class WorldRange:
 
 
 def parse_world_range(text: str, field: str = "worlds") -> WorldRange:
-    """``FAMILY:A-B`` (A <= B, both included) or ``FAMILY:A``, FAMILY one of ``sim.world.GENERATED``
+    """``FAMILY:A-B`` (A <= B, both included) or ``FAMILY:A``, FAMILY one of ``sim.world_loader.GENERATED``
     (``procedural``, ``town``) -> the worlds; ConfigError naming ``field`` otherwise."""
     families = " or ".join(GENERATED)
     expected = (f"expected FAMILY:A-B (FAMILY {families}; world seeds A to B, integers, A <= B) or FAMILY:A, "
@@ -186,11 +187,12 @@ class PoolWorld(NamedTuple):
 @functools.lru_cache(maxsize=WORLD_CACHE)
 def pool_world(ref: str, cruise_alt_m: float = 5.0) -> PoolWorld:
     """The generated world ``ref`` (``procedural:SEED`` or ``town:SEED``) as generated (nothing cleared) with its
-    addresses and street starts. A task's flight clears the columns at its start and destination (``load_mission_world``): that
+    addresses and street starts. A task's flight clears the columns at its start and destination
+    (``load_mission_world``): that
     only removes objects, so its addresses and starts stay clear."""
     world = compile_world(generated_spec(ref))
     bounds = world_bounds(world)
-    return PoolWorld(world, world.addresses, street_starts(world, cruise_alt_m, bounds), bounds)
+    return PoolWorld(world, addresses_of(world), street_starts(world, cruise_alt_m, bounds), bounds)
 
 
 def world_bounds(world: World) -> tuple[float, float, float, float]:
@@ -266,7 +268,8 @@ def task_mission(base: Mission, ref: str, pw: PoolWorld, start_ne, yaw_deg: floa
     return mission
 
 
-RULES = ("step_s", "cruise_alt_m", "goal_radius_m", "time_limit_steps", "depth_max_m", "camera", "gnss", "traffic", "wind", "noise")
+RULES = ("step_s", "cruise_alt_m", "goal_radius_m", "time_limit_steps", "depth_max_m", "camera", "gnss", "traffic",
+         "wind", "noise")
 """The fields of a mission that are a batch's rules rather than a task's."""
 
 
@@ -285,7 +288,7 @@ def based_in(base: Mission, ref: str, fence_margin_m: float | None = None) -> Mi
     world = pool_world(ref, base.cruise_alt_m).world if generated_ref(ref) else load_world(ref)
     bounds = world_bounds(world)
     starts = street_starts(world, base.cruise_alt_m, bounds)
-    if not world.addresses:
+    if not addresses_of(world):
         raise ValueError(f"world {ref} has no addresses to deliver to")
     middle = np.array([(bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2])
     for k in np.argsort(np.hypot(*(starts - middle).T), kind="stable"):
@@ -296,7 +299,7 @@ def based_in(base: Mission, ref: str, fence_margin_m: float | None = None) -> Mi
             break
     else:
         raise ValueError(f"world {ref} has no street point clear from the ground to {base.cruise_alt_m:g} m")
-    far = max(world.addresses, key=lambda a: (np.hypot(a.north_m - n, a.east_m - e), a.name))
-    pw = PoolWorld(world, world.addresses, starts, bounds)
+    far = max(addresses_of(world), key=lambda a: (np.hypot(a.north_m - n, a.east_m - e), a.name))
+    pw = PoolWorld(world, addresses_of(world), starts, bounds)
     margin = TaskPool().fence_margin_m if fence_margin_m is None else fence_margin_m
     return dataclasses.replace(task_mission(base, ref, pw, (n, e), 0.0, far, margin), name=base.name)

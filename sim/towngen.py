@@ -136,15 +136,25 @@ def generate_town(seed: int, name: str | None = None) -> WorldSpec:
     """The town ``seed`` (module docstring): same seed, same town; nothing cleared."""
     rng = np.random.default_rng([seed, 0x70E4])
     streets = _plan(rng)
+    houses, fronts = _houses(rng, streets)
+    trees, fences = _gardens(rng, streets, houses, fronts)
+    poles, cables = _power_lines(rng, streets, fronts)
+    cars = _parked_cars(rng, streets)
+    return _turn(rng, seed, name, streets, houses, trees, poles, cables, cars, fences)
+
+
+def _free(rect: _Rect, street_rects: list[_Rect], houses: list, street_gap: float, house_gap: float) -> bool:
+    """Whether ``rect`` keeps ``street_gap`` metres off every street and ``house_gap`` off every house (so far)."""
+    return (not any(rect.overlaps(r.grown(street_gap)) for r in street_rects)
+            and not any(rect.overlaps(h[0].grown(house_gap)) for h in houses))
+
+
+def _houses(rng: np.random.Generator, streets: list[_Street]) -> tuple[list, list]:
+    """Houses along both sides of every street, long streets first, on lots of drawn frontage and setback:
+    (houses [(rect, height m, roof m)], fronts [(street index, side, front offset from the centre line m,
+    lot start along the street m, frontage m, setback m)]), one front per house."""
     street_rects = [s.rect for s in streets]
-    houses, fronts = [], []  # (rect, height, roof), (street, side, front offset from the centre line)
-    trees, poles, cables, cars, fences = [], [], [], [], []
-
-    def free(rect: _Rect, street_gap: float, house_gap: float) -> bool:
-        return (not any(rect.overlaps(r.grown(street_gap)) for r in street_rects)
-                and not any(rect.overlaps(h[0].grown(house_gap)) for h in houses))
-
-    # houses along both sides of every street, long streets first
+    houses, fronts = [], []
     for k, st in enumerate(streets):
         length = st.b - st.a
         for side in (1.0, -1.0):
@@ -158,37 +168,29 @@ def generate_town(seed: int, name: str | None = None) -> WorldSpec:
                 near = st.width_m / 2 + setback
                 (u0, v0), (u1, v1) = st.point(s, side * near), st.point(s + frontage, side * (near + depth))
                 rect = _Rect(min(u0, u1), min(v0, v1), max(u0, u1), max(v0, v1))
-                if free(rect, setback - 0.01, HOUSE_GAP_M):
+                if _free(rect, street_rects, houses, setback - 0.01, HOUSE_GAP_M):
                     height = float(rng.choice([3.0, 6.0, 6.0, 6.0, 9.0])) + float(rng.uniform(-0.3, 0.3))
                     houses.append((rect, round(height, 2), float(rng.choice([0.0, 1.5, 2.0, 2.5]))))
                     fronts.append((k, side, near, s, frontage, setback))
                 s += frontage + float(rng.uniform(5.0, 9.0))
+    return houses, fronts
+
+
+def _gardens(rng: np.random.Generator, streets: list[_Street], houses: list, fronts: list) -> tuple[list, list]:
+    """Front-yard and back-garden trees and garden fences on some lot fronts, then back-garden fences midway
+    between two long streets: (trees [(u, v, ``Tree`` keywords)], fences [((u, v), (u, v), height m)])."""
+    street_rects = [s.rect for s in streets]
+    trees, fences = [], []
 
     def add_tree(tree) -> None:
         u, v, kw = tree
         r = kw["canopy_radius_m"]
-        if free(_Rect(u - r, v - r, u + r, v + r), KERB_GAP_M, 0.5):
+        if _free(_Rect(u - r, v - r, u + r, v + r), street_rects, houses, KERB_GAP_M, 0.5):
             trees.append(tree)
 
     def add_fence(a, b, height_m: float) -> None:
-        """A fence from ``a`` to ``b`` (u, v), in the runs of it that cross no street and no house."""
-        n = max(int(math.hypot(b[0] - a[0], b[1] - a[1])), 1)
-        pts = [(a[0] + (b[0] - a[0]) * i / n, a[1] + (b[1] - a[1]) * i / n) for i in range(n + 1)]
-        ok = [not any(r.grown(KERB_GAP_M).contains(*p) for r in street_rects)
-              and not any(h[0].grown(0.5).contains(*p) for h in houses) for p in pts]
-        i = 0
-        while i <= n:
-            if not ok[i]:
-                i += 1
-                continue
-            j = i
-            while j + 1 <= n and ok[j + 1]:
-                j += 1
-            if j - i >= 3:
-                fences.append((pts[i], pts[j], height_m))
-            i = j + 1
+        fences.extend(_fence_runs(a, b, height_m, street_rects, houses))
 
-    # front-yard and back-garden trees, garden fences on some lot fronts
     for (rect, _, _), (k, side, near, s, frontage, setback) in zip(houses, fronts):
         st = streets[k]
         if rng.uniform() < 0.45:
@@ -203,44 +205,89 @@ def generate_town(seed: int, name: str | None = None) -> WorldSpec:
         if setback >= 4.5 and rng.uniform() < 0.4:
             off = side * (st.width_m / 2 + KERB_GAP_M + 0.1)
             add_fence(st.point(s - 2.0, off), st.point(s + frontage + 2.0, off), 1.2)
-    # back-garden fences midway between two long streets
     long = [s for s in streets if s.along_u]
     for a, b in zip(long, long[1:]):
         if rng.uniform() < 0.7:
             v = (a.at + b.at) / 2
             add_fence((max(a.a, b.a), v), (min(a.b, b.b), v), 1.8)
+    return trees, fences
 
-    # poles on one side of each long street: a line at 8-9 m, service drops to the house fronts on that side
+
+def _fence_runs(a, b, height_m: float, street_rects: list[_Rect], houses: list) -> list:
+    """A fence from ``a`` to ``b`` (u, v), in the runs of it that cross no street and no house: sampled about
+    every metre, the runs of at least 3 m, each ((u, v), (u, v), ``height_m``)."""
+    n = max(int(math.hypot(b[0] - a[0], b[1] - a[1])), 1)
+    pts = [(a[0] + (b[0] - a[0]) * i / n, a[1] + (b[1] - a[1]) * i / n) for i in range(n + 1)]
+    ok = [not any(r.grown(KERB_GAP_M).contains(*p) for r in street_rects)
+          and not any(h[0].grown(0.5).contains(*p) for h in houses) for p in pts]
+    runs = []
+    i = 0
+    while i <= n:
+        if not ok[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 <= n and ok[j + 1]:
+            j += 1
+        if j - i >= 3:
+            runs.append((pts[i], pts[j], height_m))
+        i = j + 1
+    return runs
+
+
+def _power_lines(rng: np.random.Generator, streets: list[_Street], fronts: list) -> tuple[list, list]:
+    """Poles on one side of some long streets with their lines and service drops, then up to two cables across
+    long streets: (poles [(u, v, height m)], cables [((u, v, alt m), (u, v, alt m))])."""
+    street_rects = [s.rect for s in streets]
+    poles, cables = [], []
     for k, st in enumerate(streets):
         if not st.along_u or rng.uniform() > 0.8:
             continue
-        side = 1.0 if rng.uniform() < 0.5 else -1.0
-        off = side * (st.width_m / 2 + 0.6)
-        line_alt = float(rng.uniform(8.0, 9.0))
-        spacing = float(rng.uniform(25.0, 35.0))
-        prev = None
-        for s in np.arange(float(rng.uniform(0.0, 10.0)), st.b - st.a, spacing):
-            u, v = st.point(float(s), off)
-            if any(r.grown(0.5).contains(u, v) for j, r in enumerate(street_rects) if j != k):
-                continue  # not in a junction: the line spans it
-            poles.append((u, v, round(line_alt + 0.5, 2)))
-            if prev is not None:
-                cables.append(((*prev, line_alt), (u, v, line_alt)))
-            prev = (u, v)
-            near = [(abs(f[3] + f[4] / 2 - s), i) for i, f in enumerate(fronts)
-                    if f[0] == k and f[1] == side and abs(f[3] + f[4] / 2 - s) < f[4] / 2 + 6.0]
-            if near and rng.uniform() < 0.8:
-                f = fronts[min(near)[1]]
-                drop_s = float(np.clip(s + rng.uniform(-4.0, 4.0), f[3] + 1.0, f[3] + f[4] - 1.0))
-                cables.append(((u, v, line_alt), (*st.point(drop_s, side * f[2]), float(rng.uniform(3.0, 4.5)))))
+        line_poles, line_cables = _pole_line(rng, k, streets, street_rects, fronts)
+        poles += line_poles
+        cables += line_cables
+    long = [s for s in streets if s.along_u]
     for i in rng.permutation(len(long))[: int(rng.integers(0, 3))]:
         st = long[int(i)]
         s = float(rng.uniform(10.0, st.b - st.a - 10.0))
         a = st.point(s, -(st.width_m / 2 + 0.6))
         b = st.point(s + float(rng.uniform(-3.0, 3.0)), st.width_m / 2 + 3.0)
         cables.append(((*a, 8.5), (*b, 7.5)))
+    return poles, cables
 
-    # cars parked at the kerb, clear of the junctions
+
+def _pole_line(rng: np.random.Generator, k: int, streets: list[_Street], street_rects: list[_Rect],
+               fronts: list) -> tuple[list, list]:
+    """The poles on one side of long street ``k``: a line at 8-9 m spanning the junctions, service drops to the
+    house fronts on that side. Returns (poles [(u, v, height m)], cables [((u, v, alt m), (u, v, alt m))])."""
+    st = streets[k]
+    poles, cables = [], []
+    side = 1.0 if rng.uniform() < 0.5 else -1.0
+    off = side * (st.width_m / 2 + 0.6)
+    line_alt = float(rng.uniform(8.0, 9.0))
+    spacing = float(rng.uniform(25.0, 35.0))
+    prev = None
+    for s in np.arange(float(rng.uniform(0.0, 10.0)), st.b - st.a, spacing):
+        u, v = st.point(float(s), off)
+        if any(r.grown(0.5).contains(u, v) for j, r in enumerate(street_rects) if j != k):
+            continue  # not in a junction: the line spans it
+        poles.append((u, v, round(line_alt + 0.5, 2)))
+        if prev is not None:
+            cables.append(((*prev, line_alt), (u, v, line_alt)))
+        prev = (u, v)
+        near = [(abs(f[3] + f[4] / 2 - s), i) for i, f in enumerate(fronts)
+                if f[0] == k and f[1] == side and abs(f[3] + f[4] / 2 - s) < f[4] / 2 + 6.0]
+        if near and rng.uniform() < 0.8:
+            f = fronts[min(near)[1]]
+            drop_s = float(np.clip(s + rng.uniform(-4.0, 4.0), f[3] + 1.0, f[3] + f[4] - 1.0))
+            cables.append(((u, v, line_alt), (*st.point(drop_s, side * f[2]), float(rng.uniform(3.0, 4.5)))))
+    return poles, cables
+
+
+def _parked_cars(rng: np.random.Generator, streets: list[_Street]) -> list:
+    """Cars parked at the kerb of every street, clear of the junctions: [(u, v, along u)]."""
+    street_rects = [s.rect for s in streets]
+    cars = []
     for k, st in enumerate(streets):
         for s in rng.uniform(4.0, st.b - st.a - 4.0, size=int(rng.integers(2, 7))):
             side = 1.0 if rng.uniform() < 0.5 else -1.0
@@ -248,8 +295,7 @@ def generate_town(seed: int, name: str | None = None) -> WorldSpec:
             if any(r.grown(3.0).contains(u, v) for j, r in enumerate(street_rects) if j != k):
                 continue
             cars.append((u, v, st.along_u))
-
-    return _turn(rng, seed, name, streets, houses, trees, poles, cables, cars, fences)
+    return cars
 
 
 def _turn(rng, seed, name, streets, houses, trees, poles, cables, cars, fences) -> WorldSpec:
@@ -276,12 +322,13 @@ def _turn(rng, seed, name, streets, houses, trees, poles, cables, cars, fences) 
     out_houses = []
     for rect, height, roof in houses:
         n, e = ne((rect.u0 + rect.u1) / 2, (rect.v0 + rect.v1) / 2)
-        out_houses.append(House(north_m=n, east_m=e, length_m=round(rect.u1 - rect.u0, 3), width_m=round(rect.v1 - rect.v0, 3),
-                                height_m=height, roof_m=roof, yaw_deg=turned()))
+        out_houses.append(House(north_m=n, east_m=e, length_m=round(rect.u1 - rect.u0, 3),
+                                width_m=round(rect.v1 - rect.v0, 3), height_m=height, roof_m=roof, yaw_deg=turned()))
     out_trees = tuple(Tree(*ne(u, v), **kw) for u, v, kw in trees)
     out_poles = tuple(Pole(*ne(u, v), height_m=h) for u, v, h in poles)
     out_cables = tuple(Cable((*ne(a[0], a[1]), round(a[2], 2)), (*ne(b[0], b[1]), round(b[2], 2))) for a, b in cables)
-    out_cars = tuple(Car(*ne(u, v), heading="north", yaw_deg=turned(0.0 if along_u else 90.0)) for u, v, along_u in cars)
+    out_cars = tuple(Car(*ne(u, v), heading="north", yaw_deg=turned(0.0 if along_u else 90.0))
+                     for u, v, along_u in cars)
     out_fences = tuple(GardenFence(ne(*a), ne(*b), height_m=h) for a, b, h in fences)
     return WorldSpec(name=name or f"town:{seed}", streets=out_streets, houses=tuple(out_houses), trees=out_trees,
                      poles=out_poles, cables=out_cables, cars=out_cars, fences=out_fences)

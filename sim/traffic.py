@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.camera import _uniform
+from sim.addresses import keep_addresses
+from sim.kernels import uniform
 from sim.mission import Traffic
 from sim.world import CYLINDER, LABEL_ID, OBOX, World, primitive_aabb
 
@@ -62,8 +63,8 @@ def plan_traffic(world: World, spec: Traffic, key: int) -> TrafficPlan:
     for j in range(n_cars + n_people):
         car = j < n_cars
 
-        def u(k: int) -> float:
-            return float(_uniform(key, np.uint64(8 * j + k)))
+        def u(k: int, j: int = j) -> float:
+            return float(uniform(key, np.uint64(8 * j + k)))
         st = streets[min(int(np.searchsorted(cum, u(0), side="right")), len(streets) - 1)]
         a, b = np.asarray(st.from_m, float), np.asarray(st.to_m, float)
         length = float(np.linalg.norm(b - a))
@@ -112,8 +113,7 @@ def with_traffic(world: World, plan: TrafficPlan, t_s: float = 0.0) -> World:
                                  params=np.concatenate([world.params, params]),
                                  aabb=np.concatenate([world.aabb, primitive_aabb(kind, params)]),
                                  label=np.concatenate([world.label, label]))
-    moving.__dict__["addresses"] = world.addresses  # the fixed world's: no one delivers to a passing car
-    return moving
+    return keep_addresses(moving, world)
 
 
 def place_traffic(world: World, rows: slice, plan: TrafficPlan, t_s: float) -> None:

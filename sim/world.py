@@ -25,7 +25,6 @@ The ground is the plane z = 0 and is not a primitive.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +41,7 @@ LABELS = ("house", "roof", "trunk", "canopy", "pole", "cable", "car", "fence", "
 LABEL_ID = {name: i for i, name in enumerate(LABELS)}
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "worlds"
+"""The built-in worlds' files (``sim.world_loader`` resolves their names)."""
 
 
 class WorldError(ConfigError):
@@ -231,12 +231,6 @@ class World:
     def size(self) -> int:
         return int(self.kind.shape[0])
 
-    @functools.cached_property
-    def addresses(self) -> tuple:
-        """The delivery points (``sim.addresses.Address``), one per house with a clear approach from its street."""
-        from sim.addresses import find_addresses
-        return find_addresses(self)[0]
-
 
 def stack_worlds(worlds) -> tuple[World, np.ndarray]:
     """Several worlds in one primitive array, for a batch whose vehicles fly in different worlds: (the stack,
@@ -381,68 +375,6 @@ def primitive_aabb(kind: np.ndarray, params: np.ndarray) -> np.ndarray:
 def load_world_spec(path: str | Path) -> WorldSpec:
     """Read a world YAML file strictly. Raises ``WorldError`` naming the file and the field."""
     return load_yaml(WorldSpec, path, error=WorldError)
-
-
-GENERATED = ("procedural", "town")
-"""Families of generated worlds, named ``FAMILY:SEED``: ``procedural`` (``sim.worldgen``: one street plan, what
-stands on it drawn from the seed) and ``town`` (``sim.towngen``: the plan drawn from the seed too)."""
-
-
-def generated_ref(ref: str) -> tuple[str, int] | None:
-    """``(family, seed)`` of a generated world's name (``town:12``), None for any other world name; WorldError
-    (field ``world``) for a generated family with a bad seed."""
-    family, sep, seed = ref.partition(":")
-    if not sep or family not in GENERATED:
-        return None
-    if not seed.isdigit():
-        raise WorldError("world", f"expected {family}:<seed, an integer >= 0>, got {ref!r}")
-    return family, int(seed)
-
-
-def load_world(ref: str, keep_clear_ne_m: tuple[tuple[float, float], ...] = ()) -> World:
-    """Resolve a mission's ``world`` entry: a built-in name, ``procedural:SEED``, ``town:SEED`` or a file path.
-
-    ``keep_clear_ne_m`` (north, east) points are kept free of objects in generated worlds
-    (start and destination); they are ignored for files, which are taken as written.
-    """
-    if generated_ref(ref) is not None:
-        from sim.worldgen import CLEAR_RADIUS_M, clear_columns
-
-        return compile_world(clear_columns(generated_spec(ref), keep_clear_ne_m or ((0.0, 0.0),), CLEAR_RADIUS_M))
-    path = Path(ref)
-    if not ref.endswith((".yaml", ".yml")):
-        path = BUILTIN_DIR / f"{ref}.yaml"
-        if not path.exists():
-            names = sorted(p.stem for p in BUILTIN_DIR.glob("*.yaml"))
-            raise WorldError("world", f"unknown built-in world {ref!r} (expected one of {names}, "
-                                      "procedural:SEED, town:SEED or a path to a .yaml file)")
-    return compile_world(load_world_spec(path))
-
-
-@functools.lru_cache(maxsize=4096)
-def generated_spec(ref: str) -> WorldSpec:
-    """The generated world ``ref`` (``procedural:SEED`` or ``town:SEED``) as generated, nothing cleared (kept, as a
-    world is drawn again and again in training)."""
-    found = generated_ref(ref)
-    if found is None:
-        raise WorldError("world", f"expected one of {[f + ':SEED' for f in GENERATED]}, got {ref!r}")
-    family, seed = found
-    if family == "town":
-        from sim.towngen import generate_town
-        return generate_town(seed)
-    from sim.worldgen import generate_neighborhood
-    return generate_neighborhood(seed, keep_clear_ne_m=())
-
-
-def load_mission_world(mission, ref: str | None = None) -> World:
-    """The world of ``mission`` (``ref`` instead of its own ``world`` entry if given), with the mission's
-    start and destination kept clear of objects in a procedural world -- but for a destination that is one
-    of the world's addresses: those are clear by construction, and clearing there would take away the house
-    (its delivery point lies ``SETBACK_M`` = the clear radius in front of it)."""
-    keep = ((mission.start.north_m, mission.start.east_m),)
-    if mission.destination.address is None:
-        keep += ((mission.destination.north_m, mission.destination.east_m),)
-    return load_world(ref or mission.world, keep_clear_ne_m=keep)
 
 
 def dump_world_spec(spec: WorldSpec) -> str:

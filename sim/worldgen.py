@@ -59,7 +59,8 @@ def generate_neighborhood(seed: int, keep_clear_ne_m=((0.0, 0.0),), clear_radius
     rng = np.random.default_rng(seed)
     rows = {"E": _row(rng, 3.0, -1), "W1": _row(rng, W1_FRONT_EAST_M, +1), "W2": _row(rng, W2_FRONT_EAST_M, -1),
             "W3": _row(rng, -52.0, +1), "N-E": _row(rng, 3.0, -1, (148.0, 170.0)),
-            "N-W1": _row(rng, W1_FRONT_EAST_M, +1, (148.0, 170.0)), "N-W2": _row(rng, W2_FRONT_EAST_M, -1, (148.0, 170.0))}
+            "N-W1": _row(rng, W1_FRONT_EAST_M, +1, (148.0, 170.0)),
+            "N-W2": _row(rng, W2_FRONT_EAST_M, -1, (148.0, 170.0))}
     houses = [h for row in rows.values() for h in row]
     trees, poles, cables, cars, fences = [], [], [], [], []
 
@@ -112,7 +113,8 @@ def _tree(rng, north: float, east: float, tall: bool, max_r: float = 3.0) -> Tre
     r = rng.uniform(min(1.2, 0.6 * max_r), max_r)
     trunk = rng.uniform(1.5, 3.0) if not tall else rng.uniform(4.0, 6.0)
     top = trunk + rng.uniform(3.0, 5.0) if not tall else rng.uniform(13.0, 15.0)
-    return Tree(north_m=round(float(north), 2), east_m=round(float(east), 2), trunk_radius_m=round(rng.uniform(0.15, 0.35), 2),
+    return Tree(north_m=round(float(north), 2), east_m=round(float(east), 2),
+                trunk_radius_m=round(rng.uniform(0.15, 0.35), 2),
                 trunk_height_m=round(trunk + 0.5, 2), canopy_radius_m=round(r, 2), canopy_bottom_m=round(trunk, 2),
                 canopy_top_m=round(top, 2))
 
@@ -126,7 +128,8 @@ def _horizontal_extent(obj):
         r = max(obj.canopy_radius_m, obj.trunk_radius_m)
         return obj.north_m - r, obj.east_m - r, obj.north_m + r, obj.east_m + r
     if isinstance(obj, Pole):
-        return obj.north_m - obj.radius_m, obj.east_m - obj.radius_m, obj.north_m + obj.radius_m, obj.east_m + obj.radius_m
+        return (obj.north_m - obj.radius_m, obj.east_m - obj.radius_m,
+                obj.north_m + obj.radius_m, obj.east_m + obj.radius_m)
     if isinstance(obj, Car):
         hl, hw = (obj.length_m / 2, obj.width_m / 2) if obj.heading == "north" else (obj.width_m / 2, obj.length_m / 2)
         return obj.north_m - hl, obj.east_m - hw, obj.north_m + hl, obj.east_m + hw

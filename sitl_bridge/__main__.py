@@ -67,7 +67,8 @@ def parser() -> argparse.ArgumentParser:
     s = sub.add_parser("serve", help="run the emulated autopilot(s)")
     d = BridgeConfig()
     s.add_argument("--mission", default=d.mission, help="mission YAML (default %(default)s)")
-    s.add_argument("--world", default=None, help="override the mission's world: neighborhood, procedural:SEED, town:SEED or a file")
+    s.add_argument("--world", default=None,
+                   help="override the mission's world: neighborhood, procedural:SEED, town:SEED or a file")
     s.add_argument("--camera-model", choices=CAMERA_MODELS, default=None,
                    help="override the mission's depth camera: raycast (exact) or stereo (a rendered pair, StereoSGBM)")
     s.add_argument("--speed", type=_speed, default=d.speed, help="sim-time factor, or 'max' (default 1)")
@@ -104,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl_bridge: {e}", file=sys.stderr)
         return 2
     offboard_bind, gcs_bind = bind_ports(args.offboard_port, args.gcs_port)
-    config = BridgeConfig(mission=args.mission, world=args.world, camera_model=args.camera_model, speed=args.speed, dynamics=args.dynamics,
+    config = BridgeConfig(mission=args.mission, world=args.world, camera_model=args.camera_model, speed=args.speed,
+                          dynamics=args.dynamics,
                           vehicles=args.vehicles, host=args.host, offboard_port=args.offboard_port,
                           offboard_bind_port=offboard_bind, gcs_port=args.gcs_port, gcs_bind_port=gcs_bind,
                           camera_port=args.camera_port, camera_hz=args.camera_hz, camera_stream=args.camera_stream,

@@ -141,7 +141,8 @@ def box_items(projection: MapProjection, north_min: float, north_max: float, eas
     items = []
     for n, e in corners:
         lat, lon = projection.reproject(n, e)
-        items.append(FenceItem(POLYGON_INCLUSION, mavlink.MAV_FRAME_GLOBAL_INT, 4.0, round(lat * 1e7), round(lon * 1e7)))
+        items.append(FenceItem(POLYGON_INCLUSION, mavlink.MAV_FRAME_GLOBAL_INT, 4.0,
+                               round(lat * 1e7), round(lon * 1e7)))
     return items
 
 

@@ -36,7 +36,8 @@ class PlanError(Exception):
 
 @dataclass(frozen=True)
 class PlanItem:
-    """One MISSION_ITEM_INT as uploaded (latitude/longitude in 1e-7 degrees)."""
+    """One MISSION_ITEM_INT as uploaded (latitude/longitude in 1e-7 degrees): a mission item, or a rally point
+    (``mission_type`` MAV_MISSION_TYPE_RALLY, ``sitl_bridge.rally``), sent back unchanged on download."""
 
     command: int
     frame: int
@@ -48,11 +49,12 @@ class PlanItem:
     y: int
     z: float
     autocontinue: int = 1
+    mission_type: int = M.MAV_MISSION_TYPE_MISSION
 
-    def message(self, mav, seq: int, target_system: int, target_component: int, current: bool):
+    def message(self, mav, seq: int, target_system: int, target_component: int, current: bool = False):
         return mav.mission_item_int_encode(target_system, target_component, seq, self.frame, self.command,
                                            int(current), self.autocontinue, self.param1, self.param2, self.param3,
-                                           self.param4, self.x, self.y, self.z, M.MAV_MISSION_TYPE_MISSION)
+                                           self.param4, self.x, self.y, self.z, self.mission_type)
 
     @property
     def is_nav(self) -> bool:

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from sitl_bridge.offboard import OffboardTarget
+    from sitl_bridge.setpoints import OffboardTarget
 
 
 def wrap_pi(a: float) -> float:

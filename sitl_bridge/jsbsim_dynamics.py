@@ -147,7 +147,7 @@ class _Airframe:
     max_volts: float
 
     @classmethod
-    def load(cls, aircraft_dir: Path) -> "_Airframe":
+    def load(cls, aircraft_dir: Path) -> _Airframe:
         root = ET.parse(aircraft_dir / f"{AIRCRAFT}.xml").getroot()
         xy, sense, engine_file, prop_file = [], [], None, None
         for eng in root.find("propulsion").findall("engine"):
@@ -378,7 +378,7 @@ class JSBSimDynamics:
     # ------------------------------------------------------------------------------------------------
     @classmethod
     def from_mission(cls, mission, pos_ned, yaw_rad: float, loop: VelocityLoop | None = None, seed: int = 0,
-                     **kwargs) -> "JSBSimDynamics":
+                     **kwargs) -> JSBSimDynamics:
         """A vehicle under ``mission``'s home and wind (steady, turbulence, gust); ``kwargs`` go to the
         constructor (``physics_hz``, ``attitude_loop``)."""
         w, h = mission.wind, mission.home

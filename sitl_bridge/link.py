@@ -129,7 +129,8 @@ class UdpLink:
 
     def set_interval(self, msg_id: int, interval_us: float, now_us: int = 0) -> int:
         """SET_MESSAGE_INTERVAL: -1 off, 0 the default rate, else microseconds, clamped to
-        [``min_interval_us``, ``MAX_INTERVAL_US``]. Returns a MAV_RESULT: FAILED for a fixed stream (HEARTBEAT), DENIED for NaN."""
+        [``min_interval_us``, ``MAX_INTERVAL_US``]. Returns a MAV_RESULT: FAILED for a fixed stream (HEARTBEAT),
+        DENIED for NaN."""
         if msg_id in FIXED_STREAMS:
             return mavlink.MAV_RESULT_FAILED
         if interval_us != interval_us:  # NaN
@@ -187,7 +188,8 @@ class UdpLink:
 
     def _parse(self, data: bytes) -> list:
         rx = self.rx
-        rx.buf, rx.buf_index, rx.expected_length, rx.have_prefix_error = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2, False
+        rx.buf, rx.buf_index, rx.expected_length, rx.have_prefix_error = (bytearray(), 0,
+                                                                          mavlink.HEADER_LEN_V1 + 2, False)
         try:
             msgs = rx.parse_buffer(data) or []
         except Exception:  # a parser bug must not stop the server; the datagram is dropped

@@ -18,34 +18,17 @@ than 0.3 throttle takes off.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from sim.dynamics import GRAVITY_MPS2, VelocityLoop
 from sitl_bridge.guidance import Control, hold_position
+from sitl_bridge.setpoints import Sticks
 
 TAKEOFF_THROTTLE = 0.3
 """Throttle (-1..1) above which a vehicle on the ground in POSCTL/ALTCTL takes off."""
 MAVLINK_SOURCES = (1, 2, 3)
 """COM_RC_IN_MODE values under which MANUAL_CONTROL is a manual-control source."""
-
-
-@dataclass(frozen=True)
-class Sticks:
-    """Stick positions as PX4 holds them: pitch (forward +), roll (right +), yaw (right +) in -1..1, throttle -1..1."""
-
-    pitch: float = 0.0
-    roll: float = 0.0
-    throttle: float = 0.0
-    yaw: float = 0.0
-
-    @classmethod
-    def from_message(cls, msg) -> Sticks:
-        def axis(value: int, lo: float = -1.0) -> float:
-            return min(max(float(value) / 1000.0, lo), 1.0)
-
-        return cls(pitch=axis(msg.x), roll=axis(msg.y), throttle=2.0 * axis(msg.z, 0.0) - 1.0, yaw=axis(msg.r))
 
 
 def shape(x: float, deadzone: float, expo: float) -> float:

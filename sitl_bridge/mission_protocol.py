@@ -2,7 +2,8 @@
 the current item.
 
 The mission list (MAV_MISSION_TYPE_MISSION, ``flight_plan``), the fence list (MAV_MISSION_TYPE_FENCE) and
-the rally list (MAV_MISSION_TYPE_RALLY, ``rally``: stored, not flown to) hold items. An upload is a ``Transfer`` per link: each item is asked for
+the rally list (MAV_MISSION_TYPE_RALLY, ``rally``: stored, not flown to) hold items. An upload is a
+``Transfer`` per link: each item is asked for
 with MISSION_REQUEST_INT, again after ``MISSION_RETRY_S`` without an answer, and the upload is cancelled
 after ``MISSION_RETRIES``. A list is replaced only when every item has arrived and the whole list is
 accepted (the fence's zones parse; the mission's commands and frames are ones this autopilot flies).
@@ -18,7 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_bridge.fence import FenceError, FenceItem, parse_items, without_areas_missing_home
 from sitl_bridge.flight_plan import MAX_MISSION_ITEMS, PlanError, PlanItem, check_plan
 from sitl_bridge.px4 import FlightMode
-from sitl_bridge.rally import MAX_RALLY_ITEMS, RallyError, RallyItem, check_rally
+from sitl_bridge.rally import MAX_RALLY_ITEMS, RallyError, check_rally
 from sitl_bridge.vehicle import Vehicle
 
 M = mavlink
@@ -89,7 +90,7 @@ class MissionProtocol:
     def _store(self, mtype: int, items: list) -> None:
         {MISSION: self.set_plan, FENCE: self.set_fence, RALLY: self.set_rally}[mtype](items)
 
-    def set_rally(self, items: list[RallyItem]) -> None:
+    def set_rally(self, items: list[PlanItem]) -> None:
         """Replace the rally points (raises RallyError, leaving them as they were, for an item that is not one)."""
         check_rally(items)
         self.vehicle.rally = list(items)
@@ -145,8 +146,8 @@ class MissionProtocol:
             tr.items.append(PlanItem(int(msg.command), int(msg.frame), float(msg.param1), float(msg.param2),
                                      float(msg.param3), float(msg.param4), x, y, float(msg.z), int(msg.autocontinue)))
         elif tr.mtype == RALLY:
-            tr.items.append(RallyItem(int(msg.command), int(msg.frame), float(msg.param1), float(msg.param2),
-                                      float(msg.param3), float(msg.param4), x, y, float(msg.z)))
+            tr.items.append(PlanItem(int(msg.command), int(msg.frame), float(msg.param1), float(msg.param2),
+                                     float(msg.param3), float(msg.param4), x, y, float(msg.z), mission_type=RALLY))
         else:
             tr.items.append(FenceItem(int(msg.command), int(msg.frame), float(msg.param1), x, y,
                                       float(msg.z) if math.isfinite(msg.z) else 0.0))

@@ -235,7 +235,8 @@ class FlightModes:
         return ctl
 
     def _law_dt_s(self) -> float:
-        """Seconds since the stick or attitude law last ran (0 on its first tick, at most 0.1): what its integrator steps."""
+        """Seconds since the stick or attitude law last ran (0 on its first tick, at most 0.1): what its integrator
+        steps."""
         v = self.vehicle
         dt_s = 0.0 if v.manual_tick_us is None else min(max(v.now_us - v.manual_tick_us, 0) / 1e6, 0.1)
         v.manual_tick_us = v.now_us
@@ -293,7 +294,8 @@ class FlightModes:
         target = np.array([home[0], home[1], v.rtl_z])
         heading = math.atan2(home[1] - v.pos[1], home[0] - v.pos[0])
         ctl = self._hold(target, heading if math.hypot(*(home[:2] - v.pos[:2])) > RTL_HEADING_MIN_M else v.yaw)
-        if math.hypot(*(home[:2] - v.pos[:2])) < v.params["NAV_ACC_RAD"] and np.linalg.norm(v.vel) < RTL_ARRIVED_SPEED_MPS:
+        if (math.hypot(*(home[:2] - v.pos[:2])) < v.params["NAV_ACC_RAD"]
+                and np.linalg.norm(v.vel) < RTL_ARRIVED_SPEED_MPS):
             v.hold_pos, v.hold_yaw = np.array([home[0], home[1], v.pos[2]]), v.yaw
             v.rtl_phase = "land"
         return ctl

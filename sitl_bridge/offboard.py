@@ -9,7 +9,6 @@ target until the next one; it is fresh for ``COM_OF_LOSS_T`` seconds.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -17,6 +16,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_bridge.guidance import wrap_pi
 from sitl_bridge.px4 import TypeMask
+from sitl_bridge.setpoints import Attitude, OffboardTarget
 
 if TYPE_CHECKING:
     from sitl_bridge.telemetry import Telemetry
@@ -27,34 +27,6 @@ OFFBOARD_FRAMES = (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_N
 BODY_FRAMES = (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED)
 OFFSET_FRAMES = (mavlink.MAV_FRAME_LOCAL_OFFSET_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED)
 FLOAT32_MAX = np.finfo(np.float32).max
-
-
-@dataclass
-class OffboardTarget:
-    """The last SET_POSITION_TARGET_LOCAL_NED, resolved to the local NED frame when it arrived."""
-
-    mask: int
-    pos_ned: np.ndarray  # NaN where ignored
-    vel_ned: np.ndarray  # NaN where ignored
-    yaw_rad: float  # NaN if ignored
-    yaw_rate_rps: float  # NaN if ignored
-    frame: int
-    time_boot_ms: int
-    received_us: int
-    attitude: Attitude | None = None
-    """A SET_ATTITUDE_TARGET's attitude and thrust (then nothing else is given)."""
-
-
-@dataclass(frozen=True)
-class Attitude:
-    """An attitude setpoint: ZYX Euler angles, rad (NaN where the attitude is ignored), the body yaw rate, rad/s
-    (NaN if ignored), and the collective thrust, 0..1 of full (NaN if ignored)."""
-
-    roll_rad: float
-    pitch_rad: float
-    yaw_rad: float
-    yaw_rate_rps: float
-    thrust: float
 
 
 def resolve_attitude(msg, now_us: int) -> OffboardTarget | None:
@@ -78,8 +50,8 @@ def resolve_attitude(msg, now_us: int) -> OffboardTarget | None:
     if math.isnan(roll) and math.isnan(thrust):
         return None
     none = np.full(3, nan)
-    return OffboardTarget(0xFFF, none, none.copy(), nan, nan, mavlink.MAV_FRAME_LOCAL_NED, int(msg.time_boot_ms), now_us,
-                          Attitude(roll, pitch, yaw, yaw_rate, thrust))
+    return OffboardTarget(0xFFF, none, none.copy(), nan, nan, mavlink.MAV_FRAME_LOCAL_NED, int(msg.time_boot_ms),
+                          now_us, Attitude(roll, pitch, yaw, yaw_rate, thrust))
 
 
 def offboard_fresh(vehicle: Vehicle) -> bool:
@@ -101,7 +73,8 @@ def resolve_target(msg, pos_ned: np.ndarray, yaw_rad: float, now_us: int) -> Off
         return None
     pos = _given((msg.x, msg.y, msg.z), (TypeMask.X_IGNORE, TypeMask.Y_IGNORE, TypeMask.Z_IGNORE), mask)
     vel = _given((msg.vx, msg.vy, msg.vz), (TypeMask.VX_IGNORE, TypeMask.VY_IGNORE, TypeMask.VZ_IGNORE), mask)
-    if np.all(np.isnan(pos)) and np.all(np.isnan(vel)) and mask & TypeMask.YAW_IGNORE and mask & TypeMask.YAW_RATE_IGNORE:
+    if (np.all(np.isnan(pos)) and np.all(np.isnan(vel)) and mask & TypeMask.YAW_IGNORE
+            and mask & TypeMask.YAW_RATE_IGNORE):
         return None
     if frame in BODY_FRAMES:
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)

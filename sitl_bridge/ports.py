@@ -8,7 +8,6 @@ from __future__ import annotations
 import random
 import socket
 
-
 OFFBOARD_BIND_OFFSET = 14580 - 14540
 """PX4 SITL's offboard link listens on 14580 and sends to 14540: ``serve`` binds 40 ports above its offboard port."""
 GCS_BIND_OFFSET = 18570 - 14550

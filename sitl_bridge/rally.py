@@ -2,40 +2,22 @@
 
 PX4 (``mavlink_mission.cpp``, read in its source) takes a rally list of MAV_CMD_NAV_RALLY_POINT items
 in a global frame and stores them; its return mode may then head for the nearest one (RTL_TYPE). Here
-they are stored, listed, downloaded and cleared, and return mode still flies home: the rally points
-are kept for the clients that upload them (MAVSDK's ``upload_rally_points``, QGroundControl's plans).
+they are stored (``flight_plan.PlanItem``s of the rally type), listed, downloaded and cleared, and return
+mode still flies home: the rally points are kept for the clients that upload them (MAVSDK's
+``upload_rally_points``, QGroundControl's plans).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from pymavlink.dialects.v20 import common as mavlink
+
+from sitl_bridge.flight_plan import PlanItem
 
 M = mavlink
 MAX_RALLY_ITEMS = 128
 GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_INT,
-                 M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT)
-
-
-@dataclass(frozen=True)
-class RallyItem:
-    """One rally point as uploaded (sent back unchanged on download)."""
-
-    command: int
-    frame: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int  # latitude * 1e7
-    y: int  # longitude * 1e7
-    z: float
-
-    def message(self, mav: mavlink.MAVLink, seq: int, target_system: int, target_component: int):
-        return mav.mission_item_int_encode(target_system, target_component, seq, self.frame, self.command, 0, 1,
-                                           self.param1, self.param2, self.param3, self.param4, self.x, self.y,
-                                           self.z, M.MAV_MISSION_TYPE_RALLY)
+                 M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+                 M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT)
 
 
 class RallyError(ValueError):
@@ -46,7 +28,7 @@ class RallyError(ValueError):
         self.seq, self.result = seq, result
 
 
-def check_rally(items: list[RallyItem]) -> None:
+def check_rally(items: list[PlanItem]) -> None:
     """RallyError unless every item is a rally point in a global frame with a valid position."""
     for seq, item in enumerate(items):
         if item.command != M.MAV_CMD_NAV_RALLY_POINT:

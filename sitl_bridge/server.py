@@ -26,10 +26,12 @@ from sim.depth import sense_depth
 from sim.dynamics import EVENT_COLLISION, Setpoint, VehicleState, VelocityLoop, fly
 from sim.geometry import nearest_obstacle, segment_clearance
 from sim.gnss import gnss_keys
-from sim.traffic import place_traffic, plan_traffic, with_traffic
-from sim.mission import Mission, resolve_mission, with_camera
+from sim.mission import Mission, with_camera
+from sim.mission_loader import resolve_mission
 from sim.task import DRONE_RADIUS_M, QUIET, draw_starts
-from sim.world import LABELS, World, load_mission_world
+from sim.traffic import place_traffic, plan_traffic, with_traffic
+from sim.world import LABELS, World
+from sim.world_loader import load_mission_world
 from sitl_bridge.autopilot import Autopilot
 from sitl_bridge.camera_stream import FLAG_COLLIDED, encode_frame
 from sitl_bridge.fence import Geofence, box_items, parse_items
@@ -115,7 +117,8 @@ class BridgeConfig:
             raise ValueError(f"speed must be > 0 (inf for as fast as possible), got {self.speed}")
         if not (isinstance(self.vehicles, int) and 1 <= self.vehicles <= 64):
             raise ValueError(f"vehicles must be an integer in [1, 64], got {self.vehicles!r}")
-        if not (0 < self.camera_hz <= self.tick_hz) or abs(self.tick_hz / self.camera_hz - round(self.tick_hz / self.camera_hz)) > 1e-9:
+        if (not (0 < self.camera_hz <= self.tick_hz)
+                or abs(self.tick_hz / self.camera_hz - round(self.tick_hz / self.camera_hz)) > 1e-9):
             raise ValueError(f"camera_hz must divide the tick rate {self.tick_hz} Hz, got {self.camera_hz}")
 
 
@@ -183,7 +186,7 @@ class Bridge:
         """Set to stop: ``stop_event`` (e.g. a multiprocessing Event shared with a parent) or our own."""
         self._thread: threading.Thread | None = None
         self.ready = threading.Event()
-        self._sockets = [l for pair in self.links for l in pair]
+        self._sockets = [sock for pair in self.links for sock in pair]
         self._wall_started = 0.0
 
     def _open_vehicles(self) -> None:
@@ -225,7 +228,7 @@ class Bridge:
         return models
 
     # ------------------------------------------------------------------ lifecycle
-    def start(self) -> "Bridge":
+    def start(self) -> Bridge:
         self._thread = threading.Thread(target=self.run, name="sitl_bridge", daemon=True)
         self._thread.start()
         self.ready.wait(30.0)
@@ -244,7 +247,7 @@ class Bridge:
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(10.0)
 
-    def __enter__(self) -> "Bridge":
+    def __enter__(self) -> Bridge:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -260,7 +263,9 @@ class Bridge:
     def describe(self) -> str:
         c = self.config
         n = c.vehicles
-        span = (lambda p: f"{p}" if n == 1 else f"{p}-{p + n - 1}")
+
+        def span(p: int) -> str:
+            return f"{p}" if n == 1 else f"{p}-{p + n - 1}"
         return (f"sitl_bridge ready: {n} vehicle(s), mission {self.mission.name}, offboard udp://{c.host}:"
                 f"{span(c.offboard_port)}, gcs udp://{c.host}:{span(c.gcs_port)}, camera udp://{c.host}:"
                 f"{span(c.camera_port)}, speed {speed_label(c.speed)}, dynamics {c.dynamics}"
@@ -374,7 +379,8 @@ class Bridge:
             label = ""
             if collided[i]:
                 p = self.state.pos_ned[i]
-                _, idx = (nearest_obstacle(self.world.kind, self.world.params, p[0], p[1], p[2]) if controls[i].ground_check
+                _, idx = (nearest_obstacle(self.world.kind, self.world.params, p[0], p[1], p[2])
+                          if controls[i].ground_check
                           else segment_clearance(self.world.kind, self.world.params, p, p, 1.0))
                 label = "the ground" if idx < 0 else f"a {LABELS[int(self.world.label[idx])]}"
             ap.after_physics(bool(collided[i]), label, controls[i])

@@ -8,6 +8,8 @@ them holds flight state of its own apart from what its protocol needs (a fence u
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -15,102 +17,109 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_bridge.failure_injection import FailureInjection
 from sitl_bridge.fence import Geofence
 from sitl_bridge.geo import MapProjection
-from sitl_bridge.manual_control import Sticks
-from sitl_bridge.offboard import OffboardTarget
 from sitl_bridge.params import Params
 from sitl_bridge.px4 import FlightMode, LandedState
+from sitl_bridge.setpoints import OffboardTarget, Sticks
 
 COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
 
 
+@dataclass(eq=False, repr=False)
 class Vehicle:
     """Vehicle ``index`` (system id ``sysid``), flying row ``index`` of the batched physics ``state``.
 
     Positions are local NED metres around the local origin, whose altitude is ``origin_alt_amsl_m``;
-    times are the sim clock's ``now_us`` (microseconds since boot).
+    times are the sim clock's ``now_us`` (microseconds since boot). Compared by identity.
     """
 
-    def __init__(self, index: int, sysid: int, state, projection: MapProjection, home_alt_amsl_m: float,
-                 geofence: Geofence, params: Params, log=None):
-        self.index, self.sysid = index, sysid
-        self.state = state
-        self.projection = projection
-        self.origin_alt_amsl_m = home_alt_amsl_m
-        self.params = params
-        self.geofence = geofence
-        self.log = log or (lambda text: None)
-        self.gnss = None
-        """The GNSS receiver (``sitl_bridge.gnss_receiver.GnssReceiver``) when the mission has a GNSS error."""
-        self.armed = False
-        self.mode = int(FlightMode.HOLD)
-        self.landed = LandedState.ON_GROUND
-        self.crashed = False
-        self.resting_since_us: int | None = None
-        """Since when the vehicle has been low and still (the land detector)."""
-        self.fall_us: int | None = None
-        """When a crashed vehicle's fall was last stepped (sim clock)."""
-        self.home_ned = self.pos.copy()
-        self.home_yaw = float(self.yaw)
-        self.manual_home = False
-        """Home was set by a client's coordinates (DO_SET_HOME): arming keeps it, as PX4 keeps a manual home."""
-        self.terminated = False
-        """A client terminated the flight (DO_FLIGHTTERMINATION): crashed, and HEARTBEAT says FLIGHT_TERMINATION."""
-        self.target: OffboardTarget | None = None
-        self.hold_pos = self.pos.copy()
-        self.hold_yaw = float(self.yaw)
-        self.takeoff_z = 0.0
-        self.armed_us = 0
-        self.touchdown_us: int | None = None
-        self.failsafe_at_us: int | None = None
-        """When a failsafe's hold ends in its final action ``failsafe_mode`` (None: no failsafe pending)."""
-        self.failsafe_mode = FlightMode.LAND
-        self.sticks = Sticks()
-        """The latest MANUAL_CONTROL (``sitl_bridge.manual_control``), received at ``sticks_us``."""
-        self.sticks_us: int | None = None
-        self.manual_lock_xy: np.ndarray | None = None
-        """POSCTL/ALTCTL: the held position (north, east) and altitude (NED z), when the sticks are centred."""
-        self.manual_lock_z: float | None = None
-        self.manual_vel_sp: np.ndarray | None = None
-        """ALTCTL: the horizontal velocity setpoint the tilt sticks integrate into."""
-        self.manual_tick_us: int | None = None
-        self.failures = FailureInjection(self)
-        """Injected failures (MAV_CMD_INJECT_FAILURE): the GPS."""
-        self.descending = False
-        """Landing without a position (the position-loss failsafe's Descend): no horizontal hold."""
-        self.attitude_vel_sp: np.ndarray | None = None
-        """Offboard attitude: the velocity setpoint (NED) the attitude's acceleration integrates into."""
-        self.fence_breached = False
+    index: int
+    sysid: int
+    state: object
+    """The batched physics state (``sim.dynamics``) whose row ``index`` this vehicle is."""
+    projection: MapProjection
+    origin_alt_amsl_m: float
+    geofence: Geofence
+    params: Params
+    log: Callable[[str], None] | None = None
+    gnss: object = field(default=None, init=False)
+    """The GNSS receiver (``sitl_bridge.gnss_receiver.GnssReceiver``) when the mission has a GNSS error."""
+    armed: bool = field(default=False, init=False)
+    mode: int = field(default=int(FlightMode.HOLD), init=False)
+    landed: int = field(default=LandedState.ON_GROUND, init=False)
+    crashed: bool = field(default=False, init=False)
+    resting_since_us: int | None = field(default=None, init=False)
+    """Since when the vehicle has been low and still (the land detector)."""
+    fall_us: int | None = field(default=None, init=False)
+    """When a crashed vehicle's fall was last stepped (sim clock)."""
+    home_ned: np.ndarray = field(init=False)
+    home_yaw: float = field(init=False)
+    manual_home: bool = field(default=False, init=False)
+    """Home was set by a client's coordinates (DO_SET_HOME): arming keeps it, as PX4 keeps a manual home."""
+    terminated: bool = field(default=False, init=False)
+    """A client terminated the flight (DO_FLIGHTTERMINATION): crashed, and HEARTBEAT says FLIGHT_TERMINATION."""
+    target: OffboardTarget | None = field(default=None, init=False)
+    hold_pos: np.ndarray = field(init=False)
+    hold_yaw: float = field(init=False)
+    takeoff_z: float = field(default=0.0, init=False)
+    armed_us: int = field(default=0, init=False)
+    touchdown_us: int | None = field(default=None, init=False)
+    failsafe_at_us: int | None = field(default=None, init=False)
+    """When a failsafe's hold ends in its final action ``failsafe_mode`` (None: no failsafe pending)."""
+    failsafe_mode: int = field(default=FlightMode.LAND, init=False)
+    sticks: Sticks = field(default=Sticks(), init=False)
+    """The latest MANUAL_CONTROL (``sitl_bridge.manual_control``), received at ``sticks_us``."""
+    sticks_us: int | None = field(default=None, init=False)
+    manual_lock_xy: np.ndarray | None = field(default=None, init=False)
+    """POSCTL/ALTCTL: the held position (north, east) and altitude (NED z), when the sticks are centred."""
+    manual_lock_z: float | None = field(default=None, init=False)
+    manual_vel_sp: np.ndarray | None = field(default=None, init=False)
+    """ALTCTL: the horizontal velocity setpoint the tilt sticks integrate into."""
+    manual_tick_us: int | None = field(default=None, init=False)
+    failures: FailureInjection = field(init=False)
+    """Injected failures (MAV_CMD_INJECT_FAILURE): the GPS."""
+    descending: bool = field(default=False, init=False)
+    """Landing without a position (the position-loss failsafe's Descend): no horizontal hold."""
+    attitude_vel_sp: np.ndarray | None = field(default=None, init=False)
+    """Offboard attitude: the velocity setpoint (NED) the attitude's acceleration integrates into."""
+    fence_breached: bool = field(default=False, init=False)
+    last_safe_pos: np.ndarray = field(init=False)
+    rtl_phase: str = field(default="", init=False)
+    rtl_z: float = field(default=0.0, init=False)
+    plan: list = field(default_factory=list, init=False)
+    """The mission (``flight_plan.PlanItem``s) as uploaded and accepted."""
+    rally: list = field(default_factory=list, init=False)
+    """The rally points (``flight_plan.PlanItem``s of the rally type) as uploaded: kept, not flown to."""
+    plan_seq: int = field(default=0, init=False)
+    """The current mission item."""
+    plan_started: bool = field(default=False, init=False)
+    plan_reached: int = field(default=-1, init=False)
+    """The last mission item reached (MISSION_ITEM_REACHED)."""
+    plan_target: np.ndarray | None = field(default=None, init=False)
+    """Local NED target of the current position item, set when it becomes current."""
+    plan_hold_until_us: int | None = field(default=None, init=False)
+    plan_speed_mps: float = field(default=math.nan, init=False)
+    """DO_CHANGE_SPEED's ground speed for the mission (NaN: the speed limit)."""
+    announcements: list[int] = field(default_factory=list, init=False)
+    """Message ids to send on every link after this tick (built by the telemetry encoders)."""
+    outbox: list[tuple[object | None, object]] = field(default_factory=list, init=False)
+    """(link, message), or (None, a function of a link's encoder to its message) for every link."""
+    statustexts: list[tuple[int, str]] = field(default_factory=list, init=False)
+    companion_attached: bool = field(default=False, init=False)
+    """Lockstep: a companion answers the camera frames (set by its setpoints, cleared by a POWEROFF
+    heartbeat or a missed frame)."""
+    setpoints_received: int = field(default=0, init=False)
+    setpoints_rejected: int = field(default=0, init=False)
+    commands_received: int = field(default=0, init=False)
+    now_us: int = field(default=0, init=False)
+    attitude_fn: Callable | None = field(default=None, init=False)
+    """Roll, pitch, yaw from a 6-DOF model, when the dynamics have one (JSBSim)."""
+
+    def __post_init__(self) -> None:
+        self.log = self.log or (lambda text: None)
+        self.home_ned, self.home_yaw = self.pos.copy(), float(self.yaw)
+        self.hold_pos, self.hold_yaw = self.pos.copy(), float(self.yaw)
         self.last_safe_pos = self.pos.copy()
-        self.rtl_phase = ""
-        self.rtl_z = 0.0
-        self.plan: list = []
-        """The mission (``flight_plan.PlanItem``s) as uploaded and accepted."""
-        self.rally: list = []
-        """The rally points (``rally.RallyItem``s) as uploaded: kept, not flown to."""
-        self.plan_seq = 0
-        """The current mission item."""
-        self.plan_started = False
-        self.plan_reached = -1
-        """The last mission item reached (MISSION_ITEM_REACHED)."""
-        self.plan_target = None
-        """Local NED target of the current position item, set when it becomes current."""
-        self.plan_hold_until_us: int | None = None
-        self.plan_speed_mps = math.nan
-        """DO_CHANGE_SPEED's ground speed for the mission (NaN: the speed limit)."""
-        self.announcements: list[int] = []
-        """Message ids to send on every link after this tick (built by the telemetry encoders)."""
-        self.outbox: list[tuple[object | None, object]] = []
-        """(link, message), or (None, a function of a link's encoder to its message) for every link."""
-        self.statustexts: list[tuple[int, str]] = []
-        self.companion_attached = False
-        """Lockstep: a companion answers the camera frames (set by its setpoints, cleared by a POWEROFF
-        heartbeat or a missed frame)."""
-        self.setpoints_received = 0
-        self.setpoints_rejected = 0
-        self.commands_received = 0
-        self.now_us = 0
-        self.attitude_fn = None
-        """Roll, pitch, yaw from a 6-DOF model, when the dynamics have one (JSBSim)."""
+        self.failures = FailureInjection(self)
 
     # ------------------------------------------------------------------ views on the physics state
     @property

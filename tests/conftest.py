@@ -1,5 +1,6 @@
-"""Fixtures shared by the tests (the one place for them: tests import no helper module; the library's
-``sitl_bridge.ports.loopback_config`` gives a bridge config on free ports, ``sitl_bridge.fuzz`` the fuzzer)."""
+"""Fixtures shared by the tests (the one place for them: tests import no helper module of their own; the library's
+``sitl_bridge.ports.loopback_config`` gives a bridge config on free ports, the test tools tests and benches
+share are in ``sitl_bridge.testing`` (the fuzzer, a ground station, ``serve`` as a process) and ``agent.testing``)."""
 
 import os
 from pathlib import Path
@@ -32,6 +33,6 @@ def mission_file(request) -> Path:
 
 @pytest.fixture(scope="session")
 def neighborhood():
-    from sim.world import load_world
+    from sim.world_loader import load_world
 
     return load_world("neighborhood")

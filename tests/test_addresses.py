@@ -6,17 +6,19 @@ import numpy as np
 import pytest
 
 from sim import MissionError, load_mission
-from sim.addresses import CLEARANCE_M, CRUISE_ALT_M, SETBACK_M
+from sim.addresses import CLEARANCE_M, CRUISE_ALT_M, SETBACK_M, addresses_of
 from sim.env import DeliveryVecEnv
 from sim.geometry import signed_distance
 from sim.show import address_lines
-from sim.world import House, Street, WorldSpec, compile_world, load_world
+from sim.world import House, Street, WorldSpec, compile_world
+from sim.world_loader import load_world
 
 MISSION = """\
 name: A
 world: {world}
 destination: {destination}
-geofence: {{north_min_m: -10.0, north_max_m: 175.0, east_min_m: -65.0, east_max_m: 15.0, alt_min_m: 1.0, alt_max_m: 12.0}}
+geofence: {{north_min_m: -10.0, north_max_m: 175.0, east_min_m: -65.0, east_max_m: 15.0, """ \
+    """alt_min_m: 1.0, alt_max_m: 12.0}}
 """
 
 
@@ -59,7 +61,7 @@ def assert_deliverable(world, a) -> None:
 
 
 def test_the_builtin_neighbourhood_has_named_numbered_addresses(neighborhood):
-    found = neighborhood.addresses
+    found = addresses_of(neighborhood)
     names = [a.name for a in found]
     assert len(found) >= 0.85 * len(neighborhood.spec.houses) and len(set(names)) == len(names)
     assert len({a.house for a in found}) == len(found)  # one per house
@@ -77,31 +79,31 @@ def test_the_builtin_neighbourhood_has_named_numbered_addresses(neighborhood):
                          + [f"town:{seed}" for seed in range(0, 60, 3)])
 def test_generated_worlds_have_deliverable_addresses(ref):
     world = load_world(ref)
-    assert len(world.addresses) >= 0.8 * len(world.spec.houses)
-    for a in world.addresses:
+    assert len(addresses_of(world)) >= 0.8 * len(world.spec.houses)
+    for a in addresses_of(world):
         assert_deliverable(world, a)
     again = load_world(ref)
-    assert again.addresses == world.addresses  # same seed, same world, same addresses
+    assert addresses_of(again) == addresses_of(world)  # same seed, same world, same addresses
 
 
 def test_a_blocked_front_slides_along_the_wall_or_has_no_address():
     street = Street("High Street", (0.0, 0.0), (100.0, 0.0), 8.0)
     house = House(north_m=20.0, east_m=12.0, length_m=10.0, width_m=8.0, height_m=6.0)
     clear = compile_world(WorldSpec("one", streets=(street,), houses=(house,)))
-    (a,) = clear.addresses
+    (a,) = addresses_of(clear)
     assert (a.name, a.north_m, a.east_m) == ("2 High Street", 20.0, 6.0)  # east of the street: even; mid-wall
     from sim.world import Pole
     poled = compile_world(WorldSpec("pole", streets=(street,), houses=(house,), poles=(Pole(20.0, 5.0),)))
-    (b,) = poled.addresses
+    (b,) = addresses_of(poled)
     assert b.east_m == 6.0 and abs(b.north_m - 20.0) > CLEARANCE_M  # slid past the pole on the approach
     assert_deliverable(poled, b)
     walled = compile_world(WorldSpec("fence", streets=(street,), houses=(house,), poles=tuple(
         Pole(n, 5.0) for n in np.arange(14.0, 27.0, 1.0))))
-    assert walled.addresses == ()  # a row of poles along the whole front: no clear approach, no address
+    assert addresses_of(walled) == ()  # a row of poles along the whole front: no clear approach, no address
 
 
 def test_a_mission_names_its_destination_by_address(tmp_path, neighborhood):
-    target = neighborhood.addresses[3]
+    target = addresses_of(neighborhood)[3]
     path = tmp_path / "m.yaml"
     path.write_text(MISSION.format(world="neighborhood", destination=f"{{address: {target.name!r}}}"))
     mission = load_mission(path)
@@ -114,12 +116,12 @@ def test_a_mission_names_its_destination_by_address(tmp_path, neighborhood):
 
 def test_a_mission_to_an_address_in_a_generated_world_flies_to_the_house_still_standing(tmp_path):
     world = load_world("procedural:0")
-    target = world.addresses[4]
+    target = addresses_of(world)[4]
     path = tmp_path / "m.yaml"
     path.write_text(MISSION.format(world="procedural:0", destination=f"{{address: {target.name!r}}}"))
     flown = DeliveryVecEnv(num_envs=1, mission=load_mission(path)).world
     assert world.spec.houses[target.house] in flown.spec.houses  # not cleared away as a destination's column
-    assert target in flown.addresses
+    assert target in addresses_of(flown)
 
 
 @pytest.mark.parametrize("destination, field, expected", [
@@ -140,8 +142,8 @@ def test_a_bad_address_names_the_file_the_field_and_valid_names(tmp_path, destin
 def test_show_lists_a_worlds_addresses():
     lines = address_lines("missions/D1.yaml", "procedural:7")
     world = load_world("procedural:7")
-    assert len(lines) == len(world.addresses) + 1 and lines[0].startswith(world.addresses[0].name)
-    assert lines[-1].startswith(f"procedural:7: {len(world.addresses)} addresses")
+    assert len(lines) == len(addresses_of(world)) + 1 and lines[0].startswith(addresses_of(world)[0].name)
+    assert lines[-1].startswith(f"procedural:7: {len(addresses_of(world))} addresses")
 
 
 def test_show_draws_a_town_framed_by_its_bounds(tmp_path):
@@ -154,14 +156,15 @@ def test_show_draws_a_town_framed_by_its_bounds(tmp_path):
 
 
 def test_a_mission_in_a_generated_world_takes_its_fence_from_the_world_unless_it_gives_one(tmp_path):
-    far = max(load_world("town:4").addresses, key=lambda a: abs(a.east_m))  # outside the default fence
+    far = max(addresses_of(load_world("town:4")), key=lambda a: abs(a.east_m))  # outside the default fence
     path = tmp_path / "town.yaml"
     path.write_text(f"name: T\nworld: town:4\ndestination: {{address: {far.name!r}}}\n")
     mission = load_mission(path)
     assert (mission.destination.north_m, mission.destination.east_m) == (far.north_m, far.east_m)
     for h in load_world("town:4").spec.houses:
         assert mission.geofence.contains(h.north_m, h.east_m)
-    given = "geofence: {north_min_m: -20, north_max_m: 30, east_min_m: -20, east_max_m: 20, alt_min_m: 1, alt_max_m: 12}"
+    given = ("geofence: {north_min_m: -20, north_max_m: 30, east_min_m: -20, east_max_m: 20, "
+             "alt_min_m: 1, alt_max_m: 12}")
     path.write_text(f"name: T\nworld: town:4\ndestination: {{north_m: 20.0, east_m: 0.0}}\n{given}\n")
     assert load_mission(path).geofence.north_max_m == 30.0  # the mission's own, kept
     path.write_text("name: T\nworld: town:x\ndestination: {north_m: 20.0, east_m: 0.0}\n")

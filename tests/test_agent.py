@@ -14,14 +14,14 @@ import yaml
 
 from agent.checkpoint import ModelMeta, load_model, save_model
 from agent.dqn import double_dqn_target, soft_update
-from agent.evaluate import evaluate
+from agent.evaluation import evaluate
 from agent.networks import QNetwork, count_parameters
 from agent.policy import greedy_actions, linear_epsilon
 from agent.replay import ReplayMemory
 from agent.train import TrainConfig, Validation, config_differences, seed_streams, train, train_config
 from sim.config import ConfigError, from_dict, to_dict
 from sim.env import DeliveryVecEnv
-from sim.mission import resolve_mission
+from sim.mission_loader import resolve_mission
 from sim.randomise import SensorRandomisation
 from sim.task import TaskSpec
 from sim.tasks import TaskPool
@@ -175,8 +175,8 @@ def test_configs_and_models_saved_before_the_task_spec_read_as_they_were_made(re
 
 
 def tiny(mission, **kw):
-    base = dict(mission=mission, task=TaskSpec(state="jnn2d"), total_steps=2500, learning_starts=300, epsilon_anneal_steps=1500,
-                replay_size=5000, learning_rate=1e-3, checkpoint_every=1000, seed=0)
+    base = dict(mission=mission, task=TaskSpec(state="jnn2d"), total_steps=2500, learning_starts=300,
+                epsilon_anneal_steps=1500, replay_size=5000, learning_rate=1e-3, checkpoint_every=1000, seed=0)
     return TrainConfig(**(base | kw))
 
 
@@ -184,9 +184,9 @@ def test_learns_to_deliver_in_worlds_it_never_saw(tmp_path):
     """Double DQN over a pool of ten procedural worlds, short deliveries; then greedy flights to addresses of
     ten other worlds, against the same network untrained."""
     pool = TaskPool(worlds="procedural:0-9", distance_m=(10.0, 30.0))
-    cfg = TrainConfig(task=TaskSpec(state="jnn2d", observe_bearing=True), tasks=pool, total_steps=1000, learning_rate=1e-3,
-                      learning_starts=200, epsilon_anneal_steps=600, num_envs=4, replay_size=5000,
-                      checkpoint_every=1000, seed=0)
+    cfg = TrainConfig(task=TaskSpec(state="jnn2d", observe_bearing=True), tasks=pool, total_steps=1000,
+                      learning_rate=1e-3, learning_starts=200, epsilon_anneal_steps=600, num_envs=4,
+                      replay_size=5000, checkpoint_every=1000, seed=0)
     summary = train(cfg, tmp_path / "run", progress=False)
     with open(tmp_path / "run" / "episodes.csv") as f:
         rows = list(csv.DictReader(f))
@@ -248,8 +248,8 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission, repo_
     assert (out / "resume.pt").exists() and not (out / "last.pt").exists()
     saved_step = torch.load(out / "resume.pt", weights_only=False)["step"]
     before = list(csv.DictReader(open(out / "episodes.csv")))
-    cfg = TrainConfig(mission=short_mission, task=TaskSpec(state="jnn2d"), total_steps=900, learning_starts=100, checkpoint_every=300,
-                      replay_size=5000)
+    cfg = TrainConfig(mission=short_mission, task=TaskSpec(state="jnn2d"), total_steps=900, learning_starts=100,
+                      checkpoint_every=300, replay_size=5000)
     summary = train(cfg, out, resume=True, progress=False)
     after = list(csv.DictReader(open(out / "episodes.csv")))
     assert saved_step >= 300 and summary["steps"] == 900

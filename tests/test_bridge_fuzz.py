@@ -1,4 +1,5 @@
-"""A short fuzz of the bridge's two MAVLink links with ``sitl_bridge.fuzz`` (the long one is ``bench/bridge_fuzz.py``).
+"""A short fuzz of the bridge's two MAVLink links with ``sitl_bridge.testing.fuzz`` (the long one is
+``bench/bridge_fuzz.py``).
 
 5,000 hostile datagrams (random bytes, truncated, bit-flipped and length-lying frames, random payloads
 with correct CRCs for every message of the dialect, unknown message ids, fake signatures, valid
@@ -13,8 +14,9 @@ from __future__ import annotations
 
 import pytest
 
-from sitl_bridge.fuzz import Fuzzer, run
 from sitl_bridge.ports import loopback_config
+from sitl_bridge.testing.datagrams import Fuzzer
+from sitl_bridge.testing.fuzz import run
 
 DATAGRAMS = 5_000
 SPEED = 5.0
@@ -30,7 +32,8 @@ def test_fuzzer_covers_every_kind():
 @pytest.mark.parametrize("seed", [1])
 def test_bridge_survives_fuzz(seed):
     fig = run(loopback_config(speed=SPEED), DATAGRAMS, seed, rate_hz=4000.0, heartbeats=4)
-    assert not fig["thread_exceptions"], "an exception escaped the bridge thread:\n" + "\n".join(fig["thread_exceptions"])
+    assert not fig["thread_exceptions"], ("an exception escaped the bridge thread:\n"
+                                          + "\n".join(fig["thread_exceptions"]))
     assert fig["alive_after_fuzz"]
     assert fig["check_error"] is None, fig["check_error"]
     assert fig["armed_after_fuzz"]
@@ -45,7 +48,8 @@ def test_bridge_survives_fuzz(seed):
 def test_bridge_survives_fuzz_in_flight():
     """The same fuzz at a vehicle hovering at 5 m: it may be crashed or landed (legitimately), not the bridge."""
     fig = run(loopback_config(speed=SPEED), 3_000, 7, rate_hz=4000.0, heartbeats=3, phase="hover")
-    assert not fig["thread_exceptions"], "an exception escaped the bridge thread:\n" + "\n".join(fig["thread_exceptions"])
+    assert not fig["thread_exceptions"], ("an exception escaped the bridge thread:\n"
+                                          + "\n".join(fig["thread_exceptions"]))
     assert fig["alive_after_fuzz"]
     assert fig["check_error"] is None, fig["check_error"]
     assert fig["arm_result_after_fuzz"] is not None

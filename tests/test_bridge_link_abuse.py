@@ -12,10 +12,10 @@ import sys
 import textwrap
 
 from sitl_bridge import Bridge
-from sitl_bridge.fuzz import CHECK_SYSID, command, heartbeat_times, wait_msg
 from sitl_bridge.mavlink import common as M
 from sitl_bridge.mavlink import mavutil
 from sitl_bridge.ports import loopback_config
+from sitl_bridge.testing.gcs import CHECK_SYSID, command, heartbeat_times, wait_msg
 
 FAST = dict(speed=8.0, noise=False)
 HEARTBEAT_GAP_MAX_MS = 1500

@@ -27,8 +27,8 @@ pytest.importorskip("MAVProxy", reason="MAVProxy is not installed (pip install M
 
 from sitl_bridge import Bridge  # noqa: E402
 from sitl_bridge.mavlink import common as mavlink  # noqa: E402
-from sitl_bridge.px4 import AutoSubMode, FlightMode, LandedState, MainMode  # noqa: E402
 from sitl_bridge.ports import loopback_config  # noqa: E402
+from sitl_bridge.px4 import AutoSubMode, FlightMode, LandedState, MainMode  # noqa: E402
 
 SPEED = 4.0
 """Sim seconds per wall second: take-off and landing take a few wall seconds."""
@@ -162,7 +162,8 @@ def test_mavproxy_fence_arm_takeoff_land(tmp_path):
             mp.expect(r"MPC_LAND_SPEED\s+1\.5")
 
             # land through DO_SET_MODE (AUTO.LAND); the vehicle touches down and disarms itself
-            assert (int(FlightMode.LAND) >> 24) & 0xFF == AutoSubMode.LAND and (int(FlightMode.LAND) >> 16) & 0xFF == MainMode.AUTO
+            assert ((int(FlightMode.LAND) >> 24) & 0xFF == AutoSubMode.LAND
+                    and (int(FlightMode.LAND) >> 16) & 0xFF == MainMode.AUTO)
             mp.send(do_set_mode(FlightMode.LAND))
             mp.expect(r"DO_SET_MODE: ACCEPTED")
             assert ap.mode == FlightMode.LAND

@@ -20,8 +20,8 @@ mavsdk = pytest.importorskip("mavsdk")
 if not hasattr(mavsdk, "Mavsdk"):  # the gRPC wrapper (mavsdk < 4) has another API
     pytest.skip("needs the native mavsdk >= 4 binding", allow_module_level=True)
 
-from mavsdk import Autopilot, ComponentType, Configuration, ConnectionResult, Mavsdk, Vehicle  # noqa: E402
-from mavsdk.plugins.action import Action  # noqa: E402
+from mavsdk import Autopilot, ComponentType, Vehicle  # noqa: E402
+from mavsdk.plugins.action import Action, ActionError  # noqa: E402
 from mavsdk.plugins.geofence import FenceType, Geofence, GeofenceData, Point, Polygon  # noqa: E402
 from mavsdk.plugins.offboard import Offboard, VelocityBodyYawspeed, VelocityNedYaw  # noqa: E402
 from mavsdk.plugins.param import Param  # noqa: E402
@@ -29,7 +29,8 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa:
 
 from sitl_bridge import Bridge  # noqa: E402
 from sitl_bridge.ports import loopback_config  # noqa: E402
-from sitl_bridge.process import ServeProcess, serve_ports  # noqa: E402
+from sitl_bridge.testing.mavsdk_gcs import connect, wait_healthy, wait_home, wait_until  # noqa: E402
+from sitl_bridge.testing.process import ServeProcess, serve_ports  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "examples" / "mavsdk_offboard_velocity.py"
@@ -38,18 +39,6 @@ SLOW_HOST_LOSS_T_S = 10.0
 """COM_OF_LOSS_T in these flights (PX4's default is 1 s): at 5x that is 0.2 s of wall time, and on a loaded
 machine MAVSDK's setpoint stream stalls for longer. The offboard-loss failsafe has its own test."""
 BAD_TEXTS = ("terminated", "Failsafe", "Geofence breached", "denied", "rejected")
-
-
-def wait_until(fn, timeout_s: float, what: str):
-    """Poll ``fn`` (wall clock) until it returns something truthy; return that, or fail naming ``what``."""
-    end = time.monotonic() + timeout_s
-    while True:
-        value = fn()
-        if value:
-            return value
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.05)
 
 
 def ned(telemetry: Telemetry) -> tuple[float, float, float]:
@@ -63,11 +52,7 @@ def test_mavsdk_flight_health_params_fence_offboard_land():
     with Bridge(cfg, log=texts.append) as bridge:
         ap = bridge.autopilots[0]
         cruise = bridge.mission.cruise_alt_m
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
-        try:
-            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.offboard_port}") == ConnectionResult.SUCCESS
-            system = sdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
+        with connect(cfg.offboard_port, ComponentType.COMPANION_COMPUTER) as system:
             assert system.autopilot_type() == Autopilot.PX4 and system.vehicle_type() == Vehicle.MULTICOPTER
             tel, action, offboard, fence, param = (Telemetry(system), Action(system), Offboard(system),
                                                    Geofence(system), Param(system))
@@ -76,8 +61,7 @@ def test_mavsdk_flight_health_params_fence_offboard_land():
 
             # --- health: what MAVSDK derives from SYS_STATUS, GPS and HOME_POSITION
             # (each flag comes from its own message: wait for all of them, a loaded machine delivers them apart)
-            health = wait_until(lambda: (h := tel.health()).is_armable and h.is_global_position_ok
-                                and h.is_home_position_ok and h, 10.0, "health ok")
+            health = wait_healthy(tel, armable=True)
             assert health.is_local_position_ok
             assert health.is_gyrometer_calibration_ok and health.is_accelerometer_calibration_ok
             assert health.is_magnetometer_calibration_ok
@@ -166,8 +150,6 @@ def test_mavsdk_flight_health_params_fence_offboard_land():
             wait_until(lambda: any("Disarmed by landing" in t for t in received), 3.0,
                        "STATUSTEXT 'Disarmed by landing' through MAVSDK")
             assert any("Landing detected" in t for t in received), received
-        finally:
-            sdk.destroy()
     assert any("Disarmed by landing" in t for t in texts), texts
     assert not [t for t in texts if any(bad in t for bad in BAD_TEXTS)], texts
 
@@ -187,7 +169,8 @@ def test_example_offboard_velocity_against_serve(frame):
     out = run.stdout + run.stderr
     bridge_out = "\n".join(serve.lines)
     assert run.returncode == 0, f"example failed:\n{out}\n--- bridge:\n{bridge_out}"
-    legs = ("-- Go up 2 m/s", "-- Go down 1 m/s") if frame == "ned" else ("-- Turn clock-wise", "-- Fly a circle sideways")
+    legs = (("-- Go up 2 m/s", "-- Go down 1 m/s") if frame == "ned"
+            else ("-- Turn clock-wise", "-- Fly a circle sideways"))
     for step in ("-- Arming", "-- Starting offboard", *legs, "-- Stopping offboard", "-- Landing",
                  "-- Landed and disarmed"):
         assert step in out, f"{step!r} missing:\n{out}"
@@ -205,15 +188,10 @@ def test_mavsdk_mission_upload_start_progress_and_return():
     texts: list[str] = []
     cfg = loopback_config(speed=SPEED, noise=False)
     with Bridge(cfg, log=texts.append) as bridge:
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.gcs_port}") == ConnectionResult.SUCCESS
-            system = sdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
+        with connect(cfg.gcs_port) as system:
             tel, action, mission = Telemetry(system), Action(system), Mission(system)
-            wait_until(lambda: (h := tel.health()).is_armable and h.is_global_position_ok and h.is_home_position_ok,
-                       10.0, "health ok")
-            home = wait_until(lambda: h if math.isfinite((h := tel.home()).latitude_deg) else None, 10.0, "home")
+            wait_healthy(tel, armable=True)
+            home = wait_home(tel)
             nan = float("nan")
 
             def waypoint(north_m: float, east_m: float) -> MissionItem:
@@ -242,8 +220,6 @@ def test_mavsdk_mission_upload_start_progress_and_return():
             assert math.hypot(n, e) < 1.0, (n, e)
             assert progress[-1] == (2, 2) and (1, 2) in progress, progress
             assert not [t for t in texts if any(b in t for b in BAD_TEXTS)], texts
-        finally:
-            del sdk
 
 
 def test_mavsdk_calibration_log_list_highres_imu_and_fence_examples(tmp_path):
@@ -259,11 +235,7 @@ def test_mavsdk_calibration_log_list_highres_imu_and_fence_examples(tmp_path):
     texts: list[str] = []
     cfg = loopback_config(speed=SPEED, noise=False)
     with Bridge(cfg, log=texts.append) as bridge:
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.gcs_port}") == ConnectionResult.SUCCESS
-            system = sdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
+        with connect(cfg.gcs_port) as system:
             tel, calibration = Telemetry(system), Calibration(system)
 
             for name in ("gyro", "accelerometer", "magnetometer", "level_horizon"):
@@ -290,7 +262,7 @@ def test_mavsdk_calibration_log_list_highres_imu_and_fence_examples(tmp_path):
             m = imu.magnetic_field_frd
             assert math.hypot(m.forward_gauss, m.right_gauss, m.down_gauss) == pytest.approx(0.45, abs=0.01)
 
-            home = wait_until(lambda: h if math.isfinite((h := tel.home()).latitude_deg) else None, 10.0, "home")
+            home = wait_home(tel)
             d = 0.0001
             square = Polygon([Point(home.latitude_deg - d, home.longitude_deg - d),
                               Point(home.latitude_deg + d, home.longitude_deg - d),
@@ -316,15 +288,14 @@ def test_mavsdk_calibration_log_list_highres_imu_and_fence_examples(tmp_path):
             rally = bridge.autopilots[0].rally
             assert [(r.x, r.y) for r in rally] == [(i.x, i.y) for i in imported.rally_items]
             assert len(bridge.autopilots[0].plan) == len(imported.mission_items)
-        finally:
-            del sdk
 
 
 def _qgc_plan(lat_deg: float, lon_deg: float) -> dict:
     """A QGroundControl plan about a home: two waypoints 20 m up and two rally points (QGC's file format)."""
-    waypoint = lambda k, dn, de: {"type": "SimpleItem", "command": 16, "frame": 3, "doJumpId": k, "autoContinue": True,
-                                  "params": [0, 0, 0, None, lat_deg + dn, lon_deg + de, 20], "Altitude": 20,
-                                  "AltitudeMode": 1, "AMSLAltAboveTerrain": None}
+    def waypoint(k, dn, de):
+        return {"type": "SimpleItem", "command": 16, "frame": 3, "doJumpId": k, "autoContinue": True,
+                "params": [0, 0, 0, None, lat_deg + dn, lon_deg + de, 20], "Altitude": 20,
+                "AltitudeMode": 1, "AMSLAltAboveTerrain": None}
     return {"fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
             "mission": {"version": 2, "firmwareType": 12, "vehicleType": 2, "cruiseSpeed": 5, "hoverSpeed": 5,
                         "plannedHomePosition": [lat_deg, lon_deg, 0],
@@ -342,13 +313,9 @@ def test_mavsdk_manual_control_example_flow():
     cfg = loopback_config(speed=SPEED, noise=False, params={"COM_RC_LOSS_T": SLOW_HOST_LOSS_T_S})
     with Bridge(cfg, log=texts.append) as bridge:
         ap = bridge.autopilots[0]
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.offboard_port}") == ConnectionResult.SUCCESS
-            system = sdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
+        with connect(cfg.offboard_port) as system:
             tel, action, manual = Telemetry(system), Action(system), ManualControl(system)
-            wait_until(lambda: (h := tel.health()).is_global_position_ok and h.is_home_position_ok, 10.0, "health ok")
+            wait_healthy(tel)
             manual.set_manual_control_input(0.0, 0.0, 0.5, 0.0)
             action.arm()
             action.takeoff()
@@ -376,8 +343,6 @@ def test_mavsdk_manual_control_example_flow():
             wait_until(lambda: not tel.armed(), 60.0, "landed and disarmed")
             assert not [t for t in texts if any(b in t for b in BAD_TEXTS)], texts
             assert ap.crashed is False
-        finally:
-            del sdk
 
 
 def test_mavsdk_do_orbit_example_flow(tmp_path):
@@ -390,13 +355,9 @@ def test_mavsdk_do_orbit_example_flow(tmp_path):
     world.write_text("name: open field\n")  # the circle crosses no house or tree
     cfg = loopback_config(speed=SPEED, noise=False, world=str(world))
     with Bridge(cfg, log=texts.append) as bridge:
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.gcs_port}") == ConnectionResult.SUCCESS
-            system = sdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
+        with connect(cfg.gcs_port) as system:
             tel, action = Telemetry(system), Action(system)
-            wait_until(lambda: (h := tel.health()).is_global_position_ok and h.is_home_position_ok, 10.0, "health ok")
+            wait_healthy(tel)
             position = tel.position()
             orbit_height = position.absolute_altitude_m + 10.0
             action.arm()
@@ -420,8 +381,6 @@ def test_mavsdk_do_orbit_example_flow(tmp_path):
             action.return_to_launch()
             wait_until(lambda: not tel.armed(), 120.0, "home, landed and disarmed")
             assert not [t for t in texts if any(b in t for b in BAD_TEXTS)], texts
-        finally:
-            del sdk
 
 
 def test_mavsdk_offboard_attitude_example_flow(tmp_path):
@@ -436,13 +395,9 @@ def test_mavsdk_offboard_attitude_example_flow(tmp_path):
     cfg = loopback_config(speed=SPEED, noise=False, world=str(world),
                           params={"COM_OF_LOSS_T": SLOW_HOST_LOSS_T_S, "GF_ACTION": 0})  # it climbs past the D1 fence
     with Bridge(cfg, log=texts.append) as bridge:
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
-        try:
-            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.offboard_port}") == ConnectionResult.SUCCESS
-            system = sdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
+        with connect(cfg.offboard_port, ComponentType.COMPANION_COMPUTER) as system:
             tel, action, offboard = Telemetry(system), Action(system), Offboard(system)
-            wait_until(lambda: (h := tel.health()).is_global_position_ok and h.is_home_position_ok, 10.0, "health ok")
+            wait_healthy(tel)
             action.arm()
             offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.0))
             offboard.start()
@@ -470,8 +425,6 @@ def test_mavsdk_offboard_attitude_example_flow(tmp_path):
             action.land()
             wait_until(lambda: not tel.armed(), 120.0, "landed and disarmed")
             assert not [t for t in texts if any(b in t for b in ("terminated", "Failsafe"))], texts
-        finally:
-            del sdk
 
 
 def test_mavsdk_follow_me_example_flow(tmp_path):
@@ -486,14 +439,10 @@ def test_mavsdk_follow_me_example_flow(tmp_path):
     cfg = loopback_config(speed=SPEED, noise=False, world=str(world), params={"GF_ACTION": 0})
     with Bridge(cfg, log=texts.append) as bridge:
         ap = bridge.autopilots[0]
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.offboard_port}") == ConnectionResult.SUCCESS
-            system = sdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
+        with connect(cfg.offboard_port) as system:
             tel, action, follow = Telemetry(system), Action(system), FollowMe(system)
-            wait_until(lambda: (h := tel.health()).is_global_position_ok and h.is_home_position_ok, 10.0, "health ok")
-            home = wait_until(lambda: h if math.isfinite((h := tel.home()).latitude_deg) else None, 10.0, "home")
+            wait_healthy(tel)
+            home = wait_home(tel)
             action.arm()
             follow.set_config(Config(8.0, 2.0, 0.02, Config.FollowAltitudeMode.TARGET_GPS, 10.0, 0.0))
             assert ap.params["FLW_TGT_DST"] == 2.0 and ap.params["FLW_TGT_ALT_M"] == 2
@@ -517,8 +466,6 @@ def test_mavsdk_follow_me_example_flow(tmp_path):
             action.land()
             wait_until(lambda: not tel.armed(), 60.0, "landed and disarmed")
             assert not [t for t in texts if any(b in t for b in ("terminated", "Failsafe", "denied"))], texts
-        finally:
-            del sdk
 
 
 def test_mavsdk_failure_injection_example_flow(tmp_path):
@@ -534,13 +481,9 @@ def test_mavsdk_failure_injection_example_flow(tmp_path):
     cfg = loopback_config(speed=SPEED, noise=False, world=str(world), params={"GF_ACTION": 0})  # 20 m: above D1's fence
     with Bridge(cfg, log=texts.append) as bridge:
         ap = bridge.autopilots[0]
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.offboard_port}") == ConnectionResult.SUCCESS
-            system = sdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
+        with connect(cfg.offboard_port) as system:
             tel, action, failure, param = Telemetry(system), Action(system), Failure(system), Param(system)
-            wait_until(lambda: (h := tel.health()).is_global_position_ok and h.is_home_position_ok, 10.0, "health ok")
+            wait_healthy(tel)
             with pytest.raises(FailureError) as err:
                 failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
             assert err.value.result == FailureResult.DISABLED
@@ -549,7 +492,8 @@ def test_mavsdk_failure_injection_example_flow(tmp_path):
             action.takeoff()
             wait_until(lambda: tel.flight_mode() == FlightMode.HOLD and ned(tel)[2] < -2.0, 30.0, "the take-off")
             position = tel.position()
-            action.goto_location(position.latitude_deg, position.longitude_deg, position.absolute_altitude_m + 20.0, 0.0)
+            action.goto_location(position.latitude_deg, position.longitude_deg,
+                                 position.absolute_altitude_m + 20.0, 0.0)
             wait_until(lambda: ned(tel)[2] < -15.0, 30.0, "20 m up")
             n0, e0, _ = ned(tel)
             failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
@@ -559,8 +503,6 @@ def test_mavsdk_failure_injection_example_flow(tmp_path):
             wait_until(lambda: not tel.armed(), 120.0, "descended, landed and disarmed")
             n, e, d = map(float, ap.pos)
             assert math.hypot(n - n0, e - e0) < 2.0 and d > -0.2, (n, e, d)
-        finally:
-            del sdk
 
 
 def test_mavsdk_set_home_and_terminate():
@@ -569,13 +511,9 @@ def test_mavsdk_set_home_and_terminate():
     arm again."""
     cfg = loopback_config(speed=SPEED, noise=False)
     with Bridge(cfg) as bridge:
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            assert sdk.add_any_connection(f"udpin://0.0.0.0:{cfg.gcs_port}") == ConnectionResult.SUCCESS
-            system = sdk.first_autopilot(10.0)
-            assert system is not None, "MAVSDK found no autopilot"
+        with connect(cfg.gcs_port) as system:
             tel, action = Telemetry(system), Action(system)
-            wait_until(lambda: (h := tel.health()).is_global_position_ok and h.is_home_position_ok, 10.0, "health ok")
+            wait_healthy(tel)
             ap = bridge.autopilots[0]
             lat, lon = ap.projection.reproject(15.0, 5.0)
             action.set_home(False, lat, lon, ap.origin_alt_amsl_m)
@@ -592,7 +530,5 @@ def test_mavsdk_set_home_and_terminate():
             action.terminate()
             wait_until(lambda: tel.landed_state() == LandedState.ON_GROUND and not tel.armed(), 10.0, "the fall")
             assert abs(ned(tel)[2]) < 0.1 and ap.terminated and ap.crashed
-            with pytest.raises(Exception):
+            with pytest.raises(ActionError):  # DENIED: no arming after a termination
                 action.arm()
-        finally:
-            del sdk

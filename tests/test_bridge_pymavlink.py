@@ -13,7 +13,6 @@ from sim.px4_params import QGC_REQUIRED
 from sitl_bridge import Bridge
 from sitl_bridge.fence import POLYGON_INCLUSION, box_items
 from sitl_bridge.flight_plan import PlanItem
-from sitl_bridge.fuzz import drain, upload_fence, upload_items, upload_mission, wait_msg
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.gripper import CANCELLED
 from sitl_bridge.mavlink import common as M
@@ -27,6 +26,7 @@ from sitl_bridge.px4 import (
     TypeMask,
     decode_custom_mode,
 )
+from sitl_bridge.testing.gcs import drain, upload_fence, upload_items, upload_mission, wait_msg
 
 FAST = dict(speed=8.0, noise=False)
 SLOW_HOST_LOSS_T_S = 10.0
@@ -280,7 +280,8 @@ def test_rally_points_upload_download_clear_and_reject():
         back = _download_items(m, rally)
         assert [(i.command, i.frame, i.x, i.y, i.z, i.mission_type) for i in back] == \
             [(p[1], p[0], p[7], p[8], p[9], rally) for p in points]
-        waypoint = [(M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 1, 0.0, 0.0, 0.0, 0.0, lat, lon, 10.0)]
+        waypoint = [(M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 1, 0.0, 0.0, 0.0, 0.0,
+                     lat, lon, 10.0)]
         assert upload_items(m, rally, waypoint) == M.MAV_MISSION_UNSUPPORTED
         assert len(_download_items(m, rally)) == 2 and bridge.autopilots[0].plan == []  # and the mission untouched
         m.mav.mission_clear_all_send(1, 1, rally)
@@ -297,7 +298,8 @@ def test_fence_upload_download_clear_and_reject():
         proj = MapProjection(bridge.mission.home.lat_deg, bridge.mission.home.lon_deg)
         north, east = zip(*(proj.project(i.x * 1e-7, i.y * 1e-7) for i in loaded))
         g = bridge.mission.geofence
-        assert min(north) == pytest.approx(g.north_min_m, abs=0.02) and max(east) == pytest.approx(g.east_max_m, abs=0.02)
+        assert (min(north) == pytest.approx(g.north_min_m, abs=0.02)
+                and max(east) == pytest.approx(g.east_max_m, abs=0.02))
 
         items = box_items(proj, -20.0, 20.0, -20.0, 20.0)
         assert upload_fence(m, items) == M.MAV_MISSION_ACCEPTED
@@ -350,14 +352,15 @@ def test_signing_obeys_signed_refuses_unsigned_wrong_key_and_replay():
         m = connect(cfg.offboard_port)
         m.setup_signing(hashlib.sha256(key.encode()).digest(), sign_outgoing=True)
         assert command(m, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == M.MAV_RESULT_ACCEPTED
-        stats = lambda: bridge.stats()["links"][0]["offboard"]
+        def stats():
+            return bridge.stats()["links"][0]["offboard"]
         ap = bridge.autopilots[0]
         bridge_addr = ("127.0.0.1", cfg.offboard_bind_port)
 
         # unsigned: dropped, counted, no ack
         plain = mavutil.mavlink.MAVLink(None, srcSystem=250, srcComponent=190)
-        m.port.sendto(plain.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(plain),
-                      bridge_addr)
+        m.port.sendto(plain.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+                      .pack(plain), bridge_addr)
         # MAVLink 1 framing: also unsigned
         m.port.sendto(plain.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
                       .pack(plain, force_mavlink1=True), bridge_addr)
@@ -397,7 +400,7 @@ def test_on_a_signed_link_a_strangers_unknown_message_does_not_take_the_telemetr
     import hashlib
     import socket
 
-    from sitl_bridge.fuzz import frame_v2
+    from sitl_bridge.testing.datagrams import frame_v2
 
     key = "correct horse battery staple"
     cfg = loopback_config(signing_key=key, **FAST)
@@ -460,7 +463,7 @@ def test_serve_takes_the_signing_key_from_a_file_or_the_environment_and_never_pr
     on the command line still works, with a warning; the key appears in no output; a missing file is a
     clear error."""
     from sitl_bridge.__main__ import SIGNING_KEY_ENV
-    from sitl_bridge.process import ServeProcess, serve_ports
+    from sitl_bridge.testing.process import ServeProcess, serve_ports
 
     key = "a passphrase nobody should see"
     key_file = tmp_path / "mavlink.key"
@@ -549,7 +552,8 @@ def test_reposition_turns_to_its_heading(flying):
 
 def test_a_vehicle_that_crashes_in_the_air_falls_and_takes_no_more_modes(tmp_path):
     world = tmp_path / "wall.yaml"
-    world.write_text("name: wall\nhouses:\n  - {north_m: 12.0, east_m: 0.0, length_m: 4.0, width_m: 20.0, height_m: 15.0}\n")
+    world.write_text("name: wall\nhouses:\n"
+                     "  - {north_m: 12.0, east_m: 0.0, length_m: 4.0, width_m: 20.0, height_m: 15.0}\n")
     cfg = loopback_config(**FAST, world=str(world))
     with Bridge(cfg) as bridge:
         m = connect(cfg.offboard_port)
@@ -644,7 +648,8 @@ def test_a_mission_uploads_downloads_clears_and_refuses_what_it_cannot_fly():
         plan = _plan(MapProjection(bridge.mission.home.lat_deg, bridge.mission.home.lon_deg))
         assert upload_mission(m, plan) == M.MAV_MISSION_ACCEPTED
         back = _download(m)
-        key = lambda i: (i.command, i.frame, i.x, i.y, None if math.isnan(i.z) else i.z)
+        def key(i):
+            return i.command, i.frame, i.x, i.y, None if math.isnan(i.z) else i.z
         assert [key(i) for i in back] == [key(p) for p in plan]
         assert [i.current for i in back] == [1, 0, 0, 0, 0]
         current = wait_for(m, "MISSION_CURRENT")
@@ -835,7 +840,8 @@ def test_manual_control_flies_posctl_and_its_loss_fails_safe():
         centred = _sticks_until(m, 0, 500, lambda p: True)  # centred: it brakes and holds where it slowed down
         held = _sticks_until(m, 0, 500, lambda p, t=centred.time_boot_ms: p.time_boot_ms > t + 4000)
         p = _sticks_until(m, 0, 500, lambda p, t=held.time_boot_ms: p.time_boot_ms > t + 2000)
-        assert math.hypot(p.x - held.x, p.y - held.y) < 0.05 and math.hypot(p.x - ap.manual_lock_xy[0], p.y - ap.manual_lock_xy[1]) < 0.05
+        assert (math.hypot(p.x - held.x, p.y - held.y) < 0.05
+                and math.hypot(p.x - ap.manual_lock_xy[0], p.y - ap.manual_lock_xy[1]) < 0.05)
         assert decode_custom_mode(ap.mode) == (3, 0)
         # the sticks stop: hold, then return
         text = wait_for(m, "STATUSTEXT", lambda t: "manual control lost" in t.text, timeout_s=10.0)

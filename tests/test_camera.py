@@ -27,8 +27,8 @@ from sim.world import (
     WorldSpec,
     compile_world,
     footprint_corners_ne,
-    load_world,
 )
+from sim.world_loader import load_world
 
 CAM = CameraModel()
 U, V = CAM.ray_offsets()
@@ -124,8 +124,8 @@ def _ref_ellipsoids(o, d, p):
 def _ref_capsules(o, d, p, widen_per_m):
     """Exact ray-capsule intersection (finite cylinder on the segment + two end spheres), with the
     radius widened per ray to max(r, widen_per_m * s), s the Euclidean range along the ray of its
-    closest approach to the cable's infinite axis line, clamped to [0, the ray's extent at max range]. Returns (t in units of d, the widened
-    radius), both (R, P)."""
+    closest approach to the cable's infinite axis line, clamped to [0, the ray's extent at max range]. Returns
+    (t in units of d, the widened radius), both (R, P)."""
     ln = np.linalg.norm(d, axis=1, keepdims=True)  # (R, 1)
     uh = d / ln  # unit ray directions (R, 3)
     A = p[:, 0:3]
@@ -491,4 +491,5 @@ def test_a_turned_house_looks_as_the_house_unturned_from_a_camera_turned_back(ya
         d_turned = min(signed_distance(turned.kind[i], turned.params[i], *q) for i in range(turned.size))
         assert d_turned == pytest.approx(d_straight, abs=1e-9)
     corners = footprint_corners_ne(centre, 6.0, 3.5, yaw_deg)  # the AABB of the turned box holds its corners
-    assert np.all(turned.aabb[0, :2] <= corners.min(axis=0) + 1e-9) and np.all(corners.max(axis=0) <= turned.aabb[0, 3:5] + 1e-9)
+    assert (np.all(turned.aabb[0, :2] <= corners.min(axis=0) + 1e-9)
+            and np.all(corners.max(axis=0) <= turned.aabb[0, 3:5] + 1e-9))

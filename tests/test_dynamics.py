@@ -5,8 +5,16 @@ import math
 import numpy as np
 import pytest
 
-from sim.dynamics import (EVENT_COLLISION, EVENT_GEOFENCE, EVENT_NONE, GRAVITY_MPS2, Setpoint, VehicleState,
-                          VelocityLoop, fly)
+from sim.dynamics import (
+    EVENT_COLLISION,
+    EVENT_GEOFENCE,
+    EVENT_NONE,
+    GRAVITY_MPS2,
+    Setpoint,
+    VehicleState,
+    VelocityLoop,
+    fly,
+)
 from sim.world import Cable, WorldSpec, compile_world
 
 EMPTY = compile_world(WorldSpec(name="empty"))
@@ -15,7 +23,8 @@ FAR = np.array([-1e4, -1e4, -1e4, 1e4, 1e4, 1e4])
 
 def run(vel_sp, seconds, world=EMPTY, start=(0.0, 0.0, -20.0), vel0=(0.0, 0.0, 0.0), wind=(0.0, 0.0, 0.0),
         z_hold=False, yaw_rate=0.0, fence=FAR, loop=VelocityLoop()):
-    """Fly one vehicle, sampling the state every 20 ms. Returns (times, positions, velocities, accelerations, events)."""
+    """Fly one vehicle, sampling the state every 20 ms. Returns (times, positions, velocities, accelerations,
+    events)."""
     st = VehicleState.hovering(np.array([start]), np.zeros(1))
     st.vel_ned[0] = vel0
     sp = Setpoint(np.array([vel_sp], dtype=float), np.array([yaw_rate]), np.array([start[2]]), np.array([z_hold]))
@@ -85,7 +94,8 @@ def test_yaw_rate_integrates_to_the_commanded_turn():
 
 
 def test_a_5mps_pass_at_a_2cm_cable_collides():
-    cable = compile_world(WorldSpec(name="c", cables=(Cable(from_m=(10.0, -20.0, 5.0), to_m=(10.0, 20.0, 5.0), radius_m=0.01),)))
+    cable = compile_world(WorldSpec(name="c", cables=(Cable(from_m=(10.0, -20.0, 5.0), to_m=(10.0, 20.0, 5.0),
+                                                            radius_m=0.01),)))
     t, pos, _, _, events, _ = run((5.0, 0.0, 0.0), 4.0, world=cable, start=(0.0, 0.0, -5.0), vel0=(5.0, 0.0, 0.0),
                                   z_hold=True)
     assert events[-1] == EVENT_COLLISION
@@ -95,7 +105,8 @@ def test_a_5mps_pass_at_a_2cm_cable_collides():
 
 def test_a_pass_just_clear_of_the_cable_does_not_collide():
     # sphere radius 0.4 + cable radius 0.01: 0.5 m below the cable is clear
-    cable = compile_world(WorldSpec(name="c", cables=(Cable(from_m=(10.0, -20.0, 5.5), to_m=(10.0, 20.0, 5.5), radius_m=0.01),)))
+    cable = compile_world(WorldSpec(name="c", cables=(Cable(from_m=(10.0, -20.0, 5.5), to_m=(10.0, 20.0, 5.5),
+                                                            radius_m=0.01),)))
     _, pos, _, _, events, _ = run((5.0, 0.0, 0.0), 4.0, world=cable, start=(0.0, 0.0, -5.0), vel0=(5.0, 0.0, 0.0),
                                   z_hold=True)
     assert (events == EVENT_NONE).all() and pos[-1, 0] > 15.0
@@ -124,7 +135,8 @@ def test_batch_equals_one_by_one():
     for i in range(n):
         one = VehicleState.hovering(start[i:i + 1], yaw0[i:i + 1])
         spi = Setpoint(vel_sp[i:i + 1], sp.yaw_rate_rps[i:i + 1], sp.z_ned[i:i + 1], sp.z_hold[i:i + 1])
-        fly(one, spi, 2.0, loop, EMPTY, active=np.ones(1, bool), noise_key=keys[i:i + 1], noise_step=np.arange(n)[i:i + 1], **args)
+        fly(one, spi, 2.0, loop, EMPTY, active=np.ones(1, bool), noise_key=keys[i:i + 1],
+            noise_step=np.arange(n)[i:i + 1], **args)
         np.testing.assert_array_equal(one.pos_ned[0], batch.pos_ned[i])
 
 
@@ -132,4 +144,5 @@ def test_duration_must_be_whole_substeps():
     st = VehicleState.hovering(np.zeros((1, 3)), np.zeros(1))
     sp = Setpoint(np.zeros((1, 3)), np.zeros(1), np.zeros(1), np.zeros(1, bool))
     with pytest.raises(ValueError, match="multiple of the physics step"):
-        fly(st, sp, 0.013, VelocityLoop(), EMPTY, active=np.ones(1, bool), wind_ned=np.zeros(3), radius_m=0.4, fence_ned=FAR)
+        fly(st, sp, 0.013, VelocityLoop(), EMPTY, active=np.ones(1, bool),
+            wind_ned=np.zeros(3), radius_m=0.4, fence_ned=FAR)

@@ -135,7 +135,7 @@ def test_geofence_breach_terminates_with_minus_100():
 def test_time_limit_truncates_and_autoreset_step_is_not_a_transition():
     env = custom(time_limit_steps=3)
     obs0, _ = env.reset(seed=0)
-    for t in range(3):
+    for _ in range(3):
         obs, r, term, trunc, info = env.step(np.array([0]))  # turning in place never reaches the goal
     assert trunc[0] and not term[0] and info["outcome"][0] == "timeout"
     assert info["episode_steps"][0] == 3
@@ -159,7 +159,8 @@ def test_horizontal_actions_turn_left_30_and_right_24_degrees():
 
 def test_vertical_actions_change_the_body_velocity_setpoint():
     env = DeliveryVecEnv(num_envs=1, mission=Mission(name="T", destination=Destination(north_m=140.0, east_m=0.0),
-                                                     noise=QUIET), world=compile_world(WorldSpec(name="e")), state="jnn3d")
+                                                     noise=QUIET),
+                         world=compile_world(WorldSpec(name="e")), state="jnn3d")
     env.reset(seed=0)
     for _ in range(4):
         env.step(np.array([0]))  # +0.5 m/s forward, four times
@@ -203,7 +204,8 @@ def test_best_possible_return_for_d1_matches_the_papers_best_flights():
 
 def test_observe_setpoint_appends_the_body_velocity_setpoint():
     mission = Mission(name="T", destination=Destination(north_m=140.0, east_m=0.0), noise=QUIET)
-    env = DeliveryVecEnv(mission=mission, world=compile_world(WorldSpec(name="e")), state="jnn3d", observe_setpoint=True)
+    env = DeliveryVecEnv(mission=mission, world=compile_world(WorldSpec(name="e")), state="jnn3d",
+                         observe_setpoint=True)
     assert env.single_observation_space["scalars"].shape == (13,)
     env.reset(seed=0)
     for a in (0, 0, 2, 5):

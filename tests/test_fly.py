@@ -12,15 +12,18 @@ import pytest
 import torch
 
 from agent.checkpoint import load_model
-from agent.evaluate import evaluate, evaluate_over_mavlink
-from agent.fly import SHIPPED_MODEL, Flight, FlyConfig, fly, main
+from agent.evaluation import evaluate, evaluate_over_mavlink
+from agent.flight.config import SHIPPED_MODEL, FlyConfig
+from agent.flight.delivery import fly
+from agent.flight.flight import Flight
+from agent.fly import main
 from agent.policy import greedy_actions
 from agent.vehicle_link import CommandRefused, DepthCamera, VehicleLink
 from agent.virtual_camera import VirtualCamera
-from sim.env import DeliveryEnv
 from sim.camera import CameraModel
-from sim.mission import resolve_mission
-from sim.world import load_mission_world
+from sim.env import DeliveryEnv
+from sim.mission_loader import resolve_mission
+from sim.world_loader import load_mission_world
 from sitl_bridge import Bridge
 from sitl_bridge.mavlink import common as M
 from sitl_bridge.mavlink import mavutil
@@ -82,7 +85,8 @@ def test_vertical_actions_fly_the_same_delivery_over_mavlink():
 def test_same_seed_same_flight_over_mavlink():
     a, b = (fly("missions/D1.yaml", speed=math.inf, seed=3, noise=True, log=quiet, plot=False) for _ in range(2))
     assert a.outcome == b.outcome
-    strip = lambda f: [{k: v for k, v in d.items() if k != "latency_ms"} for d in f.decisions]
+    def strip(f):
+        return [{k: v for k, v in d.items() if k != "latency_ms"} for d in f.decisions]
     # bit for bit: the lockstep bridge makes it repeatable (unless a command was resent or a frame missed)
     assert strip(a) == strip(b), [(f.resends, f.lockstep_misses) for f in (a, b)]
     assert a.episode_return == b.episode_return
@@ -112,8 +116,9 @@ def test_readme_command_writes_the_record(tmp_path, capsys):
     import re
     import subprocess
     import sys
-    tool = lambda name: subprocess.run([sys.executable, "-m", f"pymavlink.tools.{name}", str(tmp_path / "flight.tlog")],
-                                       cwd=tmp_path, capture_output=True, text=True, timeout=120).stdout
+    def tool(name):
+        return subprocess.run([sys.executable, "-m", f"pymavlink.tools.{name}", str(tmp_path / "flight.tlog")],
+                              cwd=tmp_path, capture_output=True, text=True, timeout=120).stdout
     h, m_, s_ = map(int, re.search(r"OFFBOARD\s+(\d+):(\d+):(\d+)", tool("mavflightmodes")).groups())
     assert abs(3600 * h + 60 * m_ + s_ - result["flight_time_s"]) <= 1.0
     travelled = float(re.search(r"Total distance travelled: ([0-9.]+) meters", tool("mavflighttime")).group(1))
@@ -230,8 +235,8 @@ def test_a_flight_killed_in_the_air_is_landed_by_the_failsafe_and_its_record_say
     import subprocess
     import sys
 
-    from sitl_bridge.fuzz import drain
-    from sitl_bridge.process import ServeProcess, serve_ports
+    from sitl_bridge.testing.gcs import drain
+    from sitl_bridge.testing.process import ServeProcess, serve_ports
 
     off, gcs_port, cam = serve_ports()
     with ServeProcess("--speed", "8", "--offboard-port", str(off), "--gcs-port", str(gcs_port),
@@ -327,7 +332,8 @@ def _fence_always_healthy(encode):
 
 
 HOUSE_AHEAD = "houses: [{north_m: 16, east_m: 0, length_m: 4, width_m: 12, height_m: 10}]"
-FENCE_AHEAD = "geofence: {north_min_m: -10, north_max_m: 12, east_min_m: -20, east_max_m: 20, alt_min_m: 1, alt_max_m: 12}"
+FENCE_AHEAD = ("geofence: {north_min_m: -10, north_max_m: 12, east_min_m: -20, east_max_m: 20, "
+               "alt_min_m: 1, alt_max_m: 12}")
 
 
 @pytest.mark.parametrize("world, fence, outcome, fence_health", [

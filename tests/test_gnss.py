@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from sim.gnss import FIX_PERIOD_S, GnssTrack, gnss_keys, random_outages
-from sim.mission import Gnss, MissionError, Outage, load_mission, resolve_mission
+from sim.mission import Gnss, MissionError, Outage
+from sim.mission_loader import load_mission, resolve_mission
 
 KEYS = gnss_keys(np.arange(1, 201, dtype=np.uint64))
 
@@ -114,7 +115,8 @@ def test_over_mavlink_an_outage_shows_in_gps_raw_int_and_the_flight_lands_with_t
     ``GNSS_LOSS_LIMIT_S`` the flight ends with that reason and the vehicle lands where it is. (Landing where it
     is lands on whatever is below: with the outage at 25 s that landing crashed.)"""
     from agent.checkpoint import load_model
-    from agent.fly import GNSS_LOSS_LIMIT_S, SHIPPED_MODEL, Flight, FlyConfig
+    from agent.flight.config import SHIPPED_MODEL, FlyConfig
+    from agent.flight.flight import GNSS_LOSS_LIMIT_S, Flight
     from agent.vehicle_link import DepthCamera, VehicleLink
     from sitl_bridge import Bridge
     from sitl_bridge.ports import loopback_config
@@ -159,7 +161,9 @@ def test_over_mavlink_a_short_outage_is_ridden_out_holding_where_it_is(tmp_path)
     """An outage of 3 s, shorter than ``GNSS_LOSS_LIMIT_S``: the agent decides nothing while the fix is lost, holds
     the vehicle, and delivers once it is back."""
     from agent.checkpoint import load_model
-    from agent.fly import GNSS_LOSS_LIMIT_S, SHIPPED_MODEL, fly_many
+    from agent.flight.config import SHIPPED_MODEL
+    from agent.flight.embedded import fly_many
+    from agent.flight.flight import GNSS_LOSS_LIMIT_S
     (tmp_path / "m.yaml").write_text(OUTAGE_MISSION.replace("duration_s: 6", "duration_s: 3"))
     assert 3.0 < GNSS_LOSS_LIMIT_S
     net, meta = load_model(SHIPPED_MODEL)

@@ -13,7 +13,7 @@ import pytest
 pytest.importorskip("jsbsim")
 
 from sim.dynamics import Setpoint, VehicleState, VelocityLoop, fly  # noqa: E402
-from sim.mission import Mission, Destination, Wind  # noqa: E402
+from sim.mission import Destination, Mission, Wind  # noqa: E402
 from sim.world import WorldSpec, compile_world  # noqa: E402
 from sitl_bridge.jsbsim_dynamics import JSBSimDynamics  # noqa: E402
 

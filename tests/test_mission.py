@@ -96,7 +96,8 @@ def test_unknown_world_is_reported_when_the_env_is_made(tmp_path):
 def test_world_file_relative_to_mission_and_its_errors(tmp_path):
     from sim import WorldError, load_world
 
-    (tmp_path / "w.yaml").write_text("name: w\nhouses:\n  - {north_m: 5, east_m: 5, length_m: 4, width_m: 4, height_m: -3}\n")
+    (tmp_path / "w.yaml").write_text("name: w\nhouses:\n"
+                                     "  - {north_m: 5, east_m: 5, length_m: 4, width_m: 4, height_m: -3}\n")
     m = load_mission(write(tmp_path, GOOD.replace("world: neighborhood", "world: w.yaml")))
     with pytest.raises(WorldError) as err:
         load_world(m.world)

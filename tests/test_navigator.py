@@ -10,18 +10,20 @@ import pytest
 import torch
 
 from agent.checkpoint import ModelMeta, load_model
-from agent.evaluate import evaluate, guided
-from agent.fly import Pilot
+from agent.evaluation import evaluate, guided
+from agent.flight.pilot import Pilot
 from agent.navigator import STEREO, Navigation, Navigator, navigation_for, retarget
 from agent.policy import greedy_actions
 from agent.shield import CollisionPrevention, allowed_actions
+from agent.testing.lockstep import pilot_beside_env
 from sim.camera import CameraModel, render_depth
 from sim.env import DeliveryVecEnv
-from sim.mission import Destination, Geofence, Mission, Start, resolve_mission
+from sim.mission import Destination, Geofence, Mission, Start
+from sim.mission_loader import resolve_mission
 from sim.observe import Observer
 from sim.task import TaskSpec
 from sim.tasks import TaskPool
-from sim.world import load_world
+from sim.world_loader import load_world
 
 CAMERA = CameraModel()
 TASK = TaskSpec(state="jnn3d", actions="horizontal", observe_bearing=True)
@@ -45,7 +47,8 @@ class BearingFollower(torch.nn.Module):
 def wall_world(tmp_path, width_m: float = 24.0):
     """An empty field but for a house ``width_m`` wide (east-west) whose south wall stands 10 m north of (0, 0)."""
     path = tmp_path / f"wall{width_m:g}.yaml"
-    path.write_text(f"name: wall\nhouses: [{{north_m: 13, east_m: 0, length_m: 6, width_m: {width_m}, height_m: 12}}]\n")
+    path.write_text(f"name: wall\nhouses: [{{north_m: 13, east_m: 0, length_m: 6, "
+                    f"width_m: {width_m}, height_m: 12}}]\n")
     return path
 
 
@@ -205,20 +208,13 @@ def test_the_flight_code_navigates_as_the_environment_does(repo_root):
         env = DeliveryVecEnv(1, task, meta_.task, noise=False)
         pilot = Pilot(env.mission, net, meta_.task, prevention=shield, navigation=navigation)
         mine = [Navigator(env.observer.fence_ned[0], env.judge.goal_ned[0], env.camera, navigation)]
-        obs, info = env.reset(seed=seed)
-        pilot.engage(float(info["yaw_rad"][0]))
-        for _ in range(120):
-            pos, yaw = info["pos_ned"][0], float(info["yaw_rad"][0])
-            pilot.step_ended(pos)
+
+        def guided_greedy(env, obs, info, mine=mine) -> int:
             allowed = allowed_actions(obs, meta_.task, env.camera, env.mission.goal_radius_m, shield)
             shown, steer = guided(obs, meta_.task, env, mine, info["yaw_rad"], np.zeros(1, dtype=bool))
-            expected = int(greedy_actions(net, shown, allowed & steer)[0])
-            depth = render_depth(env.world, pos[None], np.array([yaw]), env.camera)[0]
-            action, _ = pilot.decide(depth, pos, yaw)
-            assert action == expected
-            obs, _, term, trunc, info = env.step(np.array([action]))
-            if term[0] or trunc[0]:
-                break
+            return int(greedy_actions(net, shown, allowed & steer)[0])
+        flown, expected = pilot_beside_env(env, pilot, seed, 120, guided_greedy)
+        assert flown == expected
         navigated += pilot.navigated
     assert navigated > 0
 

@@ -44,7 +44,7 @@ def test_a_walled_in_goal_has_no_path_and_a_blocked_start_is_refused():
 
 def test_every_task_of_a_pool_world_has_a_path_no_shorter_than_the_straight_line():
     pool = TaskPool(worlds="procedural:3", distance_m=(20.0, 150.0))
-    from sim.mission import resolve_mission
+    from sim.mission_loader import resolve_mission
     base, rng = resolve_mission("D1"), np.random.default_rng(0)
     world = pool_world("procedural:3").world
     for _ in range(6):

@@ -10,11 +10,12 @@ from sim.camera import CameraModel, frame_keys, render_depth
 from sim.config import ConfigError, from_dict
 from sim.depth import sense_depth
 from sim.env import DeliveryVecEnv
-from sim.mission import Camera, resolve_mission
+from sim.mission import Camera
+from sim.mission_loader import resolve_mission
 from sim.randomise import SensorRandomisation
 from sim.stereo import StereoModel
 from sim.tasks import TaskPool, street_starts, world_bounds
-from sim.world import load_mission_world
+from sim.world_loader import load_mission_world
 
 CAMERA = CameraModel()
 FIT = Camera("stereo_fit", 0.095)

@@ -13,7 +13,6 @@ from agent.reproduce import BEYOND_PAPER, NETS, QUICK, reproduce, train_job
 from agent.train import flat_config, train_config
 from sim.config import ConfigError
 
-
 TINY = dataclasses.replace(QUICK, total_steps=400, episodes=2, learning_starts=100, epsilon_anneal_steps=300,
                            checkpoint_every=300)
 """Smaller than ``--quick`` (1,500 steps, 5 episodes): what is tested is the bookkeeping, not the figures."""
@@ -31,7 +30,8 @@ def test_a_reduced_protocol_writes_results_and_resumes(tmp_path):
     assert "195.39 [196.69, 193.74], 100 %" in text  # the paper's JNN-2D on D1, beside ours
     assert (tmp_path / "learning_curves.png").stat().st_size > 10_000
     assert text.count("(paper: 40 h)") == 3
-    held = {net: flat_config(train_config(yaml.safe_load((tmp_path / "runs" / f"{net}_s0" / "config.yaml").read_text())))
+    held = {net: flat_config(train_config(yaml.safe_load((tmp_path / "runs" / f"{net}_s0"
+                                                          / "config.yaml").read_text())))
             for net in NETS}
     assert {k: held["jnn3d"][k] for k in BEYOND_PAPER["jnn3d"]} == BEYOND_PAPER["jnn3d"]  # what is not the paper's
     assert held["jnn2d"]["observe_setpoint"] is False and held["jnn2d"]["n_step"] == 1 and "cnn" not in BEYOND_PAPER

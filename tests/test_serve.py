@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from sitl_bridge.process import stop_process
 from agent.orders import CANCELLED, FAILED, FLYING, QUEUED, RETURNED, OrderBook, OrderError, StateError, parse_order
+from agent.testing.serve_process import ServiceProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 ADDRESSES = ("4 Main Street", "1 Main Street", "2 Main Street")
@@ -69,28 +69,12 @@ def test_the_order_book_keeps_states_keys_and_transitions_across_a_reopen(tmp_pa
 
 
 # ---------------------------------------------------------------------- the service, end to end
-class Service:
-    """``python -m agent.serve ARGS`` with its output collected, and its HTTP API."""
+class Service(ServiceProcess):
+    """``python -m agent.serve --out OUT ARGS`` (``ServiceProcess``), ready, and its HTTP API."""
 
     def __init__(self, *args: str, out: Path):
-        self.lines: list[str] = []
-        self.url: str | None = None
-        self.ready = threading.Event()
-        self.proc = subprocess.Popen([sys.executable, "-u", "-m", "agent.serve", "--http", "127.0.0.1:0",
-                                      "--out", str(out), *args], cwd=ROOT, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True)
-        threading.Thread(target=self._read, daemon=True).start()
+        super().__init__("--out", str(out), *args)
         assert self.ready.wait(120.0), self.output()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip("\n"))
-            if line.startswith("orders: http://"):
-                self.url = line.split()[1].rsplit("/orders", 1)[0]
-                self.ready.set()
-
-    def output(self) -> str:
-        return "\n".join(self.lines[-80:])
 
     def call(self, method: str, path: str, body=None, raw: bytes | None = None) -> tuple[int, dict]:
         data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
@@ -114,9 +98,6 @@ class Service:
 
     def orders(self) -> list[dict]:
         return self.call("GET", "/orders")[1]["orders"]
-
-    def stop(self) -> None:
-        stop_process(self.proc, 30.0)
 
 
 DROPS = ("land", "gripper", "land")
@@ -173,7 +154,7 @@ def test_a_service_based_in_another_world_and_home_delivers_to_a_point_given_by_
     its fence."""
     from agent.serve import service_mission
     from sim.addresses import address_named
-    from sim.world import load_mission_world
+    from sim.world_loader import load_mission_world
     from sitl_bridge.geo import MapProjection
     home = "47.3977,8.5456,488"
     base = service_mission("missions/D1.yaml", "town:3", home)
@@ -201,10 +182,11 @@ def test_a_service_based_in_another_world_and_home_delivers_to_a_point_given_by_
 
 def test_a_service_killed_during_a_delivery_marks_it_and_goes_on_with_the_queue(tmp_path):
     """agent.serve against ``sitl_bridge serve`` (an autopilot that outlives its companion, as a PX4 does; in
-    lockstep, which lets the clock run on 1 s after a companion stops answering), killed with SIGKILL while the second order is in the air, then started again: the second order is
+    lockstep, which lets the clock run on 1 s after a companion stops answering), killed with SIGKILL while the
+    second order is in the air, then started again: the second order is
     marked failed with what is known, the vehicle is brought home, the third is delivered, and no order is
     lost or flown twice."""
-    from sitl_bridge.process import ServeProcess, serve_ports
+    from sitl_bridge.testing.process import ServeProcess, serve_ports
 
     off, gcs, cam = serve_ports()
     with ServeProcess("--speed", "8", "--lockstep", "--no-noise", "--offboard-port", str(off), "--gcs-port", str(gcs),

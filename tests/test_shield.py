@@ -9,15 +9,17 @@ import pytest
 import torch
 
 from agent.checkpoint import load_model
-from agent.evaluate import evaluate
-from agent.fly import Pilot
+from agent.evaluation import evaluate
+from agent.flight.pilot import Pilot
 from agent.policy import greedy_actions
 from agent.shield import FORWARD, CollisionPrevention, allowed_actions, corridor_clearance_m, shield_for
+from agent.testing.lockstep import pilot_beside_env
 from agent.train import TrainConfig, train
 from sim.camera import CameraModel, render_depth
 from sim.config import ConfigError
 from sim.env import DeliveryVecEnv
-from sim.mission import Destination, Geofence, Mission, Start, resolve_mission
+from sim.mission import Destination, Geofence, Mission, Start
+from sim.mission_loader import resolve_mission
 from sim.task import TaskSpec
 from sim.tasks import TaskPool
 
@@ -52,7 +54,7 @@ def wall_mission(tmp_path, wall_north_m: float, goal_north_m: float) -> Mission:
 def test_the_corridor_is_the_drones_path_ahead(tmp_path):
     """A wall square to the view at 6 m: 6 m ahead in the corridor. A post 2 m to the side of the path, or 1.5 m
     above it, is not in it."""
-    from sim.world import load_world
+    from sim.world_loader import load_world
     pos, yaw = np.array([[0.0, 0.0, -5.0]]), np.zeros(1)
     for spec, expected in (("houses: [{north_m: 9, east_m: 0, length_m: 6, width_m: 40, height_m: 12}]", 6.0),
                            ("poles: [{north_m: 4, east_m: 2.0, height_m: 12, radius_m: 0.1}]", np.inf),
@@ -104,25 +106,20 @@ def test_the_flight_code_refuses_what_the_environment_refuses(repo_root):
     net, meta = load_model(repo_root / "models" / "generalist" / "last.pt")
     shield = CollisionPrevention()
     refused = pilot_refused = 0
+
+    def masked_greedy(env, obs, info) -> int:
+        nonlocal refused
+        allowed = allowed_actions(obs, meta.task, env.camera, env.mission.goal_radius_m, shield)
+        wanted = int(greedy_actions(net, obs)[0])
+        refused += int(not allowed[0, wanted])
+        return int(greedy_actions(net, obs, allowed)[0])
+
     for seed in range(4):
         task = TaskPool(worlds="procedural:10000-10049").draw(resolve_mission("D1"), np.random.default_rng(seed))
         env = DeliveryVecEnv(1, task, meta.task, noise=False)
         pilot = Pilot(env.mission, net, meta.task, prevention=shield)
-        obs, info = env.reset(seed=seed)
-        pilot.engage(float(info["yaw_rad"][0]))
-        for _ in range(80):
-            pos, yaw = info["pos_ned"][0], float(info["yaw_rad"][0])
-            pilot.step_ended(pos)
-            allowed = allowed_actions(obs, meta.task, env.camera, env.mission.goal_radius_m, shield)
-            expected = int(greedy_actions(net, obs, allowed)[0])
-            wanted = int(greedy_actions(net, obs)[0])
-            refused += int(not allowed[0, wanted])
-            depth = render_depth(env.world, pos[None], np.array([yaw]), env.camera)[0]
-            action, _ = pilot.decide(depth, pos, yaw)
-            assert action == expected
-            obs, _, term, trunc, info = env.step(np.array([action]))
-            if term[0] or trunc[0]:
-                break
+        flown, expected = pilot_beside_env(env, pilot, seed, 80, masked_greedy)
+        assert flown == expected
         pilot_refused += pilot.refused
     assert refused > 0 and pilot_refused == refused  # the network's choices it refused, counted as a flight counts them
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from sim.camera import CameraModel, render_depth
-from sim.mission import resolve_mission
+from sim.mission_loader import resolve_mission
 from sim.stereo import StereoModel, band_from_pair_depth, match_depth, render_pair, render_stereo_depth
 from sim.tasks import street_starts, world_bounds
-from sim.world import load_mission_world, load_world
+from sim.world_loader import load_mission_world, load_world
 
 CAMERA = CameraModel()
 
@@ -85,7 +85,8 @@ def _empty(tmp_path):
 
 
 def test_a_bad_stereo_model_is_refused_naming_the_field():
-    for bad, field in ((StereoModel(baseline_m=0.0), "baseline_m"), (StereoModel(num_disparities=40), "num_disparities"),
+    for bad, field in ((StereoModel(baseline_m=0.0), "baseline_m"),
+                       (StereoModel(num_disparities=40), "num_disparities"),
                        (StereoModel(block_size=4), "block_size"), (StereoModel(upsample=0), "upsample")):
         with pytest.raises(ValueError, match=field):
             bad.validate()
@@ -93,7 +94,8 @@ def test_a_bad_stereo_model_is_refused_naming_the_field():
 
 # ---------------------------------------------------------------------- a mission's camera: one depth everywhere
 def test_a_mission_names_its_camera_strictly(tmp_path):
-    from sim.mission import MissionError, load_mission
+    from sim.mission import MissionError
+    from sim.mission_loader import load_mission
     path = tmp_path / "m.yaml"
     path.write_text("name: S\ndestination: {north_m: 30, east_m: 0}\ncamera: {model: stereo, baseline_m: 0.05}\n")
     assert load_mission(path).camera.model == "stereo" and load_mission(path).camera.baseline_m == 0.05

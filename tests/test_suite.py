@@ -13,7 +13,7 @@ from agent.checkpoint import ModelMeta, load_model, save_model
 from agent.networks import QNetwork
 from agent.suite import check_held_out, path_length_m, run_suite, spl, suite_tasks
 from sim.config import ConfigError
-from sim.mission import resolve_mission
+from sim.mission_loader import resolve_mission
 from sim.task import TaskSpec
 from sim.tasks import parse_worlds
 
@@ -69,7 +69,8 @@ def test_a_world_of_the_training_pool_is_refused_by_name(tmp_path, repo_root):
                                           r"e\.g\. town:10-25"):
         check_held_out(parse_worlds("town:5-20"), mixed)
     check_held_out(parse_worlds("procedural:100-109,town:10-19"), mixed)  # a suite of both families, held out
-    proc = subprocess.run([sys.executable, "-m", "agent.evaluate", "--model", str(model), "--suite", "procedural:95-120",
+    proc = subprocess.run([sys.executable, "-m", "agent.evaluate", "--model", str(model),
+                           "--suite", "procedural:95-120",
                            "--out", str(tmp_path / "s")], cwd=repo_root, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "world procedural:95 is in" in proc.stderr, proc.stderr
     assert not (tmp_path / "s").exists()

@@ -1,4 +1,4 @@
-"""The task is defined once: the environment and the flight code (``agent.fly.Pilot``, everything of a
+"""The task is defined once: the environment and the flight code (``agent.flight.pilot.Pilot``, everything of a
 flight but the MAVLink I/O) observe, decide, fly and score alike for the same inputs."""
 
 from dataclasses import replace
@@ -8,11 +8,13 @@ import pytest
 import torch
 
 from agent.checkpoint import load_model
-from agent.fly import Pilot, mavlink_setpoint
+from agent.flight.link import mavlink_setpoint
+from agent.flight.pilot import Pilot
 from sim.camera import render_depth
 from sim.dynamics import EVENT_GEOFENCE, EVENT_NONE, EVENT_SUCCESS, Setpoint
 from sim.env import DeliveryVecEnv
-from sim.mission import Start, resolve_mission
+from sim.mission import Start
+from sim.mission_loader import resolve_mission
 from sim.task import Judge, TaskSpec, draw_starts
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, VELOCITY_YAW_RATE_MASK
 
@@ -38,10 +40,12 @@ def fly_both(mission, net, task: TaskSpec, seed: int = 0):
     obs, info = env.reset(seed=seed)
     pos, yaw = info["pos_ned"][0], float(info["yaw_rad"][0])
     hover = pilot.engage(yaw)
-    assert np.array_equal(hover.vel_ned, env.decoder.current().vel_ned) and hover.z_hold[0] == (task.actions == "horizontal")
+    assert (np.array_equal(hover.vel_ned, env.decoder.current().vel_ned)
+            and hover.z_hold[0] == (task.actions == "horizontal"))
     while True:
         if pilot.step_ended(pos):
-            return None, float(info["episode_return"][0]), int(info["episode_steps"][0]), "timeout", pilot.episode_return
+            return (None, float(info["episode_return"][0]), int(info["episode_steps"][0]), "timeout",
+                    pilot.episode_return)
         depth = render_depth(env.world, pos[None], np.array([yaw]), env.camera)[0]
         action, setpoint = pilot.decide(depth, pos, yaw)
         seen = pilot.observer.obs()
@@ -73,8 +77,8 @@ def test_a_shipped_model_flies_the_same_delivery_through_the_flight_code(model, 
 
 def test_a_fence_breach_and_a_time_limit_end_both_alike():
     d1 = resolve_mission("D1")
-    north = replace(d1, geofence=replace(d1.geofence, north_max_m=60.0), destination=replace(d1.destination, north_m=50.0,
-                                                                                               east_m=-40.0))
+    north = replace(d1, geofence=replace(d1.geofence, north_max_m=60.0),
+                    destination=replace(d1.destination, north_m=50.0, east_m=-40.0))
     task = TaskSpec(state="jnn2d")
     outcome = fly_both(north, Always(1, 3), task)  # straight on, north, out of the fence
     assert outcome[0] == outcome[3] == "geofence" and outcome[4] == pytest.approx(outcome[1], abs=1e-3)
@@ -87,8 +91,8 @@ def test_the_judge_is_the_physics_fence_and_goal_check():
     m = resolve_mission("D1")
     judge = Judge(m, 4)
     f, d = m.geofence, m.destination
-    pos = np.array([[d.north_m + 2.9, d.east_m, -5.0], [f.north_max_m + 0.01, 0.0, -5.0], [0.0, 0.0, -f.alt_max_m - 0.1],
-                    [0.0, 0.0, -5.0]])
+    pos = np.array([[d.north_m + 2.9, d.east_m, -5.0], [f.north_max_m + 0.01, 0.0, -5.0],
+                    [0.0, 0.0, -f.alt_max_m - 0.1], [0.0, 0.0, -5.0]])
     assert judge.events_at(pos).tolist() == [EVENT_SUCCESS, EVENT_GEOFENCE, EVENT_GEOFENCE, EVENT_NONE]
 
 

@@ -8,15 +8,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from sim.addresses import addresses_of
 from sim.camera import render_depth
 from sim.config import ConfigError
 from sim.dynamics import EVENT_COLLISION, Setpoint, VehicleState, VelocityLoop, fly
 from sim.env import DeliveryVecEnv
 from sim.geometry import nearest_obstacle
-from sim.mission import resolve_mission
+from sim.mission_loader import resolve_mission
 from sim.observe import build_scalars
 from sim.tasks import START_CLEARANCE_M, TaskPool, parse_world_range, parse_worlds, pool_world
-from sim.world import load_mission_world, load_world, stack_worlds
+from sim.world import stack_worlds
+from sim.world_loader import load_mission_world, load_world
 
 POOL = TaskPool(worlds="procedural:0-19", distance_m=(20.0, 80.0))
 
@@ -66,7 +68,7 @@ def test_tasks_start_clear_on_a_street_and_deliver_to_an_address_inside_their_fe
         task = pool.draw(base, rng)
         world = load_mission_world(task)
         assert task.world == ref
-        address = next(a for a in world.addresses if a.name == task.destination.address)
+        address = next(a for a in addresses_of(world) if a.name == task.destination.address)
         assert (address.north_m, address.east_m) == (task.destination.north_m, task.destination.east_m)
         d = math.hypot(task.destination.north_m - task.start.north_m, task.destination.east_m - task.start.east_m)
         assert 20.0 <= d <= 150.0
@@ -74,7 +76,8 @@ def test_tasks_start_clear_on_a_street_and_deliver_to_an_address_inside_their_fe
                                         -base.cruise_alt_m)
         assert clearance > START_CLEARANCE_M
         on_street = [s for s in world.spec.streets
-                     if _distance_to_segment((task.start.north_m, task.start.east_m), s.from_m, s.to_m) <= s.width_m / 2]
+                     if _distance_to_segment((task.start.north_m, task.start.east_m),
+                                             s.from_m, s.to_m) <= s.width_m / 2]
         assert on_street, f"start {task.start} is on no street"
         fence = task.geofence
         assert fence.contains(task.start.north_m, task.start.east_m, base.cruise_alt_m)

@@ -7,9 +7,11 @@ import numpy as np
 import pytest
 
 from sim.camera import CameraModel, render_depth
-from sim.mission import MissionError, Traffic, load_mission
-from sim.traffic import CAR_SIZE_M, plan_traffic, place_traffic, traffic_positions, with_traffic
-from sim.world import LABEL_ID, load_world
+from sim.mission import MissionError, Traffic
+from sim.mission_loader import load_mission
+from sim.traffic import CAR_SIZE_M, place_traffic, plan_traffic, traffic_positions, with_traffic
+from sim.world import LABEL_ID
+from sim.world_loader import load_world
 
 STREET = "name: one street\nstreets: [{name: Long Street, from_m: [0, 0], to_m: [100, 0], width_m: 8}]\n"
 

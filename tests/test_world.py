@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from sim.geometry import segment_clearance, signed_distance
-from sim.mission import load_mission
+from sim.mission_loader import load_mission
 from sim.towngen import generate_town
-from sim.world import BUILTIN_DIR, LABELS, compile_world, load_world, load_world_spec
+from sim.world import BUILTIN_DIR, LABELS, compile_world, load_world_spec
+from sim.world_loader import load_world
 from sim.worldgen import generate_neighborhood
 
 RADIUS_M = 0.4
@@ -79,7 +80,8 @@ def test_generator_is_seeded_and_varied():
 def test_generated_worlds_keep_start_and_goal_clear(seed):
     world = load_world(f"procedural:{seed}", keep_clear_ne_m=((0.0, 0.0), (137.0, -48.0)))
     for n, e in [(0, 0), (137, -48)]:
-        clearance, _ = segment_clearance(world.kind, world.params, np.array([n, e, -0.5]), np.array([n, e, -12.0]), 0.05)
+        clearance, _ = segment_clearance(world.kind, world.params, np.array([n, e, -0.5]),
+                                         np.array([n, e, -12.0]), 0.05)
         assert clearance > RADIUS_M
     labels = {LABELS[i] for i in world.label}
     assert {"house", "canopy", "cable", "pole", "car", "fence"} <= labels

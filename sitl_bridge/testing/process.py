@@ -13,7 +13,8 @@ from pathlib import Path
 
 from sitl_bridge.ports import bind_ports, free_udp_ports
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
+"""The repository's root (``serve`` runs there)."""
 
 
 def serve_ports(tries: int = 50) -> tuple[int, int, int]:

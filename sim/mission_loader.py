@@ -1,0 +1,84 @@
+"""Mission files: a mission YAML loaded strictly and placed in its world.
+
+``load_mission`` reads a file into a ``sim.mission.Mission``: a mission in a generated world that gives no fence
+gets its world's, a destination given by address is placed at that address's coordinates (both need the world,
+hence this module above ``sim.world_loader`` and ``sim.tasks``); ``resolve_mission`` also takes the name of a
+shipped mission (``D1``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from sim.addresses import address_named
+from sim.config import ConfigError, load_yaml
+from sim.mission import Destination, Geofence, Mission, MissionError
+from sim.tasks import TaskPool, world_bounds
+from sim.world_loader import generated_ref, load_world
+
+
+def generated_world_fence(data):
+    """A mission file's data with, for a generated world (``town:SEED``, ``procedural:SEED``) and no ``geofence``
+    of its own, the fence of the world's tasks: its bounds (houses and streets) widened by the task pool's
+    margin, between the default fence altitudes."""
+    if not isinstance(data, dict) or "geofence" in data or not isinstance(data.get("world"), str):
+        return data
+    if generated_ref(data["world"]) is None:
+        return data
+    n0, e0, n1, e1 = world_bounds(load_world(data["world"]))
+    m, f = TaskPool().fence_margin_m, Geofence()
+    fence = {"north_min_m": round(n0 - m, 3), "north_max_m": round(n1 + m, 3), "east_min_m": round(e0 - m, 3),
+             "east_max_m": round(e1 + m, 3), "alt_min_m": f.alt_min_m, "alt_max_m": f.alt_max_m}
+    return {**data, "geofence": fence}
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Load and validate a mission YAML file. Raises ``MissionError`` naming the file and the field. A mission in a
+    generated world that gives no ``geofence`` gets the world's (``generated_world_fence``)."""
+    mission = load_yaml(Mission, path, error=MissionError, prepare=generated_world_fence)
+    world = mission.world
+    if world.endswith((".yaml", ".yml")) and not Path(world).is_absolute():
+        world = str(Path(path).parent / world)
+        mission = dataclasses.replace(mission, world=world)
+    d = mission.destination
+    if d.address is not None and (d.north_m is not None or d.east_m is not None):
+        raise MissionError("destination.address", "give an address or north_m and east_m, not both", str(path))
+    try:
+        return place_destination(mission)
+    except ConfigError as err:
+        raise MissionError(err.field, err.reason, str(path)) from None
+
+
+def place_destination(mission: Mission) -> Mission:
+    """``mission`` with a destination given by address at that address's coordinates (validated again);
+    unchanged if it has coordinates. Raises ConfigError (``destination.address``) for an unknown address."""
+    d = mission.destination
+    if d.resolved:
+        return mission
+    try:
+        a = address_named(load_world(mission.world), d.address)
+    except KeyError as err:
+        raise ConfigError("destination.address", err.args[0]) from None
+    placed = dataclasses.replace(mission, destination=Destination(a.north_m, a.east_m, a.name))
+    try:
+        placed.validate()
+    except ConfigError as err:
+        raise ConfigError(err.field, f"{err.reason} (the address {a.name!r} is at north {a.north_m:g}, "
+                                     f"east {a.east_m:g})") from None
+    return placed
+
+
+REPO_MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+
+
+def resolve_mission(mission: str | Path | Mission) -> Mission:
+    """A Mission, a path to a mission YAML, or the name of a shipped one (``D1``)."""
+    if isinstance(mission, Mission):
+        return place_destination(mission)
+    path = Path(mission)
+    if not path.exists() and (REPO_MISSIONS / path.name).exists():
+        path = REPO_MISSIONS / path.name
+    elif not path.exists() and (REPO_MISSIONS / f"{mission}.yaml").exists():
+        path = REPO_MISSIONS / f"{mission}.yaml"
+    return load_mission(path)
