@@ -13,10 +13,13 @@ Run:  python bench/bridge_fuzz.py                     (2 x 1,000,000 datagrams, 
 It prints progress twenty times a phase (rate, ETA, vehicle time, memory). The last stdout line is one
 JSON object (``--out`` also writes it, atomically): per phase the datagrams, crashes (exceptions
 escaping the bridge thread, or the thread dead), heartbeat gaps during the fuzz (as the mission's
-client heard them) and after it, the mission's and the flight after's outcome, what went to a stranger,
-and the process's resident memory sampled during the fuzz with its peak. It exits 1 when a phase
-crashed, failed a check or had a heartbeat gap over 1.5 s. ``tests/test_bridge_fuzz.py`` runs short
-fuzzes.
+client heard them) and after it, the bridge loop's overruns with what took the time, the fence and
+parameters the fuzz left in force and how high the vehicle went against the ceiling in force
+(``sitl_bridge.testing.ceiling``), the landing from there against PX4's descent law, the mission's and the
+flight after's outcome, what went to a stranger, and the process's resident memory sampled during the fuzz
+with its peak. It exits 1 when a phase crashed, failed a check, had a heartbeat gap over 1.5 s or saw the
+vehicle climb more than ``CEILING_LIMIT_M`` above the ceiling in force. ``tests/test_bridge_fuzz.py`` runs
+short fuzzes.
 """
 
 from __future__ import annotations
@@ -34,6 +37,9 @@ from sitl_bridge.testing.fuzz import PHASES, run
 
 HEARTBEAT_GAP_LIMIT_MS = 1500
 """The issue's limit on a heartbeat gap, vehicle time."""
+CEILING_LIMIT_M = 0.5
+"""How far above the ceiling of the fence in force a vehicle that was inside it may be seen: the watch samples
+every 32 datagrams, and the velocity loop brakes within the predicted stopping distance, not to the centimetre."""
 
 
 def print_phase(fig: dict, speed: float, seed: int) -> bool:
@@ -44,6 +50,14 @@ def print_phase(fig: dict, speed: float, seed: int) -> bool:
     print("kinds          " + ", ".join(f"{k} {v}" for k, v in sorted(fig["kinds"].items())))
     print(f"bridge         received {fig['bridge_datagrams']} datagrams, decoded {fig['bridge_messages']} messages, "
           f"{fig['bridge_bad_frames']} bad frames, {fig['overruns']} overruns")
+    loop = fig["loop"]
+    print(f"loop           {loop['ticks']} ticks, {loop['tick_ms_mean']} ms a tick on average (longest "
+          f"{loop['longest_tick_ms']} ms), {loop['handling_s']} s handling datagrams (longest poll "
+          f"{loop['longest_handling_ms']} ms)")
+    for o in loop["overrun_log"]:
+        print(f"  overrun      at {o['vehicle_s']} s, {o['behind_ms']} ms behind: of the {o['wall_ms']} ms of the "
+              f"{o['ticks']} ticks before, ticking {o['ticking_ms']}, handling {o['handling_ms']}, "
+              f"not running {o['not_running_ms']} (longest tick {o['longest_tick_ms']})")
     print(f"autopilot      {fig['commands_received']} commands (acks by MAV_RESULT {fig['command_acks']}), "
           f"{fig['setpoints_received']} setpoints ({fig['setpoints_rejected']} rejected), "
           f"MISSION_ACKs by MAV_MISSION_RESULT {fig['mission_acks']}")
@@ -63,19 +77,26 @@ def print_phase(fig: dict, speed: float, seed: int) -> bool:
               f"{during.get('takeoff_requests', 0)} take-off, {during.get('offboard_requests', 0)} offboard requests "
               f"(taken out of offboard {during.get('taken_out_of_offboard', 0)} times); heard {during['heartbeats']} "
               f"heartbeats, largest gap {during['heartbeat_gap_max_ms']} ms")
+    ceiling = fig["ceiling"]
+    print(f"fence          in force at the end {ceiling['fence_in_force']}; home moved {ceiling['home_moves']} times; "
+          f"highest {ceiling['highest_m']} m over the ground, {ceiling['height_over_home_m']} m over home at the end; "
+          f"climbed out of the ceiling in force {ceiling['ceiling_climbs_out']} times, worst "
+          f"{ceiling['ceiling_worst_excess_m']} m above it {ceiling['ceiling_worst'] or ''}")
     if fig["thread_exceptions"]:
         print("EXCEPTIONS     " + "\n".join(fig["thread_exceptions"]))
     gaps_after = (fig.get("offboard_heartbeat_gaps_ms") or []) + (fig.get("gcs_heartbeat_gaps_ms") or [])
     gaps = gaps_after + ([during["heartbeat_gap_max_ms"]] if during and during["heartbeat_gap_max_ms"] else [])
     fig["heartbeat_gap_max_ms"] = max(gaps, default=None)
-    ok = fig["crashes"] == 0 and fig["check_error"] is None and all(g <= HEARTBEAT_GAP_LIMIT_MS for g in gaps)
+    ok = (fig["crashes"] == 0 and fig["check_error"] is None and all(g <= HEARTBEAT_GAP_LIMIT_MS for g in gaps)
+          and ceiling["ceiling_worst_excess_m"] <= CEILING_LIMIT_M)
     if name == "ground":
         end = f"armed by a fresh client {fig.get('armed_after_fuzz', False)}"
     elif name == "hover":
         end = (f"end state {fig.get('flying_end_state')}, arm answered with MAV_RESULT "
                f"{fig.get('arm_result_after_fuzz')}")
     else:
-        end = (f"left in the air {fig.get('left_in_the_air')}, a fresh client's flight: "
+        end = (f"left in the air {fig.get('left_in_the_air')} (landed from {fig.get('landing_from_m')} m in "
+               f"{fig.get('landing_took_s')} s, PX4's law {fig.get('landing_expected_s')} s), a fresh client's flight: "
                f"{fig.get('flight_after_fuzz')} (offboard hop missed by {fig.get('hop_miss_m')} m)")
     print(f"after          {fig['crashes']} crashes, heartbeat gaps (sim ms) offboard "
           f"{fig.get('offboard_heartbeat_gaps_ms')}, gcs {fig.get('gcs_heartbeat_gaps_ms')}, {end}"

@@ -54,7 +54,11 @@ SPECS = (
     ParamSpec("MPC_THR_HOVER", REAL32, 0.5, 0.1, 0.8, "vertical thrust to hover, of full thrust"),
     ParamSpec("MPC_THR_MIN", REAL32, 0.12, 0.05, 0.5, "minimum collective thrust, of full thrust"),
     ParamSpec("MPC_THR_MAX", REAL32, 1.0, 0.0, 1.0, "maximum collective thrust, of full thrust"),
-    ParamSpec("MPC_LAND_SPEED", REAL32, 0.7, 0.6, 3.0, "landing descent rate, m/s"),
+    ParamSpec("MPC_LAND_SPEED", REAL32, 0.7, 0.6, 3.0, "landing descent rate below MPC_LAND_ALT2, m/s"),
+    ParamSpec("MPC_LAND_ALT1", REAL32, 10.0, 0.0, 122.0, "landing: above this height over home, the descent rate "
+                                                         "limit MPC_Z_VEL_MAX_DN, m"),
+    ParamSpec("MPC_LAND_ALT2", REAL32, 5.0, 0.0, 122.0, "landing: below this height over home, MPC_LAND_SPEED; "
+                                                        "between the two, a linear blend, m"),
     ParamSpec("MPC_TKO_SPEED", REAL32, 1.5, 1.0, 5.0, "take-off climb rate, m/s"),
     ParamSpec("MPC_YAWRAUTO_MAX", REAL32, 45.0, 0.0, 360.0, "yaw rate limit in auto modes, deg/s"),
     ParamSpec("MC_YAW_P", REAL32, 2.8, 0.0, 5.0, "yaw angle gain, 1/s"),

@@ -16,7 +16,7 @@ from sitl_bridge.manual_control import manual_fresh
 from sitl_bridge.mission_protocol import set_current_item
 from sitl_bridge.modes import MANUAL_CONTROL_MODES, NO_POSITION_MODES, FlightModes
 from sitl_bridge.offboard import offboard_fresh
-from sitl_bridge.px4 import FORCE_MAGIC, FlightMode, LandedState, MainMode, custom_mode
+from sitl_bridge.px4 import FORCE_MAGIC, FlightMode, GeofenceAction, LandedState, MainMode, custom_mode
 from sitl_bridge.telemetry import REQUESTABLE, STREAMABLE, Telemetry
 from sitl_bridge.vehicle import Vehicle
 
@@ -249,7 +249,11 @@ class Commands:
     def reposition(self, p, is_int: bool) -> int:
         """MAV_CMD_DO_REPOSITION: hold at latitude p[4], longitude p[5] (each kept if NaN or both 0), altitude
         AMSL p[6] (kept if NaN), heading p[3] in radians (kept if NaN): PX4 takes param 4 as radians, not the
-        degrees MAVLink's spec says, and MAVSDK's goto_location sends radians."""
+        degrees MAVLink's spec says, and MAVSDK's goto_location sends radians.
+
+        A target outside the geofence (its zones, GF_MAX_HOR_DIST, GF_MAX_VER_DIST) while GF_ACTION acts on a
+        breach is not flown to: the vehicle holds where it is, "Reposition is outside geofence", and the command
+        is still ACCEPTED, as PX4's navigator (``geofence_allows_position``) and commander answer it."""
         v = self.vehicle
         if not v.armed or v.crashed or v.landed == LandedState.ON_GROUND:
             return M.MAV_RESULT_DENIED
@@ -266,10 +270,22 @@ class Commands:
         if math.isfinite(alt):
             target[2] = v.origin_alt_amsl_m - alt
         self.modes.set_mode(FlightMode.HOLD)
+        if not self.fence_allows(target):
+            v.statustext(M.MAV_SEVERITY_CRITICAL, "Reposition is outside geofence")
+            v.hold_pos = v.pos.copy()
+            return M.MAV_RESULT_ACCEPTED
         v.hold_pos = target
         if math.isfinite(p[3]):
             v.hold_yaw = float(p[3])  # param 4: the heading, radians as PX4's navigator reads it (MAVSDK sends it so)
         return M.MAV_RESULT_ACCEPTED
+
+    def fence_allows(self, target_ned: np.ndarray) -> bool:
+        """Whether a commanded target (local NED) may be flown to: inside the geofence, or the fence's action
+        is none or a warning (PX4's ``Navigator::geofence_allows_position``)."""
+        v = self.vehicle
+        if int(v.params["GF_ACTION"]) in (GeofenceAction.NONE, GeofenceAction.WARNING) or not v.geofence.active:
+            return True
+        return v.geofence.contains(target_ned, v.home_ned)
 
     def mode_request(self, mode: int) -> int:
         """A mode change asked for by a client: accepted where PX4 would switch (without RC); none after a flight

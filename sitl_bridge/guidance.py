@@ -37,6 +37,31 @@ class Control:
     """Touching the ground is a collision (off while the autopilot handles ground contact itself)."""
 
 
+def land_speed_mps(height_m: float, params) -> float:
+    """The descent rate of a landing at ``height_m`` over home, m/s, as PX4's ``FlightTaskAuto`` sets it: the
+    descent limit MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1, MPC_LAND_SPEED below MPC_LAND_ALT2, linear between
+    (PX4's ``math::interpolate``, which returns the low value for a height at or below MPC_LAND_ALT2 first)."""
+    low_m, high_m = params["MPC_LAND_ALT2"], params["MPC_LAND_ALT1"]
+    slow, fast = params["MPC_LAND_SPEED"], params["MPC_Z_VEL_MAX_DN"]
+    if height_m <= low_m:
+        return slow
+    if height_m >= high_m:
+        return fast
+    return slow + (fast - slow) * (height_m - low_m) / (high_m - low_m)
+
+
+def landing_time_s(height_m: float, params, home_height_m: float = 0.0, step_m: float = 0.1) -> float:
+    """Seconds a landing at ``land_speed_mps`` takes from ``height_m`` above the ground down to it, with home
+    ``home_height_m`` above the ground (the law reads the height over home, as PX4's does without a range
+    finder), the time to reach each speed left out. A timeout that follows from the height, not the clock."""
+    total, h = 0.0, max(float(height_m), 0.0)
+    while h > 0.0:
+        dh = min(step_m, h)
+        total += dh / max(land_speed_mps(h - dh / 2 - home_height_m, params), 1e-3)
+        h -= dh
+    return total
+
+
 def idle() -> Control:
     """Disarmed or crashed: nothing to fly."""
     return Control(vel_ned=np.zeros(3), yaw_rate_rps=0.0, z_ned=0.0, z_hold=False, active=False, ground_check=True)

@@ -16,7 +16,7 @@ from sim.dynamics import GRAVITY_MPS2, VelocityLoop
 from sitl_bridge.fence import stopping_point
 from sitl_bridge.flight_plan import item_target_ned
 from sitl_bridge.follow_target import FollowTarget
-from sitl_bridge.guidance import Control, hold_position, idle, track_offboard, wrap_pi
+from sitl_bridge.guidance import Control, hold_position, idle, land_speed_mps, track_offboard, wrap_pi
 from sitl_bridge.manual_control import TAKEOFF_THROTTLE, manual_control, manual_fresh
 from sitl_bridge.offboard import offboard_fresh
 from sitl_bridge.orbit import Orbit
@@ -183,7 +183,7 @@ class FlightModes:
                 v.landed = LandedState.LANDING
         if v.descending:  # no position to hold: no horizontal correction, as PX4's Descend
             ctl.vel_ned[:2] = 0.0
-        ctl.vel_ned[2] = v.params["MPC_LAND_SPEED"]
+        ctl.vel_ned[2] = land_speed_mps(float(v.home_ned[2] - v.pos[2]), v.params)
         ctl.z_hold, ctl.ground_check = False, False
         ctl.active = not on_ground
         return ctl
@@ -283,7 +283,7 @@ class FlightModes:
         if v.rtl_phase == "cruise":
             return self._return_cruise(home)
         ctl = self._hold(v.hold_pos, v.hold_yaw)  # land at home
-        ctl.vel_ned[2] = v.params["MPC_LAND_SPEED"]
+        ctl.vel_ned[2] = land_speed_mps(float(v.home_ned[2] - v.pos[2]), v.params)
         ctl.z_hold, ctl.ground_check = False, False
         v.landed = LandedState.LANDING if v.landed != LandedState.ON_GROUND else v.landed
         ctl.active = v.landed != LandedState.ON_GROUND
@@ -372,7 +372,7 @@ class FlightModes:
             v.hold_pos, v.hold_yaw = np.array([target[0], target[1], v.pos[2]]), v.yaw
             v.landed = LandedState.LANDING
         ctl = self._hold(v.hold_pos, v.hold_yaw)
-        ctl.vel_ned[2] = v.params["MPC_LAND_SPEED"]
+        ctl.vel_ned[2] = land_speed_mps(float(v.home_ned[2] - v.pos[2]), v.params)
         ctl.z_hold, ctl.ground_check = False, False
         return ctl
 

@@ -38,6 +38,7 @@ from sitl_bridge.fence import Geofence, box_items, parse_items
 from sitl_bridge.geo import MapProjection
 from sitl_bridge.gnss_receiver import GnssReceiver
 from sitl_bridge.link import UdpLink, signing_key
+from sitl_bridge.loop_times import OVERRUN_S, LoopTimes
 from sitl_bridge.mavlink import STATUSTEXT_CHUNK
 from sitl_bridge.params import Params
 
@@ -177,7 +178,8 @@ class Bridge:
         self.jsbsim = self._jsbsim_models() if config.dynamics == "jsbsim" else None
         self.now_us = 0
         self.ticks = 0
-        self.overruns = 0
+        self.loop_times = LoopTimes()
+        """Where the loop's wall time goes, and its overruns with what took the time (``sitl_bridge.loop_times``)."""
         self._statustext_id = 0  # the id of the last chunked STATUSTEXT (1-65535)
         self.lockstep_misses = [0] * n
         """Per vehicle: frames the held clock stopped waiting for its companion (lockstep); its flight may not
@@ -289,12 +291,15 @@ class Bridge:
                         self._poll(max(wait, 0.0))
                         if wait <= 0:
                             break
-                    if time.perf_counter() - target > 0.25:  # overloaded: do not burst to catch up
-                        self.overruns += 1
+                    behind = time.perf_counter() - target
+                    if behind > OVERRUN_S:  # overloaded: do not burst to catch up
+                        self.loop_times.overrun(self.now_us / 1e6, behind, time.perf_counter())
                         wall0, sim0 = time.perf_counter(), self.now_us
                 else:
                     self._poll(0.0)
+                started = time.perf_counter()
                 frames = self.tick()
+                self.loop_times.ticked(time.perf_counter() - started, time.perf_counter())
                 if frames and self.config.lockstep and self._hold_for_companion():
                     wall0, sim0 = time.perf_counter(), self.now_us
         finally:
@@ -320,7 +325,15 @@ class Bridge:
             ready, _, _ = select.select(self._sockets, [], [], max(timeout_s, 0.0))
         except (OSError, ValueError):
             return
-        end = time.perf_counter() + POLL_READ_S
+        started = time.perf_counter()
+        end = started + POLL_READ_S
+        try:
+            self._read(ready, end)
+        finally:
+            self.loop_times.handled(time.perf_counter() - started)
+
+    def _read(self, ready: list, end: float) -> None:
+        """Read and handle the ``ready`` links in turns until each is empty or the wall clock reaches ``end``."""
         while ready:
             for link in list(ready):
                 vehicle = self.autopilots[(self._sockets.index(link)) // 2]
@@ -489,7 +502,8 @@ class Bridge:
     def stats(self) -> dict:
         wall = time.perf_counter() - self._wall_started if self._wall_started else 0.0
         return {
-            "sim_time_s": self.now_us / 1e6, "ticks": self.ticks, "overruns": self.overruns,
+            "sim_time_s": self.now_us / 1e6, "ticks": self.ticks, "overruns": self.loop_times.overruns,
+            "loop": self.loop_times.figures(),
             "lockstep_misses": list(self.lockstep_misses),
             "realtime_factor": (self.now_us / 1e6) / wall if wall > 0 else 0.0,
             "links": [{link.name: vars(link.stats).copy() for link in pair} for pair in self.links],

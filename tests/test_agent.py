@@ -259,9 +259,13 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission, repo_
         train(TrainConfig(**{**cfg.__dict__, "gamma": 0.5}), out, resume=True, progress=False)
 
 
+KILL_RUN_STEPS = "1200"
+"""Room for ten kills: each comes 0-0.3 s after a checkpoint (every 40 steps), and on a free machine the run goes
+on 60 steps in 0.3 s, so ten may reach step 1,000; at 800 steps the tenth kill could come after the run's end."""
 KILL_RUN = ["--net", "jnn3d", "--actions", "horizontal",
-            "--observe-bearing", "--frame-stack", "2", "--n-step", "3", "--num-envs", "2", "--total-steps", "800",
-            "--learning-starts", "300", "--batch-size", "16", "--checkpoint-every", "40", "--replay-size", "1000",
+            "--observe-bearing", "--frame-stack", "2", "--n-step", "3", "--num-envs", "2",
+            "--total-steps", KILL_RUN_STEPS, "--learning-starts", "300", "--batch-size", "16",
+            "--checkpoint-every", "40", "--replay-size", "1000",
             "--seed", "4", "--no-progress"]
 KILL_RUN_CONFIG = ("tasks: {worlds: 'procedural:0-4'}\n"
                    "validation: {worlds: 'town:100-101', addresses_per_world: 1, every_steps: 400}\n")
@@ -321,7 +325,7 @@ def test_a_run_killed_ten_times_ends_exactly_as_the_run_never_killed(tmp_path):
         steps_at_kill.append(torch.load(killed / "resume.pt", weights_only=False)["step"])
     print(f"killed at checkpoints of steps {steps_at_kill}")
     assert kills == 10, f"the run ended after {kills} kills (exit {proc.exitcode})"
-    assert steps_at_kill == sorted(steps_at_kill) and steps_at_kill[-1] < 800, steps_at_kill
+    assert steps_at_kill == sorted(steps_at_kill) and steps_at_kill[-1] < int(KILL_RUN_STEPS), steps_at_kill
     final = start(killed)
     final.join(300)
     unkilled.join(300)
@@ -330,7 +334,7 @@ def test_a_run_killed_ten_times_ends_exactly_as_the_run_never_killed(tmp_path):
     episodes = _episodes_without_wall(killed / "episodes.csv")
     assert episodes == _episodes_without_wall(reference / "episodes.csv")
     assert [int(r["episode"]) for r in episodes] == list(range(1, len(episodes) + 1))  # no gap, no duplicate
-    assert int(episodes[-1]["end_step"]) <= 800 and len(episodes) > 10
+    assert int(episodes[-1]["end_step"]) <= int(KILL_RUN_STEPS) and len(episodes) > 10
     assert _episodes_without_wall(killed / "validation.csv") == _episodes_without_wall(reference / "validation.csv")
     assert len(list(killed.glob("replay-*.npz"))) == 1  # the last checkpoint's; older ones removed
     assert not list(killed.glob(".*.tmp*"))  # nor a file half-written when a kill came

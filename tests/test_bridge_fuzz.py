@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import pytest
 
+from sitl_bridge.loop_times import LoopTimes
 from sitl_bridge.ports import loopback_config
 from sitl_bridge.testing.datagrams import Fuzzer
 from sitl_bridge.testing.fuzz import run
@@ -68,3 +69,18 @@ def test_a_mission_flown_through_the_fuzz_and_a_flight_after_it():
     assert during["heartbeats"] >= 2 and during["heartbeat_gap_max_ms"] <= 1000 + 25
     assert [m[0] for m in fig["rss_mb"]] == [0, 1000, 2000, 3000, 4000, 5000, 6000]
     assert all(m[2] > 0 for m in fig["rss_mb"])
+
+
+def test_an_overrun_says_what_took_the_loops_time():
+    times = LoopTimes()
+    wall = 100.0
+    for _ in range(30):  # ticks of 10 ms with 5 ms of handling before each, 20 ms apart
+        times.handled(0.005)
+        wall += 0.020
+        times.ticked(0.010, wall)
+    times.overrun(vehicle_s=12.0, behind_s=0.3, wall_now=wall + 0.3)  # then 300 ms with nothing run
+    (o,) = times.figures()["overrun_log"]
+    assert o["ticks"] == 25 and o["behind_ms"] == 300.0
+    assert o["ticking_ms"] == 250.0 and o["handling_ms"] == 125.0
+    assert o["wall_ms"] == 790.0 and o["not_running_ms"] == 415.0  # 24 ticks apart, the first tick, the 300 ms
+    assert times.figures()["overruns"] == 1 and times.figures()["longest_tick_ms"] == 10.0

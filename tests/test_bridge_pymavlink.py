@@ -26,7 +26,16 @@ from sitl_bridge.px4 import (
     TypeMask,
     decode_custom_mode,
 )
-from sitl_bridge.testing.gcs import drain, upload_fence, upload_items, upload_mission, wait_msg
+from sitl_bridge.testing.gcs import (
+    connect,
+    drain,
+    set_param,
+    upload_fence,
+    upload_items,
+    upload_mission,
+    wait_for,
+    wait_msg,
+)
 
 FAST = dict(speed=8.0, noise=False)
 SLOW_HOST_LOSS_T_S = 10.0
@@ -35,23 +44,6 @@ loaded machine stalls a Python client for longer than that (PX4 would fail safe 
 
 
 # ----------------------------------------------------------------------------- a companion client, by hand
-def connect(port: int, timeout_s: float = 10.0, **kwargs):
-    """A pymavlink connection listening where the bridge sends, as a companion would (udpin)."""
-    m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=245, **kwargs)
-    hb = m.wait_heartbeat(timeout=timeout_s)
-    assert hb is not None, f"no heartbeat on {port}"
-    m.target_component = 1  # the autopilot
-    return m
-
-
-def wait_for(m, msg_type: str | list[str], cond=lambda msg: True, timeout_s: float = 10.0):
-    """The first message of ``msg_type`` (a name, or a list of them) for which ``cond`` holds, or an AssertionError."""
-    msg = wait_msg(m, msg_type, cond, timeout_s)
-    if msg is None:
-        raise AssertionError(f"no {msg_type} satisfying the condition within {timeout_s} s")
-    return msg
-
-
 def command(m, cmd: int, *params, timeout_s: float = 5.0):
     """COMMAND_LONG and its COMMAND_ACK; returns the ack's result."""
     p = list(params) + [0.0] * (7 - len(params))
@@ -73,12 +65,6 @@ def take_off(m, timeout_s: float = 30.0):
     assert command(m, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan) == M.MAV_RESULT_ACCEPTED
     wait_for(m, "HEARTBEAT", lambda h: h.custom_mode == FlightMode.HOLD, timeout_s)
     return wait_for(m, "LOCAL_POSITION_NED", timeout_s=timeout_s)
-
-
-def set_param(m, name: str, value: float) -> float:
-    """PARAM_SET of a REAL32 and the autopilot's PARAM_VALUE echo; returns the value it now holds."""
-    m.mav.param_set_send(1, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32)
-    return wait_for(m, "PARAM_VALUE", lambda p: p.param_id == name).param_value
 
 
 def send_velocity(m, vn: float, ve: float, z_ned: float, yaw_rate: float = 0.0, time_boot_ms: int = 0) -> None:

@@ -17,11 +17,25 @@ import socket
 import time
 
 from sitl_bridge.fence import box_items
+from sitl_bridge.guidance import landing_time_s
 from sitl_bridge.mavlink import common as M
 from sitl_bridge.mavlink import mavutil
 from sitl_bridge.px4 import FlightMode, decode_custom_mode
 from sitl_bridge.server import Bridge
-from sitl_bridge.testing.gcs import CHECK_SYSID, POSITION_ONLY, command, drain, heartbeat_times, upload_fence, wait_msg
+from sitl_bridge.testing.gcs import (
+    CHECK_SYSID,
+    POSITION_ONLY,
+    command,
+    drain,
+    heartbeat_times,
+    home_local_ned,
+    param_value,
+    upload_fence,
+    wait_msg,
+)
+
+LANDING_PARAMS = ("MPC_LAND_SPEED", "MPC_Z_VEL_MAX_DN", "MPC_LAND_ALT1", "MPC_LAND_ALT2")
+"""What PX4's descent law in a landing reads (``sitl_bridge.guidance.land_speed_mps``)."""
 
 HEARTBEAT_TOL_MS = 25
 """One 20 ms tick of dating slack, plus rounding."""
@@ -139,6 +153,52 @@ def _vehicle_state(conn, st: dict, until, timeout_s: float, each=None) -> bool:
     return False
 
 
+LANDING_SLACK = 1.25
+"""The landing after a fuzz may take this many times what PX4's descent law gives from its height (the speed's
+ramps and the wind are left out of the law)..."""
+LANDING_EXTRA_S = 15.0
+"""... plus this, vehicle seconds: the land detector's confirmation and the last metres."""
+
+
+def landing_expected_s(conn, st: dict, out: dict) -> float:
+    """Vehicle seconds PX4's landing takes from where the vehicle is (``st``'s LOCAL_POSITION_NED, the local origin
+    on the ground at the take-off point), at the descent law (``sitl_bridge.guidance.landing_time_s``) of the
+    parameters the vehicle reports now and the height over its home (HOME_POSITION), which the fuzz may have
+    moved; the figures go into ``out``."""
+    params = {name: param_value(conn, name) for name in LANDING_PARAMS}
+    missing = [name for name, value in params.items() if value is None]
+    assert not missing, f"no PARAM_VALUE for {missing} after the fuzz"
+    home = home_local_ned(conn)
+    assert home is not None, "no HOME_POSITION after the fuzz, even on request"
+    height_m, home_m = -float(st["pos_ned"][2]), -float(home[2])
+    expected = landing_time_s(height_m, params, home_height_m=home_m)
+    out.update(landing_from_m=round(height_m, 1), landing_home_m=round(home_m, 1), landing_params=params,
+               landing_expected_s=round(expected, 1))
+    return expected
+
+
+def _vehicle_ms(conn) -> int:
+    """The vehicle's clock now, ms (the next time-stamped message's time_boot_ms)."""
+    m = wait_msg(conn, ["ATTITUDE", "LOCAL_POSITION_NED"], timeout_s=5.0)
+    assert m is not None, "no time-stamped telemetry"
+    return int(m.time_boot_ms)
+
+
+def _land_what_the_fuzz_left(off, gcs, st: dict, out: dict, wall: float) -> None:
+    """LAND from wherever the fuzz left the vehicle, within the time PX4's descent takes from there, and
+    disarm (AssertionError if not)."""
+    expected_s = landing_expected_s(off, st, out)
+    assert command(gcs, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED, "LAND after the fuzz"
+    t0_ms = _vehicle_ms(off)
+    landed = _vehicle_state(off, st, lambda s: s["landed"] == M.MAV_LANDED_STATE_ON_GROUND,
+                            (LANDING_SLACK * expected_s + LANDING_EXTRA_S) * wall + 5)
+    out["landing_took_s"] = round((_vehicle_ms(off) - t0_ms) / 1e3, 1)
+    assert landed, (f"the vehicle the fuzz left in the air did not land within {LANDING_SLACK} x the "
+                    f"{expected_s:.0f} s PX4's landing takes from there: {st}")
+    if not _vehicle_state(off, st, lambda s: not s["armed"], 5 * wall + 2):  # COM_DISARM_LAND may be off
+        assert command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) == M.MAV_RESULT_ACCEPTED, "disarm after landing"
+
+
 def fly_after(off, gcs, bridge: Bridge, hop_m: float = 10.0, alt_m: float = 5.0, out: dict | None = None) -> dict:
     """A fresh client flies after the fuzz, over MAVLink alone: it asks for the streams it needs (as MAVSDK
     does on connecting), lands the vehicle if the fuzz left it in the air, then from the ground sets HOLD,
@@ -156,11 +216,7 @@ def fly_after(off, gcs, bridge: Bridge, hop_m: float = 10.0, alt_m: float = 5.0,
     assert not st["crashed"], "the fuzz crashed the vehicle (flight terminated): nothing left to fly"
     out["left_in_the_air"] = bool(st["armed"])
     if st["armed"]:
-        assert command(gcs, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED, "LAND after the fuzz"
-        landed = _vehicle_state(off, st, lambda s: s["landed"] == M.MAV_LANDED_STATE_ON_GROUND, 120 * wall + 5)
-        assert landed, f"the vehicle the fuzz left in the air did not land: {st}"
-        if not _vehicle_state(off, st, lambda s: not s["armed"], 5 * wall + 2):  # COM_DISARM_LAND may be off
-            assert command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) == M.MAV_RESULT_ACCEPTED, "disarm after landing"
+        _land_what_the_fuzz_left(off, gcs, st, out, wall)
     _check_still_flyable(bridge, off, gcs, disarm=False)
     home_alt = bridge.mission.home.alt_m
     assert command(off, M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), home_alt + alt_m) == M.MAV_RESULT_ACCEPTED, \

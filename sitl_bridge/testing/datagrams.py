@@ -18,7 +18,8 @@ system id 77, so the checker's 245 and the mission flyer's 246 are strangers to 
                  (NaN, zero, unnormalised and upside-down quaternions, thrust out of range),
                  MANUAL_CONTROL (sticks beyond +-1000), FOLLOW_TARGET, PARAM_SET/REQUEST_READ (real and
                  garbage names, bytewise integers), MISSION_* (huge counts, bad types and sequence
-                 numbers, MISSION_SET_CURRENT), LOG_REQUEST_LIST, a GCS HEARTBEAT of any type and mode,
+                 numbers, MISSION_SET_CURRENT), the log requests (LIST, DATA, ERASE, END), a GCS HEARTBEAT of
+                 any type and mode, DO_REPOSITION climbing or descending in place, DO_GRIPPER,
                  and what it ignores (SETUP_SIGNING with a random key, SET_POSITION_TARGET_GLOBAL_INT), as
                  MAVLink 2 and (ids < 256) MAVLink 1;
 - ``fence``      fence uploads, blind (items follow MISSION_COUNT without waiting for requests):
@@ -36,7 +37,10 @@ termination (DO_FLIGHTTERMINATION param1 > 0.5: the same), nor a home by coordin
 outlives arming and would move the check flight's take-off), and never changes the ATTITUDE stream
 interval: the vehicle stays on the ground unless a phase flies it, and can fly after the fuzz, so the
 checks after it stay meaningful. It does try to change HEARTBEAT's (off,
-absurd rates), which the bridge must refuse. ``Datagram.stranger`` marks the few (2 % of those outside an upload)
+absurd rates), which the bridge must refuse, and it does set home where the vehicle is, in the air too, as PX4
+takes it: the fence's ceiling (GF_MAX_VER_DIST over home) rises with it, so a vehicle flown up to the ceiling
+again and again ends far over the ground without ever leaving the fence in force (``sitl_bridge.testing.ceiling``
+watches that). ``Datagram.stranger`` marks the few (2 % of those outside an upload)
 to be sent from a stranger's socket rather than the link's usual one (``sitl_bridge.testing.fuzz`` sends them).
 """
 
@@ -66,7 +70,11 @@ KNOWN_COMMANDS = (M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_NAV_TAKEOFF, M.MAV_C
                   M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_NAV_LOITER_UNLIM, M.MAV_CMD_DO_SET_MODE,
                   M.MAV_CMD_DO_REPOSITION, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE,
                   M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAV_CMD_GET_HOME_POSITION, M.MAV_CMD_MISSION_START,
-                  M.MAV_CMD_DO_SET_HOME, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, M.MAV_CMD_DO_FLIGHTTERMINATION)
+                  M.MAV_CMD_DO_SET_HOME, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, M.MAV_CMD_DO_FLIGHTTERMINATION,
+                  M.MAV_CMD_DO_GRIPPER, M.MAV_CMD_DO_ORBIT, M.MAV_CMD_DO_SET_MISSION_CURRENT,
+                  M.MAV_CMD_GET_MESSAGE_INTERVAL)
+"""The commands the fuzz sends most (beside random ids). Not MAV_CMD_INJECT_FAILURE nor PREFLIGHT_CALIBRATION:
+a GPS failed or a calibration running would leave nothing for the checks after the fuzz to fly."""
 PROTECTED_STREAMS = (M.MAVLINK_MSG_ID_ATTITUDE,)
 """Streams the fuzz leaves alone: the checker dates heartbeats with ATTITUDE. (HEARTBEAT's own interval
 is fuzzed: the bridge must refuse every change to it.)"""
@@ -195,6 +203,11 @@ class Fuzzer:
         if cmd == M.MAV_CMD_DO_SET_HOME and not p[0] > 0.5:
             p[4] = self.rng.choice((math.nan, math.inf, 91.0, -1e38))  # never a home by coordinates (nor in
             p[6] = math.nan  # COMMAND_INT's x, y): it outlives arming, and an absurd one moves the check's take-off
+        if cmd == M.MAV_CMD_DO_REPOSITION and self.rng.random() < 0.5:  # a plausible climb or descent in place
+            p[4] = p[5] = math.nan
+            p[6] = self.rng.choice((self.rng.uniform(-50.0, 300.0), self.rng.uniform(0.0, 30.0)))  # AMSL, home at 0
+        if cmd == M.MAV_CMD_DO_GRIPPER and self.rng.random() < 0.5:
+            p[0], p[1] = self.rng.choice((0.0, 1.0, 2.0)), self.rng.choice((0.0, 1.0, 2.0))  # instance, action
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL and math.isfinite(p[0]) and int(p[0] + 0.5) in PROTECTED_STREAMS:
             p[0] = self.rng.choice((math.nan, 1e9, -1.0, float(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)))
         if cmd == M.MAV_CMD_DO_SET_MODE and self.rng.random() < 0.5:
@@ -283,8 +296,15 @@ class Fuzzer:
                                             self.quaternion(), [self.f() for _ in range(3)],
                                             [self.f() for _ in range(3)], self.u(64))
         if kind == 16:
-            if rng.random() < 0.5:
+            which = rng.randrange(5)
+            if which == 0:
                 return mav.mission_set_current_encode(ts, tc, self.u(16))
+            if which == 1:
+                return mav.log_request_data_encode(ts, tc, self.u(16), self.u(32), self.u(32))
+            if which == 2:
+                return mav.log_erase_encode(ts, tc)
+            if which == 3:
+                return mav.log_request_end_encode(ts, tc)
             return mav.log_request_list_encode(ts, tc, self.u(16), self.u(16))
         if kind == 17 and mav is self.mav2:
             return mav.setup_signing_encode(ts, tc, [rng.getrandbits(8) for _ in range(32)], self.u(64))

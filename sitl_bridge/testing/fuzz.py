@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from sitl_bridge.link import signing_key
 from sitl_bridge.mavlink import common as M
 from sitl_bridge.server import Bridge, BridgeConfig
+from sitl_bridge.testing.ceiling import CeilingWatch
 from sitl_bridge.testing.checks import check_bridge
 from sitl_bridge.testing.datagrams import FUZZ_SYSID, KNOWN_COMMANDS, Datagram, Fuzzer
 from sitl_bridge.testing.flyer import PatrolFlyer, patrol_square, take_off
@@ -140,10 +141,11 @@ class FuzzLinks:
 
 
 def fuzz_bridge(bridge: Bridge, datagrams: Iterable[Datagram], rate_hz: float = 4000.0,
-                flyer: PatrolFlyer | None = None, every: int = 0, on_progress=None) -> FuzzReport:
+                flyer: PatrolFlyer | None = None, every: int = 0, on_progress=None, watch=None) -> FuzzReport:
     """Send ``datagrams`` to the running ``bridge`` at about ``rate_hz``, from the ports it sends to;
     ``flyer``'s messages go out on the offboard socket between them, and it hears that socket's replies.
-    ``on_progress(sent)`` is called every ``every`` datagrams (0: never)."""
+    ``on_progress(sent)`` is called every ``every`` datagrams (0: never); ``watch()`` every 32 (a
+    ``CeilingWatch``'s sample)."""
     links = FuzzLinks(bridge.config)
     report = FuzzReport()
     t0 = time.perf_counter()
@@ -155,6 +157,8 @@ def fuzz_bridge(bridge: Bridge, datagrams: Iterable[Datagram], rate_hz: float = 
             if k % 32 == 31:
                 links.drain(report, flyer)
                 links.fly(flyer)
+                if watch is not None:
+                    watch()
                 ahead = (k + 1) / rate_hz - (time.perf_counter() - t0)
                 if ahead > 0:
                     time.sleep(ahead)
@@ -278,9 +282,11 @@ def run(config: BridgeConfig, n: int, seed: int, rate_hz: float, heartbeats: int
             if progress is not None:
                 progress(sent, n, *memory[-1][1:])
 
+        ceiling = CeilingWatch(bridge.autopilots[0])
         report = fuzz_bridge(bridge, Fuzzer(seed).stream(n), rate_hz, flyer, every=max(n // max(samples, 1), 1),
-                             on_progress=sample)
+                             on_progress=sample, watch=ceiling.sample)
         stats = bridge.stats()
+        watched = ceiling.figures()
         sim_s = (bridge.now_us - sim0) / 1e6
         ap = bridge.autopilots[0]
         alive_after_fuzz = bridge.is_alive()
@@ -291,7 +297,8 @@ def run(config: BridgeConfig, n: int, seed: int, rate_hz: float, heartbeats: int
             "setpoints_rejected": ap.setpoints_rejected, "alive_after_fuzz": alive_after_fuzz,
             "crashes": len(te.errors) + (not alive_after_fuzz),
             "thread_exceptions": te.errors, "check_error": check_error,
-            "rss_mb": memory, "peak_rss_mb": round(max(peak_rss_mb(), *(m[2] for m in memory)), 1), **checks,
+            "rss_mb": memory, "peak_rss_mb": round(max(peak_rss_mb(), *(m[2] for m in memory)), 1),
+            "ceiling": watched, **checks,
         }
         if flyer is not None:
             figures["mission_during_fuzz"] = flyer.figures()
@@ -322,7 +329,7 @@ def fuzz_figures(phase: str, report: FuzzReport, stats: dict, sim_s: float) -> d
         "bridge_datagrams": {k: v["datagrams"] for k, v in stats["links"][0].items()},
         "bridge_messages": {k: v["messages"] for k, v in stats["links"][0].items()},
         "bridge_bad_frames": {k: v["bad_frames"] for k, v in stats["links"][0].items()},
-        "overruns": stats["overruns"], "replies": dict(report.replies.most_common(12)),
+        "overruns": stats["overruns"], "loop": stats["loop"], "replies": dict(report.replies.most_common(12)),
         "replies_to_stranger": dict(report.stranger_replies.most_common()),
         "receive_drops": report.receive_drops,
         "bridge_send_errors": {k: v["send_errors"] for k, v in stats["links"][0].items()},

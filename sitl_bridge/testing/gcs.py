@@ -9,12 +9,37 @@ from __future__ import annotations
 import time
 
 from sitl_bridge.mavlink import common as M
+from sitl_bridge.mavlink import mavutil
 from sitl_bridge.px4 import TypeMask
 
 CHECK_SYSID = 245
 """The checker's (a fresh ground station's) system id: a stranger to the fuzz (77) and the mission flyer (246)."""
 POSITION_ONLY = int(TypeMask.VELOCITY_IGNORE | TypeMask.ACCEL_IGNORE | TypeMask.YAW_IGNORE | TypeMask.YAW_RATE_IGNORE)
 """A SET_POSITION_TARGET_LOCAL_NED type mask: position only."""
+
+
+def connect(port: int, timeout_s: float = 10.0, **kwargs):
+    """A pymavlink connection (system ``CHECK_SYSID``) listening where the bridge sends, as a companion would
+    (udpin), once it has heard the autopilot's heartbeat."""
+    m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=CHECK_SYSID, **kwargs)
+    hb = m.wait_heartbeat(timeout=timeout_s)
+    assert hb is not None, f"no heartbeat on {port}"
+    m.target_component = 1  # the autopilot
+    return m
+
+
+def wait_for(conn, msg_type: str | list[str], cond=lambda msg: True, timeout_s: float = 10.0):
+    """The first message of ``msg_type`` (a name, or a list of them) for which ``cond`` holds, or an AssertionError."""
+    msg = wait_msg(conn, msg_type, cond, timeout_s)
+    if msg is None:
+        raise AssertionError(f"no {msg_type} satisfying the condition within {timeout_s} s")
+    return msg
+
+
+def set_param(conn, name: str, value: float) -> float:
+    """PARAM_SET of a REAL32 and the autopilot's PARAM_VALUE echo; returns the value it now holds."""
+    conn.mav.param_set_send(1, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32)
+    return wait_for(conn, "PARAM_VALUE", lambda p: p.param_id == name).param_value
 
 
 def heartbeat_times(conn, count: int, timeout_s: float) -> list[int]:
@@ -64,6 +89,26 @@ def command(conn, cmd: int, *params, timeout_s: float = 2.0, attempts: int = 3):
         if ack is not None:
             return ack.result
     return None
+
+
+def param_value(conn, name: str, timeout_s: float = 2.0, attempts: int = 3) -> float | None:
+    """The autopilot's value of parameter ``name`` (PARAM_REQUEST_READ, retried), or None if it never answers."""
+    for _ in range(attempts):
+        drain(conn)
+        conn.mav.param_request_read_send(conn.target_system, conn.target_component, name.encode(), -1)
+        pv = wait_msg(conn, "PARAM_VALUE", lambda p: p.param_id == name, timeout_s)
+        if pv is not None:
+            return float(pv.param_value)
+    return None
+
+
+def home_local_ned(conn, timeout_s: float = 2.0) -> tuple[float, float, float] | None:
+    """Home in the local frame (HOME_POSITION's x, y, z, asked for with REQUEST_MESSAGE), or None."""
+    conn.messages.pop("HOME_POSITION", None)  # the answer, not one heard before
+    if command(conn, M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_HOME_POSITION)) != M.MAV_RESULT_ACCEPTED:
+        return None
+    home = conn.messages.get("HOME_POSITION") or wait_msg(conn, "HOME_POSITION", timeout_s=timeout_s)
+    return None if home is None else (home.x, home.y, home.z)
 
 
 def upload_fence(conn, items, timeout_s: float = 5.0):
