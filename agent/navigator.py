@@ -18,7 +18,7 @@ clear of what was seen, or no way is left, the goal is shown. A cell is marked o
 have shown it; with a stereo camera (``STEREO``) two, nearer than 10 m: its depth errs by metres far off.
 
 It reads only what a real drone has: its depth frames, its own position and heading, the goal and the
-fence, so ``agent.evaluate`` (in-process and the suite) and ``agent.fly``'s Pilot (over MAVLink) show the
+fence, so ``agent.evaluation`` (in-process and the suite) and ``agent.flight.pilot.Pilot`` (over MAVLink) show the
 same waypoints; nothing of it is asked of the autopilot. The settings were chosen on validation worlds
 (procedural:5000-5099 and town:5000-5099, never trained on, not in the held-out suites; docs/RESULTS.md).
 The goal's offset lives
@@ -283,7 +283,7 @@ def guide(obs: dict[str, np.ndarray], task: TaskSpec, camera: CameraModel, navig
     """The navigators of a batch updated from its observation ``obs`` (made at ``pos_ned`` (N, 3), ``yaw_rad`` (N,),
     each drone's GNSS ``fix`` (N,) bool, default all): (the observation with each goal replaced by what its
     navigator shows, (N, 3) bool the actions they allow). Only the ``running`` (N,) bool drones (default all) are
-    updated. The one way both ``agent.evaluate`` and ``agent.fly``'s Pilot guide their policy."""
+    updated. The one way both ``agent.evaluation`` and ``agent.flight.pilot.Pilot`` guide their policy."""
     depth = newest_depth_m(obs, camera.max_range_m, camera.band_rows, np.float64)
     goals = np.array([nav.goal_ned for nav in navigators])
     allowed = np.ones((len(navigators), len(HORIZONTAL_ACTION_NAMES)), dtype=bool)

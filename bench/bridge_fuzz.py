@@ -18,7 +18,8 @@ parameters the fuzz left in force and how high the vehicle went against the ceil
 (``sitl_bridge.testing.ceiling``), the landing from there against PX4's descent law, the mission's and the
 flight after's outcome, what went to a stranger, and the process's resident memory sampled during the fuzz
 with its peak. It exits 1 when a phase crashed, failed a check, had a heartbeat gap over 1.5 s or saw the
-vehicle climb more than ``CEILING_LIMIT_M`` above the ceiling in force. ``tests/test_bridge_fuzz.py`` runs
+vehicle climb more than ``CEILING_LIMIT_M`` above the ceiling in force, or when anything was sent to the
+stranger (a link answers its first partner only, as PX4's). ``tests/test_bridge_fuzz.py`` runs
 short fuzzes.
 """
 
@@ -56,14 +57,14 @@ def print_phase(fig: dict, speed: float, seed: int) -> bool:
           f"{loop['longest_handling_ms']} ms)")
     for o in loop["overrun_log"]:
         print(f"  overrun      at {o['vehicle_s']} s, {o['behind_ms']} ms behind: of the {o['wall_ms']} ms of the "
-              f"{o['ticks']} ticks before, ticking {o['ticking_ms']}, handling {o['handling_ms']}, "
-              f"not running {o['not_running_ms']} (longest tick {o['longest_tick_ms']})")
+              f"{o['ticks']} ticks before, ticking {o['ticking_ms']}, handling {o['handling_ms']}, waiting "
+              f"{o['waiting_ms']}, not running {o['not_running_ms']} (longest tick {o['longest_tick_ms']})")
     print(f"autopilot      {fig['commands_received']} commands (acks by MAV_RESULT {fig['command_acks']}), "
           f"{fig['setpoints_received']} setpoints ({fig['setpoints_rejected']} rejected), "
           f"MISSION_ACKs by MAV_MISSION_RESULT {fig['mission_acks']}")
     print("replies        " + ", ".join(f"{k} {v}" for k, v in fig["replies"].items()))
     print(f"lost           dropped at the fuzz's full sockets {fig['receive_drops']}, bridge send errors "
-          f"{fig['bridge_send_errors']}; sent to the stranger while it held a peer: {fig['replies_to_stranger']}")
+          f"{fig['bridge_send_errors']}; sent to the stranger: {fig['replies_to_stranger'] or 'nothing'}")
     mem = fig["rss_mb"]
     warm = mem[max(len(mem) // 10, 1)] if len(mem) > 1 else mem[0]
     fig["rss_growth_after_warmup_mb"] = round(mem[-1][2] - warm[2], 1)
@@ -88,7 +89,7 @@ def print_phase(fig: dict, speed: float, seed: int) -> bool:
     gaps = gaps_after + ([during["heartbeat_gap_max_ms"]] if during and during["heartbeat_gap_max_ms"] else [])
     fig["heartbeat_gap_max_ms"] = max(gaps, default=None)
     ok = (fig["crashes"] == 0 and fig["check_error"] is None and all(g <= HEARTBEAT_GAP_LIMIT_MS for g in gaps)
-          and ceiling["ceiling_worst_excess_m"] <= CEILING_LIMIT_M)
+          and ceiling["ceiling_worst_excess_m"] <= CEILING_LIMIT_M and not fig["replies_to_stranger"])
     if name == "ground":
         end = f"armed by a fresh client {fig.get('armed_after_fuzz', False)}"
     elif name == "hover":

@@ -4,7 +4,7 @@ Flies ``--episodes`` episodes of the validation worlds (procedural:5000 on, 4 ad
 with the shipped generalist, collision prevention and the navigator, timing every ``Navigator.update`` (marking
 the newest frame, and once the navigator has taken over, the A* plan), and in the same process:
 
-- the network's decision for one observation (batch 1, as ``agent.fly``'s Pilot makes it), best of repeats;
+- the network's decision for one observation (batch 1, as ``agent.flight.pilot.Pilot`` makes it), best of repeats;
 - the same episodes without the navigator (wall time of the whole evaluation, and the ratio).
 
 Run:  python bench/navigator_bench.py            (about a minute on 2 free cores)

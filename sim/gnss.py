@@ -7,7 +7,7 @@ afresh for every fix (``horizontal_std_m``, ``vertical_std_m``). During an outag
 position holds its last value. Outages come at given times (``outages``) and, at ``outage_rate_per_min``, at
 times drawn from the vehicle's key.
 
-Every number is a counter-based draw from the vehicle's key (``sim.camera`` hash), by fix index: the same
+Every number is a counter-based draw from the vehicle's key (``sim.kernels`` hash), by fix index: the same
 key gives the same errors in the environment and in the bridge, however each steps its clock. Time is
 the flight's: seconds since the environment's reset, or since the bridge's vehicle armed. The physics,
 the collision check and the judge keep the truth; what the agent sees (the environments' observation,

@@ -17,7 +17,7 @@ beside SGBM's in the same bench run: 2.9 % within 10 m against 2.7 %, 6.9 % at 1
 over a surface, blurred
 edges, cables lost at distance. It is a training camera: evaluate with ``stereo``.
 
-Counter-based (``sim.camera`` hash) from the frame's key: the same frame, the same errors.
+Counter-based (``sim.kernels`` hash) from the frame's key: the same frame, the same errors.
 """
 
 from __future__ import annotations

@@ -283,7 +283,7 @@ class Commands:
         """Whether a commanded target (local NED) may be flown to: inside the geofence, or the fence's action
         is none or a warning (PX4's ``Navigator::geofence_allows_position``)."""
         v = self.vehicle
-        if int(v.params["GF_ACTION"]) in (GeofenceAction.NONE, GeofenceAction.WARNING) or not v.geofence.active:
+        if not GeofenceAction.acts(v.params["GF_ACTION"]) or not v.geofence.active:
             return True
         return v.geofence.contains(target_ned, v.home_ned)
 

@@ -40,14 +40,17 @@ class Control:
 def land_speed_mps(height_m: float, params) -> float:
     """The descent rate of a landing at ``height_m`` over home, m/s, as PX4's ``FlightTaskAuto`` sets it: the
     descent limit MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1, MPC_LAND_SPEED below MPC_LAND_ALT2, linear between
-    (PX4's ``math::interpolate``, which returns the low value for a height at or below MPC_LAND_ALT2 first)."""
+    (PX4's ``math::interpolate``, which returns the low value for a height at or below MPC_LAND_ALT2 first), and
+    never faster than the sink limit MPC_Z_VEL_MAX_DN (PX4 caps it at MPC_Z_V_AUTO_DN, ours the velocity loop's)."""
     low_m, high_m = params["MPC_LAND_ALT2"], params["MPC_LAND_ALT1"]
     slow, fast = params["MPC_LAND_SPEED"], params["MPC_Z_VEL_MAX_DN"]
     if height_m <= low_m:
-        return slow
-    if height_m >= high_m:
-        return fast
-    return slow + (fast - slow) * (height_m - low_m) / (high_m - low_m)
+        speed = slow
+    elif height_m >= high_m:
+        speed = fast
+    else:
+        speed = slow + (fast - slow) * (height_m - low_m) / (high_m - low_m)
+    return min(speed, fast)
 
 
 def landing_time_s(height_m: float, params, home_height_m: float = 0.0, step_m: float = 0.1) -> float:

@@ -104,6 +104,9 @@ class UdpLink:
         self.sock.bind(bind)
         self.sock.setblocking(False)
         self.peer = remote
+        self.peer_set = False
+        """PX4's partner rule (``mavlink_receiver.cpp``, ``set_client_source_initialized``): the first sender of a
+        valid frame becomes the link's partner for good; a stranger after it is heard and obeyed, not answered."""
         self.mav = _Parser(None, srcSystem=sysid, srcComponent=COMP_ID, stats=self.stats)
         self.mav.robust_parsing = True
         self.rx = _Parser(None, srcSystem=sysid, srcComponent=COMP_ID, stats=self.stats)
@@ -167,7 +170,7 @@ class UdpLink:
 
     def receive(self, budget: int | None = None) -> list:
         """The messages of the datagrams waiting on the socket, at most ``budget`` of them (None: all),
-        non-blocking; the peer becomes the last sender."""
+        non-blocking; the first sender of a valid frame becomes the peer (``peer_set``)."""
         out = []
         n = 0
         while budget is None or n < budget:
@@ -181,8 +184,8 @@ class UdpLink:
                 return out
             self.stats.datagrams += 1
             msgs = self._parse(data)
-            if msgs:
-                self.peer = addr
+            if msgs and not self.peer_set:
+                self.peer, self.peer_set = addr, True
             out.extend(msgs)
         return out
 

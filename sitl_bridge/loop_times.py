@@ -2,9 +2,10 @@
 handling of what came in, so that an overrun (the loop more than ``OVERRUN_S`` behind the vehicle's clock; it
 then starts timing afresh instead of bursting to catch up) comes with what took the time.
 
-``LoopTimes.overrun`` logs, for each of the last ``KEPT`` overruns, the wall time of the ``WINDOW`` ticks before
-it split into ticking, handling datagrams and the rest: time the loop's thread did not run (other threads of the
-process holding the interpreter, other processes holding the cores).
+``LoopTimes.overrun`` logs, for each of the last ``KEPT`` overruns, the wall time since the first of the
+``WINDOW`` ticks before it split into ticking, handling datagrams, waiting for them (``select``, on time) and the
+rest: time the loop's thread did not run (other threads of the process holding the interpreter, other processes
+holding the cores).
 """
 
 from __future__ import annotations
@@ -29,8 +30,13 @@ class LoopTimes:
         self.overruns = 0
         self.log: deque = deque(maxlen=KEPT)
         self._window: deque = deque(maxlen=WINDOW)
-        """(wall at the tick's end, tick s, handling s since the tick before) of the latest ticks."""
+        """(wall at the tick's end, tick s, handling s and waiting s since the tick before) of the latest ticks."""
         self._handled_s = 0.0
+        self._waited_s = 0.0
+
+    def waited(self, seconds: float) -> None:
+        """A poll waited ``seconds`` for datagrams (the loop on time, or nothing to read)."""
+        self._waited_s += seconds
 
     def handled(self, seconds: float) -> None:
         """A poll spent ``seconds`` reading and handling datagrams."""
@@ -43,22 +49,25 @@ class LoopTimes:
         self.ticks += 1
         self.tick_s += seconds
         self.longest_tick_ms = max(self.longest_tick_ms, seconds * 1e3)
-        self._window.append((wall_end, seconds, self._handled_s))
-        self._handled_s = 0.0
+        self._window.append((wall_end, seconds, self._handled_s, self._waited_s))
+        self._handled_s = self._waited_s = 0.0
 
     def overrun(self, vehicle_s: float, behind_s: float, wall_now: float) -> None:
         """The loop is ``behind_s`` behind at vehicle time ``vehicle_s``: count it, log what the window took."""
         self.overruns += 1
         if not self._window:
             return
-        span = wall_now - self._window[0][0] + self._window[0][1]
-        ticking = sum(t for _, t, _ in self._window)
-        handling = sum(h for _, _, h in self._window) + self._handled_s
+        first = self._window[0]
+        span = wall_now - first[0] + first[1]  # from the first tick's start: what came before it is not counted
+        ticking = sum(w[1] for w in self._window)
+        handling = sum(w[2] for w in list(self._window)[1:]) + self._handled_s
+        waiting = sum(w[3] for w in list(self._window)[1:]) + self._waited_s
         self.log.append({"vehicle_s": round(vehicle_s, 2), "behind_ms": round(behind_s * 1e3, 1),
                          "ticks": len(self._window), "wall_ms": round(span * 1e3, 1),
                          "ticking_ms": round(ticking * 1e3, 1), "handling_ms": round(handling * 1e3, 1),
-                         "not_running_ms": round(max(span - ticking - handling, 0.0) * 1e3, 1),
-                         "longest_tick_ms": round(max(t for _, t, _ in self._window) * 1e3, 1)})
+                         "waiting_ms": round(waiting * 1e3, 1),
+                         "not_running_ms": round(max(span - ticking - handling - waiting, 0.0) * 1e3, 1),
+                         "longest_tick_ms": round(max(w[1] for w in self._window) * 1e3, 1)})
 
     def figures(self) -> dict:
         return {"ticks": self.ticks, "overruns": self.overruns,

@@ -181,9 +181,10 @@ class FlightModes:
             v.hold_pos, v.hold_yaw = v.pos.copy(), v.yaw
             if not on_ground:
                 v.landed = LandedState.LANDING
-        if v.descending:  # no position to hold: no horizontal correction, as PX4's Descend
+        if v.descending:  # no position to hold: no horizontal correction, and MPC_LAND_SPEED, as PX4's Descend
             ctl.vel_ned[:2] = 0.0
-        ctl.vel_ned[2] = land_speed_mps(float(v.home_ned[2] - v.pos[2]), v.params)
+        ctl.vel_ned[2] = (v.params["MPC_LAND_SPEED"] if v.descending
+                          else land_speed_mps(float(v.home_ned[2] - v.pos[2]), v.params))
         ctl.z_hold, ctl.ground_check = False, False
         ctl.active = not on_ground
         return ctl

@@ -126,6 +126,12 @@ FORCE_MAGIC = 21196
 class GeofenceAction(IntEnum):
     """PX4's GF_ACTION values."""
 
+    @staticmethod
+    def acts(value: float) -> bool:
+        """Whether GF_ACTION ``value`` does something about a breach (hold, return, terminate, land): PX4's
+        navigator then also refuses commanded targets outside the fence (``geofence_allows_position``)."""
+        return int(value) not in (GeofenceAction.NONE, GeofenceAction.WARNING)
+
     NONE = 0
     WARNING = 1
     HOLD = 2

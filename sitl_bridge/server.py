@@ -321,11 +321,13 @@ class Bridge:
         """Wait up to ``timeout_s`` for datagrams, then read the links that have some in turns of
         ``DATAGRAMS_PER_TURN`` until each is empty or ``POLL_READ_S`` has passed: a sender flooding one
         link gets its turns and no more, and the loop goes on ticking (what it leaves waits in the socket)."""
+        waiting = time.perf_counter()
         try:
             ready, _, _ = select.select(self._sockets, [], [], max(timeout_s, 0.0))
         except (OSError, ValueError):
             return
         started = time.perf_counter()
+        self.loop_times.waited(started - waiting)
         end = started + POLL_READ_S
         try:
             self._read(ready, end)

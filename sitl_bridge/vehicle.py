@@ -67,7 +67,8 @@ class Vehicle:
     """When a failsafe's hold ends in its final action ``failsafe_mode`` (None: no failsafe pending)."""
     failsafe_mode: int = field(default=FlightMode.LAND, init=False)
     sticks: Sticks = field(default=Sticks(), init=False)
-    """The latest MANUAL_CONTROL (``sitl_bridge.manual_control``), received at ``sticks_us``."""
+    """The latest MANUAL_CONTROL (``sitl_bridge.setpoints.Sticks``; ``sitl_bridge.manual_control`` flies them),
+    received at ``sticks_us``."""
     sticks_us: int | None = field(default=None, init=False)
     manual_lock_xy: np.ndarray | None = field(default=None, init=False)
     """POSCTL/ALTCTL: the held position (north, east) and altitude (NED z), when the sticks are centred."""

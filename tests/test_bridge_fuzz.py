@@ -74,13 +74,15 @@ def test_a_mission_flown_through_the_fuzz_and_a_flight_after_it():
 def test_an_overrun_says_what_took_the_loops_time():
     times = LoopTimes()
     wall = 100.0
-    for _ in range(30):  # ticks of 10 ms with 5 ms of handling before each, 20 ms apart
+    for _ in range(30):  # ticks of 10 ms with 5 ms of handling and 2 ms of waiting before each, 20 ms apart
+        times.waited(0.002)
         times.handled(0.005)
         wall += 0.020
         times.ticked(0.010, wall)
     times.overrun(vehicle_s=12.0, behind_s=0.3, wall_now=wall + 0.3)  # then 300 ms with nothing run
     (o,) = times.figures()["overrun_log"]
     assert o["ticks"] == 25 and o["behind_ms"] == 300.0
-    assert o["ticking_ms"] == 250.0 and o["handling_ms"] == 125.0
-    assert o["wall_ms"] == 790.0 and o["not_running_ms"] == 415.0  # 24 ticks apart, the first tick, the 300 ms
+    assert o["wall_ms"] == 790.0  # from the first of the 25 ticks' start: 24 ticks apart, the first tick, the 300 ms
+    assert o["ticking_ms"] == 250.0 and o["handling_ms"] == 120.0 and o["waiting_ms"] == 48.0  # 24 polls in it
+    assert o["not_running_ms"] == 372.0
     assert times.figures()["overruns"] == 1 and times.figures()["longest_tick_ms"] == 10.0

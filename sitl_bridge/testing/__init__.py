@@ -5,7 +5,8 @@ the autopilot (``sitl_bridge`` outside this package) imports it.
                   heartbeat dating;
 - ``datagrams``   the fuzz's hostile datagrams (``Fuzzer``, ``frame_v2``);
 - ``flyer``       flights around a fuzz: ``take_off``, ``PatrolFlyer`` (an offboard mission through it);
-- ``checks``      the checks after a fuzz (``check_bridge``, ``fly_after``);
+- ``checks``      the checks after a fuzz (``check_bridge``, ``fly_after``, the landing timed by PX4's descent);
+- ``ceiling``     the vehicle against the ceiling of the fence in force during a fuzz (``CeilingWatch``);
 - ``fuzz``        the fuzz itself and its phases (``fuzz_bridge``, ``run``, ``PHASES``);
 - ``process``     ``python -m sitl_bridge serve`` as a child process (``ServeProcess``, ``serve_ports``,
                   ``stop_process``);

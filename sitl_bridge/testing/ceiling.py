@@ -18,10 +18,10 @@ from sitl_bridge.px4 import GeofenceAction
 FENCE_PARAMS = ("GF_ACTION", "GF_MAX_VER_DIST", "GF_MAX_HOR_DIST", "GF_PREDICT")
 
 
-def ceiling_in_force(params) -> float | None:
+def ceiling_over_home_m(params) -> float | None:
     """The ceiling over home the autopilot acts on, m, or None (none set, or an action that does not act)."""
-    acts = int(params["GF_ACTION"]) not in (GeofenceAction.NONE, GeofenceAction.WARNING)
-    return float(params["GF_MAX_VER_DIST"]) if acts and params["GF_MAX_VER_DIST"] > 0 else None
+    ceiling = float(params["GF_MAX_VER_DIST"])
+    return ceiling if GeofenceAction.acts(params["GF_ACTION"]) and ceiling > 0 else None
 
 
 class CeilingWatch:
@@ -46,7 +46,7 @@ class CeilingWatch:
     def sample(self) -> None:
         v = self.vehicle
         pos, home = v.pos.copy(), v.home_ned.copy()
-        ceiling = ceiling_in_force(v.params)
+        ceiling = ceiling_over_home_m(v.params)
         over_home = float(home[2] - pos[2])
         self.samples += 1
         self.highest_m = max(self.highest_m, float(-pos[2]))
@@ -79,7 +79,7 @@ class CeilingWatch:
                 "ceiling_worst_excess_m": round(self.worst_excess_m, 2), "ceiling_worst": self.worst,
                 "ceiling_climbs_out": self.climbs_out, "home_moves": self.home_moves,
                 "fence_in_force": {**{name: float(v.params[name]) for name in FENCE_PARAMS},
-                                   "ceiling_m": ceiling_in_force(v.params),
+                                   "ceiling_m": ceiling_over_home_m(v.params),
                                    "polygons": len(zones.polygons), "circles": len(zones.circles),
                                    "home_m": round(-float(v.home_ned[2]), 1)},
                 "height_over_home_m": round(float(v.home_ned[2] - v.pos[2]), 1)

@@ -145,7 +145,7 @@ def _vehicle_state(conn, st: dict, until, timeout_s: float, each=None) -> bool:
             st.update(armed=bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED), mode=int(m.custom_mode),
                       crashed=m.system_status == M.MAV_STATE_EMERGENCY)
         elif t == "LOCAL_POSITION_NED":
-            st["pos_ned"] = (m.x, m.y, m.z)
+            st["pos_ned"], st["t_ms"] = (m.x, m.y, m.z), int(m.time_boot_ms)
         elif t == "EXTENDED_SYS_STATE":
             st["landed"] = int(m.landed_state)
         if {"armed", "pos_ned", "landed"} <= st.keys() and until(st):
@@ -188,13 +188,19 @@ def _land_what_the_fuzz_left(off, gcs, st: dict, out: dict, wall: float) -> None
     """LAND from wherever the fuzz left the vehicle, within the time PX4's descent takes from there, and
     disarm (AssertionError if not)."""
     expected_s = landing_expected_s(off, st, out)
+    limit_s = LANDING_SLACK * expected_s + LANDING_EXTRA_S
     assert command(gcs, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED, "LAND after the fuzz"
     t0_ms = _vehicle_ms(off)
-    landed = _vehicle_state(off, st, lambda s: s["landed"] == M.MAV_LANDED_STATE_ON_GROUND,
-                            (LANDING_SLACK * expected_s + LANDING_EXTRA_S) * wall + 5)
-    out["landing_took_s"] = round((_vehicle_ms(off) - t0_ms) / 1e3, 1)
-    assert landed, (f"the vehicle the fuzz left in the air did not land within {LANDING_SLACK} x the "
-                    f"{expected_s:.0f} s PX4's landing takes from there: {st}")
+
+    def down_or_late(s) -> bool:
+        return s["landed"] == M.MAV_LANDED_STATE_ON_GROUND or s.get("t_ms", t0_ms) - t0_ms > limit_s * 1e3
+
+    # judged by the vehicle's clock; the wall clock only stops a bridge that stopped (4x the nominal time)
+    _vehicle_state(off, st, down_or_late, 4 * limit_s * wall + 30)
+    out["landing_took_s"] = round((st.get("t_ms", t0_ms) - t0_ms) / 1e3, 1)
+    assert st["landed"] == M.MAV_LANDED_STATE_ON_GROUND, (
+        f"the vehicle the fuzz left in the air did not land within {limit_s:.0f} s of vehicle time ({LANDING_SLACK} x "
+        f"the {expected_s:.0f} s PX4's landing takes from there, + {LANDING_EXTRA_S:.0f} s): {st}")
     if not _vehicle_state(off, st, lambda s: not s["armed"], 5 * wall + 2):  # COM_DISARM_LAND may be off
         assert command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) == M.MAV_RESULT_ACCEPTED, "disarm after landing"
 
@@ -205,7 +211,7 @@ def fly_after(off, gcs, bridge: Bridge, hop_m: float = 10.0, alt_m: float = 5.0,
     uploads the mission's fence, arms, takes off to ``alt_m``, flies ``hop_m`` north in offboard (position
     setpoints, 10 Hz of vehicle time) and lands, and the vehicle disarms. Returns the figures; raises
     AssertionError where the flight fails."""
-    wall = 1.0 / min(bridge.config.speed, 100.0)  # wall seconds per vehicle second, about
+    wall = 1.0 / min(bridge.config.speed, 100.0)  # wall seconds per vehicle second, about (the nominal speed)
     for msg_id, us in ((M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50_000), (M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 200_000)):
         assert command(off, M.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), float(us)) == M.MAV_RESULT_ACCEPTED, \
             f"SET_MESSAGE_INTERVAL {msg_id} after the fuzz"

@@ -41,7 +41,8 @@ absurd rates), which the bridge must refuse, and it does set home where the vehi
 takes it: the fence's ceiling (GF_MAX_VER_DIST over home) rises with it, so a vehicle flown up to the ceiling
 again and again ends far over the ground without ever leaving the fence in force (``sitl_bridge.testing.ceiling``
 watches that). ``Datagram.stranger`` marks the few (2 % of those outside an upload)
-to be sent from a stranger's socket rather than the link's usual one (``sitl_bridge.testing.fuzz`` sends them).
+to be sent from a stranger's socket rather than the link's usual one (``sitl_bridge.testing.fuzz`` sends them): a
+stranger is heard, never answered.
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 ``fuzz_bridge`` sends the datagrams (``sitl_bridge.testing.datagrams``) to a running bridge and counts what
 comes back. Most datagrams come from sockets bound to the ports the bridge sends to (its peers stay there); a few
-from a stranger socket, after which a valid frame from the right socket restores the peer.
+from a stranger's socket, which, as with PX4's UDP link, must be heard but never answered: the link keeps its
+first partner (``sitl_bridge.link.UdpLink.peer_set``), and what reaches the stranger is counted.
 
 Four phases (``PHASES``), each on a fresh bridge: ``ground`` (the vehicle on the ground: ``check_bridge``),
 ``hover`` (armed and hovering at 5 m when the fuzz starts; it may end crashed, landed or disarmed in
@@ -52,7 +53,7 @@ class FuzzReport:
     acks_by_command: Counter = field(default_factory=Counter)
     """The fuzz's commands' COMMAND_ACKs by (command, MAV_RESULT)."""
     stranger_replies: Counter = field(default_factory=Counter)
-    """What the bridge sent to the stranger socket while it held a link's peer (by message type)."""
+    """What the bridge sent to the stranger's socket (by message type): nothing, as PX4 keeps its partner."""
     receive_drops: dict = field(default_factory=dict)
     """Datagrams the kernel dropped at each fuzz socket (its receive buffer full), by link."""
 
@@ -96,21 +97,25 @@ class FuzzLinks:
         for parser in self.parsers.values():
             parser.robust_parsing = True
         self.restore = Fuzzer(seed=12345)
-        """Encodes the valid frames that give a link's peer back."""
+        """Encodes the valid frames that end the fuzz."""
 
     def send(self, d: Datagram) -> None:
-        """One datagram on its link, from the link's socket or the stranger's (then a valid frame from the
-        link's socket, which gives the peer back)."""
+        """One datagram on its link, from the link's socket or the stranger's."""
         sock, addr = self.socks[d.port]
         try:
             (self.stranger if d.stranger else sock).sendto(d.data, addr)
         except OSError:
             pass
-        if d.stranger:  # the stranger took the link's peer: give it back with a valid frame
+
+    def hello(self) -> None:
+        """A valid frame on each link from its usual socket before anything else, as a ground station connects
+        first: the link's partner is there, wherever the fuzz's first stranger comes from."""
+        for sock, addr in self.socks.values():
             sock.sendto(self.valid_heartbeat(), addr)
+        time.sleep(0.05)
 
     def valid_heartbeat(self) -> bytes:
-        """A valid GCS HEARTBEAT frame: it makes its sender the link's peer again."""
+        """A valid GCS HEARTBEAT frame."""
         return self.restore.pack(self.restore.mav2.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
 
     def fly(self, flyer: PatrolFlyer | None) -> None:
@@ -125,8 +130,9 @@ class FuzzLinks:
         _drain({"stranger": (self.stranger, None)}, {"stranger": self.stranger_parser}, report, stranger=True)
 
     def finish(self, report: FuzzReport, flyer: PatrolFlyer | None) -> None:
-        """End with a valid frame on each link from its usual port, so the peers are where clients listen; then
-        the last replies and the datagrams the kernel dropped at each socket, into ``report``."""
+        """End with a valid frame on each link from its usual port (the link's partner, where clients listen, should
+        the fuzz have sent no valid frame before a stranger did); then the last replies and the datagrams the kernel
+        dropped at each socket, into ``report``."""
         for sock, addr in self.socks.values():
             sock.sendto(self.valid_heartbeat(), addr)
         time.sleep(0.2)
@@ -147,6 +153,7 @@ def fuzz_bridge(bridge: Bridge, datagrams: Iterable[Datagram], rate_hz: float = 
     ``on_progress(sent)`` is called every ``every`` datagrams (0: never); ``watch()`` every 32 (a
     ``CeilingWatch``'s sample)."""
     links = FuzzLinks(bridge.config)
+    links.hello()
     report = FuzzReport()
     t0 = time.perf_counter()
     try:
