@@ -1,6 +1,6 @@
 """Simulator benchmark: depth-camera frames/s, environment steps/s, and pybullet as a peer.
 
-What it measures (all on the built-in ``neighborhood`` world, numba limited to 2 threads):
+What it measures (on the built-in ``neighborhood`` world but for 4, numba limited to 2 threads):
 
 1. ``render_depth`` frames/s (20 x 100 planar depth) at batch 1, 16, 64 and 256, from random
    camera poses in the D1 geofence box (north [-10, 150] m, east [-60, 10] m, altitude 1..12 m)
@@ -20,7 +20,10 @@ What it measures (all on the built-in ``neighborhood`` world, numba limited to 2
    the mean radius, and our cables are widened to 0.75 pixel footprints while pybullet's are
    their true 1 cm, so agreement is also reported on the pixels where neither side's nearest hit
    is an ellipsoid or a capsule ("exact primitives": ground, boxes, cylinders).
-4. Self-checks of our renderer: ``render_depth`` against a brute-force caster that tests every
+4. ``render_depth`` frames/s at batch 64 in a world of ``BUILDINGS`` non-convex buildings (L- and U-shaped
+   footprints, turned, drawn from ``--seed``: ``buildings_world``), each a set of triangular prisms, from random
+   poses in the same box, beside the built-in world's figure at batch 64, and their ratio.
+5. Self-checks of our renderer: ``render_depth`` against a brute-force caster that tests every
    pixel against every primitive with the same ``ray_hit`` (catches culling errors), and cable
    pixels whose hit point lies far outside the widened cable (catches phantom cables).
 
@@ -51,7 +54,18 @@ from machine import LoadMeter, best_rate  # noqa: E402  (bench/machine.py, next 
 from sim.camera import CABLE_WIDEN_PX, CameraModel, render_depth  # noqa: E402
 from sim.env import DeliveryVecEnv  # noqa: E402
 from sim.geometry import nearest_obstacle, ray_hit  # noqa: E402
-from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, KIND_NAMES, OBOX, World  # noqa: E402
+from sim.world import (  # noqa: E402
+    BOX,
+    CAPSULE,
+    CYLINDER,
+    ELLIPSOID,
+    KIND_NAMES,
+    OBOX,
+    Building,
+    World,
+    WorldSpec,
+    compile_world,
+)
 from sim.world_loader import load_world  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -65,6 +79,8 @@ PEER_BATCH = 64
 AGREE_TOL_M = 0.05
 GROUND_HALF_SIZE_M = 1000.0
 POSE_POOL = 1024
+BUILDINGS = 40
+"""Buildings in ``buildings_world``: a grid of 8 x 5 lots over the pose box."""
 GROUND_ID, NO_HIT_ID = -1, -2
 
 
@@ -108,6 +124,37 @@ def bench_depth(world: World, camera: CameraModel, batch: int, pose_pool: tuple[
 
     run_once(0)  # warm-up (compilation, caches)
     return best_rate(run_once, batch, min_s, repeats)
+
+
+def _l_or_u(k: int, rng: np.random.Generator) -> list[tuple[float, float]]:
+    """An L- (k even) or U-shaped outline in its own frame, centred on the origin, metres."""
+    w, d = rng.uniform(7.0, 11.0), rng.uniform(6.0, 8.0)
+    if k % 2 == 0:
+        b, a = rng.uniform(0.35, 0.65) * w, rng.uniform(0.35, 0.65) * d
+        pts = [(0, 0), (w, 0), (w, a), (b, a), (b, d), (0, d)]
+    else:
+        t, c = rng.uniform(0.2, 0.3) * w, rng.uniform(0.3, 0.5) * d
+        pts = [(0, 0), (w, 0), (w, d), (w - t, d), (w - t, c), (t, c), (t, d), (0, d)]
+    return [(x - w / 2, y - d / 2) for x, y in pts]
+
+
+def buildings_world(count: int = BUILDINGS, seed: int = 0) -> World:
+    """``count`` L- and U-shaped buildings 4-14 m tall on a grid of 20 x 14 m lots over the pose box (north
+    ``NORTH_RANGE_M``, east ``EAST_RANGE_M``), each turned by a random yaw and drawn either winding, from ``seed``."""
+    rng = np.random.default_rng(seed)
+    rows, cols = 8, 5
+    lot_n, lot_e = np.diff(NORTH_RANGE_M)[0] / rows, np.diff(EAST_RANGE_M)[0] / cols
+    buildings = []
+    for k in range(count):
+        i, j = divmod(k % (rows * cols), cols)
+        centre = (NORTH_RANGE_M[0] + (i + 0.5) * lot_n, EAST_RANGE_M[0] + (j + 0.5) * lot_e)
+        yaw = rng.uniform(-math.pi, math.pi)
+        c, s = math.cos(yaw), math.sin(yaw)
+        outline = [(round(centre[0] + c * x - s * y, 3), round(centre[1] + s * x + c * y, 3))
+                   for x, y in _l_or_u(k, rng)]
+        buildings.append(Building(tuple(outline[::-1] if rng.random() < 0.5 else outline),
+                                  height_m=float(rng.uniform(4.0, 14.0))))
+    return compile_world(WorldSpec(f"buildings:{count}", buildings=tuple(buildings)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -476,6 +523,14 @@ def main() -> None:
         result[f"depth_fps_b{batch}"] = fps
         print(f"depth fps      b={batch:<4d} {_fmt_rate(fps)} frames/s")
 
+    built_up = buildings_world(BUILDINGS, args.seed)
+    fps = bench_depth(built_up, camera, 64, random_poses(built_up, POSE_POOL, np.random.default_rng(args.seed)),
+                      min_s, repeats)
+    result.update(depth_fps_b64_buildings=fps, buildings=BUILDINGS, buildings_primitives=built_up.size,
+                  depth_fps_b64_buildings_vs_builtin=fps / result["depth_fps_b64"])
+    print(f"depth fps      b=64   {_fmt_rate(fps)} frames/s  ({BUILDINGS} L/U-shaped buildings, {built_up.size} "
+          f"triangular prisms; {fps / result['depth_fps_b64']:.2f} x the built-in world's)")
+
     for key, n, state in (("env_sps_b1", 1, "jnn3d"), ("env_sps_b64", 64, "jnn3d"), ("env_sps_b64_cnn", 64, "cnn")):
         sps = bench_env(n, state, min_s, repeats, seed=args.seed)
         result[key] = sps
@@ -501,6 +556,7 @@ def main() -> None:
     ratios = [(f"ours/pybullet depth fps b={PEER_BATCH}, end to end", result["ratio_vs_pybullet"]),
               (f"ours/pybullet depth fps b={PEER_BATCH}, cast only", result["ratio_vs_pybullet_cast_only"]),
               ("depth fps b=256 / b=1", result["depth_fps_b256"] / result["depth_fps_b1"]),
+              (f"depth fps b=64, {BUILDINGS} buildings / built-in world", result["depth_fps_b64_buildings_vs_builtin"]),
               ("env steps/s N=64 / N=1 (jnn3d)", result["env_sps_b64"] / result["env_sps_b1"]),
               ("env steps/s jnn3d / cnn (N=64)", result["env_sps_b64"] / result["env_sps_b64_cnn"])]
     for name, ratio in ratios:

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from sim.geometry import SERIAL_BELOW, aabb_distance, ray_hit
+from sim.geometry import SERIAL_BELOW, aabb_distance, curved_or_box_hit, prism_hit
 from sim.kernels import JIT, splitmix64, uniform
-from sim.world import CAPSULE, World, vehicle_spans
+from sim.world import CAPSULE, TRIPRISM, World, vehicle_spans
 
 CABLE_WIDEN_PX = 0.75
 """Cables are widened to at least this many pixel footprints (radius) at their range. Half a pixel
@@ -129,11 +129,20 @@ def _render_one(n, pos, yaw, kind, params, aabb, span, u, v, max_range, widen_pe
             continue
         p = params[i]
         ki = kind[i]
+        if ki == TRIPRISM:  # its own loop: no prism code in the others' (``sim.geometry.curved_or_box_hit``)
+            for c in range(c0, c1 + 1):
+                dx = cs - u[c] * sn
+                dy = sn + u[c] * cs
+                for r in range(r0, r1 + 1):
+                    t = prism_hit(p, ox, oy, oz, dx, dy, v[r])
+                    if t < img[r, c]:
+                        img[r, c] = t
+            continue
         for c in range(c0, c1 + 1):
             dx = cs - u[c] * sn
             dy = sn + u[c] * cs
             for r in range(r0, r1 + 1):
-                t = ray_hit(ki, p, ox, oy, oz, dx, dy, v[r], widen_per_m, max_range)
+                t = curved_or_box_hit(ki, p, ox, oy, oz, dx, dy, v[r], widen_per_m, max_range)
                 if t < img[r, c]:
                     img[r, c] = t
     if noise_frac > 0.0:

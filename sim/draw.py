@@ -17,7 +17,18 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib import patches  # noqa: E402
 
-from sim.world import BOX, CAPSULE, CYLINDER, ELLIPSOID, LABEL_ID, LABELS, OBOX, World, footprint_corners_ne  # noqa: E402
+from sim.world import (  # noqa: E402
+    BOX,
+    CAPSULE,
+    CYLINDER,
+    ELLIPSOID,
+    LABEL_ID,
+    LABELS,
+    OBOX,
+    TRIPRISM,
+    World,
+    footprint_corners_ne,
+)
 
 COLORS = {"house": "#b5651d", "roof": "#8b3a0e", "trunk": "#5b3a1a", "canopy": "#3c8d2f", "pole": "#444444",
           "cable": "#111111", "car": "#3b6fb6", "fence": "#9a8f7a",
@@ -56,6 +67,13 @@ def draw_world(ax, world: World, fence=None, alt_m: float | None = None) -> None
             ax.add_patch(patches.Ellipse((p[1], p[0]), 2 * p[4], 2 * p[3], color=color, alpha=0.55, lw=0))
         elif k == CAPSULE:
             ax.plot([p[1], p[4]], [p[0], p[3]], color=color, lw=0.8)
+        elif k == TRIPRISM:  # a piece of a building: filled without edges, the outline drawn below
+            ax.add_patch(patches.Polygon(np.array([[p[1], p[0]], [p[3], p[2]], [p[5], p[4]]]), closed=True,
+                                         color=color, lw=0, alpha=0.9))
+    for b in world.spec.buildings:  # their outlines (a footprint's triangles are not walls)
+        if alt_m is None or b.min_height_m <= alt_m <= b.height_m:
+            outline = np.asarray(b.footprint_m, float)[:, ::-1]
+            ax.add_patch(patches.Polygon(outline, closed=True, fill=False, ec=COLORS["roof"], lw=0.8))
     if fence is not None:
         ax.add_patch(patches.Rectangle((fence.east_min_m, fence.north_min_m), fence.east_max_m - fence.east_min_m,
                                        fence.north_max_m - fence.north_min_m, fill=False, ec="#22aa22", lw=2,

@@ -14,7 +14,7 @@ import numba as nb
 import numpy as np
 
 from sim.kernels import JIT
-from sim.world import BOX, CYLINDER, ELLIPSOID, OBOX
+from sim.world import BOX, CYLINDER, ELLIPSOID, OBOX, TRIPRISM
 
 INF = np.inf
 SERIAL_BELOW = 4
@@ -36,9 +36,81 @@ def _slab(o: float, d: float, lo: float, hi: float, t0: float, t1: float):
 
 
 @nb.njit(**JIT)
+def _turn_sign(p: np.ndarray) -> float:
+    """+1 if the ``TRIPRISM`` triangle (p[0], p[1]), (p[2], p[3]), (p[4], p[5]) turns from x towards y, else -1."""
+    return 1.0 if (p[2] - p[0]) * (p[5] - p[1]) - (p[3] - p[1]) * (p[4] - p[0]) >= 0.0 else -1.0
+
+
+@nb.njit(**JIT)
+def prism_hit(p: np.ndarray, ox: float, oy: float, oz: float, dx: float, dy: float, dz: float) -> float:
+    """``ray_hit`` of a ``TRIPRISM``: the ray clipped against the triangle's three edge half-planes and the z slab
+    (Cyrus-Beck); the first ``t >= 0`` inside (0 if the origin is), ``inf`` if none."""
+    t0, t1 = _slab(oz, dz, p[6], p[7], -INF, INF)
+    if t0 > t1 or t1 < 0.0:  # above the roof or below the walls' foot all along
+        return INF
+    sgn = _turn_sign(p)
+    for k in range(3):
+        ax = p[2 * k]
+        ay = p[2 * k + 1]
+        ex = p[(2 * k + 2) % 6] - ax
+        ey = p[(2 * k + 3) % 6] - ay
+        # inside the edge where sgn * (e x (q - a)) >= 0, along the ray f0 + t * fd
+        f0 = sgn * (ex * (oy - ay) - ey * (ox - ax))
+        fd = sgn * (ex * dy - ey * dx)
+        if fd > 0.0:
+            t0 = max(t0, -f0 / fd)
+        elif fd < 0.0:
+            t1 = min(t1, -f0 / fd)
+        elif f0 < 0.0:
+            return INF
+    if t0 > t1 or t1 < 0.0:
+        return INF
+    return max(t0, 0.0)
+
+
+@nb.njit(**JIT)
+def prism_distance(p: np.ndarray, x: float, y: float, z: float) -> float:
+    """``signed_distance`` of a ``TRIPRISM``, exact: the triangle's signed distance in the x-y plane (the nearest
+    of its edges, negative inside all three) and the z slab's, combined as for any extrusion (inside both: the
+    larger of the two negatives; else the length of their positive parts)."""
+    sgn = _turn_sign(p)
+    best = INF
+    inside = True
+    for k in range(3):
+        ax = p[2 * k]
+        ay = p[2 * k + 1]
+        ex = p[(2 * k + 2) % 6] - ax
+        ey = p[(2 * k + 3) % 6] - ay
+        wx = x - ax
+        wy = y - ay
+        ee = ex * ex + ey * ey
+        h = min(max((wx * ex + wy * ey) / ee, 0.0), 1.0) if ee > 0.0 else 0.0
+        best = min(best, (wx - h * ex) ** 2 + (wy - h * ey) ** 2)
+        if sgn * (ex * wy - ey * wx) < 0.0:
+            inside = False
+    d_xy = -math.sqrt(best) if inside else math.sqrt(best)
+    qz = max(p[6] - z, z - p[7])
+    if d_xy <= 0.0 and qz <= 0.0:
+        return max(d_xy, qz)
+    return math.hypot(max(d_xy, 0.0), max(qz, 0.0))
+
+
+@nb.njit(**JIT)
 def ray_hit(kind: int, p: np.ndarray, ox: float, oy: float, oz: float, dx: float, dy: float, dz: float,
             widen_per_m: float, max_t: float) -> float:
-    """First ``t >= 0`` where the ray enters primitive ``p`` (0 if it starts inside), ``inf`` if never.
+    """First ``t >= 0`` where the ray enters primitive ``p`` of any kind (0 if it starts inside), ``inf`` if never:
+    ``prism_hit`` for a ``TRIPRISM``, ``curved_or_box_hit`` for the others."""
+    if kind == TRIPRISM:
+        return prism_hit(p, ox, oy, oz, dx, dy, dz)
+    return curved_or_box_hit(kind, p, ox, oy, oz, dx, dy, dz, widen_per_m, max_t)
+
+
+@nb.njit(**JIT)
+def curved_or_box_hit(kind: int, p: np.ndarray, ox: float, oy: float, oz: float, dx: float, dy: float, dz: float,
+                      widen_per_m: float, max_t: float) -> float:
+    """``ray_hit`` of a ``BOX``, ``CYLINDER``, ``ELLIPSOID``, ``OBOX`` or ``CAPSULE`` (any other kind is taken for a
+    capsule). Apart from ``ray_hit`` so that the camera's per-pixel loop over one of them holds no prism code: the
+    prism's branch inlined into this one cost the built-in world a fifth of its frames/s.
 
     ``widen_per_m``: cables (capsules) are widened to ``max(r, widen_per_m * distance)`` so that a
     cable thinner than a pixel still shows as a continuous line (as a camera's pixel footprint
@@ -167,8 +239,9 @@ def ray_hit(kind: int, p: np.ndarray, ox: float, oy: float, oz: float, dx: float
 def signed_distance(kind: int, p: np.ndarray, x: float, y: float, z: float) -> float:
     """Distance from point (x, y, z) to the primitive's surface, negative inside (metres).
 
-    Exact for boxes (turned or not), cylinders and capsules; for ellipsoids a first-order estimate that is exact on
-    the surface and for spheres (good to a few centimetres within a metre of a tree canopy).
+    Exact for boxes (turned or not), cylinders, capsules and triangular prisms (for a building of several, the
+    smallest over its prisms is exact outside it and negative inside); for ellipsoids a first-order estimate that
+    is exact on the surface and for spheres (good to a few centimetres within a metre of a tree canopy).
     """
     if kind == BOX:
         qx = max(p[0] - x, x - p[3])
@@ -200,6 +273,8 @@ def signed_distance(kind: int, p: np.ndarray, x: float, y: float, z: float) -> f
         fz = ez / p[5]
         k1 = math.sqrt(fx * fx + fy * fy + fz * fz)
         return k0 * (k0 - 1.0) / k1
+    if kind == TRIPRISM:
+        return prism_distance(p, x, y, z)
     bax = p[3] - p[0]
     bay = p[4] - p[1]
     baz = p[5] - p[2]

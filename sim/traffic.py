@@ -24,7 +24,7 @@ import numpy as np
 from sim.addresses import keep_addresses
 from sim.kernels import uniform
 from sim.mission import Traffic
-from sim.world import CYLINDER, LABEL_ID, OBOX, World, primitive_aabb
+from sim.world import CYLINDER, LABEL_ID, OBOX, PARAMS_WIDTH, World, primitive_aabb
 
 CAR_SIZE_M = (4.5, 1.8, 1.5)
 """Length, width, height of a car, metres."""
@@ -89,17 +89,18 @@ def traffic_positions(plan: TrafficPlan, t_s: float) -> np.ndarray:
 
 
 def traffic_rows(plan: TrafficPlan, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(kind (M,), params (M, 7)) of the movers at time ``t_s``, as ``sim.world`` lays out primitives."""
+    """(kind (M,), params (M, PARAMS_WIDTH)) of the movers at time ``t_s``, as ``sim.world`` lays out primitives."""
     ne = traffic_positions(plan, t_s)
     length, width, height = CAR_SIZE_M
     kind = np.where(plan.is_car, OBOX, CYLINDER).astype(np.int64)
-    params = np.zeros((len(plan), 7))
+    params = np.zeros((len(plan), PARAMS_WIDTH))
     car = plan.is_car
     params[car] = np.column_stack([ne[car, 0], ne[car, 1], np.full(car.sum(), -height), np.full(car.sum(), length / 2),
-                                   np.full(car.sum(), width / 2), np.zeros(car.sum()), plan.yaw_rad[car]])
+                                   np.full(car.sum(), width / 2), np.zeros(car.sum()), plan.yaw_rad[car],
+                                   np.zeros(car.sum())])
     walk = ~car
     params[walk] = np.column_stack([ne[walk, 0], ne[walk, 1], np.full(walk.sum(), PERSON_RADIUS_M),
-                                    np.full(walk.sum(), -PERSON_HEIGHT_M), np.zeros((walk.sum(), 3))])
+                                    np.full(walk.sum(), -PERSON_HEIGHT_M), np.zeros((walk.sum(), PARAMS_WIDTH - 4))])
     return kind, params
 
 

@@ -1,24 +1,30 @@
 """The world: analytic primitives in arrays that the ray caster and the collision check share.
 
 A world file (YAML) lists objects a user recognises -- houses, trees, poles, cables, cars, garden
-fences -- in north/east metres with altitudes above the ground (up positive). ``compile_world`` turns
-them into four primitive kinds held in one array, in local NED (z down):
+fences, buildings of any footprint -- in north/east metres with altitudes above the ground (up positive).
+``compile_world`` turns them into six primitive kinds held in one array, in local NED (z down):
 
 ====================  ===========================================================
 kind                  ``params`` row (float64, metres, NED)
 ====================  ===========================================================
-``BOX`` (0)           x_min, y_min, z_min, x_max, y_max, z_max, 0  (axis-aligned)
-``CYLINDER`` (1)      x, y, radius, z_min, z_max, 0, 0             (vertical axis)
-``ELLIPSOID`` (2)     x, y, z, radius_x, radius_y, radius_z, 0     (axis-aligned)
-``CAPSULE`` (3)       ax, ay, az, bx, by, bz, radius               (cables)
-``OBOX`` (4)          x, y, z_min, half_a, half_b, z_max, yaw      (a box turned about the vertical:
+``BOX`` (0)           x_min, y_min, z_min, x_max, y_max, z_max, 0, 0  (axis-aligned)
+``CYLINDER`` (1)      x, y, radius, z_min, z_max, 0, 0, 0             (vertical axis)
+``ELLIPSOID`` (2)     x, y, z, radius_x, radius_y, radius_z, 0, 0     (axis-aligned)
+``CAPSULE`` (3)       ax, ay, az, bx, by, bz, radius, 0               (cables)
+``OBOX`` (4)          x, y, z_min, half_a, half_b, z_max, yaw, 0      (a box turned about the vertical:
                       ``half_a`` along the unit vector (cos yaw, sin yaw) in north/east, ``half_b``
                       across it; yaw in radians, clockwise from north seen from above)
+``TRIPRISM`` (5)      ax, ay, bx, by, cx, cy, z_min, z_max            (a vertical prism over the triangle
+                      a, b, c in north/east, either winding; a piece of a ``Building``)
 ====================  ===========================================================
+
+Every row has ``PARAMS_WIDTH`` (8) numbers; a kind that needs fewer leaves the rest 0.
 
 Objects turned off the north/east axes (``House.yaw_deg``, ``Car.yaw_deg``, a diagonal
 ``GardenFence``) compile to ``OBOX``; those on the axes stay ``BOX``, so an axis-aligned world compiles
-as it always has.
+as it always has. A ``Building`` (a footprint of any simple polygon, as a map gives it) compiles to one
+``TRIPRISM`` per triangle of its footprint's ear-clipping triangulation (``sim.polygon.triangulate``): together
+they are the building exactly, for the camera and the collision check alike.
 
 The ground is the plane z = 0 and is not a primitive.
 """
@@ -33,9 +39,12 @@ from typing import Literal
 import numpy as np
 
 from sim.config import ConfigError, load_yaml, to_dict
+from sim.polygon import footprint_problem, triangulate
 
-BOX, CYLINDER, ELLIPSOID, CAPSULE, OBOX = 0, 1, 2, 3, 4
-KIND_NAMES = ("box", "cylinder", "ellipsoid", "capsule", "oriented box")
+BOX, CYLINDER, ELLIPSOID, CAPSULE, OBOX, TRIPRISM = 0, 1, 2, 3, 4, 5
+KIND_NAMES = ("box", "cylinder", "ellipsoid", "capsule", "oriented box", "triangular prism")
+PARAMS_WIDTH = 8
+"""Numbers in a primitive's ``params`` row (module docstring)."""
 
 LABELS = ("house", "roof", "trunk", "canopy", "pole", "cable", "car", "fence", "person")
 LABEL_ID = {name: i for i, name in enumerate(LABELS)}
@@ -188,6 +197,32 @@ class Street:
 
 
 @dataclass(frozen=True)
+class Building:
+    """A building of any footprint (as a map draws it): walls straight up from ``min_height_m`` to ``height_m``
+    over a simple polygon, non-convex or not, and a flat roof."""
+
+    footprint_m: tuple[tuple[float, float], ...]
+    """The outline's [north_m, east_m] vertices: a simple polygon (no edge meets another but its neighbours at
+    their shared vertex), either winding, at least 3 vertices, the first not repeated at the end."""
+    height_m: float
+    """Height of the walls (the flat roof) above the ground."""
+    min_height_m: float = 0.0
+    """Height above the ground where the walls start (0: on the ground; more: a part that overhangs, as
+    OpenStreetMap's ``min_height``)."""
+
+    def validate(self) -> None:
+        _positive(self, "height_m")
+        if not math.isfinite(self.height_m):
+            raise ConfigError("height_m", f"must be finite (got {self.height_m})")
+        if not 0.0 <= self.min_height_m < self.height_m:
+            raise ConfigError("min_height_m", f"must be >= 0 and < height_m (got {self.min_height_m}, "
+                                              f"height_m {self.height_m})")
+        problem = footprint_problem(self.footprint_m)
+        if problem is not None:
+            raise ConfigError("footprint_m", problem)
+
+
+@dataclass(frozen=True)
 class WorldSpec:
     """A world file: its objects, by kind, and its streets (they hold no object: they give the houses
     their addresses)."""
@@ -200,6 +235,7 @@ class WorldSpec:
     cables: tuple[Cable, ...] = ()
     cars: tuple[Car, ...] = ()
     fences: tuple[GardenFence, ...] = ()
+    buildings: tuple[Building, ...] = ()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -213,8 +249,8 @@ class World:
 
     Attributes:
       name: the world's name.
-      kind: (P,) int64, one of BOX, CYLINDER, ELLIPSOID, CAPSULE, OBOX.
-      params: (P, 7) float64, per-kind parameters (module docstring).
+      kind: (P,) int64, one of BOX, CYLINDER, ELLIPSOID, CAPSULE, OBOX, TRIPRISM.
+      params: (P, PARAMS_WIDTH) float64, per-kind parameters (module docstring).
       aabb: (P, 6) float64, axis-aligned bounds x_min, y_min, z_min, x_max, y_max, z_max.
       label: (P,) int64, index into ``LABELS`` (what the primitive belongs to).
       spec: the object-level description it was compiled from.
@@ -299,7 +335,7 @@ def compile_world(spec: WorldSpec) -> World:
 
     def add(k: int, p: list[float], lab: str) -> None:
         kind.append(k)
-        params.append(p)
+        params.append(p + [0.0] * (PARAMS_WIDTH - len(p)))
         label.append(LABEL_ID[lab])
 
     for h in spec.houses:
@@ -331,11 +367,22 @@ def compile_world(spec: WorldSpec) -> World:
         else:
             add(*_footprint(((n0 + n1) / 2, (e0 + e1) / 2), math.hypot(n1 - n0, e1 - e0) / 2, t,
                             math.degrees(math.atan2(e1 - e0, n1 - n0)), 0.0, f.height_m), "fence")
+    for b in spec.buildings:
+        for row in building_rows(b):
+            add(TRIPRISM, row, "house")
 
     kind_a = np.asarray(kind, dtype=np.int64).reshape(-1)
-    params_a = np.asarray(params, dtype=np.float64).reshape(-1, 7)
+    params_a = np.asarray(params, dtype=np.float64).reshape(-1, PARAMS_WIDTH)
     return World(spec.name, kind_a, params_a, primitive_aabb(kind_a, params_a),
                  np.asarray(label, dtype=np.int64).reshape(-1), spec)
+
+
+def building_rows(building: Building) -> list[list[float]]:
+    """The ``TRIPRISM`` rows of a building: one per triangle of its footprint (NED: z_min the roof, z_max the
+    foot of the walls)."""
+    fp = building.footprint_m
+    return [[*fp[a], *fp[b], *fp[c], -building.height_m, -building.min_height_m]
+            for a, b, c in triangulate(fp).tolist()]
 
 
 def car_yaw_deg(car: Car) -> float:
@@ -344,9 +391,9 @@ def car_yaw_deg(car: Car) -> float:
 
 
 def primitive_aabb(kind: np.ndarray, params: np.ndarray) -> np.ndarray:
-    """Axis-aligned bounds of primitives: kind (P,), params (P, 7) -> (P, 6) float64, NED."""
-    if params.ndim != 2 or params.shape[1] != 7 or kind.shape != params.shape[:1]:
-        raise ValueError(f"expected kind (P,) and params (P, 7), got {kind.shape} and {params.shape}")
+    """Axis-aligned bounds of primitives: kind (P,), params (P, PARAMS_WIDTH) -> (P, 6) float64, NED."""
+    if params.ndim != 2 or params.shape[1] != PARAMS_WIDTH or kind.shape != params.shape[:1]:
+        raise ValueError(f"expected kind (P,) and params (P, {PARAMS_WIDTH}), got {kind.shape} and {params.shape}")
     p = params
     out = np.empty((kind.shape[0], 6))
     box = kind == BOX
@@ -364,6 +411,9 @@ def primitive_aabb(kind: np.ndarray, params: np.ndarray) -> np.ndarray:
     en = c * p[ob, 3] + s * p[ob, 4]
     ee = s * p[ob, 3] + c * p[ob, 4]
     out[ob] = np.stack([p[ob, 0] - en, p[ob, 1] - ee, p[ob, 2], p[ob, 0] + en, p[ob, 1] + ee, p[ob, 5]], 1)
+    tri = kind == TRIPRISM
+    xs, ys = p[tri][:, 0:6:2], p[tri][:, 1:6:2]
+    out[tri] = np.column_stack([xs.min(1), ys.min(1), p[tri, 6], xs.max(1), ys.max(1), p[tri, 7]])
     return out
 
 
@@ -380,7 +430,7 @@ def load_world_spec(path: str | Path) -> WorldSpec:
 def dump_world_spec(spec: WorldSpec) -> str:
     """World spec -> YAML text, one object per line (flow style)."""
     lines = [f"name: {spec.name}"]
-    for key in ("streets", "houses", "trees", "poles", "cables", "cars", "fences"):
+    for key in ("streets", "houses", "trees", "poles", "cables", "cars", "fences", "buildings"):
         items = getattr(spec, key)
         if not items:
             continue

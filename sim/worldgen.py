@@ -18,7 +18,8 @@ import math
 
 import numpy as np
 
-from sim.world import Cable, Car, GardenFence, House, Pole, Street, Tree, WorldSpec, car_yaw_deg
+from sim.polygon import distance_to_polygon
+from sim.world import Building, Cable, Car, GardenFence, House, Pole, Street, Tree, WorldSpec, car_yaw_deg
 
 STREET_A_EAST_M = (-9.0, -1.0)
 STREET_B_EAST_M = (-50.0, -43.0)
@@ -167,6 +168,8 @@ def clear_columns(spec: WorldSpec, points_ne_m, radius_m: float) -> WorldSpec:
     """Drop every object (and cable) that comes within ``radius_m`` of any point, horizontally."""
 
     def clear(obj) -> bool:
+        if isinstance(obj, Building):
+            return all(distance_to_polygon(obj.footprint_m, p) > radius_m for p in points_ne_m)
         if isinstance(obj, Cable) or (isinstance(obj, GardenFence) and obj.from_m[0] != obj.to_m[0]
                                       and obj.from_m[1] != obj.to_m[1]):
             return all(_segment_point_distance(obj.from_m, obj.to_m, p) > radius_m for p in points_ne_m)
@@ -178,4 +181,5 @@ def clear_columns(spec: WorldSpec, points_ne_m, radius_m: float) -> WorldSpec:
                    for p in points_ne_m)
 
     return WorldSpec(name=spec.name, streets=spec.streets, **{key: tuple(o for o in getattr(spec, key) if clear(o))
-                                        for key in ("houses", "trees", "poles", "cables", "cars", "fences")})
+                                        for key in ("houses", "trees", "poles", "cables", "cars", "fences",
+                                                    "buildings")})

@@ -87,7 +87,7 @@ def _quadratic_interval(a, b, c):
 
 
 def _ref_boxes(o, d, p):
-    """Slab method. o (3,), d (R, 3), p (P, 7) -> (R, P)."""
+    """Slab method. o (3,), d (R, 3), p (P, 8) -> (R, P)."""
     t0 = np.full((d.shape[0], p.shape[0]), -np.inf)
     t1 = np.full_like(t0, np.inf)
     for ax in range(3):

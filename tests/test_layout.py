@@ -21,9 +21,9 @@ PACKAGES = ("sim", "sitl_bridge", "agent")
 """Lowest layer first: a package may import the ones before it, never the ones after."""
 MAX_FUNCTION_LINES = 60
 LONG_FUNCTIONS: dict[str, str] = {
-    "sim.geometry.ray_hit": "numba kernel: the entry test of one ray against each of the five primitive kinds, one "
-                            "branch a kind, called per pixel per primitive; split, every call would cross a function "
-                            "boundary numba does not always inline",
+    "sim.geometry.curved_or_box_hit": "numba kernel: the entry test of one ray against each primitive kind but "
+                                      "the prism, one branch a kind, called per pixel per primitive; split, every "
+                                      "call would cross a function boundary numba does not always inline",
     "sim.camera._render_one": "numba kernel: one camera's culling and per-pixel loop nest over its primitives, the "
                               "renderer's hot loop",
     "sim.planner.astar_grid": "numba kernel: A* with its binary heap written inline (numba has no heapq on arrays)",
