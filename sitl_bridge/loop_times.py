@@ -59,9 +59,10 @@ class LoopTimes:
             return
         first = self._window[0]
         span = wall_now - first[0] + first[1]  # from the first tick's start: what came before it is not counted
+        after_first = list(self._window)[1:]  # what the first tick's polls took came before the span
         ticking = sum(w[1] for w in self._window)
-        handling = sum(w[2] for w in list(self._window)[1:]) + self._handled_s
-        waiting = sum(w[3] for w in list(self._window)[1:]) + self._waited_s
+        handling = sum(w[2] for w in after_first) + self._handled_s
+        waiting = sum(w[3] for w in after_first) + self._waited_s
         self.log.append({"vehicle_s": round(vehicle_s, 2), "behind_ms": round(behind_s * 1e3, 1),
                          "ticks": len(self._window), "wall_ms": round(span * 1e3, 1),
                          "ticking_ms": round(ticking * 1e3, 1), "handling_ms": round(handling * 1e3, 1),

@@ -173,6 +173,11 @@ class FlightModes:
         ctl.ground_check = False
         return ctl
 
+    def _land_speed_mps(self) -> float:
+        """The descent rate of a landing now (``land_speed_mps`` at the vehicle's height over home)."""
+        v = self.vehicle
+        return land_speed_mps(float(v.home_ned[2] - v.pos[2]), v.params)
+
     def _fly_land(self) -> Control:
         v = self.vehicle
         on_ground = v.landed == LandedState.ON_GROUND
@@ -184,7 +189,7 @@ class FlightModes:
         if v.descending:  # no position to hold: no horizontal correction, and MPC_LAND_SPEED, as PX4's Descend
             ctl.vel_ned[:2] = 0.0
         ctl.vel_ned[2] = (v.params["MPC_LAND_SPEED"] if v.descending
-                          else land_speed_mps(float(v.home_ned[2] - v.pos[2]), v.params))
+                          else self._land_speed_mps())
         ctl.z_hold, ctl.ground_check = False, False
         ctl.active = not on_ground
         return ctl
@@ -284,7 +289,7 @@ class FlightModes:
         if v.rtl_phase == "cruise":
             return self._return_cruise(home)
         ctl = self._hold(v.hold_pos, v.hold_yaw)  # land at home
-        ctl.vel_ned[2] = land_speed_mps(float(v.home_ned[2] - v.pos[2]), v.params)
+        ctl.vel_ned[2] = self._land_speed_mps()
         ctl.z_hold, ctl.ground_check = False, False
         v.landed = LandedState.LANDING if v.landed != LandedState.ON_GROUND else v.landed
         ctl.active = v.landed != LandedState.ON_GROUND
@@ -373,7 +378,7 @@ class FlightModes:
             v.hold_pos, v.hold_yaw = np.array([target[0], target[1], v.pos[2]]), v.yaw
             v.landed = LandedState.LANDING
         ctl = self._hold(v.hold_pos, v.hold_yaw)
-        ctl.vel_ned[2] = land_speed_mps(float(v.home_ned[2] - v.pos[2]), v.params)
+        ctl.vel_ned[2] = self._land_speed_mps()
         ctl.z_hold, ctl.ground_check = False, False
         return ctl
 

@@ -130,11 +130,8 @@ class FuzzLinks:
         _drain({"stranger": (self.stranger, None)}, {"stranger": self.stranger_parser}, report, stranger=True)
 
     def finish(self, report: FuzzReport, flyer: PatrolFlyer | None) -> None:
-        """End with a valid frame on each link from its usual port (the link's partner, where clients listen, should
-        the fuzz have sent no valid frame before a stranger did); then the last replies and the datagrams the kernel
-        dropped at each socket, into ``report``."""
-        for sock, addr in self.socks.values():
-            sock.sendto(self.valid_heartbeat(), addr)
+        """The last replies and the datagrams the kernel dropped at each socket, into ``report``. (The links' partners
+        are the usual sockets since ``hello``: no frame is needed to win them back.)"""
         time.sleep(0.2)
         self.drain(report, flyer)
         report.receive_drops = {name: udp_drops(s) for name, (s, _) in self.socks.items()}
