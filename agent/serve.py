@@ -73,9 +73,9 @@ from agent.orders import (
 from agent.shield import add_flag, shield_for
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
 from sim.config import ConfigError
+from sim.geodesy import MapProjection
 from sim.mission import Destination, Home, Mission, Start
 from sim.mission_loader import resolve_mission
-from sitl_bridge.geo import MapProjection
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode
 from sitl_bridge.server import speed_label
 

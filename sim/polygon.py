@@ -118,7 +118,8 @@ def _drop_straight(p, ring: list[int], vertices) -> None:
             continue
         k = ring.index(v)
         before, after = ring[k - 1], ring[(k + 1) % len(ring)]
-        if _collinear(p[before], p[v], p[after]):
+        a, b, c = p[before], p[v], p[after]
+        if _collinear(a, b, c) and (b[0] - a[0]) * (c[0] - b[0]) + (b[1] - a[1]) * (c[1] - b[1]) > 0.0:
             del ring[k]
             todo += [before, after]
 
@@ -132,6 +133,12 @@ def triangulate(footprint) -> np.ndarray:
     ring = list(range(len(p)))
     if signed_area(p) < 0.0:
         ring.reverse()
+    return _clip_ring(p, ring)
+
+
+def _clip_ring(p, ring: list[int]) -> np.ndarray:
+    """Ear clipping of the ring of indices into ``p`` (turning from north towards east): (T, 3) int64."""
+    ring = list(ring)
     _drop_straight(p, ring, list(ring))
     triangles = []
     k = 0
@@ -149,6 +156,99 @@ def triangulate(footprint) -> np.ndarray:
     if _cross(p[ring[0]], p[ring[1]], p[ring[2]]) > 0.0:
         triangles.append((ring[0], ring[1], ring[2]))
     return np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+
+
+def _crosses(a, b, c, d) -> bool:
+    """Whether the open segments a-b and c-d cross at a point inside both (touching at an end does not count)."""
+    d1, d2, d3, d4 = _cross(c, d, a), _cross(c, d, b), _cross(a, b, c), _cross(a, b, d)
+    return ((d1 > 0 > d2) or (d1 < 0 < d2)) and ((d3 > 0 > d4) or (d3 < 0 < d4))
+
+
+def _bridge_to(points: list, ring: list[int], rings_left: list[list[int]], m: int) -> int:
+    """The position in ``ring`` of the nearest vertex that sees vertex ``m`` (of a hole) inside the polygon: the
+    segment between them crosses no edge of ``ring`` nor of the holes still to merge (``rings_left``, ``m``'s
+    own among them), and its middle lies inside ``ring``."""
+    pm = points[m]
+    edges = [(r[i - 1], r[i]) for r in [ring, *rings_left] for i in range(len(r))]
+    order = sorted(range(len(ring)), key=lambda k: math.dist(points[ring[k]], pm))
+    for k in order:
+        v = points[ring[k]]
+        if v == pm or any(_crosses(pm, v, points[i], points[j]) for i, j in edges):
+            continue
+        mid = ((pm[0] + v[0]) / 2, (pm[1] + v[1]) / 2)
+        if _inside(mid, [points[i] for i in ring]) and not any(_inside(mid, [points[i] for i in r])
+                                                               for r in rings_left):
+            return k
+    raise ValueError("no vertex of the outline sees the hole: the holes are not inside the outline")
+
+
+def _inside(q, polygon) -> bool:
+    """Whether q lies strictly inside the polygon (even-odd rule; on the outline counts as outside or inside)."""
+    inside = False
+    n = len(polygon)
+    for i in range(n):
+        (an, ae), (bn, be) = polygon[i - 1], polygon[i]
+        if (ae > q[1]) != (be > q[1]) and an + (q[1] - ae) * (bn - an) / (be - ae) > q[0]:
+            inside = not inside
+    return inside
+
+
+def triangulate_with_holes(outline, holes=()) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (V, 2), triangles (T, 3) int64 indices into them) covering ``outline`` less ``holes`` exactly: each
+    hole is joined to the outline by a bridge (a cut to the nearest vertex it sees, both ways), which makes one
+    weakly simple ring that ear clipping cuts. ``vertices`` are the outline's then each hole's (the input's order);
+    no hole: ``triangulate``. ``outline`` and ``holes`` simple polygons, the holes inside it and apart
+    (``holes_problem``)."""
+    outer = [(float(n), float(e)) for n, e in outline]
+    if not holes:
+        return np.asarray(outer, dtype=np.float64).reshape(-1, 2), triangulate(outer)
+    points = list(outer)
+    ring = list(range(len(outer)))
+    if signed_area(outer) < 0.0:
+        ring.reverse()
+    hole_rings = []
+    for hole in holes:
+        h = [(float(n), float(e)) for n, e in hole]
+        idx = list(range(len(points), len(points) + len(h)))
+        points += h
+        hole_rings.append(idx if signed_area(h) < 0.0 else idx[::-1])  # holes turn the other way
+    hole_rings.sort(key=lambda r: -max(points[i][0] for i in r))
+    while hole_rings:
+        hole = hole_rings.pop(0)
+        start = max(range(len(hole)), key=lambda k: points[hole[k]][0])
+        hole = hole[start:] + hole[:start]
+        k = _bridge_to(points, ring, [hole, *hole_rings], hole[0])
+        # the bridge's two ends repeat as new vertices (same place, new index), so the ring stays a list of indices
+        points += [points[hole[0]], points[ring[k]]]
+        ring = ring[:k + 1] + hole + [len(points) - 2, len(points) - 1] + ring[k + 1:]
+    triangles = _clip_ring(points, ring)
+    # the repeated bridge ends back to their first index, so the triangles index the input's vertices
+    first = {}
+    canonical = [first.setdefault(v, i) for i, v in enumerate(points)]
+    triangles = np.asarray(canonical, dtype=np.int64)[triangles] if len(triangles) else triangles
+    return np.asarray(points[:len(points) - 2 * len(holes)], dtype=np.float64), triangles
+
+
+def holes_problem(outline, holes) -> str | None:
+    """What keeps ``holes`` from being holes of ``outline`` (each a simple polygon, strictly inside the outline,
+    apart from the others), in words; None if nothing does."""
+    rings = [[(float(n), float(e)) for n, e in outline]]
+    for k, hole in enumerate(holes):
+        problem = footprint_problem(hole)
+        if problem is not None:
+            return f"hole {k} {problem}"
+        rings.append([(float(n), float(e)) for n, e in hole])
+    for k, hole in enumerate(rings[1:]):
+        if not all(_inside(v, rings[0]) for v in hole):
+            return f"hole {k} is not inside the outline"
+        for other in range(k + 1):
+            ring = rings[other]
+            if any(segments_touch(hole[i - 1], hole[i], ring[j - 1], ring[j])
+                   for i in range(len(hole)) for j in range(len(ring))):
+                return f"hole {k} meets " + ("the outline" if other == 0 else f"hole {other - 1}")
+            if other and (_inside(hole[0], ring) or _inside(ring[0], hole)):
+                return f"hole {k} and hole {other - 1} overlap"
+    return None
 
 
 def distance_to_polygon(footprint, point_ne) -> float:

@@ -31,6 +31,7 @@ The ground is the plane z = 0 and is not a primitive.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +40,7 @@ from typing import Literal
 import numpy as np
 
 from sim.config import ConfigError, load_yaml, to_dict
-from sim.polygon import footprint_problem, triangulate
+from sim.polygon import footprint_problem, holes_problem, triangulate_with_holes
 
 BOX, CYLINDER, ELLIPSOID, CAPSULE, OBOX, TRIPRISM = 0, 1, 2, 3, 4, 5
 KIND_NAMES = ("box", "cylinder", "ellipsoid", "capsule", "oriented box", "triangular prism")
@@ -209,17 +210,49 @@ class Building:
     min_height_m: float = 0.0
     """Height above the ground where the walls start (0: on the ground; more: a part that overhangs, as
     OpenStreetMap's ``min_height``)."""
+    holes_m: tuple[tuple[tuple[float, float], ...], ...] = ()
+    """Courtyards: simple polygons strictly inside the footprint and apart, open from the ground to the sky."""
+    housenumber: str = ""
+    """The house number its address is named by (OpenStreetMap's ``addr:housenumber``); "" for none: a
+    building without both this and ``street`` has no address."""
+    street: str = ""
+    """The street its address is on (``addr:street``): its door faces that street (``sim.addresses``)."""
 
     def validate(self) -> None:
-        _positive(self, "height_m")
-        if not math.isfinite(self.height_m):
-            raise ConfigError("height_m", f"must be finite (got {self.height_m})")
-        if not 0.0 <= self.min_height_m < self.height_m:
-            raise ConfigError("min_height_m", f"must be >= 0 and < height_m (got {self.min_height_m}, "
-                                              f"height_m {self.height_m})")
-        problem = footprint_problem(self.footprint_m)
+        _prism_validate(self)
+        problem = holes_problem(self.footprint_m, self.holes_m)
         if problem is not None:
-            raise ConfigError("footprint_m", problem)
+            raise ConfigError("holes_m", problem)
+        if bool(self.housenumber.strip()) != bool(self.street.strip()):
+            raise ConfigError("street" if self.housenumber.strip() else "housenumber",
+                              "an address needs both a house number and a street (or neither)")
+
+
+def _prism_validate(obj) -> None:
+    _positive(obj, "height_m")
+    if not math.isfinite(obj.height_m):
+        raise ConfigError("height_m", f"must be finite (got {obj.height_m})")
+    if not 0.0 <= obj.min_height_m < obj.height_m:
+        raise ConfigError("min_height_m", f"must be >= 0 and < height_m (got {obj.min_height_m}, "
+                                          f"height_m {obj.height_m})")
+    problem = footprint_problem(obj.footprint_m)
+    if problem is not None:
+        raise ConfigError("footprint_m", problem)
+
+
+@dataclass(frozen=True)
+class Woodland:
+    """A wood as a map draws it (OpenStreetMap's ``natural=wood``, ``landuse=forest``): its canopy as one volume
+    over its outline, from ``min_height_m`` up to ``height_m`` (trunks and undergrowth below are no way through)."""
+
+    footprint_m: tuple[tuple[float, float], ...]
+    """The outline's [north_m, east_m] vertices (a simple polygon, as ``Building.footprint_m``)."""
+    height_m: float = 15.0
+    """The canopy's top above the ground."""
+    min_height_m: float = 0.0
+
+    def validate(self) -> None:
+        _prism_validate(self)
 
 
 @dataclass(frozen=True)
@@ -236,6 +269,12 @@ class WorldSpec:
     cars: tuple[Car, ...] = ()
     fences: tuple[GardenFence, ...] = ()
     buildings: tuple[Building, ...] = ()
+    woods: tuple[Woodland, ...] = ()
+    origin_deg: tuple[float, float] | None = None
+    """A real place's: the latitude and longitude (degrees, WGS-84) of its north/east origin, which
+    ``sim.geodesy.MapProjection`` projects about (None: a drawn world, anywhere)."""
+    source: str = ""
+    """Where a real place's map came from and its licence (``sim.osm``: "© OpenStreetMap contributors, ODbL")."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -370,6 +409,9 @@ def compile_world(spec: WorldSpec) -> World:
     for b in spec.buildings:
         for row in building_rows(b):
             add(TRIPRISM, row, "house")
+    for w in spec.woods:
+        for row in building_rows(w):
+            add(TRIPRISM, row, "canopy")
 
     kind_a = np.asarray(kind, dtype=np.int64).reshape(-1)
     params_a = np.asarray(params, dtype=np.float64).reshape(-1, PARAMS_WIDTH)
@@ -377,12 +419,12 @@ def compile_world(spec: WorldSpec) -> World:
                  np.asarray(label, dtype=np.int64).reshape(-1), spec)
 
 
-def building_rows(building: Building) -> list[list[float]]:
-    """The ``TRIPRISM`` rows of a building: one per triangle of its footprint (NED: z_min the roof, z_max the
-    foot of the walls)."""
-    fp = building.footprint_m
-    return [[*fp[a], *fp[b], *fp[c], -building.height_m, -building.min_height_m]
-            for a, b, c in triangulate(fp).tolist()]
+def building_rows(building: Building | Woodland) -> list[list[float]]:
+    """The ``TRIPRISM`` rows of a building (or a wood): one per triangle of its footprint less its courtyards
+    (NED: z_min the roof, z_max the foot of the walls)."""
+    vertices, triangles = triangulate_with_holes(building.footprint_m, getattr(building, "holes_m", ()))
+    fp = vertices.tolist()
+    return [[*fp[a], *fp[b], *fp[c], -building.height_m, -building.min_height_m] for a, b, c in triangles.tolist()]
 
 
 def car_yaw_deg(car: Car) -> float:
@@ -430,7 +472,11 @@ def load_world_spec(path: str | Path) -> WorldSpec:
 def dump_world_spec(spec: WorldSpec) -> str:
     """World spec -> YAML text, one object per line (flow style)."""
     lines = [f"name: {spec.name}"]
-    for key in ("streets", "houses", "trees", "poles", "cables", "cars", "fences", "buildings"):
+    if spec.origin_deg is not None:
+        lines.append(f"origin_deg: [{spec.origin_deg[0]!r}, {spec.origin_deg[1]!r}]")
+    if spec.source:
+        lines.append(f"source: {json.dumps(spec.source, ensure_ascii=False)}")
+    for key in ("streets", "houses", "trees", "poles", "cables", "cars", "fences", "buildings", "woods"):
         items = getattr(spec, key)
         if not items:
             continue
@@ -446,4 +492,6 @@ def _fmt(v) -> str:
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
     if isinstance(v, float):
         return f"{round(v, 3):g}" if abs(v) < 1e6 else repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)  # a JSON string is a YAML one, quoted whatever it holds
     return str(v)

@@ -14,10 +14,10 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.dynamics import VelocityLoop
+from sim.geodesy import MapProjection
 from sitl_bridge.calibration import Calibration
 from sitl_bridge.commands import Commands
 from sitl_bridge.fence import Geofence
-from sitl_bridge.geo import MapProjection
 from sitl_bridge.gripper import Gripper
 from sitl_bridge.guidance import Control
 from sitl_bridge.log_protocol import LogProtocol

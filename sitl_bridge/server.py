@@ -24,6 +24,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim.camera import CameraModel, frame_keys, render_depth
 from sim.depth import sense_depth
 from sim.dynamics import EVENT_COLLISION, Setpoint, VehicleState, VelocityLoop, fly
+from sim.geodesy import MapProjection
 from sim.geometry import nearest_obstacle, segment_clearance
 from sim.gnss import gnss_keys
 from sim.mission import Mission, with_camera
@@ -35,7 +36,6 @@ from sim.world_loader import load_mission_world
 from sitl_bridge.autopilot import Autopilot
 from sitl_bridge.camera_stream import FLAG_COLLIDED, encode_frame
 from sitl_bridge.fence import Geofence, box_items, parse_items
-from sitl_bridge.geo import MapProjection
 from sitl_bridge.gnss_receiver import GnssReceiver
 from sitl_bridge.link import UdpLink, signing_key
 from sitl_bridge.loop_times import OVERRUN_S, LoopTimes

@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from sim.geodesy import MapProjection
 from sitl_bridge.failure_injection import FailureInjection
 from sitl_bridge.fence import Geofence
-from sitl_bridge.geo import MapProjection
 from sitl_bridge.params import Params
 from sitl_bridge.px4 import FlightMode, LandedState
 from sitl_bridge.setpoints import OffboardTarget, Sticks

@@ -9,11 +9,11 @@ import time
 
 import pytest
 
+from sim.geodesy import MapProjection
 from sim.px4_params import QGC_REQUIRED
 from sitl_bridge import Bridge
 from sitl_bridge.fence import POLYGON_INCLUSION, box_items
 from sitl_bridge.flight_plan import PlanItem
-from sitl_bridge.geo import MapProjection
 from sitl_bridge.gripper import CANCELLED
 from sitl_bridge.mavlink import common as M
 from sitl_bridge.mavlink import mavutil

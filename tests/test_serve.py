@@ -154,8 +154,8 @@ def test_a_service_based_in_another_world_and_home_delivers_to_a_point_given_by_
     its fence."""
     from agent.serve import service_mission
     from sim.addresses import address_named
+    from sim.geodesy import MapProjection
     from sim.world_loader import load_mission_world
-    from sitl_bridge.geo import MapProjection
     home = "47.3977,8.5456,488"
     base = service_mission("missions/D1.yaml", "town:3", home)
     point = address_named(load_mission_world(base), "3 Hill Street")

@@ -18,9 +18,9 @@ from agent.flight.link import mavlink_setpoint, origin_offset_ned, speed_limits,
 from agent.flight.pilot import Pilot
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
 from agent.virtual_camera import VirtualCamera
+from sim.geodesy import MapProjection
 from sim.mission import Mission
 from sim.task import compile_kernels
-from sitl_bridge.geo import MapProjection
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode, mode_name
 
 CRASHED_STATES = (M.MAV_STATE_EMERGENCY, M.MAV_STATE_FLIGHT_TERMINATION)

@@ -13,9 +13,9 @@ from agent.vehicle_link import DepthCamera, LinkError, VehicleLink
 from agent.virtual_camera import VirtualCamera
 from sim.camera import CameraModel
 from sim.dynamics import Setpoint, VelocityLoop
+from sim.geodesy import MapProjection
 from sim.mission import Geofence, Mission
 from sitl_bridge.fence import box_items
-from sitl_bridge.geo import MapProjection
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, VELOCITY_YAW_RATE_MASK
 
 VIRTUAL_CAMERA = "virtual"
