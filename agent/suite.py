@@ -39,6 +39,7 @@ from sim.tasks import (
     parse_worlds,
     pool_world,
     task_mission,
+    world_key,
 )
 
 DEFAULT_DISTANCE_M = TaskPool().distance_m
@@ -63,7 +64,7 @@ def check_held_out(worlds: WorldSet, meta: ModelMeta, model: str = "the model") 
         if seen:
             family = seen[0].split(":")[0]
             last = pool.last_seed(family)
-            after = WorldRange(family, last + 1, last + len(worlds))
+            after = "other extracts" if last is None else WorldRange(family, last + 1, last + len(worlds))
             raise ConfigError("suite", f"world {seen[0]} is in {model}'s {what} {pool} ({len(seen)} of the suite's "
                                        f"{len(worlds)} worlds are): a held-out suite takes worlds outside it, "
                                        f"e.g. {after}")
@@ -78,7 +79,7 @@ def suite_tasks(base: Mission, worlds: WorldSet | WorldRange, addresses_per_worl
     lo, hi = distance_m
     tasks = []
     for ref in worlds.refs:
-        rng = np.random.default_rng([seed, int(ref.split(":")[1])])
+        rng = np.random.default_rng([seed, world_key(ref)])
         pw = pool_world(ref, base.cruise_alt_m)
         ok = pairs_within(pw, base, distance_m)
         reachable = np.flatnonzero(ok.any(axis=0))

@@ -8,8 +8,14 @@ straight line at the cruise altitude from above it to the street's centre line. 
 point along its front has no address (``unaddressed``).
 
 Numbers run along each street from its ``from_m`` end: odd on the left-hand side, even on the right
-(looking from ``from_m`` to ``to_m``), so a name reads ``"3 Main Street"``. Pure functions of the
-world: the same world gives the same addresses.
+(looking from ``from_m`` to ``to_m``), so a name reads ``"3 Main Street"``.
+
+A building (``WorldSpec.buildings``, a real place's, ``sim.osm``) has the address its map gives it,
+``"12 Hauptstraße"`` from its ``housenumber`` and ``street``; its front is the edge of its footprint nearest
+a street of that name that it faces (within ``MAX_BUILDING_GAP_M``; else the nearest street of any name),
+its delivery point found along that edge by the same rule as a house's, its approach the straight line to
+the nearest point of that street. A second building with the same address has none (``duplicates``).
+Pure functions of the world: the same world gives the same addresses.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.geometry import segment_clearance
-from sim.world import House, Street, World
+from sim.world import Building, House, Street, World
 
 SETBACK_M = 2.0
 """How far in front of the front wall the delivery point lies, metres."""
@@ -37,6 +43,13 @@ SAMPLE_M = 0.25
 PARALLEL_TOLERANCE = 1e-4
 """A street runs along a wall when the cosine between the street and the wall's normal is below this (coordinates
 written to the millimetre turn a 200 m street by about 5e-6 rad)."""
+MAX_BUILDING_GAP_M = 40.0
+"""A building's edge farther than this from a street's centre line does not face it (real front gardens)."""
+MIN_EDGE_M = 2.0
+"""A building's edge shorter than this is no front."""
+FACING_COS = 0.5
+"""An edge faces a street when the line from its middle to the street's nearest point lies within 60 degrees
+of its outward normal."""
 
 
 @dataclass(frozen=True)
@@ -48,10 +61,12 @@ class Address:
     east_m: float
     street: str
     house: int
-    """Index of the house in ``WorldSpec.houses``."""
+    """Index of the house in ``WorldSpec.houses`` (-1: a building's)."""
     street_ne: tuple[float, float] = (math.nan, math.nan)
     """Where its approach meets the street's centre line (north, east metres): the straight line at the cruise
     altitude from above the point to here is clear, so a vehicle leaving the address can fly it first."""
+    building: int = -1
+    """Index of the building in ``WorldSpec.buildings`` (-1: a house's)."""
 
 
 @dataclass(frozen=True)
@@ -113,15 +128,22 @@ def _clear_point(world: World, front: _Front, cruise_alt_m: float) -> tuple[tupl
     """The first clear delivery point along ``front``, from the middle of the wall outwards, and where its
     approach meets the street's centre line (both north, east)."""
     normal = np.asarray(front.outward_ne)
+    return _first_clear(world, np.asarray(front.wall_mid_ne), normal, front.half_length_m,
+                        lambda ne: ne + (front.gap_m - SETBACK_M) * normal, cruise_alt_m)
+
+
+def _first_clear(world: World, mid, normal, half_length_m: float, street_of, cruise_alt_m: float):
+    """The first clear delivery point ``SETBACK_M`` out from the wall through ``mid`` (outward ``normal``), from its
+    middle outwards, and where its approach ends (``street_of(point)``, on the street's centre line, monotone
+    along the wall); both (north, east), None if no point along the wall is clear."""
     tangent = np.array([-normal[1], normal[0]])
-    reach = max(front.half_length_m - WALL_MARGIN_M, 0.0)
+    reach = max(half_length_m - WALL_MARGIN_M, 0.0)
     offsets = [0.0]
     for k in range(1, int(reach / SLIDE_STEP_M) + 1):
         offsets += [k * SLIDE_STEP_M, -k * SLIDE_STEP_M]
     # the primitives that can come within CLEARANCE_M of any point and approach along this front
-    mid = np.asarray(front.wall_mid_ne)
-    corners = np.array([mid + SETBACK_M * normal + reach * tangent, mid + SETBACK_M * normal - reach * tangent,
-                        mid + front.gap_m * normal + reach * tangent, mid + front.gap_m * normal - reach * tangent])
+    ends = [mid + SETBACK_M * normal + reach * tangent, mid + SETBACK_M * normal - reach * tangent]
+    corners = np.array(ends + [street_of(p) for p in ends])
     lo, hi = corners.min(axis=0) - CLEARANCE_M - SAMPLE_M, corners.max(axis=0) + CLEARANCE_M + SAMPLE_M
     box = world.aabb
     near = (box[:, 0] <= hi[0]) & (box[:, 3] >= lo[0]) & (box[:, 1] <= hi[1]) & (box[:, 4] >= lo[1])
@@ -130,8 +152,7 @@ def _clear_point(world: World, front: _Front, cruise_alt_m: float) -> tuple[tupl
         ne = mid + SETBACK_M * normal + offset * tangent
         ground = np.array([ne[0], ne[1], 0.0])
         above = np.array([ne[0], ne[1], -cruise_alt_m])
-        street = above.copy()
-        street[:2] += (front.gap_m - SETBACK_M) * normal
+        street = np.array([*street_of(ne), -cruise_alt_m])
         column, _ = segment_clearance(kind, params, ground, above, SAMPLE_M)
         if column <= CLEARANCE_M:
             continue
@@ -142,8 +163,78 @@ def _clear_point(world: World, front: _Front, cruise_alt_m: float) -> tuple[tupl
     return None
 
 
+def _nearest_on(street: Street, p) -> np.ndarray:
+    """The point of ``street``'s centre line nearest ``p`` (north, east)."""
+    a, b = np.asarray(street.from_m, float), np.asarray(street.to_m, float)
+    t = float(np.clip((np.asarray(p, float) - a) @ (b - a) / float((b - a) @ (b - a)), 0.0, 1.0))
+    return a + t * (b - a)
+
+
+def _building_front(b: Building, streets: tuple[Street, ...]):
+    """(wall middle, outward normal, half length, street index) of the edge of ``b``'s footprint nearest a street it
+    faces -- a street named as its address's if one lies within ``MAX_BUILDING_GAP_M``, else any street -- or None."""
+    fp = np.asarray(b.footprint_m, float)
+    turn = 1.0 if sum(fp[i - 1, 0] * fp[i, 1] - fp[i, 0] * fp[i - 1, 1] for i in range(len(fp))) > 0.0 else -1.0
+    best = {True: None, False: None}
+    for i in range(len(fp)):
+        p, q = fp[i], fp[(i + 1) % len(fp)]
+        length = float(np.hypot(*(q - p)))
+        if length < MIN_EDGE_M:
+            continue
+        mid = (p + q) / 2
+        d = (q - p) / length
+        normal = turn * np.array([d[1], -d[0]])  # to the right of a ring turning from north towards east
+        for s_index, street in enumerate(streets):
+            to = _nearest_on(street, mid) - mid
+            gap = float(np.hypot(*to))
+            if not street.width_m / 2 < gap <= MAX_BUILDING_GAP_M or to @ normal < FACING_COS * gap:
+                continue
+            named = street.name.casefold() == b.street.casefold()
+            if best[named] is None or gap < best[named][0]:
+                best[named] = (gap, mid, normal, length / 2, s_index)
+    found = best[True] or best[False]
+    return None if found is None else found[1:]
+
+
+def _natural(number: str) -> tuple:
+    """Sort key of a house number: "2" < "10" < "10a"."""
+    digits = "".join(ch for ch in number if ch.isdigit())
+    return (int(digits) if digits else math.inf, number)
+
+
+def find_building_addresses(world: World, cruise_alt_m: float = CRUISE_ALT_M) -> tuple[tuple[Address, ...],
+                                                                                    tuple[int, ...], int]:
+    """(the addresses of the world's buildings in street and number order, the indices of buildings with no address
+    or no clear delivery point, how many named an address another building had first)."""
+    spec = world.spec
+    addresses, unaddressed, seen, duplicates = [], [], set(), 0
+    order = sorted(range(len(spec.buildings)),
+                   key=lambda i: (spec.buildings[i].street.casefold(), _natural(spec.buildings[i].housenumber), i))
+    for i in order:
+        b = spec.buildings[i]
+        name = f"{b.housenumber} {b.street}"
+        if not b.housenumber:
+            unaddressed.append(i)
+            continue
+        if name.casefold() in seen:
+            duplicates += 1
+            unaddressed.append(i)
+            continue
+        front = _building_front(b, spec.streets)
+        point = None if front is None else _first_clear(
+            world, front[0], front[1], front[2], lambda ne, s=spec.streets[front[3]]: _nearest_on(s, ne), cruise_alt_m)
+        if point is None:
+            unaddressed.append(i)
+            continue
+        seen.add(name.casefold())
+        (north, east), street_ne = point
+        addresses.append(Address(name, north, east, b.street, -1, street_ne, i))
+    return tuple(addresses), tuple(sorted(unaddressed)), duplicates
+
+
 def find_addresses(world: World, cruise_alt_m: float = CRUISE_ALT_M) -> tuple[tuple[Address, ...], tuple[int, ...]]:
-    """(the world's addresses in street and number order, the indices of houses without one)."""
+    """(the world's addresses in street and number order, the houses' then the buildings'
+    (``find_building_addresses``), the indices of houses without one)."""
     spec = world.spec
     fronts = [_front(i, h, spec.streets) for i, h in enumerate(spec.houses)]
     addresses, unaddressed = [], []
@@ -160,6 +251,8 @@ def find_addresses(world: World, cruise_alt_m: float = CRUISE_ALT_M) -> tuple[tu
                 (north, east), street_ne = point
                 addresses.append(Address(f"{number} {street.name}", north, east, street.name, f.house, street_ne))
     unaddressed += [i for i, f in enumerate(fronts) if f is None]
+    if spec.buildings:
+        addresses += find_building_addresses(world, cruise_alt_m)[0]
     return tuple(addresses), tuple(sorted(unaddressed))
 
 

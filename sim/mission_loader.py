@@ -14,17 +14,17 @@ from pathlib import Path
 from sim.addresses import address_named
 from sim.config import ConfigError, load_yaml
 from sim.mission import Destination, Geofence, Mission, MissionError
-from sim.tasks import TaskPool, world_bounds
-from sim.world_loader import generated_ref, load_world
+from sim.tasks import TaskPool, home_pad, world_bounds
+from sim.world_loader import generated_ref, load_world, osm_ref
 
 
 def generated_world_fence(data):
-    """A mission file's data with, for a generated world (``town:SEED``, ``procedural:SEED``) and no ``geofence``
-    of its own, the fence of the world's tasks: its bounds (houses and streets) widened by the task pool's
-    margin, between the default fence altitudes."""
+    """A mission file's data with, for a generated world (``town:SEED``, ``procedural:SEED``) or a real place
+    (``osm:PATH``) and no ``geofence`` of its own, the fence of the world's tasks: its bounds (houses, buildings
+    and streets) widened by the task pool's margin, between the default fence altitudes."""
     if not isinstance(data, dict) or "geofence" in data or not isinstance(data.get("world"), str):
         return data
-    if generated_ref(data["world"]) is None:
+    if generated_ref(data["world"]) is None and osm_ref(data["world"]) is None:
         return data
     n0, e0, n1, e1 = world_bounds(load_world(data["world"]))
     m, f = TaskPool().fence_margin_m, Geofence()
@@ -33,14 +33,39 @@ def generated_world_fence(data):
     return {**data, "geofence": fence}
 
 
+def real_place_home(data):
+    """A mission file's data in a real place (``osm:PATH``): its ``home`` the place's origin (the latitude and
+    longitude its map is projected about, ``sim.osm``) where it gives none, and its ``start`` the place's home pad
+    (``sim.tasks.home_pad``) where it gives none. A ``home`` elsewhere is refused (ConfigError, ``home``): the map's
+    north/east metres are about its origin, so a home anywhere else would put every house in the wrong place."""
+    if not isinstance(data, dict) or not isinstance(data.get("world"), str) or osm_ref(data["world"]) is None:
+        return data
+    world = load_world(data["world"])
+    lat0, lon0 = world.spec.origin_deg
+    home = data.get("home")
+    if home is None:
+        data = {**data, "home": {"lat_deg": lat0, "lon_deg": lon0}}
+    elif isinstance(home, dict) and (home.get("lat_deg") != lat0 or home.get("lon_deg") != lon0):
+        raise ConfigError("home", f"a real place's home is the origin its map is projected about: lat_deg {lat0}, "
+                                  f"lon_deg {lon0} (leave home out, or give these; got {home})")
+    if "start" not in data:
+        cruise = data.get("cruise_alt_m", Mission.__dataclass_fields__["cruise_alt_m"].default)
+        n, e = home_pad(world, float(cruise), data["world"])
+        data = {**data, "start": {"north_m": n, "east_m": e}}
+    return data
+
+
 def load_mission(path: str | Path) -> Mission:
     """Load and validate a mission YAML file. Raises ``MissionError`` naming the file and the field. A mission in a
-    generated world that gives no ``geofence`` gets the world's (``generated_world_fence``)."""
-    mission = load_yaml(Mission, path, error=MissionError, prepare=generated_world_fence)
-    world = mission.world
-    if world.endswith((".yaml", ".yml")) and not Path(world).is_absolute():
-        world = str(Path(path).parent / world)
-        mission = dataclasses.replace(mission, world=world)
+    generated world or a real place that gives no ``geofence`` gets the world's (``generated_world_fence``); one in
+    a real place its home and start (``real_place_home``). A world file or an extract is found relative to the
+    mission file."""
+    def prepare(data):
+        if isinstance(data, dict) and isinstance(data.get("world"), str):
+            data = {**data, "world": _beside(data["world"], Path(path).parent)}
+        return generated_world_fence(real_place_home(data))
+
+    mission = load_yaml(Mission, path, error=MissionError, prepare=prepare)
     d = mission.destination
     if d.address is not None and (d.north_m is not None or d.east_m is not None):
         raise MissionError("destination.address", "give an address or north_m and east_m, not both", str(path))
@@ -48,6 +73,16 @@ def load_mission(path: str | Path) -> Mission:
         return place_destination(mission)
     except ConfigError as err:
         raise MissionError(err.field, err.reason, str(path)) from None
+
+
+def _beside(world: str, folder: Path) -> str:
+    """A mission's ``world`` entry with a relative world file or extract path made relative to ``folder``."""
+    target = osm_ref(world) if world.startswith("osm:") else world
+    if target is None or not (target.endswith((".yaml", ".yml")) or world.startswith("osm:")):
+        return world
+    if Path(target).is_absolute():
+        return world
+    return ("osm:" if world.startswith("osm:") else "") + str(folder / target)
 
 
 def place_destination(mission: Mission) -> Mission:

@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import zlib
 from dataclasses import dataclass
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -29,7 +31,16 @@ from sim.config import ConfigError
 from sim.geometry import nearest_obstacle, segment_clearance
 from sim.mission import Destination, Geofence, Mission, Start
 from sim.world import World, compile_world, footprint_corners_ne
-from sim.world_loader import GENERATED, generated_ref, generated_spec, load_world
+from sim.world_loader import (
+    GENERATED,
+    OSM,
+    OSM_SUFFIXES,
+    generated_ref,
+    generated_spec,
+    load_world,
+    osm_ref,
+    osm_world,
+)
 
 START_SPACING_M = 2.0
 """Start candidates lie every this many metres along each street's centre line and its two lanes."""
@@ -95,47 +106,90 @@ def parse_world_range(text: str, field: str = "worlds") -> WorldRange:
 
 @dataclass(frozen=True)
 class WorldSet:
-    """Worlds of one or more ranges, ``procedural:0-999,town:0-999``: a pool, a suite, validation worlds."""
+    """Worlds of one or more ranges, ``procedural:0-999,town:0-999``, and real places, ``osm:PATH`` (an extract, or a
+    folder of them): a pool, a suite, validation worlds."""
 
     ranges: tuple[WorldRange, ...]
+    places: tuple[str, ...] = ()
+    """Real places' world names, ``osm:PATH`` (one per extract, after the ranges' worlds)."""
 
     def __len__(self) -> int:
-        return sum(len(r) for r in self.ranges)
+        return sum(len(r) for r in self.ranges) + len(self.places)
 
     def __str__(self) -> str:
-        return ",".join(str(r) for r in self.ranges)
+        return ",".join([str(r) for r in self.ranges] + list(self.places))
 
     def ref_at(self, index: int) -> str:
-        """The ``index``-th world, ranges in order."""
+        """The ``index``-th world, ranges in order, then the places."""
         for r in self.ranges:
             if index < len(r):
                 return f"{r.family}:{r.first + index}"
             index -= len(r)
-        raise IndexError(index)
+        return self.places[index]
 
     @property
     def refs(self) -> tuple[str, ...]:
-        return tuple(ref for r in self.ranges for ref in r.refs)
+        return tuple(ref for r in self.ranges for ref in r.refs) + self.places
 
     def overlap(self, other: WorldSet) -> list[str]:
-        """The worlds of ``self`` that ``other`` holds too, in order."""
-        return [f"{r.family}:{seed}" for r in self.ranges for o in other.ranges for seed in r.overlap(o)]
+        """The worlds of ``self`` that ``other`` holds too, in order (a real place by its extract's file name)."""
+        theirs = {place_name(p) for p in other.places}
+        return ([f"{r.family}:{seed}" for r in self.ranges for o in other.ranges for seed in r.overlap(o)]
+                + [p for p in self.places if place_name(p) in theirs])
 
     def last_seed(self, family: str) -> int | None:
         """The highest seed of ``family`` in the set (None if the family is not in it)."""
         return max((r.last for r in self.ranges if r.family == family), default=None)
 
 
+def place_name(ref: str) -> str:
+    """A real place's name: its extract's file name without the suffix (``osm:data/krems.osm.gz`` -> ``krems``)."""
+    name = Path(osm_ref(ref)).name
+    for suffix in OSM_SUFFIXES:
+        if name.endswith(suffix):
+            return name[:-len(suffix)]
+    return name
+
+
+def world_key(ref: str) -> int:
+    """An integer naming a world for seeding its draws: a generated world's seed, a real place's name's CRC-32 (so
+    the draws do not depend on where its file lies)."""
+    found = generated_ref(ref)
+    return found[1] if found is not None else zlib.crc32(place_name(ref).encode())
+
+
+def parse_places(text: str, field: str = "worlds") -> tuple[str, ...]:
+    """``osm:PATH`` -> the real places it names: the extract, or each extract in the folder (sorted by name);
+    ConfigError naming ``field`` for a path that is neither."""
+    path = Path(osm_ref(text))
+    if path.is_dir():
+        found = sorted(p for p in path.iterdir() if p.name.endswith(OSM_SUFFIXES))
+        if not found:
+            raise ConfigError(field, f"{path} holds no OpenStreetMap extracts ({', '.join(OSM_SUFFIXES)})")
+        return tuple(f"{OSM}:{p}" for p in found)
+    if not path.is_file():
+        raise ConfigError(field, f"expected osm:FILE or osm:FOLDER of extracts ({', '.join(OSM_SUFFIXES)}), "
+                                 f"got {text!r}: no such file or folder")
+    return (f"{OSM}:{path}",)
+
+
 def parse_worlds(text: str, field: str = "worlds") -> WorldSet:
-    """``FAMILY:A-B`` or several of them joined by commas (``procedural:0-999,town:0-999``); ConfigError naming
-    ``field`` otherwise, or when two of the ranges share a world."""
+    """``FAMILY:A-B``, ``osm:PATH`` (an extract or a folder of them) or several of them joined by commas
+    (``procedural:0-999,town:0-999``); ConfigError naming ``field`` otherwise, or when two of them share a world."""
     if not isinstance(text, str) or not text.strip():
         return WorldSet((parse_world_range(text, field),))  # its error
-    worlds = WorldSet(tuple(parse_world_range(part.strip(), field) for part in text.split(",")))
+    parts = [part.strip() for part in text.split(",")]
+    places = tuple(p for part in parts if part.startswith(f"{OSM}:") for p in parse_places(part, field))
+    worlds = WorldSet(tuple(parse_world_range(part, field) for part in parts if not part.startswith(f"{OSM}:")),
+                      places)
     for i, r in enumerate(worlds.ranges):
         for o in worlds.ranges[i + 1:]:
             if r.overlap(o):
                 raise ConfigError(field, f"{r} and {o} share worlds (each world once)")
+    names = [place_name(p) for p in places]
+    if len(set(names)) != len(names):
+        twice = next(n for n in names if names.count(n) > 1)
+        raise ConfigError(field, f"the real place {twice!r} is named twice (each world once)")
     return worlds
 
 
@@ -146,7 +200,8 @@ class TaskPool:
 
     worlds: str = "procedural:0-999"
     """The worlds, ``FAMILY:A-B`` (both included) -- ``procedural`` (one street plan) or ``town`` (plans drawn
-    too) -- or several such ranges joined by commas, ``procedural:0-999,town:0-999`` (each world as likely)."""
+    too) -- or real places, ``osm:PATH`` (an extract or a folder of them), or several of these joined by commas,
+    ``procedural:0-999,town:0-999`` (each world as likely)."""
     distance_m: tuple[float, float] = (20.0, 150.0)
     """[min, max] horizontal distance from the start to the destination, metres."""
     fence_margin_m: float = 5.0
@@ -186,27 +241,27 @@ class PoolWorld(NamedTuple):
 
 @functools.lru_cache(maxsize=WORLD_CACHE)
 def pool_world(ref: str, cruise_alt_m: float = 5.0) -> PoolWorld:
-    """The generated world ``ref`` (``procedural:SEED`` or ``town:SEED``) as generated (nothing cleared) with its
-    addresses and street starts. A task's flight clears the columns at its start and destination
-    (``load_mission_world``): that
-    only removes objects, so its addresses and starts stay clear."""
-    world = compile_world(generated_spec(ref))
+    """The generated world ``ref`` (``procedural:SEED`` or ``town:SEED``) as generated (nothing cleared), or the real
+    place ``osm:PATH`` as read, with its addresses and street starts. A task's flight in a generated world clears
+    the columns at its start and destination (``load_mission_world``): that only removes objects, so its addresses
+    and starts stay clear."""
+    world = osm_world(ref) if osm_ref(ref) is not None else compile_world(generated_spec(ref))
     bounds = world_bounds(world)
     return PoolWorld(world, addresses_of(world), street_starts(world, cruise_alt_m, bounds), bounds)
 
 
 def world_bounds(world: World) -> tuple[float, float, float, float]:
-    """(north_min, east_min, north_max, east_max) of a world's houses and streets, metres."""
+    """(north_min, east_min, north_max, east_max) of a world's houses, buildings and streets, metres."""
     spec = world.spec
     corners = [footprint_corners_ne((h.north_m, h.east_m), h.length_m / 2, h.width_m / 2, h.yaw_deg)
-               for h in spec.houses]
+               for h in spec.houses] + [np.asarray(b.footprint_m, float) for b in spec.buildings]
     n = [float(c[:, 0].min()) for c in corners] + [float(c[:, 0].max()) for c in corners]
     e = [float(c[:, 1].min()) for c in corners] + [float(c[:, 1].max()) for c in corners]
     for street in spec.streets:
         n += [street.from_m[0], street.to_m[0]]
         e += [street.from_m[1], street.to_m[1]]
     if not n:
-        raise ValueError(f"world {world.name!r} has no houses or streets to bound it")
+        raise ValueError(f"world {world.name!r} has no houses, buildings or streets to bound it")
     return min(n), min(e), max(n), max(e)
 
 
@@ -278,28 +333,34 @@ def mission_rules(mission: Mission) -> tuple:
     return tuple(getattr(mission, name) for name in RULES)
 
 
-def based_in(base: Mission, ref: str, fence_margin_m: float | None = None) -> Mission:
-    """``base`` (its rules and home) moved to world ``ref`` (a generated world or a world file), for a vehicle
-    based there: its start -- the home pad -- is the street point (``street_starts``) nearest the middle of the
-    world whose column, from the ground to the cruise altitude, keeps ``PAD_CLEARANCE_M`` from every object;
-    its fence is the world's bounds widened by ``fence_margin_m`` (default the task pool's), as a task's; its
-    destination the address farthest from the pad (any; a service flies each order to its own). ValueError if
-    the world has no such point or no address."""
-    world = pool_world(ref, base.cruise_alt_m).world if generated_ref(ref) else load_world(ref)
+def home_pad(world: World, cruise_alt_m: float, name: str) -> tuple[float, float]:
+    """A vehicle's home pad in ``world`` (called ``name`` in errors): the street point (``street_starts``) nearest the
+    middle of the world whose column, from the ground to the cruise altitude, keeps ``PAD_CLEARANCE_M`` from every
+    object. ValueError if there is none."""
     bounds = world_bounds(world)
-    starts = street_starts(world, base.cruise_alt_m, bounds)
-    if not addresses_of(world):
-        raise ValueError(f"world {ref} has no addresses to deliver to")
+    starts = street_starts(world, cruise_alt_m, bounds)
     middle = np.array([(bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2])
     for k in np.argsort(np.hypot(*(starts - middle).T), kind="stable"):
         n, e = starts[k]
         column, _ = segment_clearance(world.kind, world.params, np.array([n, e, 0.0]),
-                                      np.array([n, e, -base.cruise_alt_m]), 0.1)
+                                      np.array([n, e, -cruise_alt_m]), 0.1)
         if column > PAD_CLEARANCE_M:
-            break
-    else:
-        raise ValueError(f"world {ref} has no street point clear from the ground to {base.cruise_alt_m:g} m")
+            return float(n), float(e)
+    raise ValueError(f"world {name} has no street point clear from the ground to {cruise_alt_m:g} m")
+
+
+def based_in(base: Mission, ref: str, fence_margin_m: float | None = None) -> Mission:
+    """``base`` (its rules and home) moved to world ``ref`` (a generated world, a real place or a world file), for a
+    vehicle based there: its start is the home pad (``home_pad``); its fence is the world's bounds widened by
+    ``fence_margin_m`` (default the task pool's), as a task's; its destination the address farthest from the pad
+    (any; a service flies each order to its own). ValueError if the world has no pad or no address."""
+    pooled = generated_ref(ref) is not None or osm_ref(ref) is not None
+    world = pool_world(ref, base.cruise_alt_m).world if pooled else load_world(ref)
+    if not addresses_of(world):
+        raise ValueError(f"world {ref} has no addresses to deliver to")
+    n, e = home_pad(world, base.cruise_alt_m, ref)
     far = max(addresses_of(world), key=lambda a: (np.hypot(a.north_m - n, a.east_m - e), a.name))
-    pw = PoolWorld(world, addresses_of(world), starts, bounds)
+    bounds = world_bounds(world)
+    pw = PoolWorld(world, addresses_of(world), street_starts(world, base.cruise_alt_m, bounds), bounds)
     margin = TaskPool().fence_margin_m if fence_margin_m is None else fence_margin_m
     return dataclasses.replace(task_mission(base, ref, pw, (n, e), 0.0, far, margin), name=base.name)

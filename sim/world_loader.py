@@ -1,8 +1,9 @@
 """Worlds by name: what a mission's ``world`` entry names, resolved to a compiled ``sim.world.World``.
 
 A name is a built-in world (``neighborhood``: ``sim/worlds/NAME.yaml``), a generated one (``procedural:SEED``,
-``sim.worldgen``; ``town:SEED``, ``sim.towngen``) or a path to a world file (``.yaml``). This module knows every
-generator; ``sim.world`` knows none of them.
+``sim.worldgen``; ``town:SEED``, ``sim.towngen``), a real place (``osm:PATH``, an OpenStreetMap extract,
+``sim.osm``) or a path to a world file (``.yaml``). This module knows every generator; ``sim.world`` knows none
+of them.
 """
 
 from __future__ import annotations
@@ -10,10 +11,14 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
+from sim.osm import load_osm
 from sim.towngen import generate_town
 from sim.world import BUILTIN_DIR, World, WorldError, WorldSpec, compile_world, load_world_spec
 from sim.worldgen import CLEAR_RADIUS_M, clear_columns, generate_neighborhood
 
+OSM = "osm"
+"""A real place's world name: ``osm:PATH`` (an extract, ``.osm``, ``.osm.gz`` or ``.osm.bz2``)."""
+OSM_SUFFIXES = (".osm", ".osm.gz", ".osm.bz2")
 GENERATED = ("procedural", "town")
 """Families of generated worlds, named ``FAMILY:SEED``: ``procedural`` (``sim.worldgen``: one street plan, what
 stands on it drawn from the seed) and ``town`` (``sim.towngen``: the plan drawn from the seed too)."""
@@ -30,21 +35,54 @@ def generated_ref(ref: str) -> tuple[str, int] | None:
     return family, int(seed)
 
 
+def osm_ref(ref: str) -> str | None:
+    """The extract's path of a real place's name (``osm:PATH``), None for any other world name; WorldError (field
+    ``world``) for ``osm:`` with no path."""
+    family, sep, path = ref.partition(":")
+    if not sep or family != OSM:
+        return None
+    if not path.strip():
+        raise WorldError("world", f"expected osm:PATH (an OpenStreetMap extract, {', '.join(OSM_SUFFIXES)}), "
+                                  f"got {ref!r}")
+    return path
+
+
+@functools.lru_cache(maxsize=64)
+def osm_spec(ref: str) -> WorldSpec:
+    """The real place ``osm:PATH`` as ``sim.osm.load_osm`` reads it, read once per process."""
+    return load_osm(osm_ref(ref))[0]
+
+
+@functools.lru_cache(maxsize=64)
+def osm_world(ref: str) -> World:
+    """The real place ``osm:PATH`` compiled, once per process (a world is immutable; its addresses, found once, are
+    kept with it)."""
+    return compile_world(osm_spec(ref))
+
+
+def world_spec(ref: str) -> WorldSpec:
+    """The spec of a generated world (as generated) or a real place (as read): the worlds a pool or a suite takes."""
+    return osm_spec(ref) if osm_ref(ref) is not None else generated_spec(ref)
+
+
 def load_world(ref: str, keep_clear_ne_m: tuple[tuple[float, float], ...] = ()) -> World:
-    """Resolve a mission's ``world`` entry: a built-in name, ``procedural:SEED``, ``town:SEED`` or a file path.
+    """Resolve a mission's ``world`` entry: a built-in name, ``procedural:SEED``, ``town:SEED``, ``osm:PATH`` or a
+    file path.
 
     ``keep_clear_ne_m`` (north, east) points are kept free of objects in generated worlds
-    (start and destination); they are ignored for files, which are taken as written.
+    (start and destination); they are ignored for real places and files, which are taken as written.
     """
     if generated_ref(ref) is not None:
         return compile_world(clear_columns(generated_spec(ref), keep_clear_ne_m or ((0.0, 0.0),), CLEAR_RADIUS_M))
+    if osm_ref(ref) is not None:
+        return osm_world(ref)
     path = Path(ref)
     if not ref.endswith((".yaml", ".yml")):
         path = BUILTIN_DIR / f"{ref}.yaml"
         if not path.exists():
             names = sorted(p.stem for p in BUILTIN_DIR.glob("*.yaml"))
             raise WorldError("world", f"unknown built-in world {ref!r} (expected one of {names}, "
-                                      "procedural:SEED, town:SEED or a path to a .yaml file)")
+                                      "procedural:SEED, town:SEED, osm:PATH or a path to a .yaml file)")
     return compile_world(load_world_spec(path))
 
 
