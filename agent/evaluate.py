@@ -49,9 +49,13 @@ def main(argv: list[str] | None = None) -> int:
                              "with, e.g. stereo depth and a GNSS error; results get the file's name as a suffix")
     parser.add_argument("--suite", metavar="FAMILY:A-B",
                         help="the held-out suite instead of --mission: generated worlds A to B of FAMILY procedural "
-                             "(one street plan) or town (plans drawn too), none in the model's training pool; "
+                             "(one street plan) or town (plans drawn too), or real places (osm:EXTRACT or "
+                             "osm:FOLDER, sim.osm), none in the model's training pool; "
                              "--addresses-per-world each, drawn with --seed; writes "
                              "OUT/suite.json and a map per world (agent.suite). --mission then gives the rules alone")
+    parser.add_argument("--first", type=int, default=None, metavar="N",
+                        help="--suite: fly only its first N episodes (the same tasks and seeds as in the whole suite: "
+                             "e.g. the first 20 over MAVLink beside the in-process run)")
     add_flag(parser)
     add_navigation_flag(parser)
     parser.add_argument("--addresses-per-world", type=int, default=4, metavar="K")
@@ -104,11 +108,16 @@ def suite_main(args) -> int:
         base = with_camera(with_sensors(resolve_mission(args.mission), sensors_of(args)), args.camera_model)
         tasks = suite.suite_tasks(base, worlds, args.addresses_per_world, args.seed,
                                   tuple(args.distance) if args.distance else suite.DEFAULT_DISTANCE_M)
+        if args.first is not None:
+            if args.first < 1:
+                raise ConfigError("first", f"must be >= 1 (got {args.first})")
+            tasks = tasks[:args.first]
         shield = shield_for(meta.task, args.collision_prevention)
         navigation = navigation_for(meta.task, args.navigation, base.camera.model)
         result, paths = suite.run_suite(net, meta, tasks, args.seed, args.over_mavlink, args.camera == "virtual",
                                         prevention=shield, navigation=navigation)
         record = {"model": str(args.model), "suite": args.suite, "addresses_per_world": args.addresses_per_world,
+                  "first": args.first,
                   "seed": args.seed, "rules": base.name, "over_mavlink": args.over_mavlink,
                   "camera": base.camera.model, "collision_prevention": as_record(shield),
                   "navigation": navigation_record(navigation),
@@ -116,7 +125,8 @@ def suite_main(args) -> int:
         if args.over_mavlink:
             for row_, reason in zip(record["rows"], result["reasons"]):
                 row_["reason"] = reason
-        out = Path(args.out or Path(args.model).parent / f"suite_{args.suite.replace(':', '_')}{camera_suffix(args)}")
+        name = args.suite.replace(":", "_").replace("/", "_").replace(",", "+")
+        out = Path(args.out or Path(args.model).parent / f"suite_{name}{camera_suffix(args)}")
         out.mkdir(parents=True, exist_ok=True)
         path = atomic_write(out / "suite.json", lambda tmp: Path(tmp).write_text(json.dumps(record, indent=1)))
         suite.world_plots(tasks, paths, result["outcome_per_episode"], out,

@@ -2,10 +2,12 @@
 
 One vehicle, one autopilot link for the service's whole life (``--connect``; by default an embedded
 ``sitl_bridge`` in the mission's world, at 1x). ``--world`` bases the vehicle in another world (a
-generated one, ``procedural:SEED`` or ``town:SEED``, or a world file): its home pad is then the street
-point nearest the world's middle that is clear from the ground up, and its fence the world's bounds
-(``sim.tasks.based_in``); ``--home LAT,LON[,ALT_M]`` puts the pad's global position (the local origin)
-elsewhere. Orders come over HTTP/JSON on loopback (``--http 127.0.0.1:8080``)::
+generated one, ``procedural:SEED`` or ``town:SEED``, a real place, ``osm:EXTRACT``, or a world file): its
+home pad is then the street point nearest the world's middle that is clear from the ground up, and its
+fence the world's bounds (``sim.tasks.based_in``); ``--home LAT,LON[,ALT_M]`` puts the pad's global
+position (the local origin) elsewhere -- but for a real place, whose home is its map's origin, so that its
+addresses and an order's latitude and longitude are the real ones. Orders come over HTTP/JSON on
+loopback (``--http 127.0.0.1:8080``)::
 
     curl -s -X POST localhost:8080/orders -d '{"address": "9 Main Street", "key": "order-0001"}'
     curl -s localhost:8080/orders          # every order, oldest first
@@ -463,8 +465,12 @@ def parse_home(text: str) -> Home:
 
 def service_mission(mission: str, world: str | None = None, home: str | None = None) -> Mission:
     """The service's base: ``mission`` (its home, pad = its start, fence and rules), based in ``world`` if given
-    and not its own (``sim.tasks.based_in``), with its home at ``home`` (``parse_home``) if given."""
+    and not its own (``sim.tasks.based_in``; a real place, ``osm:FILE``, brings its own home), with its home at
+    ``home`` (``parse_home``) if given."""
     from sim.tasks import based_in
+    from sim.world_loader import osm_ref
+    if world is not None and home is not None and osm_ref(world) is not None:
+        raise ValueError("--home: a real place's home is the origin its map is projected about (leave --home out)")
     base = resolve_mission(mission)
     if world is not None and world != base.world:
         try:
@@ -526,8 +532,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="the service's world, home, home pad (its start), fence and cruise altitude "
                         "(default %(default)s)")
     p.add_argument("--world", default=None,
-                   help="base the vehicle in this world: procedural:SEED, town:SEED or a world file (its pad: the "
-                        "street point nearest its middle; its fence: its bounds)")
+                   help="base the vehicle in this world: procedural:SEED, town:SEED, osm:EXTRACT (a real place, its "
+                        "home the map's origin) or a world file (its pad: the street point nearest its middle; its "
+                        "fence: its bounds)")
     p.add_argument("--home", default=None, metavar="LAT,LON[,ALT_M]",
                    help="the pad's global position (default the mission's home)")
     p.add_argument("--model", default=None, help="network file (default: the shipped generalist)")

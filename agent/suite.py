@@ -37,10 +37,12 @@ from sim.tasks import (
     WorldSet,
     pairs_within,
     parse_worlds,
+    place_name,
     pool_world,
     task_mission,
     world_key,
 )
+from sim.world_loader import osm_ref
 
 DEFAULT_DISTANCE_M = TaskPool().distance_m
 
@@ -143,7 +145,7 @@ def suite_result(tasks: list[Mission], result: dict, paths, seed: int) -> dict:
                          **{k: v for k, v in counts.items() if k not in OUTCOMES}},
             "mean_return": float(np.mean(result["returns"])),
             "spl": spl(success, shortest, flown), "episodes": len(tasks),
-            "worlds": sorted({t.world for t in tasks}, key=lambda w: int(w.split(":")[1])),
+            "worlds": list(dict.fromkeys(t.world for t in tasks)),
             "mean_shortest_path_m": float(np.mean(finite)) if finite else None,
             "rows": rows}
 
@@ -173,6 +175,11 @@ def run_suite(net, meta: ModelMeta, tasks: list[Mission], seed: int, over_mavlin
     return result, paths
 
 
+def file_name(ref: str) -> str:
+    """A world's name as a file name: ``procedural_12``, ``osm_krems`` (a real place by its extract's name)."""
+    return f"osm_{place_name(ref)}" if osm_ref(ref) is not None else ref.replace(":", "_")
+
+
 def world_plots(tasks: list[Mission], paths, outcomes, out_dir: Path, title: str) -> list[Path]:
     """One map per world: its addresses, each episode's start, destination and path, coloured by outcome."""
     from sim.draw import map_figure, save
@@ -189,5 +196,5 @@ def world_plots(tasks: list[Mission], paths, outcomes, out_dir: Path, title: str
         ok = sum(outcomes[j] == "success" for j in idx)
         fig = map_figure(load_mission_world(first), first, points, paths=[paths[j] for j in idx],
                          outcomes=[outcomes[j] for j in idx], title=f"{title}: {world}, {ok}/{len(idx)} delivered")
-        written.append(save(fig, out_dir / f"{world.replace(':', '_')}.png"))
+        written.append(save(fig, out_dir / f"{file_name(world)}.png"))
     return written

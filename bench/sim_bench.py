@@ -26,6 +26,8 @@ What it measures (on the built-in ``neighborhood`` world but for 4, numba limite
 5. Self-checks of our renderer: ``render_depth`` against a brute-force caster that tests every
    pixel against every primitive with the same ``ray_hit`` (catches culling errors), and cable
    pixels whose hit point lies far outside the widened cable (catches phantom cables).
+6. ``render_depth`` frames/s at batch 64 in a real place (``--osm``, an OpenStreetMap extract, ``sim.osm``), from
+   random poses over its bounds, beside the built-in world's, and their ratio.
 
 Timings are wall-clock; the CPU time that other processes took during the run is printed, since
 a busy machine (2 threads here) lowers every figure, batch 1 most.
@@ -54,6 +56,7 @@ from machine import LoadMeter, best_rate  # noqa: E402  (bench/machine.py, next 
 from sim.camera import CABLE_WIDEN_PX, CameraModel, render_depth  # noqa: E402
 from sim.env import DeliveryVecEnv  # noqa: E402
 from sim.geometry import nearest_obstacle, ray_hit  # noqa: E402
+from sim.tasks import world_bounds  # noqa: E402
 from sim.world import (  # noqa: E402
     BOX,
     CAPSULE,
@@ -89,12 +92,14 @@ GROUND_ID, NO_HIT_ID = -1, -2
 # ---------------------------------------------------------------------------------------------
 
 
-def random_poses(world: World, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """n camera poses in the geofence box, outside every primitive: (pos_ned (n, 3), yaw_rad (n,))."""
+def random_poses(world: World, n: int, rng: np.random.Generator, box_ne=None) -> tuple[np.ndarray, np.ndarray]:
+    """n camera poses in the geofence box (or ``box_ne``, (north_min, east_min, north_max, east_max)), outside every
+    primitive: (pos_ned (n, 3), yaw_rad (n,))."""
+    north, east = (NORTH_RANGE_M, EAST_RANGE_M) if box_ne is None else (box_ne[0::2], box_ne[1::2])
     pos_ned = np.empty((n, 3))
     filled = 0
     while filled < n:
-        cand = np.column_stack([rng.uniform(*NORTH_RANGE_M, size=n), rng.uniform(*EAST_RANGE_M, size=n),
+        cand = np.column_stack([rng.uniform(*north, size=n), rng.uniform(*east, size=n),
                                 rng.uniform(*Z_RANGE_NED_M, size=n)])
         for p in cand:
             if nearest_obstacle(world.kind, world.params, p[0], p[1], p[2])[0] > 0.0:
@@ -504,6 +509,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="short timings for a smoke run (~10 s)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the camera poses and the actions")
     parser.add_argument("--worst", type=int, default=4, help="how many pixels of each kind of disagreement to list")
+    parser.add_argument("--osm", type=Path, default=REPO_ROOT / "bench/places/validation/krems-ost.osm.gz",
+                        help="the real place of figure 6 (an OpenStreetMap extract; default %(default)s)")
     args = parser.parse_args()
     min_s, repeats = (0.15, 2) if args.quick else (1.0, 3)
     threads = numba.get_num_threads()
@@ -531,6 +538,15 @@ def main() -> None:
     print(f"depth fps      b=64   {_fmt_rate(fps)} frames/s  ({BUILDINGS} L/U-shaped buildings, {built_up.size} "
           f"triangular prisms; {fps / result['depth_fps_b64']:.2f} x the built-in world's)")
 
+    place = load_world(f"osm:{args.osm}")
+    fps = bench_depth(place, camera, 64, random_poses(place, POSE_POOL, np.random.default_rng(args.seed),
+                                                      world_bounds(place)), min_s, repeats)
+    result.update(depth_fps_b64_osm=fps, osm=str(args.osm), osm_primitives=place.size,
+                  depth_fps_b64_osm_vs_builtin=fps / result["depth_fps_b64"])
+    print(f"depth fps      b=64   {_fmt_rate(fps)} frames/s  (real place {Path(args.osm).name}: "
+          f"{len(place.spec.buildings)} buildings, {place.size} primitives; {fps / result['depth_fps_b64']:.2f} x "
+          "the built-in world's)")
+
     for key, n, state in (("env_sps_b1", 1, "jnn3d"), ("env_sps_b64", 64, "jnn3d"), ("env_sps_b64_cnn", 64, "cnn")):
         sps = bench_env(n, state, min_s, repeats, seed=args.seed)
         result[key] = sps
@@ -557,6 +573,7 @@ def main() -> None:
               (f"ours/pybullet depth fps b={PEER_BATCH}, cast only", result["ratio_vs_pybullet_cast_only"]),
               ("depth fps b=256 / b=1", result["depth_fps_b256"] / result["depth_fps_b1"]),
               (f"depth fps b=64, {BUILDINGS} buildings / built-in world", result["depth_fps_b64_buildings_vs_builtin"]),
+              ("depth fps b=64, real place / built-in world", result["depth_fps_b64_osm_vs_builtin"]),
               ("env steps/s N=64 / N=1 (jnn3d)", result["env_sps_b64"] / result["env_sps_b1"]),
               ("env steps/s jnn3d / cnn (N=64)", result["env_sps_b64"] / result["env_sps_b64_cnn"])]
     for name, ratio in ratios:

@@ -145,6 +145,10 @@ def map_figure(world: World, mission=None, points=None, paths=(), outcomes=None,
     if addresses:
         handles.append(plt.Line2D([], [], marker="o", color="#1f5fbf", ls="", ms=3.5, label="address (number)"))
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    if world.spec.source:  # a real place's map says whose it is (OpenStreetMap's licence asks it)
+        ax.annotate(world.spec.source, (1.0, 0.0), xycoords="axes fraction", xytext=(-3, 3),
+                    textcoords="offset points", ha="right", va="bottom", fontsize=7, color="#333333",
+                    bbox={"boxstyle": "square,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.8})
     if depth is not None:
         draw_depth(fig.add_subplot(grid[1]), depth, "depth at the start pose (m)",
                    vmax=mission.depth_max_m if mission is not None else None)

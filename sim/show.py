@@ -5,7 +5,8 @@ destinations D1-D3 and the mission's own), optionally a trajectory (CSV with ``n
 columns, e.g. a flight log), and the depth band the camera sees at the start pose.
 ``--addresses`` lists the world's addresses instead (the names a mission's ``destination: {address:}``
 takes). ``--world`` draws (or lists) another world with the mission's rules: a generated one
-(``town:SEED``, ``procedural:SEED``) framed by its bounds plus 5 m, the fence a task there would have.
+(``town:SEED``, ``procedural:SEED``) framed by its bounds plus 5 m, the fence a task there would have; a
+real place (``osm:FILE``, ``sim.osm``) so too, from its home pad, its map credited to OpenStreetMap.
 """
 
 from __future__ import annotations
@@ -67,8 +68,10 @@ def in_world(mission, world_ref: str):
     import dataclasses
 
     from sim.mission import Geofence
-    from sim.tasks import TaskPool, world_bounds
-    from sim.world_loader import generated_ref
+    from sim.tasks import TaskPool, based_in, world_bounds
+    from sim.world_loader import generated_ref, osm_ref
+    if osm_ref(world_ref) is not None:
+        return based_in(mission, world_ref)
     mission = dataclasses.replace(mission, world=world_ref)
     if generated_ref(world_ref) is not None:
         n0, e0, n1, e1 = world_bounds(load_world(world_ref))
@@ -83,9 +86,14 @@ def address_lines(mission_path: str, world_ref: str | None = None) -> list[str]:
     mission = resolve_mission(mission_path)
     world = load_world(world_ref or mission.world)
     lines = [f"{a.name:<24} north {a.north_m:8.2f}  east {a.east_m:8.2f}" for a in addresses_of(world)]
-    missing = len(world.spec.houses) - len(addresses_of(world))
+    houses = sum(1 for a in addresses_of(world) if a.house >= 0)
+    missing = len(world.spec.houses) - houses
+    buildings = len(world.spec.buildings) - (len(addresses_of(world)) - houses)
     return lines + [f"{world.name}: {len(addresses_of(world))} addresses"
-                    + (f" ({missing} houses without a clear approach)" if missing else "")]
+                    + (f" ({missing} houses without a clear approach)" if missing else "")
+                    + (f" ({buildings} of {len(world.spec.buildings)} buildings without an address or a clear "
+                       "approach)" if world.spec.buildings else "")
+                    + (f"; map {world.spec.source}" if world.spec.source else "")]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -96,7 +104,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="CSV with north_m,east_m columns (repeatable)")
     parser.add_argument("--addresses", action="store_true", help="list the world's addresses instead of drawing")
     parser.add_argument("--world", default=None,
-                        help="another world than the mission's (neighborhood, procedural:SEED, town:SEED, a file)")
+                        help="another world than the mission's (neighborhood, procedural:SEED, town:SEED, "
+                             "osm:EXTRACT, a file)")
     args = parser.parse_args(argv)
     try:
         if args.addresses:

@@ -29,7 +29,7 @@ import numpy as np
 from sim.addresses import Address, addresses_of
 from sim.config import ConfigError
 from sim.geometry import nearest_obstacle, segment_clearance
-from sim.mission import Destination, Geofence, Mission, Start
+from sim.mission import Destination, Geofence, Home, Mission, Start
 from sim.world import World, compile_world, footprint_corners_ne
 from sim.world_loader import (
     GENERATED,
@@ -310,13 +310,16 @@ def task_in_world(base: Mission, ref: str, pool: TaskPool, rng: np.random.Genera
 def task_mission(base: Mission, ref: str, pw: PoolWorld, start_ne, yaw_deg: float, address: Address,
                  fence_margin_m: float) -> Mission:
     """``base`` flying from ``start_ne`` (north, east) with heading ``yaw_deg`` to ``address`` in generated world
-    ``ref``, inside the world's bounds widened by ``fence_margin_m``."""
+    ``ref``, inside the world's bounds widened by ``fence_margin_m``; in a real place, its home the place's origin
+    (``sim.osm``: so latitudes and longitudes are the real ones)."""
     n0, e0, n1, e1 = pw.bounds_ne
     m = fence_margin_m
     fence = Geofence(north_min_m=n0 - m, north_max_m=n1 + m, east_min_m=e0 - m, east_max_m=e1 + m,
                      alt_min_m=base.geofence.alt_min_m, alt_max_m=base.geofence.alt_max_m)
+    origin = pw.world.spec.origin_deg
+    home = base.home if origin is None else Home(origin[0], origin[1], base.home.alt_m)
     mission = dataclasses.replace(
-        base, name=f"{ref} {address.name}", world=ref,
+        base, name=f"{ref} {address.name}", world=ref, home=home,
         start=Start(float(start_ne[0]), float(start_ne[1]), round(yaw_deg, 3)),
         destination=Destination(address.north_m, address.east_m, address.name), geofence=fence)
     mission.validate()

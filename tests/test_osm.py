@@ -14,6 +14,7 @@ import gzip
 import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from types import SimpleNamespace
 
 import numba as nb
 import numpy as np
@@ -427,3 +428,31 @@ def test_an_osm_world_in_a_mission_with_a_bad_extract_names_the_mission_and_the_
     with pytest.raises(MissionError) as e:
         load_mission(mission)
     assert "m.yaml" in str(e.value) and "broken.osm" in str(e.value)
+
+
+# ---------------------------------------------------------------------------------------------
+# Real places in suites and pools
+# ---------------------------------------------------------------------------------------------
+
+
+def test_a_folder_of_extracts_is_a_suite_of_real_places_and_one_in_the_pool_is_refused():
+    from agent.suite import check_held_out, suite_tasks
+    from sim.config import ConfigError
+    from sim.mission_loader import resolve_mission
+    from sim.tasks import parse_worlds
+    worlds = parse_worlds(f"osm:{DATA}")
+    assert [r.split("/")[-1] for r in worlds.refs] == ["aberdeen.osm.gz", "kirchberg.osm", "west-oakland.osm.bz2"]
+    with pytest.raises(ConfigError, match="no such file or folder"):
+        parse_worlds("osm:nowhere/at/all.osm")
+    with pytest.raises(ConfigError, match="named twice"):
+        parse_worlds(f"osm:{KIRCHBERG},osm:{KIRCHBERG}")
+    base = resolve_mission("D1")
+    kirchberg = parse_worlds(f"osm:{KIRCHBERG}")
+    tasks = suite_tasks(base, kirchberg, 3, seed=5)
+    again = suite_tasks(base, parse_worlds(f"procedural:0,osm:{KIRCHBERG}"), 3, seed=5)[3:]
+    assert tasks == again  # a place's tasks do not depend on what else the suite holds
+    for t in tasks:
+        assert (t.home.lat_deg, t.home.lon_deg) == (48.136, 10.0695) and t.destination.address
+    meta = SimpleNamespace(config={"tasks": {"worlds": f"procedural:0-9,osm:{KIRCHBERG}"}})  # what it reads of a model
+    with pytest.raises(ConfigError, match="kirchberg.osm is in the model's training pool"):
+        check_held_out(kirchberg, meta, "the model")

@@ -180,6 +180,44 @@ def test_a_service_based_in_another_world_and_home_delivers_to_a_point_given_by_
     assert "--home" in bad.stderr and "lat_deg" in bad.stderr, bad.stderr
 
 
+REAL_PLACE = "osm:tests/data/osm/kirchberg.osm"
+REAL_ADDRESSES = ("7 Haydnstraße", "6 Haydnstraße", "4 Haydnstraße")
+"""Three addresses of a real place (``tests/data/osm``) 12-26 m from its pad."""
+
+
+def test_a_service_in_a_real_place_delivers_three_orders_by_its_addresses(tmp_path):
+    """``--world osm:EXTRACT``: the vehicle is based on the real place's pad, its home the map's origin, and three
+    orders given by the extract's own addresses (one by latitude and longitude, as a shop's system would give it)
+    are delivered and flown home; ``--home`` elsewhere is refused."""
+    from agent.serve import service_mission
+    from sim.addresses import address_named
+    from sim.geodesy import MapProjection
+    from sim.world_loader import load_mission_world
+    base = service_mission("missions/D1.yaml", REAL_PLACE)
+    assert (base.home.lat_deg, base.home.lon_deg) == (48.136, 10.0695)
+    third = address_named(load_mission_world(base), REAL_ADDRESSES[2])
+    lat, lon = MapProjection(48.136, 10.0695).reproject(third.north_m, third.east_m)
+    svc = Service("--world", REAL_PLACE, "--speed", "max", "--no-noise", out=tmp_path)
+    try:
+        for address in REAL_ADDRESSES[:2]:
+            status, order = svc.call("POST", "/orders", {"address": address.lower()})
+            assert status == 201 and order["address"] == address, order
+        status, order = svc.call("POST", "/orders", {"lat_deg": lat, "lon_deg": lon})
+        assert status == 201 and abs(order["north_m"] - third.north_m) < 0.01, order
+        status, refused = svc.call("POST", "/orders", {"address": "12 Goethestraße"})  # its outline is cut open
+        assert status == 422 and "9 Goethestraße" in refused["error"], refused  # five it has
+        svc.wait_for(lambda: all(o["state"] == RETURNED for o in svc.orders()), 600.0, "three deliveries and returns")
+        orders = svc.orders()
+    finally:
+        svc.stop()
+    for o in orders:
+        record = json.loads((Path(o["record"]) / "delivery" / "result.json").read_text())
+        assert record["outcome"] == "success", (o, record)
+    bad = subprocess.run([sys.executable, "-m", "agent.serve", "--world", REAL_PLACE, "--home", "47.0,8.0",
+                          "--out", str(tmp_path / "bad")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--home" in bad.stderr and "real place" in bad.stderr, bad.stderr
+
+
 def test_a_service_killed_during_a_delivery_marks_it_and_goes_on_with_the_queue(tmp_path):
     """agent.serve against ``sitl_bridge serve`` (an autopilot that outlives its companion, as a PX4 does; in
     lockstep, which lets the clock run on 1 s after a companion stops answering), killed with SIGKILL while the
