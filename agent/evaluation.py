@@ -80,7 +80,8 @@ def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, 
         done = np.zeros(n, dtype=bool)
         result = [None] * n
         guides = None if navigation is None else [
-            Navigator(env.observer.fence_ned[i], env.judge.goal_ned[i], env.camera, navigation) for i in range(n)]
+            Navigator(env.observer.fence_ned[i], env.judge.goal_ned[i], env.camera, navigation, env.missions[i].world)
+            for i in range(n)]
         while not done.all():
             allowed = (None if prevention is None else
                        allowed_actions(obs, meta.task, env.camera, env.mission.goal_radius_m, prevention))

@@ -17,10 +17,19 @@ waypoint). The plan keeps ``fence_margin_m`` inside the fence where a way does. 
 clear of what was seen, or no way is left, the goal is shown. A cell is marked once ``confirm_frames`` frames
 have shown it; with a stereo camera (``STEREO``) two, nearer than 10 m: its depth errs by metres far off.
 
+In a real place (a world read from a map, ``sim.osm``) the drone has one more thing a real delivery drone
+has: the map. With ``use_map`` the navigator starts the flight with the map's buildings marked -- their
+footprints at flight level, the part of an OpenStreetMap extract that is mapped nearly everywhere; trees,
+poles, lines and fences are left to the camera, as a map holds them patchily -- and plans from the first
+decision: a real street plan's way round a block is long, and found by waiting for a stall only after the
+time it takes (docs/RESULTS.md, "Real places"). In a drawn world nothing changes.
+
 It reads only what a real drone has: its depth frames, its own position and heading, the goal and the
-fence, so ``agent.evaluation`` (in-process and the suite) and ``agent.flight.pilot.Pilot`` (over MAVLink) show the
-same waypoints; nothing of it is asked of the autopilot. The settings were chosen on validation worlds
-(procedural:5000-5099 and town:5000-5099, never trained on, not in the held-out suites; docs/RESULTS.md).
+fence (and a real place's map), so ``agent.evaluation`` (in-process and the suite) and
+``agent.flight.pilot.Pilot`` (over MAVLink) show the same waypoints; nothing of it is asked of the
+autopilot. The settings were chosen on validation worlds (procedural:5000-5099 and town:5000-5099, never
+trained on, not in the held-out suites; the map on the validation places, ``bench/places/validation``;
+docs/RESULTS.md).
 The goal's offset lives
 in the scalars of ``jnn3d`` alone (``jnn2d`` and ``cnn`` draw the bearing into every stacked image), and
 the turns are the horizontal actions', so it guides ``jnn3d`` policies with the horizontal actions (the
@@ -30,6 +39,7 @@ generalist). Moving traffic leaves marks where it was seen.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -38,7 +48,7 @@ import numpy as np
 from sim.actions import HORIZONTAL_ACTION_NAMES
 from sim.camera import CameraModel
 from sim.observe import SCALAR_NAMES, build_scalars, newest_depth_m, relative_bearing
-from sim.planner import astar_grid, grid_visible, taut_corners
+from sim.planner import astar_grid, grid_visible, occupancy, taut_corners
 from sim.task import TaskSpec
 
 LEFT, RIGHT = HORIZONTAL_ACTION_NAMES.index("left"), HORIZONTAL_ACTION_NAMES.index("right")
@@ -71,9 +81,14 @@ class Navigation:
     (0: from the first); until then the policy sees the goal."""
     progress_m: float = 2.0
     """... metres nearer the goal than the drone has been before."""
+    use_map: bool = True
+    """In a real place, start with its map's buildings marked and plan from the first decision (module docstring)."""
+    map_turn_deg: float = 30.0
+    """``turn_deg`` in a flight that started with a map: the way is planned from take-off, and the drone turns to
+    face its waypoint sooner (chosen on the validation places)."""
 
     def __post_init__(self) -> None:
-        for name in ("cell_m", "band_m", "range_m", "lead_m", "turn_deg"):
+        for name in ("cell_m", "band_m", "range_m", "lead_m", "turn_deg", "map_turn_deg"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
         if not (isinstance(self.confirm_frames, int) and 1 <= self.confirm_frames <= 255):
@@ -108,8 +123,9 @@ class Navigator:
     ``allowed`` the actions the navigator lets it take."""
 
     def __init__(self, fence_ned: np.ndarray, goal_ned: np.ndarray, camera: CameraModel,
-                 navigation: Navigation = Navigation()):
-        """``fence_ned`` (6,) the fence box (``Geofence.box_ned``); ``goal_ned`` (3,) the goal (at cruise altitude)."""
+                 navigation: Navigation = Navigation(), world: str | None = None):
+        """``fence_ned`` (6,) the fence box (``Geofence.box_ned``); ``goal_ned`` (3,) the goal (at cruise altitude);
+        ``world`` the mission's world entry (a real place's map is read from it where ``use_map``)."""
         self.nav, self.camera = navigation, camera
         self.goal_ned = np.asarray(goal_ned, dtype=np.float64).copy()
         f = np.asarray(fence_ned, dtype=np.float64)
@@ -136,10 +152,32 @@ class Navigator:
         self.best_m, self.since_best = math.inf, 0
         self.engaged = navigation.patience_steps == 0
         """Whether the navigator has taken over (it keeps it for the episode)."""
+        self.mapped = False
+        """Whether the flight started with a real place's map (``use_map``)."""
+        if navigation.use_map and world is not None:
+            self._start_with_map(world, -float(self.goal_ned[2]))
         self.waypoint_ne: np.ndarray | None = None
         """The waypoint shown at the last update, north/east m (None: the goal itself)."""
         self.turn: int | None = None
         """The turn the drone is held to at the last update (``sim.actions.HORIZONTAL_ACTION_NAMES``), or None."""
+
+    def _start_with_map(self, world: str, alt_m: float) -> None:
+        """Mark the buildings of the real place ``world`` at ``alt_m`` and take over from the first decision (nothing
+        for a world that is not a real place)."""
+        known = map_cells(world, alt_m, self.n0, self.e0, self.shape, self.nav.cell_m)
+        if known is None:
+            return
+        i, j = np.nonzero(known)
+        self.seen[i, j] = True
+        self._grow(i, j)
+        self.engaged = self.mapped = True
+
+    def _grow(self, i: np.ndarray, j: np.ndarray) -> None:
+        """Block the cells within ``inflate_m`` of the cells (i, j)."""
+        gi = (i[:, None] + self._disc[0][None, :]).ravel()
+        gj = (j[:, None] + self._disc[1][None, :]).ravel()
+        ok = (gi >= 0) & (gj >= 0) & (gi < self.shape[0]) & (gj < self.shape[1])
+        self.blocked[gi[ok], gj[ok]] = True
 
     def cell(self, north_m: float, east_m: float) -> tuple[int, int]:
         c = self.nav.cell_m
@@ -176,10 +214,7 @@ class Navigator:
             if i.size == 0:
                 return
         self.seen[i, j] = True
-        gi = (i[:, None] + self._disc[0][None, :]).ravel()
-        gj = (j[:, None] + self._disc[1][None, :]).ravel()
-        ok = (gi >= 0) & (gj >= 0) & (gi < self.shape[0]) & (gj < self.shape[1])
-        self.blocked[gi[ok], gj[ok]] = True
+        self._grow(i, j)
 
     def plan(self, pos_ned: np.ndarray) -> np.ndarray | None:
         """The waypoint to show from ``pos_ned`` (3,), north/east m, or None for the goal itself. The fence's margin is
@@ -247,9 +282,27 @@ class Navigator:
         if self.waypoint_ne is None:
             return self.goal_ned
         bearing = float(relative_bearing(pos[None], np.array([yaw_rad]), self.waypoint_ne[None])[0])
-        if abs(bearing) > math.radians(self.nav.turn_deg):
+        if abs(bearing) > math.radians(self.nav.map_turn_deg if self.mapped else self.nav.turn_deg):
             self.turn = RIGHT if bearing > 0 else LEFT
         return np.array([self.waypoint_ne[0], self.waypoint_ne[1], self.goal_ned[2]])
+
+
+@functools.lru_cache(maxsize=256)
+def map_cells(world: str, alt_m: float, n0: float, e0: float, shape: tuple[int, int], cell_m: float
+              ) -> np.ndarray | None:
+    """(H, W) bool, read-only: the cells of the grid at (``n0``, ``e0``) that the buildings of the real place
+    ``world`` (``osm:EXTRACT``) cover at ``alt_m`` (a cell whose centre lies within half its diagonal of a wall);
+    None for any other world. Made once per world and grid."""
+    from sim.world import WorldSpec, compile_world
+    from sim.world_loader import load_world, osm_ref
+    if osm_ref(world) is None:
+        return None
+    spec = load_world(world).spec
+    buildings = compile_world(WorldSpec(name=f"{spec.name} buildings", buildings=spec.buildings))
+    box = (n0, e0, n0 + shape[0] * cell_m, e0 + shape[1] * cell_m)
+    grid = occupancy(buildings, alt_m, box, cell_m * math.sqrt(0.5), cell_m).blocked[:shape[0], :shape[1]]
+    grid.flags.writeable = False
+    return grid
 
 
 STEREO = Navigation(range_m=10.0, confirm_frames=2)

@@ -351,6 +351,25 @@ def test_depth_in_a_real_place_matches_a_ray_march_through_its_footprints(loaded
     assert np.mean(got < cam.max_range_m - 0.5) > 0.2
 
 
+def test_inside_a_real_building_is_a_collision_and_outside_is_not_against_point_in_polygon(loaded):
+    """The collision check (``nearest_obstacle``: < 0 inside) against the crossing number over each building's outline
+    and courtyards, at random points around Marischal College and its neighbours, at and above their roofs."""
+    spec, _ = loaded[ABERDEEN.name]
+    college = next(b for b in spec.buildings if b.holes_m)
+    centre = np.asarray(college.holes_m[0]).mean(axis=0)
+    near = [b for b in spec.buildings if np.min(np.hypot(*(np.asarray(b.footprint_m) - centre).T)) < 80.0]
+    world = compile_world(type(spec)(name="near", buildings=tuple(near)))
+    rng = np.random.default_rng(6)
+    inside = 0
+    for n, e, alt in zip(*(centre + rng.uniform(-70.0, 70.0, size=(3000, 2))).T, rng.uniform(0.5, 12.0, 3000)):
+        truth = any(_inside(b.footprint_m, n, e) and not any(_inside(h, n, e) for h in b.holes_m)
+                    and b.min_height_m < alt < b.height_m for b in near)
+        d = nearest_obstacle(world.kind, world.params, n, e, -alt)[0]
+        assert (d < 0.0) == truth or abs(d) < 1e-6, (n, e, alt, d)
+        inside += truth
+    assert 300 < inside < 2700
+
+
 # ---------------------------------------------------------------------------------------------
 # Bad input
 # ---------------------------------------------------------------------------------------------
@@ -456,3 +475,79 @@ def test_a_folder_of_extracts_is_a_suite_of_real_places_and_one_in_the_pool_is_r
     meta = SimpleNamespace(config={"tasks": {"worlds": f"procedural:0-9,osm:{KIRCHBERG}"}})  # what it reads of a model
     with pytest.raises(ConfigError, match="kirchberg.osm is in the model's training pool"):
         check_held_out(kirchberg, meta, "the model")
+
+
+# ---------------------------------------------------------------------------------------------
+# The navigator with a real place's map
+# ---------------------------------------------------------------------------------------------
+
+
+def test_in_a_real_place_the_navigator_starts_with_its_buildings_and_plans_round_them(tmp_path):
+    from agent.navigator import Navigation, Navigator, map_cells
+    mission = tmp_path / "m.yaml"
+    mission.write_text(f"name: x\nworld: osm:{KIRCHBERG}\ndestination: {{address: 20 Schwendier Weg}}\n")
+    m = load_mission(mission)
+    spec = load_world(m.world).spec
+    buildings = compile_world(type(spec)(name="buildings", buildings=spec.buildings))  # the map's part of the world
+    fence = m.geofence.box_ned()
+    goal = np.array([m.destination.north_m, m.destination.east_m, -m.cruise_alt_m])
+    nav = Navigator(fence, goal, CameraModel(), Navigation(), m.world)
+    assert nav.mapped and nav.engaged
+    # every cell whose centre stands in a building at 5 m is marked, and no cell 2 m or more from one
+    n = nav.n0 + (np.arange(nav.shape[0]) + 0.5)
+    e = nav.e0 + (np.arange(nav.shape[1]) + 0.5)
+    rng = np.random.default_rng(1)
+    inside = outside = 0
+    for i, j in zip(rng.integers(0, nav.shape[0], 3000), rng.integers(0, nav.shape[1], 3000)):
+        d = nearest_obstacle(buildings.kind, buildings.params, n[i], e[j], -5.0)[0]
+        if any(_inside(b.footprint_m, n[i], e[j]) and b.height_m > 5.0 for b in spec.buildings):
+            assert nav.seen[i, j], (i, j)
+            inside += 1
+        elif d > 2.0:
+            assert not nav.seen[i, j], (i, j, d)
+            outside += 1
+    assert inside > 50 and outside > 1000
+    # from the pad the line to the goal crosses buildings: the first decision already shows a way round them
+    start = np.array([m.start.north_m, m.start.east_m, -m.cruise_alt_m])
+    nav.update(np.full((CameraModel().band_rows, CameraModel().width), 20.0), start, 0.0)
+    assert nav.waypoint_ne is not None
+    assert map_cells("procedural:3", 5.0, nav.n0, nav.e0, nav.shape, 1.0) is None
+    drawn = Navigator(fence, goal, CameraModel(), Navigation(), "procedural:3")
+    assert not drawn.mapped and not drawn.engaged  # a drawn world: as before, no map
+    blind = Navigator(fence, goal, CameraModel(), Navigation(use_map=False), m.world)
+    assert not blind.mapped and not blind.seen.any()
+
+
+def test_the_flight_code_navigates_a_real_place_with_its_map_as_the_environment_does():
+    """In a real place the Pilot (agent.fly's decisions) starts with the map as agent.evaluate's navigator does, and
+    takes, step by step, the action agent.evaluate takes."""
+    import torch  # noqa: F401  (the network)
+
+    from agent.checkpoint import load_model
+    from agent.evaluation import guided
+    from agent.flight.pilot import Pilot
+    from agent.navigator import Navigation, Navigator
+    from agent.policy import greedy_actions
+    from agent.shield import CollisionPrevention, allowed_actions
+    from agent.testing.lockstep import pilot_beside_env
+    from sim.env import DeliveryVecEnv
+    from sim.mission_loader import resolve_mission
+    from sim.tasks import TaskPool
+    net, meta = load_model(Path(__file__).resolve().parents[1] / "models" / "generalist" / "last.pt")
+    shield, navigation = CollisionPrevention(), Navigation()
+    navigated = 0
+    for seed in (2, 5):
+        task = TaskPool(worlds=f"osm:{KIRCHBERG}").draw(resolve_mission("D1"), np.random.default_rng(seed))
+        env = DeliveryVecEnv(1, task, meta.task, noise=False)
+        pilot = Pilot(env.mission, net, meta.task, prevention=shield, navigation=navigation)
+        mine = [Navigator(env.observer.fence_ned[0], env.judge.goal_ned[0], env.camera, navigation, env.mission.world)]
+        assert pilot.navigator.mapped and mine[0].mapped
+
+        def guided_greedy(env, obs, info, mine=mine) -> int:
+            allowed = allowed_actions(obs, meta.task, env.camera, env.mission.goal_radius_m, shield)
+            shown, steer = guided(obs, meta.task, env, mine, info["yaw_rad"], np.zeros(1, dtype=bool))
+            return int(greedy_actions(net, shown, allowed & steer)[0])
+        flown, expected = pilot_beside_env(env, pilot, seed, 120, guided_greedy)
+        assert flown == expected
+        navigated += pilot.navigated
+    assert navigated > 0

@@ -35,7 +35,8 @@ class Pilot:
         self.decoder = ActionDecoder(task.actions, 1, mission.step_s, mission.cruise_alt_m, loop)
         self.judge = Judge(mission, 1)
         self.navigator = (None if navigation is None else
-                          Navigator(self.observer.fence_ned[0], self.judge.goal_ned[0], camera, navigation))
+                          Navigator(self.observer.fence_ned[0], self.judge.goal_ned[0], camera, navigation,
+                                    mission.world))
         self.steps = 0
         self.episode_return = 0.0
         self.setpoint = self.decoder.current()
