@@ -67,9 +67,10 @@ def draw_world(ax, world: World, fence=None, alt_m: float | None = None) -> None
             ax.add_patch(patches.Ellipse((p[1], p[0]), 2 * p[4], 2 * p[3], color=color, alpha=0.55, lw=0))
         elif k == CAPSULE:
             ax.plot([p[1], p[4]], [p[0], p[3]], color=color, lw=0.8)
-        elif k == TRIPRISM:  # a piece of a building: filled without edges, the outline drawn below
+        elif k == TRIPRISM:  # a piece of a building: filled, its edge in its own colour (no seams between the
+            # pieces), the outline drawn below
             ax.add_patch(patches.Polygon(np.array([[p[1], p[0]], [p[3], p[2]], [p[5], p[4]]]), closed=True,
-                                         color=color, lw=0, alpha=0.9))
+                                         fc=color, ec=color, lw=0.3))
     for b in world.spec.buildings:  # their outlines (a footprint's triangles are not walls)
         if alt_m is None or b.min_height_m <= alt_m <= b.height_m:
             outline = np.asarray(b.footprint_m, float)[:, ::-1]
