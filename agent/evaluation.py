@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.checkpoint import ModelMeta, atomic_write
-from agent.navigator import Navigation, Navigator, guide
+from agent.navigator import Navigation, Navigator, guide, steered
 from agent.navigator import as_record as navigation_record
 from agent.policy import greedy_actions
 from agent.shield import CollisionPrevention, allowed_actions, as_record
@@ -88,7 +88,7 @@ def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, 
             shown = obs
             if guides is not None:
                 shown, steer = guided(obs, meta.task, env, guides, info["yaw_rad"], done)
-                allowed = steer if allowed is None else allowed & steer
+                allowed = steered(allowed, steer)
             obs, _, term, trunc, info = env.step(greedy_actions(net, shown, allowed))
             for i in np.flatnonzero(~done):
                 track[i].append(info["pos_ned"][i].copy())

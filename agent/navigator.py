@@ -22,7 +22,10 @@ has: the map. With ``use_map`` the navigator starts the flight with the map's bu
 footprints at flight level, the part of an OpenStreetMap extract that is mapped nearly everywhere; trees,
 poles, lines and fences are left to the camera, as a map holds them patchily -- and plans from the first
 decision: a real street plan's way round a block is long, and found by waiting for a stall only after the
-time it takes (docs/RESULTS.md, "Real places"). In a drawn world nothing changes.
+time it takes. There the drone turns to face its waypoint past ``map_turn_deg`` and, once it makes no
+progress (``map_press_steps``), flies forward toward a waypoint it faces where the shield lets it: with the
+way known, a network that turns away from what it sees ahead only stalls (docs/RESULTS.md, "Real places").
+In a drawn world nothing changes.
 
 It reads only what a real drone has: its depth frames, its own position and heading, the goal and the
 fence (and a real place's map), so ``agent.evaluation`` (in-process and the suite) and
@@ -52,6 +55,7 @@ from sim.planner import astar_grid, grid_visible, occupancy, taut_corners
 from sim.task import TaskSpec
 
 LEFT, RIGHT = HORIZONTAL_ACTION_NAMES.index("left"), HORIZONTAL_ACTION_NAMES.index("right")
+FORWARD = HORIZONTAL_ACTION_NAMES.index("forward")
 
 
 @dataclass(frozen=True)
@@ -86,6 +90,10 @@ class Navigation:
     map_turn_deg: float = 30.0
     """``turn_deg`` in a flight that started with a map: the way is planned from take-off, and the drone turns to
     face its waypoint sooner (chosen on the validation places)."""
+    map_press_steps: int = 1
+    """In a flight that started with a map, after this many decisions without progress the drone flies forward
+    while its waypoint lies within ``map_turn_deg`` of its heading, where the shield lets it (0: never; chosen on
+    the validation places: with the way known, a network that turns away from what it sees ahead stalls)."""
 
     def __post_init__(self) -> None:
         for name in ("cell_m", "band_m", "range_m", "lead_m", "turn_deg", "map_turn_deg"):
@@ -93,6 +101,8 @@ class Navigation:
                 raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
         if not (isinstance(self.confirm_frames, int) and 1 <= self.confirm_frames <= 255):
             raise ValueError(f"confirm_frames must be an integer in [1, 255] (got {self.confirm_frames!r})")
+        if not (isinstance(self.map_press_steps, int) and self.map_press_steps >= 0):
+            raise ValueError(f"map_press_steps must be an integer >= 0 (got {self.map_press_steps!r})")
         if not (isinstance(self.patience_steps, int) and self.patience_steps >= 0):
             raise ValueError(f"patience_steps must be an integer >= 0 (got {self.patience_steps!r})")
         if not self.progress_m >= 0.0:
@@ -159,7 +169,8 @@ class Navigator:
         self.waypoint_ne: np.ndarray | None = None
         """The waypoint shown at the last update, north/east m (None: the goal itself)."""
         self.turn: int | None = None
-        """The turn the drone is held to at the last update (``sim.actions.HORIZONTAL_ACTION_NAMES``), or None."""
+        """The action the drone is held to at the last update (``sim.actions.HORIZONTAL_ACTION_NAMES``: a turn, or
+        forward when it presses on, ``map_press_steps``), or None."""
 
     def _start_with_map(self, world: str, alt_m: float) -> None:
         """Mark the buildings of the real place ``world`` at ``alt_m`` and take over from the first decision (nothing
@@ -258,7 +269,8 @@ class Navigator:
         return np.array([self.n0 + (ci[k] + 0.5) * self.nav.cell_m, self.e0 + (cj[k] + 0.5) * self.nav.cell_m])
 
     def allowed(self) -> np.ndarray:
-        """(3,) bool: the actions the navigator lets the drone take after the last update (all, or one turn)."""
+        """(3,) bool: the actions the navigator lets the drone take after the last update (all, or the one it is held
+        to); combined with the shield's by ``steered``."""
         out = np.ones(len(HORIZONTAL_ACTION_NAMES), dtype=bool)
         if self.turn is not None:
             out[:] = False
@@ -284,7 +296,21 @@ class Navigator:
         bearing = float(relative_bearing(pos[None], np.array([yaw_rad]), self.waypoint_ne[None])[0])
         if abs(bearing) > math.radians(self.nav.map_turn_deg if self.mapped else self.nav.turn_deg):
             self.turn = RIGHT if bearing > 0 else LEFT
+        elif self.mapped and 0 < self.nav.map_press_steps <= self.since_best:
+            self.turn = FORWARD  # stalled with the way known: press on toward the waypoint
         return np.array([self.waypoint_ne[0], self.waypoint_ne[1], self.goal_ned[2]])
+
+
+def steered(shield_allowed: np.ndarray | None, steer: np.ndarray) -> np.ndarray:
+    """(N, 3) bool: the actions both the shield (``shield_allowed``, or None: all) and the navigators (``steer``)
+    allow; where they share none (the navigator holds a drone to forward and the shield refuses it), the
+    shield's."""
+    if shield_allowed is None:
+        return steer
+    both = shield_allowed & steer
+    none = ~both.any(axis=1)
+    both[none] = shield_allowed[none]
+    return both
 
 
 @functools.lru_cache(maxsize=256)

@@ -551,3 +551,25 @@ def test_the_flight_code_navigates_a_real_place_with_its_map_as_the_environment_
         assert flown == expected
         navigated += pilot.navigated
     assert navigated > 0
+
+
+def test_a_drone_stalled_with_the_way_known_presses_on_where_the_shield_lets_it(tmp_path):
+    from agent.navigator import FORWARD, LEFT, Navigation, Navigator, steered
+    mission = tmp_path / "m.yaml"
+    mission.write_text(f"name: x\nworld: osm:{KIRCHBERG}\ndestination: {{address: 20 Schwendier Weg}}\n")
+    m = load_mission(mission)
+    goal = np.array([m.destination.north_m, m.destination.east_m, -m.cruise_alt_m])
+    start = np.array([m.start.north_m, m.start.east_m, -m.cruise_alt_m])
+    nothing = np.full((CameraModel().band_rows, CameraModel().width), 20.0)
+    for press, expected in ((3, FORWARD), (0, None)):
+        nav = Navigator(m.geofence.box_ned(), goal, CameraModel(), Navigation(map_press_steps=press), m.world)
+        nav.update(nothing, start, 0.0)
+        wp = nav.waypoint_ne
+        yaw = math.atan2(wp[1] - start[1], wp[0] - start[0])  # facing the waypoint: no turn is asked for
+        held = [nav.update(nothing, start, yaw) is not None and nav.turn for _ in range(4)]
+        assert held[:2] == [None, None] and held[3] == expected, held  # the 3rd decision without progress on
+    hold_forward = np.array([[False, True, False]])
+    assert np.array_equal(steered(None, hold_forward), hold_forward)
+    assert np.array_equal(steered(np.array([[True, False, True]]), hold_forward), [[True, False, True]])
+    left_only = np.eye(3, dtype=bool)[[LEFT]]
+    assert np.array_equal(steered(np.array([[True, True, True]]), left_only), left_only)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.navigator import Navigation, Navigator, guide
+from agent.navigator import Navigation, Navigator, guide, steered
 from agent.policy import best_allowed, q_values
 from agent.shield import CollisionPrevention, allowed_actions
 from sim.camera import CameraModel
@@ -73,7 +73,7 @@ class Pilot:
             allowed = allowed_actions(obs, self.task, self.camera, self.mission.goal_radius_m, self.prevention)
             if not allowed[0, action]:  # the network's choice refused: the best of what the shield allows
                 self.refused += 1
-                action = int(best_allowed(q, allowed if steer is None else allowed & steer)[0])
+                action = int(best_allowed(q, allowed if steer is None else steered(allowed, steer))[0])
         self.setpoint = self.decoder.decode(np.array([action]), yaw_b)
         self.steps += 1
         return action, self.setpoint
