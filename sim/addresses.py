@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.geometry import segment_clearance
+from sim.polygon import signed_area
 from sim.world import Building, House, Street, World
 
 SETBACK_M = 2.0
@@ -174,7 +175,7 @@ def _building_front(b: Building, streets: tuple[Street, ...]):
     """(wall middle, outward normal, half length, street index) of the edge of ``b``'s footprint nearest a street it
     faces -- a street named as its address's if one lies within ``MAX_BUILDING_GAP_M``, else any street -- or None."""
     fp = np.asarray(b.footprint_m, float)
-    turn = 1.0 if sum(fp[i - 1, 0] * fp[i, 1] - fp[i, 0] * fp[i - 1, 1] for i in range(len(fp))) > 0.0 else -1.0
+    turn = 1.0 if signed_area(b.footprint_m) > 0.0 else -1.0
     best = {True: None, False: None}
     for i in range(len(fp)):
         p, q = fp[i], fp[(i + 1) % len(fp)]

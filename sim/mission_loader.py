@@ -14,7 +14,7 @@ from pathlib import Path
 from sim.addresses import address_named
 from sim.config import ConfigError, load_yaml
 from sim.mission import Destination, Geofence, Mission, MissionError
-from sim.tasks import TaskPool, home_pad, world_bounds
+from sim.tasks import TaskPool, home_pad, pool_world, world_bounds
 from sim.world_loader import generated_ref, load_world, osm_ref
 
 
@@ -50,7 +50,7 @@ def real_place_home(data):
                                   f"lon_deg {lon0} (leave home out, or give these; got {home})")
     if "start" not in data:
         cruise = data.get("cruise_alt_m", Mission.__dataclass_fields__["cruise_alt_m"].default)
-        n, e = home_pad(world, float(cruise), data["world"])
+        n, e = home_pad(pool_world(data["world"], float(cruise)), float(cruise), data["world"])
         data = {**data, "start": {"north_m": n, "east_m": e}}
     return data
 
@@ -77,12 +77,11 @@ def load_mission(path: str | Path) -> Mission:
 
 def _beside(world: str, folder: Path) -> str:
     """A mission's ``world`` entry with a relative world file or extract path made relative to ``folder``."""
-    target = osm_ref(world) if world.startswith("osm:") else world
-    if target is None or not (target.endswith((".yaml", ".yml")) or world.startswith("osm:")):
+    prefix = "osm:" if osm_ref(world) is not None else ""
+    target = world[len(prefix):]
+    if not (prefix or target.endswith((".yaml", ".yml"))) or Path(target).is_absolute():
         return world
-    if Path(target).is_absolute():
-        return world
-    return ("osm:" if world.startswith("osm:") else "") + str(folder / target)
+    return prefix + str(folder / target)
 
 
 def place_destination(mission: Mission) -> Mission:

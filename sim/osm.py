@@ -54,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.geodesy import MapProjection
-from sim.polygon import footprint_problem, holes_problem, signed_area
+from sim.polygon import footprint_problem, holes_problem, point_inside, signed_area
 from sim.world import (
     Building,
     Cable,
@@ -343,11 +343,12 @@ class _Frame:
     """The projection and the extract's rectangle in it."""
 
     def __init__(self, osm: _Osm, origin_deg, path: Path, max_extent_m: float):
+        ids = np.fromiter(osm.nodes.keys(), np.int64, len(osm.nodes))
+        lat = np.fromiter((v[0] for v in osm.nodes.values()), float, len(osm.nodes))
+        lon = np.fromiter((v[1] for v in osm.nodes.values()), float, len(osm.nodes))
         if osm.bounds is not None:
             lat0, lon0, lat1, lon1 = osm.bounds
         elif osm.nodes:
-            lat = np.fromiter((v[0] for v in osm.nodes.values()), float)
-            lon = np.fromiter((v[1] for v in osm.nodes.values()), float)
             lat0, lon0, lat1, lon1 = lat.min(), lon.min(), lat.max(), lon.max()
         else:
             raise OsmError(path, "has no nodes; expected an extract with buildings and streets")
@@ -361,9 +362,6 @@ class _Frame:
             raise OsmError(path, f"is {self.box[2] - self.box[0]:.0f} m x {self.box[3] - self.box[1]:.0f} m "
                                  f"(north x east) across; the simulator takes extracts up to {max_extent_m:g} m "
                                  "(cut a smaller one, or raise max_extent_m)")
-        ids = np.fromiter(osm.nodes.keys(), np.int64, len(osm.nodes))
-        lat = np.fromiter((v[0] for v in osm.nodes.values()), float, len(osm.nodes))
-        lon = np.fromiter((v[1] for v in osm.nodes.values()), float, len(osm.nodes))
         n, e = self.projection.project_many(lat, lon)
         self.ne = dict(zip(ids.tolist(), zip(np.round(n, 3).tolist(), np.round(e, 3).tolist())))
 
@@ -432,15 +430,6 @@ def _stitch(ways: list[list]) -> list[list] | None:
     return rings
 
 
-def _inside(p, ring) -> bool:
-    inside = False
-    for i in range(len(ring)):
-        (an, ae), (bn, be) = ring[i - 1], ring[i]
-        if (ae > p[1]) != (be > p[1]) and an + (p[1] - ae) * (bn - an) / (be - ae) > p[0]:
-            inside = not inside
-    return inside
-
-
 # ---------------------------------------------------------------------------------------------
 # Features
 # ---------------------------------------------------------------------------------------------
@@ -490,7 +479,7 @@ def _outlines(osm: _Osm, frame: _Frame, report: LoadReport) -> list[_Outline]:
         outer_rings, inner_rings = [_ring(r) for r in rings[:len(outer)]], [_ring(r) for r in rings[len(outer):]]
         node_ids = frozenset(n for w, _ in member_ways for n in w[0])
         for k, ring in enumerate(outer_rings):
-            holes = [h for h in inner_rings if h and _inside(h[0], ring)]
+            holes = [h for h in inner_rings if h and point_inside(h[0], ring)]
             found.append(_Outline(f"relation {rid}" + (f" ring {k}" if len(outer_rings) > 1 else ""), tags, ring,
                                   holes, node_ids))
             report.relation_buildings += 1
@@ -544,7 +533,7 @@ def _address_points(osm: _Osm, frame: _Frame, outlines: list[_Outline], report: 
             continue
         hits = np.flatnonzero((boxes[:, 0] <= p[0]) & (p[0] <= boxes[:, 2]) & (boxes[:, 1] <= p[1])
                               & (p[1] <= boxes[:, 3]))
-        home = next((int(k) for k in hits if nid in outlines[k].node_ids or _inside(p, outlines[k].ring)), None)
+        home = next((int(k) for k in hits if nid in outlines[k].node_ids or point_inside(p, outlines[k].ring)), None)
         if home is None:
             report.address_points_outside += 1
         elif own[home] is not None or taken[home] is not None:
@@ -742,7 +731,7 @@ def load_osm(path: str | Path, origin_deg: tuple[float, float] | None = None,
     if not streets:
         raise OsmError(path, "has no streets (ways tagged highway=residential, service, ... inside its bounds): "
                              "expected at least one, for the addresses and the starts")
-    spec = WorldSpec(name=_stem(path), streets=tuple(streets), trees=tuple(_trees(osm, frame, report)),
+    spec = WorldSpec(name=extract_name(path), streets=tuple(streets), trees=tuple(_trees(osm, frame, report)),
                      poles=tuple(poles), cables=tuple(cables), fences=tuple(_barriers(osm, frame, report)),
                      buildings=tuple(buildings), woods=tuple(_woods(osm, frame, report)),
                      origin_deg=frame.origin_deg, source=f"{ATTRIBUTION} ({path.name})")
@@ -755,8 +744,9 @@ def load_osm(path: str | Path, origin_deg: tuple[float, float] | None = None,
     return spec, report
 
 
-def _stem(path: Path) -> str:
-    name = path.name
+def extract_name(path: str | Path) -> str:
+    """An extract's name: its file name without the compression and OSM suffixes (``krems.osm.gz`` -> ``krems``)."""
+    name = Path(path).name
     for suffix in (".gz", ".bz2", ".osm", ".xml"):
         name = name.removesuffix(suffix)
     return name

@@ -176,13 +176,13 @@ def _bridge_to(points: list, ring: list[int], rings_left: list[list[int]], m: in
         if v == pm or any(_crosses(pm, v, points[i], points[j]) for i, j in edges):
             continue
         mid = ((pm[0] + v[0]) / 2, (pm[1] + v[1]) / 2)
-        if _inside(mid, [points[i] for i in ring]) and not any(_inside(mid, [points[i] for i in r])
+        if point_inside(mid, [points[i] for i in ring]) and not any(point_inside(mid, [points[i] for i in r])
                                                                for r in rings_left):
             return k
     raise ValueError("no vertex of the outline sees the hole: the holes are not inside the outline")
 
 
-def _inside(q, polygon) -> bool:
+def point_inside(q, polygon) -> bool:
     """Whether q lies strictly inside the polygon (even-odd rule; on the outline counts as outside or inside)."""
     inside = False
     n = len(polygon)
@@ -239,14 +239,14 @@ def holes_problem(outline, holes) -> str | None:
             return f"hole {k} {problem}"
         rings.append([(float(n), float(e)) for n, e in hole])
     for k, hole in enumerate(rings[1:]):
-        if not all(_inside(v, rings[0]) for v in hole):
+        if not all(point_inside(v, rings[0]) for v in hole):
             return f"hole {k} is not inside the outline"
         for other in range(k + 1):
             ring = rings[other]
             if any(segments_touch(hole[i - 1], hole[i], ring[j - 1], ring[j])
                    for i in range(len(hole)) for j in range(len(ring))):
                 return f"hole {k} meets " + ("the outline" if other == 0 else f"hole {other - 1}")
-            if other and (_inside(hole[0], ring) or _inside(ring[0], hole)):
+            if other and (point_inside(hole[0], ring) or point_inside(ring[0], hole)):
                 return f"hole {k} and hole {other - 1} overlap"
     return None
 

@@ -30,6 +30,7 @@ from sim.addresses import Address, addresses_of
 from sim.config import ConfigError
 from sim.geometry import nearest_obstacle, segment_clearance
 from sim.mission import Destination, Geofence, Home, Mission, Start
+from sim.osm import extract_name
 from sim.world import World, compile_world, footprint_corners_ne
 from sim.world_loader import (
     GENERATED,
@@ -143,12 +144,8 @@ class WorldSet:
 
 
 def place_name(ref: str) -> str:
-    """A real place's name: its extract's file name without the suffix (``osm:data/krems.osm.gz`` -> ``krems``)."""
-    name = Path(osm_ref(ref)).name
-    for suffix in OSM_SUFFIXES:
-        if name.endswith(suffix):
-            return name[:-len(suffix)]
-    return name
+    """A real place's name: its extract's (``osm:data/krems.osm.gz`` -> ``krems``, ``sim.osm.extract_name``)."""
+    return extract_name(osm_ref(ref))
 
 
 def world_key(ref: str) -> int:
@@ -336,12 +333,11 @@ def mission_rules(mission: Mission) -> tuple:
     return tuple(getattr(mission, name) for name in RULES)
 
 
-def home_pad(world: World, cruise_alt_m: float, name: str) -> tuple[float, float]:
-    """A vehicle's home pad in ``world`` (called ``name`` in errors): the street point (``street_starts``) nearest the
-    middle of the world whose column, from the ground to the cruise altitude, keeps ``PAD_CLEARANCE_M`` from every
-    object. ValueError if there is none."""
-    bounds = world_bounds(world)
-    starts = street_starts(world, cruise_alt_m, bounds)
+def home_pad(pw: PoolWorld, cruise_alt_m: float, name: str) -> tuple[float, float]:
+    """A vehicle's home pad in the world of ``pw`` (called ``name`` in errors): the street point of its starts
+    (``street_starts``, at ``cruise_alt_m``) nearest the middle of its bounds whose column, from the ground to the
+    cruise altitude, keeps ``PAD_CLEARANCE_M`` from every object. ValueError if there is none."""
+    world, starts, bounds = pw.world, pw.starts_ne, pw.bounds_ne
     middle = np.array([(bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2])
     for k in np.argsort(np.hypot(*(starts - middle).T), kind="stable"):
         n, e = starts[k]
@@ -357,13 +353,15 @@ def based_in(base: Mission, ref: str, fence_margin_m: float | None = None) -> Mi
     vehicle based there: its start is the home pad (``home_pad``); its fence is the world's bounds widened by
     ``fence_margin_m`` (default the task pool's), as a task's; its destination the address farthest from the pad
     (any; a service flies each order to its own). ValueError if the world has no pad or no address."""
-    pooled = generated_ref(ref) is not None or osm_ref(ref) is not None
-    world = pool_world(ref, base.cruise_alt_m).world if pooled else load_world(ref)
-    if not addresses_of(world):
+    if generated_ref(ref) is not None or osm_ref(ref) is not None:
+        pw = pool_world(ref, base.cruise_alt_m)
+    else:
+        world = load_world(ref)
+        bounds = world_bounds(world)
+        pw = PoolWorld(world, addresses_of(world), street_starts(world, base.cruise_alt_m, bounds), bounds)
+    if not pw.addresses:
         raise ValueError(f"world {ref} has no addresses to deliver to")
-    n, e = home_pad(world, base.cruise_alt_m, ref)
-    far = max(addresses_of(world), key=lambda a: (np.hypot(a.north_m - n, a.east_m - e), a.name))
-    bounds = world_bounds(world)
-    pw = PoolWorld(world, addresses_of(world), street_starts(world, base.cruise_alt_m, bounds), bounds)
+    n, e = home_pad(pw, base.cruise_alt_m, ref)
+    far = max(pw.addresses, key=lambda a: (np.hypot(a.north_m - n, a.east_m - e), a.name))
     margin = TaskPool().fence_margin_m if fence_margin_m is None else fence_margin_m
     return dataclasses.replace(task_mission(base, ref, pw, (n, e), 0.0, far, margin), name=base.name)

@@ -48,21 +48,10 @@ def osm_ref(ref: str) -> str | None:
 
 
 @functools.lru_cache(maxsize=64)
-def osm_spec(ref: str) -> WorldSpec:
-    """The real place ``osm:PATH`` as ``sim.osm.load_osm`` reads it, read once per process."""
-    return load_osm(osm_ref(ref))[0]
-
-
-@functools.lru_cache(maxsize=64)
 def osm_world(ref: str) -> World:
-    """The real place ``osm:PATH`` compiled, once per process (a world is immutable; its addresses, found once, are
-    kept with it)."""
-    return compile_world(osm_spec(ref))
-
-
-def world_spec(ref: str) -> WorldSpec:
-    """The spec of a generated world (as generated) or a real place (as read): the worlds a pool or a suite takes."""
-    return osm_spec(ref) if osm_ref(ref) is not None else generated_spec(ref)
+    """The real place ``osm:PATH`` as ``sim.osm.load_osm`` reads it, compiled, once per process (a world is
+    immutable; its addresses, found once, are kept with it)."""
+    return compile_world(load_osm(osm_ref(ref))[0])
 
 
 def load_world(ref: str, keep_clear_ne_m: tuple[tuple[float, float], ...] = ()) -> World:

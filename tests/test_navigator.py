@@ -10,12 +10,11 @@ import pytest
 import torch
 
 from agent.checkpoint import ModelMeta, load_model
-from agent.evaluation import evaluate, guided
+from agent.evaluation import evaluate
 from agent.flight.pilot import Pilot
 from agent.navigator import STEREO, Navigation, Navigator, navigation_for, retarget
-from agent.policy import greedy_actions
-from agent.shield import CollisionPrevention, allowed_actions
-from agent.testing.lockstep import pilot_beside_env
+from agent.shield import CollisionPrevention
+from agent.testing.lockstep import guided_greedy, pilot_beside_env
 from sim.camera import CameraModel, render_depth
 from sim.env import DeliveryVecEnv
 from sim.mission import Destination, Geofence, Mission, Start
@@ -208,12 +207,7 @@ def test_the_flight_code_navigates_as_the_environment_does(repo_root):
         env = DeliveryVecEnv(1, task, meta_.task, noise=False)
         pilot = Pilot(env.mission, net, meta_.task, prevention=shield, navigation=navigation)
         mine = [Navigator(env.observer.fence_ned[0], env.judge.goal_ned[0], env.camera, navigation)]
-
-        def guided_greedy(env, obs, info, mine=mine) -> int:
-            allowed = allowed_actions(obs, meta_.task, env.camera, env.mission.goal_radius_m, shield)
-            shown, steer = guided(obs, meta_.task, env, mine, info["yaw_rad"], np.zeros(1, dtype=bool))
-            return int(greedy_actions(net, shown, allowed & steer)[0])
-        flown, expected = pilot_beside_env(env, pilot, seed, 120, guided_greedy)
+        flown, expected = pilot_beside_env(env, pilot, seed, 120, guided_greedy(net, meta_.task, shield, mine))
         assert flown == expected
         navigated += pilot.navigated
     assert navigated > 0

@@ -521,15 +521,11 @@ def test_in_a_real_place_the_navigator_starts_with_its_buildings_and_plans_round
 def test_the_flight_code_navigates_a_real_place_with_its_map_as_the_environment_does():
     """In a real place the Pilot (agent.fly's decisions) starts with the map as agent.evaluate's navigator does, and
     takes, step by step, the action agent.evaluate takes."""
-    import torch  # noqa: F401  (the network)
-
     from agent.checkpoint import load_model
-    from agent.evaluation import guided
     from agent.flight.pilot import Pilot
     from agent.navigator import Navigation, Navigator
-    from agent.policy import greedy_actions
-    from agent.shield import CollisionPrevention, allowed_actions
-    from agent.testing.lockstep import pilot_beside_env
+    from agent.shield import CollisionPrevention
+    from agent.testing.lockstep import guided_greedy, pilot_beside_env
     from sim.env import DeliveryVecEnv
     from sim.mission_loader import resolve_mission
     from sim.tasks import TaskPool
@@ -542,12 +538,7 @@ def test_the_flight_code_navigates_a_real_place_with_its_map_as_the_environment_
         pilot = Pilot(env.mission, net, meta.task, prevention=shield, navigation=navigation)
         mine = [Navigator(env.observer.fence_ned[0], env.judge.goal_ned[0], env.camera, navigation, env.mission.world)]
         assert pilot.navigator.mapped and mine[0].mapped
-
-        def guided_greedy(env, obs, info, mine=mine) -> int:
-            allowed = allowed_actions(obs, meta.task, env.camera, env.mission.goal_radius_m, shield)
-            shown, steer = guided(obs, meta.task, env, mine, info["yaw_rad"], np.zeros(1, dtype=bool))
-            return int(greedy_actions(net, shown, allowed & steer)[0])
-        flown, expected = pilot_beside_env(env, pilot, seed, 120, guided_greedy)
+        flown, expected = pilot_beside_env(env, pilot, seed, 120, guided_greedy(net, meta.task, shield, mine))
         assert flown == expected
         navigated += pilot.navigated
     assert navigated > 0

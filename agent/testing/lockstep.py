@@ -40,3 +40,19 @@ def pilot_beside_env(env: DeliveryVecEnv, pilot: Pilot, seed: int, steps: int,
         if term[0] or trunc[0]:
             break
     return flown, expected
+
+
+def guided_greedy(net, task, shield, navigators) -> Callable[[DeliveryVecEnv, dict, dict], int]:
+    """The in-process policy of ``agent.evaluate`` for ``pilot_beside_env``: greedy over what the ``shield``
+    (``agent.shield.CollisionPrevention``) and the ``navigators`` (one ``agent.navigator.Navigator``, updated here
+    each decision) allow, the network shown the navigator's goal."""
+    from agent.evaluation import guided
+    from agent.navigator import steered
+    from agent.policy import greedy_actions
+    from agent.shield import allowed_actions
+
+    def policy(env: DeliveryVecEnv, obs: dict, info: dict) -> int:
+        allowed = allowed_actions(obs, task, env.camera, env.mission.goal_radius_m, shield)
+        shown, steer = guided(obs, task, env, navigators, info["yaw_rad"], np.zeros(1, dtype=bool))
+        return int(greedy_actions(net, shown, steered(allowed, steer))[0])
+    return policy
