@@ -95,6 +95,7 @@ def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, 
                 if term[i] or trunc[i]:
                     result[i] = (float(info["episode_return"][i]), info["outcome"][i], int(info["episode_steps"][i]))
             done |= term | trunc
+            env.retire(done)  # an ended episode's vehicle is not rendered again
         for i in range(n):
             returns.append(result[i][0])
             outcomes.append(result[i][1])

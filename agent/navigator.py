@@ -91,6 +91,8 @@ class Navigation:
     """``turn_deg`` in a flight that started with a map: the way is planned from take-off, and the drone turns to
     face its waypoint sooner (chosen on the validation places)."""
     map_press_steps: int = 1
+    map_drawn: bool = False
+    """``use_map`` in a drawn world too (the neighbourhood, procedural and town worlds): its houses are the map."""
     """In a flight that started with a map, after this many decisions without progress the drone flies forward
     while its waypoint lies within ``map_turn_deg`` of its heading, where the shield lets it (0: never; chosen on
     the validation places: with the way known, a network that turns away from what it sees ahead stalls)."""
@@ -175,7 +177,7 @@ class Navigator:
     def _start_with_map(self, world: str, alt_m: float) -> None:
         """Mark the buildings of the real place ``world`` at ``alt_m`` and take over from the first decision (nothing
         for a world that is not a real place)."""
-        known = map_cells(world, alt_m, self.n0, self.e0, self.shape, self.nav.cell_m)
+        known = map_cells(world, alt_m, self.n0, self.e0, self.shape, self.nav.cell_m, self.nav.map_drawn)
         if known is None:
             return
         i, j = np.nonzero(known)
@@ -314,17 +316,18 @@ def steered(shield_allowed: np.ndarray | None, steer: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=256)
-def map_cells(world: str, alt_m: float, n0: float, e0: float, shape: tuple[int, int], cell_m: float
-              ) -> np.ndarray | None:
+def map_cells(world: str, alt_m: float, n0: float, e0: float, shape: tuple[int, int], cell_m: float,
+              drawn: bool = False) -> np.ndarray | None:
     """(H, W) bool, read-only: the cells of the grid at (``n0``, ``e0``) that the buildings of the real place
     ``world`` (``osm:EXTRACT``) cover at ``alt_m`` (a cell whose centre lies within half its diagonal of a wall);
-    None for any other world. Made once per world and grid."""
+    with ``drawn`` the houses of a drawn world too; None for any other world. Made once per world and grid."""
     from sim.world import WorldSpec, compile_world
     from sim.world_loader import load_world, osm_ref
-    if osm_ref(world) is None:
+    if osm_ref(world) is None and not drawn:
         return None
     spec = load_world(world).spec
-    buildings = compile_world(WorldSpec(name=f"{spec.name} buildings", buildings=spec.buildings))
+    buildings = compile_world(WorldSpec(name=f"{spec.name} buildings", buildings=spec.buildings,
+                                        houses=spec.houses))
     box = (n0, e0, n0 + shape[0] * cell_m, e0 + shape[1] * cell_m)
     grid = occupancy(buildings, alt_m, box, cell_m * math.sqrt(0.5), cell_m).blocked[:shape[0], :shape[1]]
     grid.flags.writeable = False

@@ -30,9 +30,9 @@ PLACES = {"krems-ost": 30, "monaco-condamine": 8, "map-bug432": 4, "moscow-south
 """Validation places and the addresses flown in each (all the smaller ones have)."""
 
 
-def settings(pairs: list[str]) -> Navigation:
-    """``Navigation()`` with each ``FIELD=VALUE`` of ``pairs`` set (booleans as true/false)."""
-    nav = Navigation()
+def settings(pairs: list[str], nav: Navigation | None = None) -> Navigation:
+    """``nav`` (default ``Navigation()``) with each ``FIELD=VALUE`` of ``pairs`` set (booleans as true/false)."""
+    nav = Navigation() if nav is None else nav
     for pair in pairs:
         name, _, text = pair.partition("=")
         if name not in {f.name for f in dataclasses.fields(Navigation)}:

@@ -8,8 +8,10 @@ agent's 100 x 20 band; numba limited to 2 threads, OpenCV to 2):
    ``--seed``: per range bin of the ray-cast band (the truth), the median and 90th-percentile relative
    error of the stereo band, and the fraction of its pixels that read the camera's range though the truth
    is nearer (holes, or a match beyond the range); the same for the full-resolution pair (its holes are
-   NaN). Also for the 5 cm baseline beside the default 9.5 cm, as the choice of baseline rests on it, and
-   for ``sim.stereo_fit`` (the training camera fitted to these figures) on the same views.
+   NaN); and of the pixels whose truth holds nothing within range, the share that read something (phantoms).
+   Also for the 5 cm baseline beside the default 9.5 cm, as the choice of baseline rests on it, without the
+   texture check (``StereoModel.texture_threshold`` 0), and for ``sim.stereo_fit`` (the training camera
+   fitted to these figures) on the same views.
 2. Speed: frames/s of ``render_stereo_depth`` (pair rendering, matching, pooling, each timed) and of
    ``render_depth`` at batch 1 and 64 in the same run, and their ratio; ``stereo_fit``'s beside them.
 
@@ -90,6 +92,14 @@ def within_10m(band: np.ndarray, truth: np.ndarray) -> dict:
             "pixels": int(within.sum())}
 
 
+def phantoms(band: np.ndarray, truth: np.ndarray, far_m: float) -> dict:
+    """Of the band's pixels that see nothing within range (the truth reads ``far_m``), the share that read
+    something, and something nearer than 10 m: returns that are not there."""
+    empty = truth >= far_m
+    return {"pixels": int(empty.sum()), "read_near": round(float((band[empty] < far_m).mean()), 4),
+            "read_within_10m": round(float((band[empty] < 10.0).mean()), 4)}
+
+
 def accuracy(scenes, camera: CameraModel, stereo: StereoModel) -> dict:
     bands, truths, pair_depths, pair_truths = [], [], [], []
     for _, world, pos, yaw in scenes:
@@ -102,7 +112,7 @@ def accuracy(scenes, camera: CameraModel, stereo: StereoModel) -> dict:
         pair_truths.append(pair_truth[:, :, m:-m])
     band, truth = np.concatenate(bands), np.concatenate(truths)
     return {"stereo": asdict(stereo), "band": errors_by_bin(band, truth, camera.max_range_m),
-            "band_within_10m": within_10m(band, truth),
+            "band_within_10m": within_10m(band, truth), "phantoms": phantoms(band, truth, camera.max_range_m),
             "pair": errors_by_bin(np.concatenate(pair_depths), np.concatenate(pair_truths), camera.max_range_m)}
 
 
@@ -189,11 +199,15 @@ def main() -> None:
               "worlds": args.worlds.split(","), "views_per_world": per_world, "seed": args.seed}
     result["accuracy"] = accuracy(scenes, camera, stereo)
     result["accuracy_5cm_baseline"] = accuracy(scenes, camera, replace(stereo, baseline_m=0.05))
+    result["accuracy_no_texture_check"] = accuracy(scenes, camera, replace(stereo, texture_threshold=0.0))
     result["accuracy_stereo_fit"] = accuracy_fit(scenes, camera, stereo, args.seed)
-    for name in ("accuracy", "accuracy_5cm_baseline", "accuracy_stereo_fit"):
+    for name in ("accuracy", "accuracy_5cm_baseline", "accuracy_no_texture_check", "accuracy_stereo_fit"):
         a = result[name]
-        print(f"{name:22s} baseline {a['stereo']['baseline_m']:.3f} m: within 10 m median "
-              f"{a['band_within_10m']['median_rel_error']:.3f}, p90 {a['band_within_10m']['p90_rel_error']:.3f}")
+        ghosts = (f"; of what sees nothing {100 * a['phantoms']['read_near']:.1f} % reads something, "
+                  f"{100 * a['phantoms']['read_within_10m']:.1f} % within 10 m" if "phantoms" in a else "")
+        print(f"{name:26s} baseline {a['stereo']['baseline_m']:.3f} m: within 10 m median "
+              f"{a['band_within_10m']['median_rel_error']:.3f}, "
+              f"p90 {a['band_within_10m']['p90_rel_error']:.3f}{ghosts}")
         for row in a["band"]:
             print(f"   band {row['range_m'][0]:4.0f}-{row['range_m'][1]:<4.0f} m  median {row['median_rel_error']}  "
                   f"p90 {row['p90_rel_error']}  holes {row['hole_fraction']:.3f}  ({row['pixels']} px)")

@@ -45,7 +45,7 @@ def _sense(world, pos_ned, yaw_rad, camera, sensor, noise_key, noise_frac, out, 
     if sensor.model == "raycast":
         return render_depth(world, pos_ned, yaw_rad, camera, noise_key, noise_frac, out=out, span=span)
     from sim.stereo import StereoModel, render_stereo_depth
-    stereo = StereoModel(baseline_m=sensor.baseline_m)
+    stereo = StereoModel(baseline_m=sensor.baseline_m, texture_threshold=sensor.texture_threshold)
     if sensor.model == "stereo_fit":
         from sim.stereo_fit import stereo_fit_band
         band = render_depth(world, pos_ned, yaw_rad, camera, out=out, span=span)

@@ -40,7 +40,7 @@ from sim.camera import CameraModel, frame_keys
 from sim.depth import sense_depth
 from sim.dynamics import VehicleState, VelocityLoop, fly
 from sim.gnss import GnssTrack, gnss_keys
-from sim.mission import Mission
+from sim.mission import Camera, Mission
 from sim.mission_loader import resolve_mission
 from sim.observe import SCALAR_BOUND, Observer
 from sim.randomise import SensorRandomisation
@@ -163,6 +163,8 @@ class DeliveryVecEnv(VectorEnv):
         """``randomise``'s draws: streams of their own, so a vehicle's tasks and starts are those of the same seed
         without it."""
         self._depth = np.zeros((n, self.camera.band_rows, self.camera.width), dtype=np.float32)
+        self.retired = np.zeros(n, dtype=bool)
+        """(N,) vehicles that fly no more episodes (``retire``): not reset, flown or rendered until ``reset``."""
         self.gnss = (GnssTrack(m.gnss, np.zeros(n, dtype=np.uint64), m.time_limit_steps * m.step_s + 60.0)
                      if m.gnss.active or self.randomise is not None else None)
         """The position the agents know (``sim.gnss``), when the mission's ``gnss`` block has errors (or may have:
@@ -197,6 +199,7 @@ class DeliveryVecEnv(VectorEnv):
         mask = np.ones(self.num_envs, dtype=bool)
         if options and options.get("reset_mask") is not None:
             mask = np.asarray(options["reset_mask"], dtype=bool)
+        self.retired &= ~mask
         self._reset_vehicles(mask)
         self._observe(mask, only=None if mask.all() else mask)  # the others' stacks stay: no time passed for them
         self.prev_done[mask] = False
@@ -239,14 +242,21 @@ class DeliveryVecEnv(VectorEnv):
         self.world, self.world_span = stack_worlds(self._worlds)
 
     # ------------------------------------------------------------------ step
+    def retire(self, mask: np.ndarray) -> None:
+        """The vehicles in ``mask`` (N,) bool fly no more episodes: from the next step on they are not reset, flown
+        or rendered, and their observations and infos stay those of their last step, until ``reset`` takes them
+        again. An evaluation retires each vehicle whose one episode has ended, so that a batch renders only the
+        episodes still running (a stereo camera's frame costs hundreds of ray-cast ones)."""
+        self.retired |= np.asarray(mask, dtype=bool).reshape(self.num_envs)
+
     def step(self, actions):
         actions = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
         if np.any((actions < 0) | (actions >= self.single_action_space.n)):
             raise ValueError(f"actions must be in [0, {self.single_action_space.n}), got {actions}")
-        resetting = self.prev_done.copy()
+        resetting = self.prev_done & ~self.retired
         if resetting.any():
             self._reset_vehicles(resetting)
-        active = ~resetting
+        active = ~resetting & ~self.retired
 
         setpoint = self.last_setpoint = self.decoder.decode(actions, self.vehicle.yaw_rad, active)
         self._move_traffic(0.5)  # where the traffic is half way through the step, for its collisions
@@ -258,8 +268,8 @@ class DeliveryVecEnv(VectorEnv):
         reward, terminated, truncated = self.judge.step(self.vehicle.pos_ned, event, active)
         self.episode_return += reward
 
-        self._observe(resetting)
-        self.prev_done = terminated | truncated
+        self._observe(resetting, only=None if not self.retired.any() else ~self.retired)
+        self.prev_done = np.where(self.retired, self.prev_done, terminated | truncated)
         return self.observer.obs(), reward, terminated, truncated, self._info(event, self.prev_done)
 
     # ------------------------------------------------------------------ observations
@@ -278,8 +288,15 @@ class DeliveryVecEnv(VectorEnv):
         self._move_traffic()
         keys = frame_keys(self.depth_key, self.judge.steps)
         cameras = [x.camera for x in self.missions] if self.randomise is not None else self.mission.camera
-        sense_depth(self.world, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.camera, cameras, keys,
-                    self.noise.depth_frac, out=self._depth, span=self.world_span)
+        if only is None or only.all():
+            sense_depth(self.world, self.vehicle.pos_ned, self.vehicle.yaw_rad, self.camera, cameras, keys,
+                        self.noise.depth_frac, out=self._depth, span=self.world_span)
+        elif only.any():  # the others' frames are not wanted: not rendered
+            rows = np.flatnonzero(only)
+            self._depth[rows] = sense_depth(
+                self.world, self.vehicle.pos_ned[rows], self.vehicle.yaw_rad[rows], self.camera,
+                cameras if isinstance(cameras, Camera) else [cameras[i] for i in rows], keys[rows],
+                self.noise.depth_frac, span=None if self.world_span is None else self.world_span[rows])
         known = self.vehicle.pos_ned
         self.known_fix = np.ones(self.num_envs, dtype=bool)
         if self.gnss is not None:  # north and east from the GNSS; the height is the barometer's (sim.gnss)

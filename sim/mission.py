@@ -253,12 +253,17 @@ class Camera:
     model: str = "raycast"
     baseline_m: float = 0.095
     """Stereo: between the two cameras, metres."""
+    texture_threshold: float = 1.0
+    """Stereo: a pixel whose window of the left image varies by less than this many grey levels (std dev) is a
+    hole, as a real depth camera's texture check makes it (``sim.stereo.StereoModel.texture_threshold``); 0: none."""
 
     def validate(self) -> None:
         if self.model not in CAMERA_MODELS:
             raise ConfigError("model", f"expected one of {', '.join(CAMERA_MODELS)} (got {self.model!r})")
         if not 0.01 <= self.baseline_m <= 1.0:
             raise ConfigError("baseline_m", f"must be within [0.01, 1] metres (got {self.baseline_m})")
+        if not 0.0 <= self.texture_threshold <= 64.0:
+            raise ConfigError("texture_threshold", f"must be within [0, 64] grey levels (got {self.texture_threshold})")
 
 
 @dataclass(frozen=True)

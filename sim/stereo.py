@@ -23,7 +23,6 @@ Pure functions of arrays, but for OpenCV's matcher (imported on first use).
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numba as nb
@@ -58,6 +57,13 @@ class StereoModel:
     uniqueness_ratio: int = 10
     speckle_window: int = 50
     speckle_range: int = 2
+    texture_threshold: float = 1.0
+    """A pixel whose ``block_size`` window of the left image varies by less than this (std dev, grey levels) is
+    a hole: the matcher's semi-global smoothing carries disparities from textured borders into blank regions
+    (the sky), where nothing was matched. Real depth cameras have the same check (StereoBM's texture
+    threshold, a RealSense's texture count and difference thresholds). 0: none. Without it, 12 % of the band's
+    pixels that see nothing read something, 4 % nearer than 10 m; with it 2.0 and 0.5 %, and no more holes in
+    what is there (bench/stereo_bench.py, validation views)."""
 
     def pair_camera(self, camera: CameraModel) -> CameraModel:
         """The intrinsics of each image of the pair: ``upsample`` times the band's pixels at the same focal length,
@@ -80,6 +86,8 @@ class StereoModel:
             raise ValueError(f"num_disparities must be a positive multiple of 16 (got {self.num_disparities})")
         if self.block_size < 3 or self.block_size % 2 == 0:
             raise ValueError(f"block_size must be odd and >= 3 (got {self.block_size})")
+        if not self.texture_threshold >= 0.0:
+            raise ValueError(f"texture_threshold must be >= 0 (got {self.texture_threshold})")
 
 
 @nb.njit(**JIT)
@@ -120,8 +128,9 @@ def _intensity(depth, pos, yaw, u, v, far, cells, pixel_rad, out):
                 for k in range(cells.shape[0]):
                     # band-limited, as a lens and a pixel integrate: an octave fades out below 2 pixels a cell
                     w = min(max(cells[k] / footprint - 2.0, 0.0), 1.0) * 0.7 ** k
-                    g += w * (_value_noise(x, y, z, cells[k], np.uint64(k + 1)) - 0.5)
-                    norm += w
+                    if w > 0.0:  # an octave finer than the pixel adds nothing: not computed
+                        g += w * (_value_noise(x, y, z, cells[k], np.uint64(k + 1)) - 0.5)
+                        norm += w
                 out[n, r, c] = 128.0 + 180.0 * g / max(norm, 1e-9) * min(norm, 1.0)
 
 
@@ -171,30 +180,62 @@ def _matcher(stereo: StereoModel):
 def match_depth(left: np.ndarray, right: np.ndarray, focal_px: float,
                 stereo: StereoModel = StereoModel()) -> np.ndarray:
     """Depth (N, H, W) float32 metres of the left images from a rectified pair (N, H, W) uint8; NaN where the
-    matcher found no disparity (a hole)."""
+    matcher found no disparity, or where the left image has too little texture (``texture_threshold``): a hole."""
+    import cv2
     matcher = _matcher(stereo)
     out = np.empty(left.shape, dtype=np.float32)
     fb = focal_px * stereo.baseline_m
+    window = (stereo.block_size, stereo.block_size)
     for n in range(left.shape[0]):
         disp = matcher.compute(left[n], right[n]).astype(np.float32) / 16.0
+        if stereo.texture_threshold > 0.0:
+            grey = left[n].astype(np.float32)
+            mean = cv2.boxFilter(grey, -1, window)
+            var = cv2.boxFilter(grey * grey, -1, window) - mean * mean
+            disp[var < stereo.texture_threshold ** 2] = 0.0
         with np.errstate(divide="ignore"):
             out[n] = np.where(disp > 0.0, fb / disp, np.nan)
     return out
 
 
+@nb.njit(parallel=True, **JIT)
+def _block_medians(depth, upsample, margin, max_range, out):
+    """Each ``upsample`` x ``upsample`` block's median of its finite depths (numpy's nanmedian: the mean of the two
+    middle ones for an even count), clipped to ``max_range``; ``max_range`` where a block has none."""
+    half = np.float32(0.5)
+    for n in nb.prange(depth.shape[0]):
+        buf = np.empty(upsample * upsample, dtype=np.float32)
+        for br in range(out.shape[1]):
+            for bc in range(out.shape[2]):
+                k = 0
+                for r in range(br * upsample, (br + 1) * upsample):
+                    for c in range(margin + bc * upsample, margin + (bc + 1) * upsample):
+                        z = depth[n, r, c]
+                        if math.isfinite(z):
+                            j = k  # insertion sort: a block has at most 36 values
+                            while j > 0 and buf[j - 1] > z:
+                                buf[j] = buf[j - 1]
+                                j -= 1
+                            buf[j] = z
+                            k += 1
+                if k == 0:
+                    out[n, br, bc] = max_range
+                else:
+                    med = buf[k // 2] if k % 2 else (buf[k // 2 - 1] + buf[k // 2]) * half
+                    out[n, br, bc] = min(med, max_range)
+
+
 def band_from_pair_depth(depth: np.ndarray, upsample: int, margin: int, max_range_m: float) -> np.ndarray:
     """The band (N, rows, W) of the agent's camera from the pair's depth (N, rows * upsample, W * upsample + 2 *
-    margin): the ``margin`` columns on either side cropped, then each block's median of its matched depths,
-    clipped to ``max_range_m``; a block with nothing matched reads ``max_range_m``."""
-    depth = depth[:, :, margin:depth.shape[2] - margin]
+    margin) float32: the ``margin`` columns on either side cropped, then each block's median of its matched
+    depths, clipped to ``max_range_m``; a block with nothing matched reads ``max_range_m``."""
     n, h, w = depth.shape
-    blocks = depth.reshape(n, h // upsample, upsample, w // upsample, upsample).transpose(0, 1, 3, 2, 4)
-    blocks = blocks.reshape(n, h // upsample, w // upsample, upsample * upsample)
-    matched = np.isfinite(blocks).any(axis=-1)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN blocks: replaced below
-        med = np.nanmedian(blocks, axis=-1)
-    return np.where(matched, np.minimum(med, max_range_m), max_range_m).astype(np.float32)
+    if (h % upsample or (w - 2 * margin) % upsample or w <= 2 * margin) or depth.dtype != np.float32:
+        raise ValueError(f"expected (N, rows x {upsample}, cols x {upsample} + {2 * margin}) float32 depth, "
+                         f"got {depth.shape} {depth.dtype}")
+    out = np.empty((n, h // upsample, (w - 2 * margin) // upsample), dtype=np.float32)
+    _block_medians(depth, upsample, margin, np.float32(max_range_m), out)
+    return out
 
 
 def render_stereo_depth(world: World, pos_ned: np.ndarray, yaw_rad: np.ndarray, camera: CameraModel = CameraModel(),

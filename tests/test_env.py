@@ -260,3 +260,34 @@ def test_a_partial_reset_leaves_the_other_vehicles_stacks_alone():
         for a, b in zip(plain, partial[:3] + partial[4:]):
             np.testing.assert_array_equal(a[key], b[key])
 
+
+
+def test_a_retired_vehicle_is_neither_flown_nor_rendered_and_the_others_fly_as_without(monkeypatch):
+    """retire(mask): the others' observations are exactly those of a batch that never retired one; the retired one
+    stays where it was, its camera is not rendered (the renderer sees only the running rows) until reset."""
+    import sim.env as env_module
+    rendered = []
+    real = env_module.sense_depth
+    monkeypatch.setattr(env_module, "sense_depth", lambda world, pos, *a, **k: rendered.append(len(pos)) or
+                        real(world, pos, *a, **k))
+    runs = []
+    for retiring in (False, True):
+        env = DeliveryVecEnv(num_envs=3, mission="missions/D1.yaml", state="jnn3d", frame_stack=2)
+        obs, _ = env.reset(seed=9)
+        seen, parked = [], None
+        for t in range(5):
+            if retiring and t == 2:
+                env.retire(np.array([False, True, False]))
+                parked = env.vehicle.pos_ned[1].copy()
+                rendered.clear()
+            obs, *_ = env.step(np.array([0, 1, 2]))
+            seen.append({k: v[[0, 2]].copy() for k, v in obs.items()})
+        runs.append(seen)
+        if retiring:
+            np.testing.assert_array_equal(env.vehicle.pos_ned[1], parked)
+            assert rendered == [2, 2, 2]
+            env.reset(seed=9)
+            assert not env.retired.any() and rendered[-1] == 3
+    for a, b in zip(*runs):
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])

@@ -238,3 +238,16 @@ def test_the_command_lines_default_is_on_for_the_generalists_state():
     with pytest.raises(ValueError, match="confirm_frames"):
         Navigation(confirm_frames=0)
     assert replace(Navigation(), lead_m=5.0).lead_m == 5.0
+
+
+def test_a_drawn_worlds_houses_are_its_map_only_when_asked():
+    """``map_drawn``: the houses of procedural:3 are marked from take-off (cells over a house's footprint at
+    flight level); without it a drawn world starts with nothing marked."""
+    fence = np.array([-20.0, -70.0, -30.0, 190.0, 20.0, 0.0])
+    goal = np.array([60.0, -20.0, -5.0])
+    plain = Navigator(fence, goal, CAMERA, Navigation(), "procedural:3")
+    mapped = Navigator(fence, goal, CAMERA, Navigation(map_drawn=True), "procedural:3")
+    assert not plain.seen.any() and not plain.mapped
+    assert mapped.mapped and mapped.engaged
+    house = load_world("procedural:3").spec.houses[0]
+    assert mapped.seen[mapped.cell(house.north_m, house.east_m)]

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
 from sim.camera import CameraModel, render_depth
+from sim.config import ConfigError
+from sim.depth import sense_depth
+from sim.mission import load_sensors
 from sim.mission_loader import resolve_mission
 from sim.stereo import StereoModel, band_from_pair_depth, match_depth, render_pair, render_stereo_depth
 from sim.tasks import street_starts, world_bounds
@@ -153,3 +158,53 @@ def test_the_bridge_streams_stereo_depth_with_camera_model_stereo():
     stereo = render_stereo_depth(world, pos, yaw, CAMERA)[0]
     assert np.mean(np.abs(frame.depth_m - stereo) < 0.01) > 0.95
     assert np.mean(np.abs(frame.depth_m - render_depth(world, pos, yaw, CAMERA)[0]) > 0.01) > 0.2
+
+
+def test_the_band_is_each_blocks_nanmedian_of_the_matched_depths():
+    """The pooling kernel against numpy: each block's nanmedian (the two middle values' mean for an even count),
+    clipped to the range, the range where nothing matched; on depths with holes, blocks all holes, values past
+    the range and blocks of even counts."""
+    rng = np.random.default_rng(3)
+    up, margin, far = 6, 16, 20.0
+    depth = rng.uniform(0.5, 30.0, (3, 2 * up, 5 * up + 2 * margin)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.3] = np.nan
+    depth[0, :up, margin:margin + up] = np.nan  # a block with nothing matched
+    depth[1, :up, margin + up:margin + 2 * up].flat[::2] = np.nan  # 18 of 36: an even count
+    band = band_from_pair_depth(depth, up, margin, far)
+    blocks = depth[:, :, margin:-margin].reshape(3, 2, up, 5, up).transpose(0, 1, 3, 2, 4).reshape(3, 2, 5, -1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # nanmedian of the all-NaN block
+        expected = np.where(np.isfinite(blocks).any(-1), np.minimum(np.nanmedian(blocks, -1), far), far)
+    np.testing.assert_allclose(band, expected.astype(np.float32), rtol=1e-6)
+    assert band[0, 0, 0] == far
+    with pytest.raises(ValueError, match="float32 depth"):
+        band_from_pair_depth(depth[:, :, :-1], up, margin, far)
+
+
+def test_blank_image_regions_are_holes_not_the_walls_the_matchers_smoothing_makes():
+    """Down a street of procedural:5005 (a validation world) the band's camera sees nothing within its range, and
+    the pair sees only faint far texture: SGBM's smoothing fills it with a wall 6-7 m ahead over the band's top
+    14 rows (1,400 pixels) unless blank windows are holes (``texture_threshold``, the default); with it none."""
+    world = load_world("procedural:5005")
+    pos, yaw = np.array([[10.0, -3.0, -5.0]]), np.array([-2.7529969])
+    truth = render_depth(world, pos, yaw, CAMERA)
+    assert np.all(truth >= CAMERA.max_range_m)
+    plain = render_stereo_depth(world, pos, yaw, CAMERA, StereoModel(texture_threshold=0.0))
+    assert (plain < 10.0).sum() > 1000
+    assert np.all(render_stereo_depth(world, pos, yaw, CAMERA) >= CAMERA.max_range_m)
+    with pytest.raises(ValueError, match="texture_threshold"):
+        StereoModel(texture_threshold=-1.0).validate()
+
+
+def test_a_sensor_overlay_sets_the_texture_check_and_a_bad_one_is_refused_naming_file_and_field(tmp_path):
+    """``camera: {model: stereo, texture_threshold: ...}`` reaches the matcher; a negative one is refused."""
+    good, bad = tmp_path / "raw.yaml", tmp_path / "bad.yaml"
+    good.write_text("camera: {model: stereo, texture_threshold: 0}\n")
+    bad.write_text("camera: {model: stereo, texture_threshold: -2}\n")
+    assert load_sensors(good).camera.texture_threshold == 0.0
+    world = load_world("procedural:5005")
+    pos, yaw = np.array([[10.0, -3.0, -5.0]]), np.array([-2.7529969])
+    raw = sense_depth(world, pos, yaw, CAMERA, load_sensors(good).camera)
+    assert (raw < 10.0).sum() > 1000  # as without the check (the test above)
+    with pytest.raises(ConfigError, match=r"bad\.yaml.*texture_threshold"):
+        load_sensors(bad)
