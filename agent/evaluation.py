@@ -69,7 +69,7 @@ def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, 
         episodes = len(mission)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1 (got {episodes})")
-    returns, outcomes, lengths, paths = [], [], [], []
+    returns, outcomes, lengths, paths, hits = [], [], [], [], []
     best_possible = None
     for first in range(0, episodes, batch):
         n = min(batch, episodes - first)
@@ -93,15 +93,19 @@ def evaluate(net, meta: ModelMeta, mission, episodes: int = 100, seed: int = 0, 
             for i in np.flatnonzero(~done):
                 track[i].append(info["pos_ned"][i].copy())
                 if term[i] or trunc[i]:
-                    result[i] = (float(info["episode_return"][i]), info["outcome"][i], int(info["episode_steps"][i]))
+                    result[i] = (float(info["episode_return"][i]), info["outcome"][i], int(info["episode_steps"][i]),
+                                 info["collided_with"][i])
             done |= term | trunc
             env.retire(done)  # an ended episode's vehicle is not rendered again
         for i in range(n):
             returns.append(result[i][0])
             outcomes.append(result[i][1])
             lengths.append(result[i][2])
+            hits.append(result[i][3])
             paths.append(np.array(track[i]))
     result = summarize(meta, mission, seed, returns, outcomes, lengths, paths, best_possible)
+    result["collided_with"] = hits
+    result["collisions_by_what"] = dict(Counter(h for h in hits if h))
     result["collision_prevention"] = as_record(prevention)
     result["navigation"] = navigation_record(navigation)
     return result

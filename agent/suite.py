@@ -138,11 +138,15 @@ def suite_result(tasks: list[Mission], result: dict, paths, seed: int) -> dict:
              "shortest_path_m": round(lg, 3)}
             for j, (t, o, r, n, p, lg) in enumerate(zip(tasks, outcomes, result["returns"], result["steps_per_episode"],
                                                          flown, shortest))]
+    for row, hit in zip(rows, result.get("collided_with", ())):
+        if hit:
+            row["collided_with"] = hit  # what it hit (sim.world.LABELS), in-process
     counts = Counter(outcomes)
     finite = [lg for lg in shortest if math.isfinite(lg)]
     return {"success_rate": counts["success"] / len(tasks),
             "outcomes": {**{k: counts.get(k, 0) for k in OUTCOMES},
                          **{k: v for k, v in counts.items() if k not in OUTCOMES}},
+            "collisions_by_what": dict(Counter(r["collided_with"] for r in rows if "collided_with" in r)),
             "mean_return": float(np.mean(result["returns"])),
             "spl": spl(success, shortest, flown), "episodes": len(tasks),
             "worlds": list(dict.fromkeys(t.world for t in tasks)),

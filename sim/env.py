@@ -38,7 +38,8 @@ from gymnasium.vector.utils import batch_space
 
 from sim.camera import CameraModel, frame_keys
 from sim.depth import sense_depth
-from sim.dynamics import VehicleState, VelocityLoop, fly
+from sim.dynamics import EVENT_COLLISION, VehicleState, VelocityLoop, fly
+from sim.geometry import nearest_obstacle
 from sim.gnss import GnssTrack, gnss_keys
 from sim.mission import Camera, Mission
 from sim.mission_loader import resolve_mission
@@ -47,7 +48,7 @@ from sim.randomise import SensorRandomisation
 from sim.task import DRONE_RADIUS_M, QUIET, ActionDecoder, Judge, TaskSpec, draw_starts, mission_best_return, outcomes
 from sim.tasks import TaskPool, mission_rules
 from sim.traffic import place_traffic, plan_traffic, with_traffic
-from sim.world import World, stack_worlds
+from sim.world import LABELS, World, stack_worlds
 from sim.world_loader import load_mission_world
 
 __all__ = ["DeliveryEnv", "DeliveryVecEnv"]
@@ -308,14 +309,28 @@ class DeliveryVecEnv(VectorEnv):
 
     def _info(self, event: np.ndarray, done: np.ndarray) -> dict[str, Any]:
         every = np.ones(self.num_envs, dtype=bool)
+        hit = event == EVENT_COLLISION
         return {
             "outcome": outcomes(event, done), "_outcome": done.copy(),
+            "collided_with": self._what_was_hit(hit), "_collided_with": hit,
             "episode_return": self.episode_return.copy(), "_episode_return": done.copy(),
             "episode_steps": self.judge.steps.copy(), "_episode_steps": done.copy(),
             "pos_ned": self.vehicle.pos_ned.copy(), "_pos_ned": every,
             "yaw_rad": self.vehicle.yaw_rad.copy(), "_yaw_rad": every,
             "task": np.array([m.name for m in self.missions], dtype=object), "_task": every,
         }
+
+
+    def _what_was_hit(self, hit: np.ndarray) -> np.ndarray:
+        """(N,) object: for each vehicle in ``hit`` the label (``sim.world.LABELS``: house, pole, cable, car, ...) of
+        the object nearest it in its world, traffic included ("ground" below all); "" for the others."""
+        out = np.full(self.num_envs, "", dtype=object)
+        for i in np.flatnonzero(hit):
+            lo, hi = (0, self.world.size) if self.world_span is None else map(int, self.world_span[i])
+            x, y, z = map(float, self.vehicle.pos_ned[i])
+            _, k = nearest_obstacle(self.world.kind[lo:hi], self.world.params[lo:hi], x, y, z)
+            out[i] = "ground" if k < 0 else LABELS[int(self.world.label[lo + k])]
+        return out
 
 
 class DeliveryEnv(gym.Env):

@@ -8,6 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sim  # noqa: F401  (registers the environment)
+from sim.actions import HORIZONTAL_ACTION_NAMES
 from sim.env import DeliveryVecEnv
 from sim.mission import Destination, Geofence, Mission, Noise, Start
 from sim.observe import SCALAR_NAMES, XY_SCALE_M
@@ -119,6 +120,36 @@ def test_collision_terminates_with_minus_100():
             break
     assert term[0] and not trunc[0] and r[0] == -100.0 and info["outcome"][0] == "collision"
     assert info["pos_ned"][0, 0] < 19.0 - 0.39
+    assert info["collided_with"][0] == "house" and info["_collided_with"][0]  # what it hit, by its label
+
+
+def test_what_a_collision_hit_is_named_in_a_batch_of_worlds(tmp_path, monkeypatch):
+    """With a list of missions (each vehicle its own world in the stack) the label is that of the object in the
+    vehicle's own world: a pole ahead of one, a house ahead of the other; the suite's rows carry it."""
+    from agent import suite
+    monkeypatch.setattr(suite, "shortest_path_m", lambda task: 10.0)  # (drawn worlds only; not what is tested)
+    (tmp_path / "pole.yaml").write_text("name: pole\npoles: [{north_m: 12, east_m: 0, height_m: 9}]\n")
+    (tmp_path / "wall.yaml").write_text("name: wall\nhouses: [{north_m: 12, east_m: 0, length_m: 2, width_m: 30, "
+                                        "height_m: 10}]\n")
+    missions = [Mission(name="T", destination=Destination(north_m=60.0, east_m=0.0), noise=QUIET,
+                        world=str(tmp_path / f"{w}.yaml")) for w in ("pole", "wall")]
+    env = DeliveryVecEnv(num_envs=2, mission=missions, state="jnn3d", actions="horizontal", noise=False)
+    env.reset(seed=0)
+    hits = ["", ""]
+    forward = HORIZONTAL_ACTION_NAMES.index("forward")
+    for _ in range(20):
+        _, _, term, _, info = env.step(np.array([forward, forward]))
+        for i in np.flatnonzero(term):
+            hits[i] = hits[i] or info["collided_with"][i]
+        env.retire(term)
+        if all(hits):
+            break
+    assert hits == ["pole", "house"]
+    result = {"outcome_per_episode": ["collision", "success"], "returns": [-100.0, 90.0], "steps_per_episode": [3, 9],
+              "collided_with": ["pole", ""]}
+    record = suite.suite_result(missions, result, [np.zeros((2, 3))] * 2, 0)
+    assert record["collisions_by_what"] == {"pole": 1} and record["rows"][0]["collided_with"] == "pole"
+    assert "collided_with" not in record["rows"][1]
 
 
 def test_geofence_breach_terminates_with_minus_100():
