@@ -208,3 +208,13 @@ def test_a_sensor_overlay_sets_the_texture_check_and_a_bad_one_is_refused_naming
     assert (raw < 10.0).sum() > 1000  # as without the check (the test above)
     with pytest.raises(ConfigError, match=r"bad\.yaml.*texture_threshold"):
         load_sensors(bad)
+
+
+def test_the_shipped_sensor_overlays_load_and_only_the_raw_one_is_without_the_texture_check():
+    from pathlib import Path
+    folder = Path(__file__).resolve().parent.parent / "missions" / "sensors"
+    loaded = {p.stem: load_sensors(p) for p in sorted(folder.glob("*.yaml"))}
+    assert {"stereo", "stereo_raw", "gnss", "traffic", "street"} <= set(loaded)
+    cameras = {name: s.camera for name, s in loaded.items() if s.camera is not None}
+    assert cameras["stereo_raw"].texture_threshold == 0.0
+    assert all(c.texture_threshold == 1.0 for name, c in cameras.items() if name != "stereo_raw")
