@@ -91,11 +91,11 @@ class Navigation:
     """``turn_deg`` in a flight that started with a map: the way is planned from take-off, and the drone turns to
     face its waypoint sooner (chosen on the validation places)."""
     map_press_steps: int = 1
-    map_drawn: bool = False
-    """``use_map`` in a drawn world too (the neighbourhood, procedural and town worlds): its houses are the map."""
     """In a flight that started with a map, after this many decisions without progress the drone flies forward
     while its waypoint lies within ``map_turn_deg`` of its heading, where the shield lets it (0: never; chosen on
     the validation places: with the way known, a network that turns away from what it sees ahead stalls)."""
+    map_drawn: bool = False
+    """``use_map`` in a drawn world too (the neighbourhood, procedural and town worlds): its houses are the map."""
 
     def __post_init__(self) -> None:
         for name in ("cell_m", "band_m", "range_m", "lead_m", "turn_deg", "map_turn_deg"):

@@ -33,10 +33,8 @@ from agent.checkpoint import load_model
 from agent.navigator import Navigator, guide, navigation_for, steered
 from agent.policy import greedy_actions
 from agent.shield import FORWARD, CollisionPrevention, allowed_actions
-from sim.geometry import nearest_obstacle
 from sim.mission import load_sensors, with_camera, with_sensors
 from sim.mission_loader import resolve_mission
-from sim.world import LABELS
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -79,19 +77,13 @@ def fly(net, meta, tasks, seed: int, readers: str, navigation, batch: int = 100)
                 out[i] = {"episode": int(first + i), "world": chunk[i].world, "outcome": info["outcome"][i],
                           "steps": int(info["episode_steps"][i]), "refused_share": round(refused[i] / decisions[i], 3),
                           "end_to_goal_m": round(float(np.hypot(*(info["pos_ned"][i, :2] - goal))), 1)}
-                if info["outcome"][i] == "collision":
-                    out[i]["hit"] = what_was_hit(s_env._worlds[i], info["pos_ned"][i])
+                if info["collided_with"][i]:
+                    out[i]["hit"] = info["collided_with"][i]
             done |= term | trunc
             for env in envs.values():
                 env.retire(done)
         rows += out
     return rows
-
-
-def what_was_hit(world, pos_ned: np.ndarray) -> str:
-    """The label (``sim.world.LABELS``: house, pole, cable, car, ...) of the object nearest the collision."""
-    _, idx = nearest_obstacle(world.kind, world.params, *map(float, pos_ned))
-    return "ground" if idx < 0 else LABELS[int(world.label[idx])]
 
 
 def summary(rows: list[dict]) -> dict:

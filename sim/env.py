@@ -245,9 +245,9 @@ class DeliveryVecEnv(VectorEnv):
     # ------------------------------------------------------------------ step
     def retire(self, mask: np.ndarray) -> None:
         """The vehicles in ``mask`` (N,) bool fly no more episodes: from the next step on they are not reset, flown
-        or rendered, and their observations and infos stay those of their last step, until ``reset`` takes them
-        again. An evaluation retires each vehicle whose one episode has ended, so that a batch renders only the
-        episodes still running (a stereo camera's frame costs hundreds of ray-cast ones)."""
+        or rendered, their observations stay those of their last step and their infos report no episode's end,
+        until ``reset`` takes them again. An evaluation retires each vehicle whose one episode has ended, so that a
+        batch renders only the episodes still running (a stereo camera's frame costs hundreds of ray-cast ones)."""
         self.retired |= np.asarray(mask, dtype=bool).reshape(self.num_envs)
 
     def step(self, actions):
@@ -270,7 +270,7 @@ class DeliveryVecEnv(VectorEnv):
         self.episode_return += reward
 
         self._observe(resetting, only=None if not self.retired.any() else ~self.retired)
-        self.prev_done = np.where(self.retired, self.prev_done, terminated | truncated)
+        self.prev_done = terminated | truncated  # (a retired vehicle is inactive: never done)
         return self.observer.obs(), reward, terminated, truncated, self._info(event, self.prev_done)
 
     # ------------------------------------------------------------------ observations
@@ -319,7 +319,6 @@ class DeliveryVecEnv(VectorEnv):
             "yaw_rad": self.vehicle.yaw_rad.copy(), "_yaw_rad": every,
             "task": np.array([m.name for m in self.missions], dtype=object), "_task": every,
         }
-
 
     def _what_was_hit(self, hit: np.ndarray) -> np.ndarray:
         """(N,) object: for each vehicle in ``hit`` the label (``sim.world.LABELS``: house, pole, cable, car, ...) of

@@ -61,9 +61,9 @@ class StereoModel:
     """A pixel whose ``block_size`` window of the left image varies by less than this (std dev, grey levels) is
     a hole: the matcher's semi-global smoothing carries disparities from textured borders into blank regions
     (the sky), where nothing was matched. Real depth cameras have the same check (StereoBM's texture
-    threshold, a RealSense's texture count and difference thresholds). 0: none. Without it, 12 % of the band's
-    pixels that see nothing read something, 4 % nearer than 10 m; with it 2.0 and 0.5 %, and no more holes in
-    what is there (bench/stereo_bench.py, validation views)."""
+    threshold, a RealSense's texture count and difference thresholds). 0: none. Of the band's pixels that see
+    nothing, without it 13.6 % read something and 3.8 % nearer than 10 m, with it 1.9 and 0.4 %, every range
+    bin's error and holes unchanged (bench/stereo_bench.py, results/stereo/bench.json)."""
 
     def pair_camera(self, camera: CameraModel) -> CameraModel:
         """The intrinsics of each image of the pair: ``upsample`` times the band's pixels at the same focal length,
