@@ -6,6 +6,10 @@ the observation options), the mission it was trained on and the training config.
 (``resume.pt`` + the ``replay-STEP.npz`` it names) holds
 everything else a killed run needs to continue: target network, optimizer, replay memory, RNG states,
 counters, the episode log and the environment mid-episode (``agent.train._save_resume``).
+
+A network exported to ONNX (``agent.export``) carries the same ``ModelMeta`` in its metadata
+(``agent.onnx_model``); ``agent.network_file.load_network`` reads either kind of file. Nothing here imports torch
+until a ``.pt`` file is read or written, so a flight of an ONNX model runs without it.
 """
 
 from __future__ import annotations
@@ -17,10 +21,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from gymnasium import spaces
 
-from agent.networks import QNetwork
+from sim.camera import CameraModel
 from sim.config import ConfigError, from_dict, to_dict
 from sim.task import TaskSpec, nest_task
 
@@ -70,20 +73,44 @@ class ModelMeta:
     @classmethod
     def from_saved(cls, saved: dict[str, Any], source: str = "") -> ModelMeta:
         """From a model file's metadata; a file from before the task spec (flat ``net``, ``actions``, ...
-        keys) is read with the defaults it had then. Raises ``ConfigError`` naming ``source``."""
+        keys) is read with the defaults it had then. Raises ``ConfigError`` naming ``source``, and where the
+        shapes it gives are not those its task observes and does with the flight's camera (``check_shapes``)."""
         try:
-            return from_dict(cls, nest_task(saved))
+            meta = from_dict(cls, nest_task(saved))
         except ConfigError as err:
             raise ConfigError(err.field, err.reason, source) from None
+        meta.check_shapes(source)
+        return meta
+
+    def check_shapes(self, source: str = "") -> None:
+        """``image_shape``, ``n_scalars`` and ``n_actions`` are what ``task`` builds from the depth camera every
+        flight and environment renders (``sim.camera.CameraModel``'s band); ``ConfigError`` naming the field."""
+        camera = CameraModel()
+        wanted = {"image_shape": self.task.image_shape(camera.band_rows, camera.width),
+                  "n_scalars": self.task.n_scalars, "n_actions": self.task.n_actions}
+        for name, value in wanted.items():
+            found = getattr(self, name)
+            if (tuple(found) if name == "image_shape" else found) != value:
+                raise ConfigError(name, f"{name} must be {value} for the task (state {self.task.state!r}, "
+                                        f"{self.task.actions} actions, frame_stack {self.task.frame_stack}) with a "
+                                        f"{camera.band_rows}x{camera.width} depth band; got {found!r}", source)
 
 
-def save_model(path: str | Path, net: QNetwork, meta: ModelMeta) -> Path:
+def save_model(path: str | Path, net, meta: ModelMeta) -> Path:
+    """Write ``net`` (an ``agent.networks.QNetwork``) and ``meta`` to the model file ``path``, atomically."""
+    import torch
+
     payload = {"format": "doorstep-qnet-1", "state_dict": net.state_dict(), "meta": to_dict(meta)}
     return atomic_write(path, lambda tmp: torch.save(payload, tmp))
 
 
-def load_model(path: str | Path) -> tuple[QNetwork, ModelMeta]:
-    """Rebuild a network from a model file; raises ValueError naming the file if it is not one."""
+def load_model(path: str | Path):
+    """Rebuild a network (``agent.networks.QNetwork``) and its ``ModelMeta`` from a torch model file; raises
+    ValueError naming the file if it is not one."""
+    import torch
+
+    from agent.networks import QNetwork
+
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except (OSError, RuntimeError, EOFError, pickle.UnpicklingError) as err:
@@ -94,6 +121,8 @@ def load_model(path: str | Path) -> tuple[QNetwork, ModelMeta]:
         meta = ModelMeta.from_saved(payload.get("meta", {}), f"{path}: meta")
     except KeyError as err:
         raise ValueError(f"{path}: the model file lacks {err}") from None
+    except ConfigError as err:
+        raise ValueError(str(err)) from None
     try:
         net = QNetwork(meta.observation_space(), meta.n_actions, dueling=meta.dueling)
         net.load_state_dict(payload["state_dict"])

@@ -14,13 +14,12 @@ import json
 import sys
 from pathlib import Path
 
-import torch
-
-from agent.checkpoint import atomic_write, load_model
+from agent.checkpoint import atomic_write
 from agent.evaluation import evaluate, evaluate_over_mavlink, row, write_outputs
 from agent.navigator import add_flag as add_navigation_flag
 from agent.navigator import as_record as navigation_record
 from agent.navigator import navigation_for
+from agent.network_file import load_network
 from agent.shield import add_flag, as_record, shield_for
 from sim.config import ConfigError
 from sim.mission import CAMERA_MODELS, load_sensors, with_camera, with_sensors
@@ -29,7 +28,8 @@ from sim.mission_loader import resolve_mission
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m agent.evaluate", description=__doc__.splitlines()[0])
-    parser.add_argument("--model", required=True)
+    parser.add_argument("--model", required=True, help="network file: a torch model (.pt) or its ONNX export "
+                                                            "(.onnx, agent.export; run by ONNX Runtime)")
     parser.add_argument("--mission", default="missions/D1.yaml")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
@@ -62,11 +62,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--distance", type=float, nargs=2, metavar=("MIN_M", "MAX_M"),
                         help="--suite: start-to-address distances (default: the task pool's, 20 150)")
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)
     if args.suite:
         return suite_main(args)
     try:
-        net, meta = load_model(args.model)
+        net, meta = load_network(args.model)
         mission = with_camera(with_sensors(resolve_mission(args.mission), sensors_of(args)), args.camera_model)
         shield = shield_for(meta.task, args.collision_prevention)
         navigation = navigation_for(meta.task, args.navigation, mission.camera.model)
@@ -87,10 +86,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def camera_suffix(args) -> str:
-    """The results' name suffix of a sensor overlay (``_FILESTEM``) and of a camera other than the ray-cast one
-    (``_stereo``)."""
+    """The results' name suffix of a sensor overlay (``_FILESTEM``), of a camera other than the ray-cast one
+    (``_stereo``) and of an ONNX export (``_onnx``: beside the torch model's own results, not over them)."""
     overlay = f"_{Path(args.sensors).stem}" if args.sensors else ""
-    return overlay + (f"_{args.camera_model}" if args.camera_model not in (None, "raycast") else "")
+    onnx = "_onnx" if Path(args.model).suffix.lower() == ".onnx" else ""
+    return overlay + (f"_{args.camera_model}" if args.camera_model not in (None, "raycast") else "") + onnx
 
 
 def sensors_of(args):
@@ -102,7 +102,7 @@ def suite_main(args) -> int:
     """``--suite``: the held-out suite's episodes, its record and its maps."""
     from agent import suite
     try:
-        net, meta = load_model(args.model)
+        net, meta = load_network(args.model)
         worlds = suite.parse_worlds(args.suite, "suite")
         suite.check_held_out(worlds, meta, args.model)
         base = with_camera(with_sensors(resolve_mission(args.mission), sensors_of(args)), args.camera_model)

@@ -33,11 +33,11 @@ import math
 import sys
 from pathlib import Path
 
-from agent.checkpoint import load_model
 from agent.flight.config import REPO, SHIPPED_MODEL, FlyConfig
 from agent.flight.delivery import deliver
 from agent.navigator import add_flag as add_navigation_flag
 from agent.navigator import navigation_for
+from agent.network_file import load_network
 from agent.orders import DROPS
 from agent.shield import add_flag, shield_for
 from agent.vehicle_link import LinkError
@@ -56,7 +56,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--camera", default=None, help="depth stream URL (default: the bridge's, udp://0.0.0.0:5600), or "
                                                   "'virtual': rendered here from the mission's world at the pose the "
                                                   "autopilot reports (for an autopilot with no depth stream)")
-    p.add_argument("--model", default=None, help="network file (default: the shipped model for the mission)")
+    p.add_argument("--model", default=None,
+                   help="network file: a torch model (.pt) or its ONNX export (.onnx, agent.export: flown by ONNX "
+                        "Runtime, without torch); default: the shipped generalist")
     p.add_argument("--out", default=None, help="folder for the flight record (default runs/fly/MISSION)")
     p.add_argument("--speed", default="max", help="embedded bridge: sim-time factor or 'max' (default max)")
     p.add_argument("--seed", type=int, default=0, help="embedded bridge: seed of the start jitter and noise")
@@ -79,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     speed = math.inf if args.speed in ("max", "inf") else float(args.speed)
     try:
         mission = with_camera(resolve_mission(args.mission), args.camera_model)
-        net, meta = load_model(args.model or SHIPPED_MODEL)  # once: the flight flies this one
+        net, meta = load_network(args.model or SHIPPED_MODEL)  # once, on one thread: the flight flies this one
         shield = shield_for(meta.task, args.collision_prevention)
         navigation = navigation_for(meta.task, args.navigation, mission.camera.model)
     except (ConfigError, ValueError, OSError) as e:
@@ -94,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"agent.fly: {e}", file=sys.stderr)
         return 2
     print(result.line(mission.name))
-    print(f"flight record: {out}/ (result.json, flight.jsonl, flight.tlog{', trajectory.png' if args.plot else ''})")
+    drawn = args.plot and (out / "trajectory.png").exists()  # not on a companion install without matplotlib
+    print(f"flight record: {out}/ (result.json, flight.jsonl, flight.tlog{', trajectory.png' if drawn else ''})")
     return 0 if result.ok else 1
 
 

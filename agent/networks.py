@@ -17,9 +17,12 @@ channels-last on a channels-first tensor, which flattened 2,880 features instead
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from gymnasium import spaces
 from torch import nn
+
+from agent.replay import quantize
 
 SCALAR_WIDTH = 64
 HEAD_WIDTH = 512
@@ -63,6 +66,18 @@ class QNetwork(nn.Module):
         hidden = self.head(x)
         advantage = self.advantage(hidden)
         return self.value(hidden) + advantage - advantage.mean(dim=1, keepdim=True)
+
+    @torch.no_grad()
+    def q_values(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Q(s, .) for a batch of environment observations: (N, A) float32 (``agent.policy``'s interface)."""
+        return self(*obs_to_tensors(obs)).numpy()
+
+
+def obs_to_tensors(obs: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Batched env observation -> network inputs (the image goes through uint8, as in the replay)."""
+    image = torch.from_numpy(quantize(obs["image"])).float().div_(255.0)
+    scalars = torch.from_numpy(obs["scalars"]) if "scalars" in obs else None
+    return image, scalars
 
 
 def count_parameters(net: nn.Module) -> int:

@@ -1,26 +1,18 @@
-"""Acting: greedy and epsilon-greedy actions from observations, with the memory's quantisation."""
+"""Acting: greedy and epsilon-greedy actions from observations.
+
+A network here is anything that answers ``q_values(obs) -> (N, A)`` for a batch of environment observations:
+``agent.networks.QNetwork`` (torch) or ``agent.onnx_model.OnnxQNetwork`` (ONNX Runtime); both put the image
+through the memory's uint8 quantisation first. Nothing here imports torch.
+"""
 
 from __future__ import annotations
 
 import numpy as np
-import torch
-
-from agent.networks import QNetwork
-from agent.replay import quantize
 
 
-def obs_to_tensors(obs: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """Batched env observation -> network inputs (the image goes through uint8, as in the replay)."""
-    image = torch.from_numpy(quantize(obs["image"])).float().div_(255.0)
-    scalars = torch.from_numpy(obs["scalars"]) if "scalars" in obs else None
-    return image, scalars
-
-
-@torch.no_grad()
-def q_values(net: QNetwork, obs: dict[str, np.ndarray]) -> np.ndarray:
+def q_values(net, obs: dict[str, np.ndarray]) -> np.ndarray:
     """Q(s, .) for a batch of observations: (N, A) float32."""
-    image, scalars = obs_to_tensors(obs)
-    return net(image, scalars).numpy()
+    return net.q_values(obs)
 
 
 def best_allowed(q: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray:
@@ -31,13 +23,13 @@ def best_allowed(q: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray
     return q.argmax(axis=1).astype(np.int64)
 
 
-def greedy_actions(net: QNetwork, obs: dict[str, np.ndarray], allowed: np.ndarray | None = None) -> np.ndarray:
+def greedy_actions(net, obs: dict[str, np.ndarray], allowed: np.ndarray | None = None) -> np.ndarray:
     """argmax_a Q(s, a) for a batch of observations: [N] int64; over the ``allowed`` actions (N, A) bool alone
     where given (``agent.shield``, ``agent.navigator``)."""
     return best_allowed(q_values(net, obs), allowed)
 
 
-def epsilon_greedy(net: QNetwork, obs: dict[str, np.ndarray], epsilon: float, n_actions: int,
+def epsilon_greedy(net, obs: dict[str, np.ndarray], epsilon: float, n_actions: int,
                    rng: np.random.Generator, allowed: np.ndarray | None = None) -> np.ndarray:
     """Greedy, or with probability ``epsilon`` an action drawn uniformly (among the ``allowed`` (N, A) alone
     where given: ``agent.shield``)."""

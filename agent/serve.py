@@ -492,13 +492,14 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, ConfigError) as e:
         print(f"agent.serve: {e}", file=sys.stderr)
         return 2
-    net, meta = _load_network(args.model)
     try:
+        net, meta = _load_network(args.model)
         shield = shield_for(meta.task, args.collision_prevention)
         navigation = navigation_for(meta.task, args.navigation, base.camera.model)
     except ValueError as e:
         print(f"agent.serve: {e}", file=sys.stderr)
         return 2
+    print(f"network: {args.model or SHIPPED_MODEL} ({type(net).__name__})", flush=True)
     out = Path(args.out or REPO / "runs" / "serve")
     book = OrderBook(out / "orders.sqlite")
     config, bridge = FlyConfig(prevention=shield, navigation=navigation), None
@@ -537,7 +538,8 @@ def _parser() -> argparse.ArgumentParser:
                         "fence: its bounds)")
     p.add_argument("--home", default=None, metavar="LAT,LON[,ALT_M]",
                    help="the pad's global position (default the mission's home)")
-    p.add_argument("--model", default=None, help="network file (default: the shipped generalist)")
+    p.add_argument("--model", default=None, help="network file, .pt or its ONNX export .onnx (flown by ONNX Runtime, "
+                                                "without torch; default: the shipped generalist)")
     p.add_argument("--http", default="127.0.0.1:8080", help="where the orders API listens (port 0: any free port)")
     p.add_argument("--out", default=None, help="folder for orders.sqlite and the flight records (default runs/serve)")
     p.add_argument("--speed", default="1", help="embedded bridge: sim-time factor or 'max' (default 1)")
@@ -558,12 +560,11 @@ def _settings(args: argparse.Namespace) -> tuple[str, int, float, Mission]:
 
 
 def _load_network(model: str | None):
-    """(network, ``ModelMeta``) of the file ``model`` (None: the shipped generalist), torch on one thread."""
-    import torch
+    """(network, ``ModelMeta``) of the file ``model`` (None: the shipped generalist; ``.onnx``: ONNX Runtime, no
+    torch), on one thread."""
+    from agent.network_file import load_network
 
-    from agent.checkpoint import load_model
-    torch.set_num_threads(1)
-    return load_model(model or SHIPPED_MODEL)
+    return load_network(model or SHIPPED_MODEL)
 
 
 def _embedded_link(bridge: EmbeddedBridge, args: argparse.Namespace, speed: float,

@@ -9,7 +9,6 @@ import time
 
 import numpy as np
 import pytest
-import torch
 
 from agent.checkpoint import load_model
 from agent.evaluation import evaluate, evaluate_over_mavlink
@@ -312,11 +311,12 @@ def test_actions_are_decoded_within_the_autopilots_speed_limits():
     assert speeds and max(speeds) <= 2.0 + 1e-6
 
 
-class _Forward(torch.nn.Module):
-    """A network that always flies forward (the horizontal set's action 1), whatever it sees."""
+class _Forward:
+    """A network that always flies forward (the horizontal set's action 1), whatever it sees (``agent.policy``'s
+    interface)."""
 
-    def forward(self, image, scalars):
-        return torch.tensor([[0.0, 1.0, 0.0]]).expand(image.shape[0], 3)
+    def q_values(self, obs):
+        return np.tile(np.float32([0.0, 1.0, 0.0]), (len(obs["image"]), 1))
 
 
 SYS_STATUS = mavutil.mavlink.MAVLINK_MSG_ID_SYS_STATUS

@@ -7,7 +7,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import torch
 
 from agent.checkpoint import ModelMeta, load_model
 from agent.evaluation import evaluate
@@ -29,17 +28,17 @@ TASK = TaskSpec(state="jnn3d", actions="horizontal", observe_bearing=True)
 FENCE = Geofence(north_min_m=-50, north_max_m=60, east_min_m=-50, east_max_m=50)
 
 
-class BearingFollower(torch.nn.Module):
+class BearingFollower:
     """A policy that steers by the goal's bearing alone: forward when the goal lies within 15 degrees of the
-    heading, else a turn toward it (forward its second choice)."""
+    heading, else a turn toward it (forward its second choice). ``agent.policy``'s interface."""
 
-    def forward(self, image, scalars=None):
-        cos, sin = scalars[:, -2], scalars[:, -1]
+    def q_values(self, obs):
+        cos, sin = obs["scalars"][:, -2], obs["scalars"][:, -1]
         ahead = cos > math.cos(math.radians(15.0))
-        q = torch.zeros(image.shape[0], 3)
-        q[:, 1] = torch.where(ahead, 3.0, 2.0)  # forward
-        q[:, 0] = torch.where(~ahead & (sin < 0), 3.0, 1.0)  # left
-        q[:, 2] = torch.where(~ahead & (sin >= 0), 3.0, 1.0)  # right
+        q = np.zeros((len(cos), 3), dtype=np.float32)
+        q[:, 1] = np.where(ahead, 3.0, 2.0)  # forward
+        q[:, 0] = np.where(~ahead & (sin < 0), 3.0, 1.0)  # left
+        q[:, 2] = np.where(~ahead & (sin >= 0), 3.0, 1.0)  # right
         return q
 
 

@@ -151,7 +151,7 @@ def test_a_service_based_in_another_world_and_home_delivers_to_a_point_given_by_
     (``based_in``), the embedded vehicle starts on it, and an order given by latitude and longitude (an
     address's point, projected around the new home) is delivered there by the gripper and flown home: the
     service, the dispatcher and the autopilot share the home, or the flight would start kilometres outside
-    its fence."""
+    its fence. The service flies the generalist's ONNX export (ONNX Runtime, ``agent.onnx_model``)."""
     from agent.serve import service_mission
     from sim.addresses import address_named
     from sim.geodesy import MapProjection
@@ -160,8 +160,10 @@ def test_a_service_based_in_another_world_and_home_delivers_to_a_point_given_by_
     base = service_mission("missions/D1.yaml", "town:3", home)
     point = address_named(load_mission_world(base), "3 Hill Street")
     lat, lon = MapProjection(47.3977, 8.5456).reproject(point.north_m, point.east_m)
-    svc = Service("--world", "town:3", "--home", home, "--speed", "max", "--no-noise", out=tmp_path)
+    svc = Service("--world", "town:3", "--home", home, "--speed", "max", "--no-noise", "--model",
+                  "models/generalist/last.onnx", out=tmp_path)
     try:
+        assert "network: models/generalist/last.onnx (OnnxQNetwork)" in svc.lines, svc.output()
         status = svc.wait_for(lambda: (s := svc.call("GET", "/status")[1])["vehicle"] == "idle" and s, 60.0, "idle")
         assert status["world"] == "town:3" and status["from_pad_m"] < 0.5, status
         assert abs(status["north_m"] - base.start.north_m) < 0.5 and abs(status["east_m"] - base.start.east_m) < 0.5
@@ -173,11 +175,16 @@ def test_a_service_based_in_another_world_and_home_delivers_to_a_point_given_by_
         svc.stop()
     record = json.loads((Path(orders[0]["record"]) / "delivery" / "result.json").read_text())
     assert record["outcome"] == "success" and record["dropped"] and record["drop_miss_m"] < 1.0, record
-    for flag, value in (("--world", "atlantis:3"), ("--home", "47.3977"), ("--home", "95,8.5")):
+    (tmp_path / "junk.onnx").write_bytes(b"junk")
+    errors = {}
+    for flag, value in (("--world", "atlantis:3"), ("--home", "47.3977"), ("--home", "95,8.5"),
+                        ("--model", str(tmp_path / "junk.onnx"))):
         bad = subprocess.run([sys.executable, "-m", "agent.serve", flag, value, "--out", str(tmp_path / "bad")],
                              cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert bad.returncode == 2 and "agent.serve:" in bad.stderr, (flag, value, bad.stderr)
-    assert "--home" in bad.stderr and "lat_deg" in bad.stderr, bad.stderr
+        errors[value] = bad.stderr
+    assert "--home" in errors["95,8.5"] and "lat_deg" in errors["95,8.5"], errors
+    assert "junk.onnx: cannot read the ONNX model" in errors[str(tmp_path / "junk.onnx")], errors
 
 
 REAL_PLACE = "osm:tests/data/osm/kirchberg.osm"

@@ -6,7 +6,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import torch
 
 from agent.checkpoint import load_model
 from agent.evaluation import evaluate
@@ -27,17 +26,17 @@ CAMERA = CameraModel()
 TASK = TaskSpec(state="jnn3d", actions="horizontal", observe_bearing=True)
 
 
-class Always(torch.nn.Module):
-    """A network that always wants ``action`` most, and the others in the order given."""
+class Always:
+    """A network that always wants ``action`` most, and the others in the order given (``agent.policy``'s
+    interface)."""
 
     def __init__(self, *order: int):
-        super().__init__()
-        self.q = torch.zeros(3)
+        self.q = np.zeros(3, dtype=np.float32)
         for rank, a in enumerate(order):
             self.q[a] = 3.0 - rank
 
-    def forward(self, image, scalars=None):
-        return self.q.expand(image.shape[0], -1)
+    def q_values(self, obs):
+        return np.tile(self.q, (len(obs["image"]), 1))
 
 
 def wall_mission(tmp_path, wall_north_m: float, goal_north_m: float) -> Mission:

@@ -5,7 +5,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import torch
 
 from agent.checkpoint import load_model
 from agent.flight.link import mavlink_setpoint
@@ -19,16 +18,15 @@ from sim.task import Judge, TaskSpec, draw_starts
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, VELOCITY_YAW_RATE_MASK
 
 
-class Always(torch.nn.Module):
-    """A network that always picks ``action``."""
+class Always:
+    """A network that always picks ``action`` (``agent.policy``'s interface)."""
 
     def __init__(self, action: int, n_actions: int):
-        super().__init__()
-        self.q = torch.zeros(n_actions)
+        self.q = np.zeros(n_actions, dtype=np.float32)
         self.q[action] = 1.0
 
-    def forward(self, image, scalars=None):
-        return self.q.expand(image.shape[0], -1)
+    def q_values(self, obs):
+        return np.tile(self.q, (len(obs["image"]), 1))
 
 
 def fly_both(mission, net, task: TaskSpec, seed: int = 0):

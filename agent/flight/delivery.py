@@ -6,13 +6,12 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import torch
-
-from agent.checkpoint import ModelMeta, load_model
+from agent.checkpoint import ModelMeta
 from agent.flight.config import SHIPPED_MODEL, FlightResult, FlyConfig
 from agent.flight.embedded import EmbeddedBridge, bridge_config, embedded_settle
 from agent.flight.link import VIRTUAL_CAMERA, open_camera
 from agent.flight.records import recorded_flight, write_record
+from agent.network_file import load_network
 from agent.vehicle_link import VehicleLink
 from sim.mission import Mission
 from sim.mission_loader import resolve_mission
@@ -26,10 +25,10 @@ DEFAULT_CAMERA = "udp://0.0.0.0:5600"
 def fly(mission, model: str | Path | None = None, connect: str | None = None, camera: str | None = None,
         out: str | Path | None = None, speed: float = math.inf, seed: int = 0, noise: bool = True,
         dynamics: str = "reduced", config: FlyConfig = FlyConfig(), log=print, plot: bool = True) -> FlightResult:
-    """Fly one delivery of the network in the file ``model`` (default ``SHIPPED_MODEL``): ``deliver`` with it."""
+    """Fly one delivery of the network in the file ``model`` (default ``SHIPPED_MODEL``; ``.onnx``: run by ONNX
+    Runtime, with no torch): ``deliver`` with it, on one thread."""
     m = resolve_mission(mission)
-    torch.set_num_threads(1)
-    net, meta = load_model(model or SHIPPED_MODEL)
+    net, meta = load_network(model or SHIPPED_MODEL)
     return deliver(m, net, meta, connect, camera, out, speed, seed, noise, dynamics, config, log, plot)
 
 
@@ -41,7 +40,6 @@ def deliver(mission, net, meta: ModelMeta, connect: str | None = None, camera: s
     the pose the autopilot reports (``agent.virtual_camera``; the embedded bridge then sends no stream)."""
     m = resolve_mission(mission)
     virtual = camera is not None and camera.strip().lower() == VIRTUAL_CAMERA
-    torch.set_num_threads(1)
     out = Path(out) if out else None
     if out:
         out.mkdir(parents=True, exist_ok=True)

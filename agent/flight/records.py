@@ -37,7 +37,10 @@ def write_record(out: Path, mission: Mission, result: FlightResult, world=None) 
     atomic_write(out / "result.json", lambda tmp: Path(tmp).write_text(json.dumps(summary, indent=1)))
     if world is None or len(result.path_ned) < 2:
         return
-    from sim.draw import map_figure, save
+    try:
+        from sim.draw import map_figure, save
+    except ImportError:  # a companion install (requirements/companion.txt) has no matplotlib: no picture
+        return
     path = np.asarray(result.path_ned)
     fig = map_figure(world, mission, paths=[path], outcomes=[result.outcome],
                      title=f"{mission.name} over MAVLink: {result.outcome}, return {result.episode_return:.1f}")
