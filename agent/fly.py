@@ -97,7 +97,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(result.line(mission.name))
     drawn = args.plot and (out / "trajectory.png").exists()  # not on a companion install without matplotlib
-    print(f"flight record: {out}/ (result.json, flight.jsonl, flight.tlog{', trajectory.png' if drawn else ''})")
+    copy = (result.vehicle_log or {}).get("copy")  # the embedded bridge's ULog of the flight
+    print(f"flight record: {out}/ (result.json, flight.jsonl, flight.tlog{', trajectory.png' if drawn else ''}"
+          f"{', ' + str(Path(copy).relative_to(out)) if copy else ''})")
     return 0 if result.ok else 1
 
 

@@ -54,7 +54,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
-from agent.flight.config import REPO, SHIPPED_MODEL, FlyConfig
+from agent.flight.config import REPO, SHIPPED_MODEL, VEHICLE_LOGS, FlyConfig
 from agent.flight.embedded import EMBEDDED_SETTLE_M, EMBEDDED_SETTLE_QUIET_M, EmbeddedBridge, bridge_config
 from agent.flight.link import origin_offset_ned
 from agent.flight.records import recorded_flight
@@ -126,9 +126,11 @@ class Service:
     """One vehicle's delivery service: the order book, the autopilot link and the worker that flies the queue."""
 
     def __init__(self, base: Mission, book: OrderBook, net, meta, out: Path, connect: str, camera: str,
-                 config: FlyConfig = FlyConfig(), log=print):
+                 config: FlyConfig = FlyConfig(), log=print, vehicle_logs: Path | None = None):
+        """``vehicle_logs``: the embedded bridge's log folder, whose files the flights' records name."""
         from sim.world_loader import load_mission_world
         self.base, self.book, self.net, self.meta, self.out = base, book, net, meta, Path(out)
+        self.vehicle_logs = vehicle_logs
         self.connect_url, self.camera_url, self.config, self.log = connect, camera, config, log
         self.world = load_mission_world(base)
         self.dispatcher = Dispatcher(base, self.world)
@@ -252,7 +254,7 @@ class Service:
     def _fly(self, mission: Mission, out: Path, depart_ne=None, drop: str = "land", land_failed: bool = True):
         config = replace(self.config, drop=drop, land_failed=land_failed)
         result = recorded_flight(mission, self.net, self.meta, self.link, self.camera, out, config, log=self.log,
-                                 world=self.world, depart_ne=depart_ne)
+                                 world=self.world, depart_ne=depart_ne, vehicle_logs=self.vehicle_logs)
         self._attach_idle()
         self.log(result.line(mission.name))
         return result
@@ -506,11 +508,13 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         if args.connect is None:
-            bridge = EmbeddedBridge(bridge_config(base, speed, args.seed, args.noise)).__enter__()
+            bridge = EmbeddedBridge(bridge_config(base, speed, args.seed, args.noise,
+                                                  log_dir=str(out / VEHICLE_LOGS))).__enter__()
             connect, camera, config = _embedded_link(bridge, args, speed, config)
         else:
             connect, camera = args.connect, args.camera or "udp://0.0.0.0:5600"
-        service = Service(base, book, net, meta, out, connect, camera, config,
+        service = Service(base, book, net, meta, out, connect, camera, config, vehicle_logs=(
+                              out / VEHICLE_LOGS if bridge is not None else None),
                           log=lambda text: print(text, flush=True))
         return _serve(service, host, port, out)
     except KeyboardInterrupt:

@@ -83,6 +83,7 @@ class VehicleLink:
         self.target_component = M.MAV_COMP_ID_AUTOPILOT1
         self._acks: list = []
         self._mission: list = []
+        self._log_entries: list = []
         self._params: dict = {}
         self.resends = 0
         """Commands and parameter reads sent again because their answer did not come in time."""
@@ -166,6 +167,8 @@ class VehicleLink:
             self._mission.append(msg)
         elif t == "PARAM_VALUE":
             self._params[msg.param_id] = msg
+        elif t == "LOG_ENTRY":
+            self._log_entries.append(msg)
         if self.on_message:
             self.on_message(msg)
 
@@ -361,6 +364,24 @@ class VehicleLink:
                     return self._mission.pop(i)
             return None
         return self.until(find, timeout_s, what)
+
+    def latest_log(self, timeout_s: float = 3.0) -> dict | None:
+        """The autopilot's newest flight log as its log list (LOG_REQUEST_LIST) names it: ``id``, ``size_bytes``
+        and ``time_utc`` (seconds); None if it lists none or does not answer within ``timeout_s``."""
+        self._log_entries.clear()
+        self.mav.log_request_list_send(self.target_system, self.target_component, 0, 0xFFFF)
+
+        def listed():
+            entries = self._log_entries
+            return bool(entries) and (entries[0].num_logs == 0 or len({e.id for e in entries}) >= entries[0].num_logs)
+        try:
+            self.until(listed, timeout_s, "the log list")
+        except LinkError:
+            return None
+        newest = max(self._log_entries, key=lambda e: e.id)
+        if newest.num_logs == 0:
+            return None
+        return {"id": int(newest.id), "size_bytes": int(newest.size), "time_utc": int(newest.time_utc)}
 
     def upload_fence(self, items: list[FenceItem], timeout_s: float = 5.0) -> None:
         self._mission.clear()

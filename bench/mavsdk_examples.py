@@ -40,8 +40,11 @@ EXAMPLES = ("takeoff_and_land", "telemetry_takeoff_and_land", "goto", "offboard_
             "offboard_velocity_body", "offboard_position_ned", "offboard_position_velocity_ned", "all_params",
             "firmware_version", "mission", "mission_raw", "mission_import", "geofence", "calibration",
             "manual_control", "offboard_attitude", "do_orbit", "highres_imu", "logfile_download",
-            "follow_me_example", "failure_injection")
-"""The examples the issue lists (mission to failure injection) and those that applied to a multicopter before."""
+            "follow_me_example", "failure_injection", "gripper")
+"""The examples the issue lists (mission to failure injection) and those that applied to a multicopter before;
+logfile_download after flights (it downloads their logs)."""
+EXAMPLE_ARGS = {"gripper": ("--param", "PD_GRIPPER_EN=1")}
+"""``serve`` flags an example needs (the gripper example a vehicle with a gripper, as PX4 with PD_GRIPPER_EN 1)."""
 ENDLESS = ("goto", "manual_control", "highres_imu")
 """Examples that loop until Ctrl-C (goto and manual control at their end, highres_imu printing the IMU)."""
 PX4_SITL_HOME = {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_m": 488.0}
@@ -96,10 +99,13 @@ def raised_before_ctrl_c(out: str) -> str | None:
     return others[0] if others else None
 
 
-def run_example(name: str, examples: Path, python: str, mission: Path, timeout_s: float, endless_s: float) -> dict:
-    """One example against a fresh bridge: its outcome, wall time, last lines, the vehicle at the end and the
+def run_example(name: str, examples: Path, python: str, mission: Path, timeout_s: float, endless_s: float,
+                log_dir: Path) -> dict:
+    """One example against a fresh bridge keeping its flight logs in ``log_dir`` (one folder for the run, as PX4
+    SITL's log folder outlives a restart): its outcome, wall time, last lines, the vehicle at the end and the
     bridge's texts."""
-    serve = ServeProcess("--mission", str(mission), "--no-noise")
+    serve = ServeProcess("--mission", str(mission), "--no-noise", "--log-dir", str(log_dir),
+                         *EXAMPLE_ARGS.get(name, ()))
     gcs = None
     try:
         if not serve.ready.wait(60.0):
@@ -167,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
         mission = Path(tmp) / "open_field_mission.yaml"
         mission.write_text(OPEN_FIELD_MISSION.format(world="open", **PX4_SITL_HOME))
         for name in names:
-            r = run_example(name, args.examples, args.python, mission, args.timeout, args.endless)
+            r = run_example(name, args.examples, args.python, mission, args.timeout, args.endless, Path(tmp) / "logs")
             results.append(r)
             print(f"{name:<32} {r['outcome']:<20} {r.get('wall_s', 0):6.1f} s   "
                   f"{(r.get('last_lines') or [''])[-1][:90]}", flush=True)

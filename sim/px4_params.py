@@ -96,6 +96,9 @@ SPECS = (
     ParamSpec("FLW_TGT_ALT_M", INT32, 0, 0, 2, "follow target altitude: 0 above home, 1 above the ground (flat "
                                               "here: as 0), 2 above the target"),
     ParamSpec("FLW_TGT_MAX_VEL", REAL32, 5.0, 0.0, 20.0, "follow target: speed limit, m/s"),
+    ParamSpec("SDLOG_MODE", INT32, 0, -1, 4, "flight logs (sitl_bridge.flight_log, with --log-dir): -1 none, 0 from "
+                                          "arming to disarming, 1 from boot to disarming, 2 from boot to shutdown, "
+                                          "4 from the first arming to shutdown"),
     ParamSpec("PD_GRIPPER_EN", INT32, 0, 0, 1, "a gripper for payload delivery (MAV_CMD_DO_GRIPPER, "
                                               "sitl_bridge.gripper); 0: none, the command goes unanswered"),
     ParamSpec("PD_GRIPPER_TYPE", INT32, 0, -1, 0, "gripper type: -1 undefined, 0 servo"),

@@ -93,6 +93,10 @@ def parser() -> argparse.ArgumentParser:
                    help="hold the clock after each camera frame until the companion answers it")
     s.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                    help="override a PX4 parameter (repeatable)")
+    s.add_argument("--log-dir", default="runs/sitl_bridge", metavar="DIR",
+                   help="flight logs in ULog, as PX4's logger keeps them (SDLOG_MODE; served over MAVLink's log "
+                        "protocol): DIR/log/YYYY-MM-DD/HH_MM_SS.ulg, DIR/I/log/... for vehicle I of several "
+                        "(default %(default)s; 'none': no logs)")
     s.add_argument("--quiet", action="store_true", help="do not print autopilot status texts")
     return p
 
@@ -111,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
                           offboard_bind_port=offboard_bind, gcs_port=args.gcs_port, gcs_bind_port=gcs_bind,
                           camera_port=args.camera_port, camera_hz=args.camera_hz, camera_stream=args.camera_stream,
                           signing_key=key,
-                          seed=args.seed, noise=args.noise, lockstep=args.lockstep, params=dict(args.param))
+                          seed=args.seed, noise=args.noise, lockstep=args.lockstep, params=dict(args.param),
+                          log_dir=None if args.log_dir.lower() == "none" else args.log_dir)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

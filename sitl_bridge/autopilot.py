@@ -45,9 +45,10 @@ class Autopilot(Vehicle):
         self.mission = MissionProtocol(self)
         self.calibration = Calibration(self)
         self.gripper = Gripper(self)
+        self.log_protocol = LogProtocol(self)
         parts = (Commands(self, self.modes, self.telemetry, self.calibration, self.gripper),
                  OffboardSetpoints(self, self.telemetry),
-                 ParamProtocol(self, on_set=self._apply_params), self.mission, LogProtocol(self),
+                 ParamProtocol(self, on_set=self._apply_params), self.mission, self.log_protocol,
                  ManualControlInput(self), self.modes.follow)
         self._handlers = {}
         for part in parts:
@@ -80,6 +81,7 @@ class Autopilot(Vehicle):
         self.mission.service_transfers()
         self.calibration.service()
         self.gripper.service()
+        self.log_protocol.service()
         return self.modes.control()
 
     def service_transfers(self) -> None:
@@ -90,6 +92,8 @@ class Autopilot(Vehicle):
         if self.gnss is not None:
             self.gnss.tick()
         self.modes.after_physics(collided, obstacle, ctl)
+        if self.flight_log is not None:
+            self.flight_log.tick(ctl)
 
     def velocity_loop(self) -> VelocityLoop:
         """The velocity loop as the PX4 parameters set it now."""

@@ -28,6 +28,16 @@ ATTITUDE_MODES = (FlightMode.MANUAL, FlightMode.STABILIZED)
 """Stick-to-attitude modes: this autopilot flies velocity setpoints, so they are DENIED."""
 
 
+KNOWN_COMMANDS = (
+    M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    M.MAV_CMD_NAV_LOITER_UNLIM, M.MAV_CMD_DO_SET_MODE, M.MAV_CMD_DO_REPOSITION, M.MAV_CMD_SET_MESSAGE_INTERVAL,
+    M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    M.MAV_CMD_GET_HOME_POSITION, M.MAV_CMD_MISSION_START, M.MAV_CMD_DO_ORBIT, M.MAV_CMD_INJECT_FAILURE,
+    M.MAV_CMD_PREFLIGHT_CALIBRATION, M.MAV_CMD_DO_SET_HOME, M.MAV_CMD_DO_FLIGHTTERMINATION,
+    M.MAV_CMD_DO_SET_MISSION_CURRENT, M.MAV_CMD_DO_GRIPPER)
+"""The commands this autopilot acts on; any other is answered UNSUPPORTED."""
+
+
 class Commands:
     """The command handler of ``vehicle``: changes go through ``modes``, requested messages come from ``telemetry``."""
 
@@ -59,9 +69,13 @@ class Commands:
                 result = self.run(cmd, p, link, is_int)
         except (ValueError, OverflowError, TypeError):
             result = M.MAV_RESULT_DENIED
+        source = (msg.get_srcSystem(), msg.get_srcComponent())
         if result is not None:
-            self.vehicle.send(link, link.mav.command_ack_encode(cmd, result, progress, 0, msg.get_srcSystem(),
-                                                                msg.get_srcComponent()))
+            self.vehicle.send(link, link.mav.command_ack_encode(cmd, result, progress, 0, *source))
+        if self.vehicle.flight_log is not None:  # as PX4's vehicle_command: COMMAND_INT's x, y in degrees
+            logged = (*p[:4], p[4] / 1e7, p[5] / 1e7, p[6]) if is_int else p
+            self.vehicle.flight_log.command(cmd, logged, source, (msg.target_system, msg.target_component),
+                                            getattr(msg, "confirmation", 0), result, progress)
 
     def run(self, cmd: int, p, link, is_int: bool) -> int:
         """Command ``cmd`` with its seven parameters ``p`` (x, y integers in 1e-7 deg if ``is_int``) -> MAV_RESULT."""

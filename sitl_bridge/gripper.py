@@ -99,3 +99,5 @@ class Gripper:
         link, system, component = self.requester
         self.requester = None
         self.vehicle.send(link, link.mav.command_ack_encode(M.MAV_CMD_DO_GRIPPER, result, 0, 0, system, component))
+        if self.vehicle.flight_log is not None:
+            self.vehicle.flight_log.ack(M.MAV_CMD_DO_GRIPPER, result, 0, (system, component))

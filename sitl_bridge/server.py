@@ -17,6 +17,7 @@ import socket
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -36,6 +37,7 @@ from sim.world_loader import load_mission_world
 from sitl_bridge.autopilot import Autopilot
 from sitl_bridge.camera_stream import FLAG_COLLIDED, encode_frame
 from sitl_bridge.fence import Geofence, box_items, parse_items
+from sitl_bridge.flight_log import FlightLog
 from sitl_bridge.gnss_receiver import GnssReceiver
 from sitl_bridge.link import UdpLink, signing_key
 from sitl_bridge.loop_times import OVERRUN_S, LoopTimes
@@ -109,6 +111,9 @@ class BridgeConfig:
     """Wall seconds a held clock waits for the companion before it goes on."""
     params: dict = field(default_factory=dict)
     """PX4 parameter overrides, by name."""
+    log_dir: str | None = None
+    """Flight logs (``sitl_bridge.flight_log``, as ``SDLOG_MODE`` says) under this folder: ``LOG_DIR/log/...``, or
+    ``LOG_DIR/I/log/...`` for vehicle I of several (PX4 SITL's instances); None: no logs, an empty log list."""
     tick_hz: float = 50.0
 
     def validate(self) -> None:
@@ -154,6 +159,8 @@ class Bridge:
         self.camera = CameraModel(max_range_m=m.depth_max_m)
         self.sensor = with_camera(m, config.camera_model).camera
         self.projection = MapProjection(m.home.lat_deg, m.home.lon_deg)
+        self.utc_at_boot_s = time.time()
+        """The UTC vehicle time 0 stands for (flight logs' names and GPS time)."""
         n = config.vehicles
         noise = m.noise if config.noise else QUIET
         start = draw_starts(m, noise, [np.random.default_rng(config.seed + i) for i in range(n)])
@@ -204,6 +211,9 @@ class Bridge:
             fence = Geofence(parse_items(fence_items, self.projection), list(fence_items),
                              params["GF_MAX_HOR_DIST"], params["GF_MAX_VER_DIST"])
             ap = Autopilot(i, 1 + i, self.state, self.projection, m.home.alt_m, fence, params, log=self.log)
+            if c.log_dir is not None:
+                root = Path(c.log_dir) if c.vehicles == 1 else Path(c.log_dir) / str(i)
+                ap.flight_log = FlightLog(ap, root, utc_at_boot_s=self.utc_at_boot_s)
             if m.gnss.active:
                 ap.gnss = GnssReceiver(ap, m.gnss, int(gnss_keys(self.depth_key[i:i + 1])[0]))
                 ap.gnss.tick()
@@ -256,6 +266,9 @@ class Bridge:
         self.stop()
 
     def close(self) -> None:
+        for ap in getattr(self, "autopilots", []):
+            if ap.flight_log is not None:
+                ap.flight_log.close()
         for pair in getattr(self, "links", []):
             for link in pair:
                 link.close()

@@ -21,6 +21,9 @@ if TYPE_CHECKING:
     from sitl_bridge.vehicle import Vehicle
 
 M = mavlink
+BATTERY_CELLS, BATTERY_CELL_MV, BATTERY_CURRENT_CA = 4, 4050, 500
+"""The battery as SYS_STATUS, BATTERY_STATUS and the flight log report it: 4 cells at 4.05 V, 5 A, full (it does
+not drain here)."""
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF  # 1.15.0 release, PX4's encoding
 EARTH_FIELD_NED_GAUSS = (0.258, 0.007, 0.369)
 """The geomagnetic field the magnetometer reads (NED, gauss): about the world magnetic model's near the
@@ -46,7 +49,7 @@ GUIDED_MODES = (FlightMode.HOLD, FlightMode.TAKEOFF, FlightMode.LAND, FlightMode
                 FlightMode.MISSION, FlightMode.POSCTL, FlightMode.ORBIT, FlightMode.FOLLOW_TARGET)
 
 
-def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+def quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     """ZYX Euler angles, rad -> (w, x, y, z)."""
     cr, sr, cp, sp, cy, sy = (math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2), math.sin(pitch / 2),
                               math.cos(yaw / 2), math.sin(yaw / 2))
@@ -118,7 +121,7 @@ class Telemetry:
     def _time_boot_ms(self) -> int:
         return self.vehicle.now_us // 1000
 
-    def _global(self, pos_ned: np.ndarray) -> tuple[int, int, int]:
+    def global_of(self, pos_ned: np.ndarray) -> tuple[int, int, int]:
         """Local NED -> (lat 1e-7 deg, lon 1e-7 deg, altitude AMSL mm)."""
         v = self.vehicle
         lat, lon = v.projection.reproject(float(pos_ned[0]), float(pos_ned[1]))
@@ -163,7 +166,7 @@ class Telemetry:
         return mav.attitude_encode(self._time_boot_ms, roll, pitch, yaw, 0.0, 0.0, self._yaw_rate_rps())
 
     def attitude_quaternion(self, mav):
-        q = _quaternion(*self.attitude())
+        q = quaternion(*self.attitude())
         return mav.attitude_quaternion_encode(self._time_boot_ms, *q, 0.0, 0.0, self._yaw_rate_rps())
 
     def local_position_ned(self, mav):
@@ -175,34 +178,44 @@ class Telemetry:
         if not v.failures.global_position_valid:
             return None  # no estimate: PX4 stops the stream
         pos, vel = v.pos, v.vel
-        lat, lon, alt = self._global(pos)
+        lat, lon, alt = self.global_of(pos)
         rel = round((v.home_ned[2] - pos[2]) * 1000.0)
         hdg = round(math.degrees(v.yaw) * 100.0) % 36000
         return mav.global_position_int_encode(self._time_boot_ms, lat, lon, alt, rel,
                                               *(round(float(x) * 100.0) for x in vel), hdg)
 
-    def gps_raw_int(self, mav):
+    def gnss_fix(self) -> tuple[int, np.ndarray | None, float, float]:
+        """What the GNSS receiver reports now: (GPS_FIX_TYPE, its position local NED m (None without a fix),
+        horizontal and vertical accuracy m (0: unknown, the exact receiver))."""
         v = self.vehicle
         if v.failures.in_outage:  # a receiver that sees too few satellites: at once
-            return mav.gps_raw_int_encode(v.now_us, M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 65535, 65535, 65535, 65535, 3,
-                                          0, 0, 0, 0, 0, 0)
+            return M.GPS_FIX_TYPE_NO_FIX, None, 0.0, 0.0
         if not v.failures.gps_fix:  # as PX4 sends it a second after the last sample
-            return mav.gps_raw_int_encode(v.now_us, M.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, 65535, 65535, 65535, 65535, 255)
+            return M.GPS_FIX_TYPE_NO_GPS, None, 0.0, 0.0
+        h_acc, v_acc = v.gnss.accuracy_m if v.gnss is not None else (0.0, 0.0)
+        return M.GPS_FIX_TYPE_3D_FIX, v.true_pos + v.gnss.raw_error_ned if v.gnss is not None else v.pos, h_acc, v_acc
+
+    def gps_raw_int(self, mav):
+        v = self.vehicle
+        fix, pos, h_acc, v_acc = self.gnss_fix()
+        if fix == M.GPS_FIX_TYPE_NO_FIX:
+            return mav.gps_raw_int_encode(v.now_us, fix, 0, 0, 0, 65535, 65535, 65535, 65535, 3, 0, 0, 0, 0, 0, 0)
+        if pos is None:
+            return mav.gps_raw_int_encode(v.now_us, fix, 0, 0, 0, 65535, 65535, 65535, 65535, 255)
         vel = v.vel
-        lat, lon, alt = self._global(v.true_pos + v.gnss.raw_error_ned if v.gnss is not None else v.pos)
+        lat, lon, alt = self.global_of(pos)
         speed = round(math.hypot(vel[0], vel[1]) * 100.0)
         cog = round(math.degrees(math.atan2(vel[1], vel[0])) * 100.0) % 36000 if speed > 0 else 0
-        h_acc, v_acc = v.gnss.accuracy_m if v.gnss is not None else (0.0, 0.0)  # exact: "unknown" (0), as before
-        return mav.gps_raw_int_encode(v.now_us, M.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 70, 90, speed, cog, 16,
+        return mav.gps_raw_int_encode(v.now_us, fix, lat, lon, alt, 70, 90, speed, cog, 16,
                                       0, round(h_acc * 1000), round(v_acc * 1000), 0, 0, 0)
 
     def gps_global_origin(self, mav):
-        lat, lon, alt = self._global(np.zeros(3))
+        lat, lon, alt = self.global_of(np.zeros(3))
         return mav.gps_global_origin_encode(lat, lon, alt, self.vehicle.now_us)
 
     def home_position(self, mav):
         h = self.vehicle.home_ned
-        lat, lon, alt = self._global(h)
+        lat, lon, alt = self.global_of(h)
         return mav.home_position_encode(lat, lon, alt, float(h[0]), float(h[1]), float(h[2]),
                                         (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, self.vehicle.now_us)
 
@@ -219,11 +232,13 @@ class Telemetry:
             health &= ~M.MAV_SYS_STATUS_GEOFENCE
         if self.prearm_failure() is not None and not v.armed:
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
-        return mav.sys_status_encode(present, present, health, 200, 16200, 500, 100, 0, 0, 0, 0, 0, 0)
+        return mav.sys_status_encode(present, present, health, 200, BATTERY_CELLS * BATTERY_CELL_MV, BATTERY_CURRENT_CA,
+                                     100, 0, 0, 0, 0, 0, 0)
 
     def battery_status(self, mav):
         return mav.battery_status_encode(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500,
-                                         [4050] * 4 + [65535] * 6, 500, -1, -1, 100)
+                                         [BATTERY_CELL_MV] * BATTERY_CELLS + [65535] * (10 - BATTERY_CELLS),
+                                         BATTERY_CURRENT_CA, -1, -1, 100)
 
     def vfr_hud(self, mav):
         v = self.vehicle

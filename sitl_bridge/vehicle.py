@@ -112,6 +112,9 @@ class Vehicle:
     setpoints_rejected: int = field(default=0, init=False)
     commands_received: int = field(default=0, init=False)
     now_us: int = field(default=0, init=False)
+    flight_log: object | None = field(default=None, init=False)
+    """The logger (``sitl_bridge.flight_log.FlightLog``) when the bridge keeps flight logs: told every STATUSTEXT,
+    command and answer."""
     attitude_fn: Callable | None = field(default=None, init=False)
     """Roll, pitch, yaw from a 6-DOF model, when the dynamics have one (JSBSim)."""
 
@@ -165,4 +168,6 @@ class Vehicle:
     def statustext(self, severity: int, text: str) -> None:
         """Queue a STATUSTEXT for every link (the server encodes it per link, in chunks if it is long)."""
         self.statustexts.append((severity, text))
+        if self.flight_log is not None:
+            self.flight_log.text(severity, text)
         self.log(f"vehicle {self.index}: {text}")

@@ -109,7 +109,7 @@ def test_three_orders_over_http_are_delivered_in_order_and_the_vehicle_ends_at_h
     orders depends on the machine, and with noise on it would change the flights): three orders submitted over
     HTTP are flown one after another (there and back; the second released by the gripper over its point, and
     flown home from the air), bad orders are refused with 4xx and a reason and never queued, and the vehicle
-    ends on the pad, disarmed, with every flight's record written."""
+    ends on the pad, disarmed, with every flight's record written, each naming the vehicle's ULog."""
     svc = Service("--speed", "max", "--no-noise", out=tmp_path)
     try:
         for i, (address, drop) in enumerate(zip(ADDRESSES, DROPS)):
@@ -135,6 +135,7 @@ def test_three_orders_over_http_are_delivered_in_order_and_the_vehicle_ends_at_h
         assert status["gripper"] is True and "released by the gripper" in orders[1]["reason"], (status, orders[1])
     finally:
         svc.stop()
+    logs = []  # the vehicle's ULog of each flight, as its record names it: one per arming
     for o in orders:
         for leg in ("delivery", "return"):
             record = json.loads((Path(o["record"]) / leg / "result.json").read_text())
@@ -142,6 +143,10 @@ def test_three_orders_over_http_are_delivered_in_order_and_the_vehicle_ends_at_h
             assert record["outcome"] == "success" and record["landed"] is not gripper, (o["id"], leg, record)
             assert record["dropped"] is gripper and (not gripper or record["drop_miss_m"] < 1.0), record
             assert (Path(o["record"]) / leg / "flight.jsonl").stat().st_size > 0
+            logs.append(Path(record["vehicle_log"]["copy"]))
+    # a log per arming: the gripper's delivery and its return from the air share one
+    assert logs[2] == logs[3] and len(set(logs)) == 5, logs
+    assert all(p.parent.parent == tmp_path / "vehicle" / "log" and p.exists() for p in logs), logs
     assert sum("in the air already" in line for line in svc.lines) == 1, svc.output()  # home from the drop, once
     assert (tmp_path / "orders.sqlite").exists() and (tmp_path / "service.tlog").stat().st_size > 0
 

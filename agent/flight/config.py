@@ -15,6 +15,9 @@ SHIPPED_MODEL = REPO / "models" / "generalist" / "last.pt"
 """The default network: the generalist (``models/generalist``), trained over procedural neighbourhoods and never
 in the built-in one, which delivers to any address (99-100 % on D1, D2 and D3; the D1 specialists stay in
 ``models/`` for the paper's tables)."""
+VEHICLE_LOGS = "vehicle"
+"""The embedded bridge's log folder in a record (``agent.fly``'s flight, ``agent.serve``'s service): its ULog
+files under ``vehicle/log/``."""
 
 
 @dataclass(frozen=True)
@@ -79,6 +82,10 @@ class FlightResult:
     """Commands the autopilot did not answer in time, sent again (a flight with resends may not repeat)."""
     lockstep_misses: int = 0
     """Frames an embedded bridge stopped waiting for the agent's answer (a flight with misses may not repeat)."""
+    vehicle_log: dict | None = None
+    """The autopilot's flight log of this flight as its log list names it at the end (``id``, ``size_bytes``,
+    ``time_utc``: PX4's newest), and, against an embedded bridge, ``copy``: the ULog file it wrote in the record
+    (``vehicle/log/...``); None if the autopilot lists no log."""
     path_ned: list = field(default_factory=list)
     decisions: list = field(default_factory=list)
 

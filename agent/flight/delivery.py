@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 from agent.checkpoint import ModelMeta
-from agent.flight.config import SHIPPED_MODEL, FlightResult, FlyConfig
+from agent.flight.config import SHIPPED_MODEL, VEHICLE_LOGS, FlightResult, FlyConfig
 from agent.flight.embedded import EmbeddedBridge, bridge_config, embedded_settle
 from agent.flight.link import VIRTUAL_CAMERA, open_camera
 from agent.flight.records import recorded_flight, write_record
@@ -45,14 +45,17 @@ def deliver(mission, net, meta: ModelMeta, connect: str | None = None, camera: s
         out.mkdir(parents=True, exist_ok=True)
     bridge = None
     if connect is None:
-        bridge = EmbeddedBridge(bridge_config(m, speed, seed, noise, dynamics=dynamics, camera_stream=not virtual))
+        logs = str(out / VEHICLE_LOGS) if out else None  # the vehicle's ULog files, in the record
+        bridge = EmbeddedBridge(bridge_config(m, speed, seed, noise, dynamics=dynamics, camera_stream=not virtual,
+                                              log_dir=logs))
         bridge.__enter__()
         connect, camera = bridge.connect_url, camera or bridge.camera_url
         config = embedded_settle(config, noise)
         log(f"embedded sitl_bridge: {connect}, camera {camera}, speed {speed_label(speed)}, lockstep")
     world = load_mission_world(m)
     try:
-        result = _fly_over_link(m, net, meta, connect, camera, virtual, out, config, log, world, plot)
+        result = _fly_over_link(m, net, meta, connect, camera, virtual, out, config, log, world, plot,
+                                out / VEHICLE_LOGS if bridge is not None and out else None)
     finally:
         if bridge is not None:
             bridge.__exit__()
@@ -64,14 +67,15 @@ def deliver(mission, net, meta: ModelMeta, connect: str | None = None, camera: s
 
 
 def _fly_over_link(m: Mission, net, meta: ModelMeta, connect: str, camera: str | None, virtual: bool,
-                   out: Path | None, config: FlyConfig, log, world, plot: bool) -> FlightResult:
+                   out: Path | None, config: FlyConfig, log, world, plot: bool,
+                   vehicle_logs: Path | None = None) -> FlightResult:
     """One recorded flight through a link to ``connect`` (its tlog in ``out``) and the camera (``virtual``: rendered
     from ``world``), both closed at its end."""
     link = cam = None
     try:
         link = VehicleLink(connect, tlog=str(out / "flight.tlog") if out else None)
         cam = open_camera(link, m, camera or DEFAULT_CAMERA, world if virtual else None)
-        return recorded_flight(m, net, meta, link, cam, out, config, log, world, plot=plot)
+        return recorded_flight(m, net, meta, link, cam, out, config, log, world, plot=plot, vehicle_logs=vehicle_logs)
     finally:
         for closer in (link, cam):
             if closer is not None:

@@ -41,18 +41,19 @@ def embedded_settle(config: FlyConfig, noise: bool) -> FlyConfig:
 
 
 def bridge_config(mission: str, speed: float = math.inf, seed: int = 0, noise: bool = True, vehicles: int = 1,
-                  dynamics: str = "reduced", lockstep: bool = True, camera_stream: bool = True):
+                  dynamics: str = "reduced", lockstep: bool = True, camera_stream: bool = True,
+                  log_dir: str | None = None):
     """A bridge on free loopback ports, in lockstep with its companion by default, its vehicle set up with
-    ``EMBEDDED_PARAMS``. It waits up to ``EMBEDDED_LOCKSTEP_TIMEOUT_S`` for an answer: it lives and dies with
-    this process, so a long wait hangs nobody, and a loaded machine that stalls the agent for a second must not
-    change the flight."""
+    ``EMBEDDED_PARAMS``, keeping flight logs under ``log_dir`` (None: none). It waits up to
+    ``EMBEDDED_LOCKSTEP_TIMEOUT_S`` for an answer: it lives and dies with this process, so a long wait hangs
+    nobody, and a loaded machine that stalls the agent for a second must not change the flight."""
     from sitl_bridge.server import BridgeConfig
     off, off_bind, gcs, gcs_bind, cam = free_port_blocks(5, vehicles)
     return BridgeConfig(mission=mission, speed=speed, seed=seed, noise=noise, vehicles=vehicles,
                         dynamics=dynamics, lockstep=lockstep, lockstep_timeout_s=EMBEDDED_LOCKSTEP_TIMEOUT_S,
                         camera_stream=camera_stream, params=dict(EMBEDDED_PARAMS),
                         offboard_port=off, offboard_bind_port=off_bind, gcs_port=gcs, gcs_bind_port=gcs_bind,
-                        camera_port=cam)
+                        camera_port=cam, log_dir=log_dir)
 
 
 def _bridge_child(config, ready, stop, misses) -> None:

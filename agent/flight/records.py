@@ -1,5 +1,5 @@
 """A flight's record in its folder: ``result.json`` (``in_flight`` from the start, the outcome at the end),
-``flight.jsonl`` written a line at a time, and ``trajectory.png`` over the map."""
+``flight.jsonl`` written a line at a time, ``trajectory.png`` over the map, and the autopilot's flight log named."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from agent.flight.config import FlightResult, FlyConfig
 from agent.flight.flight import Flight
 from agent.vehicle_link import VehicleLink
 from sim.mission import Mission
+from sitl_bridge.flight_log import log_files
 
 IN_FLIGHT = "in_flight"
 """``result.json``'s outcome from the flight's start until its end is written: a record still saying it
@@ -47,12 +48,24 @@ def write_record(out: Path, mission: Mission, result: FlightResult, world=None) 
     save(fig, out / "trajectory.png")
 
 
+def named_log(entry: dict | None, root: Path | None) -> dict | None:
+    """A LOG_ENTRY's description (``VehicleLink.latest_log``) with ``copy``, the file under ``root`` (an embedded
+    bridge's log folder) that the entry's id lists, where there is one."""
+    if entry is None or root is None:
+        return entry
+    files = log_files(root)
+    return {**entry, "copy": str(files[entry["id"]])} if entry["id"] < len(files) else entry
+
+
 def recorded_flight(m: Mission, net, meta: ModelMeta, link: VehicleLink, cam, out: Path | None,
                     config: FlyConfig = FlyConfig(), log=print, world=None,
-                    depart_ne: tuple[float, float] | None = None, plot: bool = True) -> FlightResult:
+                    depart_ne: tuple[float, float] | None = None, plot: bool = True,
+                    vehicle_logs: Path | None = None) -> FlightResult:
     """One ``Flight`` over an open link, recorded in ``out`` (if given): result.json says ``in_flight``
-    from the start, flight.jsonl is written a line at a time, and at the end result.json has the outcome
-    and, with ``world`` and ``plot``, trajectory.png draws the path over it."""
+    from the start, flight.jsonl is written a line at a time, and at the end result.json has the outcome,
+    the autopilot's log of the flight (``vehicle_log``: its log list's newest entry, and the file under
+    ``vehicle_logs``, an embedded bridge's log folder, where given) and, with ``world`` and ``plot``,
+    trajectory.png draws the path over it."""
     if out is None:
         return Flight(m, net, meta, link, cam, config, log=log, depart_ne=depart_ne, world=world).run()
     out.mkdir(parents=True, exist_ok=True)
@@ -60,5 +73,6 @@ def recorded_flight(m: Mission, net, meta: ModelMeta, link: VehicleLink, cam, ou
     with open(out / "flight.jsonl", "w", buffering=1) as flight_log:  # a line at a time: a kill keeps them
         result = Flight(m, net, meta, link, cam, config, log=log, flight_log=flight_log, depart_ne=depart_ne,
                         world=world).run()
+    result.vehicle_log = named_log(link.latest_log(), vehicle_logs)
     write_record(out, m, result, world if plot else None)
     return result

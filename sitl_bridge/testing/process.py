@@ -4,10 +4,12 @@ ready when it prints its ready line, stopped with SIGINT as Ctrl-C stops it (tes
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 from pathlib import Path
 
@@ -53,12 +55,17 @@ def stop_process(proc: subprocess.Popen, grace_s: float) -> int:
 
 
 class ServeProcess:
-    """``python -m sitl_bridge serve ARGS`` in the repository's root, stdout and stderr in ``lines``.
+    """``python -m sitl_bridge serve ARGS`` in the repository's root, stdout and stderr in ``lines``; its flight logs
+    in a temporary folder, ``log_dir`` (removed when it stops), unless ARGS give ``--log-dir``.
 
     ``env`` adds to (or, with a None value, removes from) this process's environment."""
 
     def __init__(self, *args: str, env: dict[str, str | None] | None = None):
         self.lines: list[str] = []
+        self._own_logs = "--log-dir" not in args
+        self.log_dir = Path(tempfile.mkdtemp(prefix="sitl_bridge_logs_")) if self._own_logs else None
+        if self._own_logs:
+            args = (*args, "--log-dir", str(self.log_dir))
         self.ready = threading.Event()
         environ = {**os.environ, "PYTHONUNBUFFERED": "1"}
         for name, value in (env or {}).items():
@@ -85,6 +92,8 @@ class ServeProcess:
         """SIGINT, then SIGKILL if it has not stopped in 10 s; its exit status."""
         stop_process(self.proc, 10.0)
         self._reader.join(5.0)
+        if self._own_logs:
+            shutil.rmtree(self.log_dir, ignore_errors=True)
         return self.proc.returncode
 
     def __enter__(self) -> ServeProcess:
