@@ -81,6 +81,9 @@ from sim.mission_loader import resolve_mission
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode
 from sitl_bridge.server import speed_label
 
+MAX_ORDER_ID = 2**63 - 1
+"""The largest order ID SQLite can hold (a larger one in a path is no order: it was an OverflowError that closed
+the connection unanswered)."""
 MAX_BODY_BYTES = 65536
 HOME_TIMEOUT_S = 300.0
 """Wall seconds allowed for a vehicle in the air at the service's start (or after a failure) to land."""
@@ -363,6 +366,7 @@ class _ApiHandler(BaseHTTPRequestHandler):
     def _send(self, status: int, body: dict) -> None:
         """Reply ``status`` with ``body`` as indented JSON."""
         data = (json.dumps(body, indent=1) + "\n").encode()
+        self._replied = True
         self.send_response(status)
         self.send_header("Content-Type", "application/json")
         self.send_header("Content-Length", str(len(data)))
@@ -374,13 +378,33 @@ class _ApiHandler(BaseHTTPRequestHandler):
         self._send(status, {"error": reason, "field": field})
 
     def _order_id(self) -> int | None:
-        """The ID of a ``/orders/ID`` path, else None."""
+        """The ID of a ``/orders/ID`` path (ASCII digits), else None."""
         parts = self.path.rstrip("/").split("/")
-        if len(parts) == 3 and parts[1] == "orders" and parts[2].isdigit():
+        if len(parts) == 3 and parts[1] == "orders" and parts[2].isascii() and parts[2].isdigit():
             return int(parts[2])
         return None
 
+    def _answered(self, handle) -> None:
+        """Run ``handle``; an exception it lets out is answered 500 with what it was (and logged), never left to
+        close the connection unanswered."""
+        self._replied = False
+        try:
+            handle()
+        except Exception as e:  # the last line of defence of every request
+            self.service.log(f"HTTP {self.command} {self.path[:200]}: {type(e).__name__}: {e}")
+            if not self._replied:
+                self._error(500, f"internal error: {type(e).__name__}: {e}")
+
     def do_GET(self) -> None:
+        self._answered(self._get)
+
+    def do_POST(self) -> None:
+        self._answered(self._post)
+
+    def do_DELETE(self) -> None:
+        self._answered(self._delete)
+
+    def _get(self) -> None:
         """``/orders`` (every order), ``/orders/ID`` (one) or ``/status`` (the vehicle and the queue)."""
         path = self.path.rstrip("/")
         if path == "/orders":
@@ -390,12 +414,12 @@ class _ApiHandler(BaseHTTPRequestHandler):
         order_id = self._order_id()
         if order_id is None:
             return self._error(404, f"no such resource {self.path!r} (GET /orders, /orders/ID, /status)")
-        order = self.service.book.get(order_id)
+        order = self.service.book.get(order_id) if order_id <= MAX_ORDER_ID else None
         if order is None:
             return self._error(404, f"no order {order_id}")
         return self._send(200, order.as_json())
 
-    def do_POST(self) -> None:
+    def _post(self) -> None:
         """``/orders``: a new order (201), or the one its key placed already (200)."""
         if self.path.rstrip("/") != "/orders":
             return self._error(404, f"no such resource {self.path!r} (POST /orders)")
@@ -416,11 +440,13 @@ class _ApiHandler(BaseHTTPRequestHandler):
             return self._error(e.status, e.reason, e.field)
         return self._send(201 if new else 200, order.as_json())
 
-    def do_DELETE(self) -> None:
+    def _delete(self) -> None:
         """``/orders/ID``: cancel a queued order."""
         order_id = self._order_id()
         if order_id is None:
             return self._error(404, f"no such resource {self.path!r} (DELETE /orders/ID)")
+        if order_id > MAX_ORDER_ID:
+            return self._error(404, f"no order {order_id}")
         try:
             order = self.service.book.move(order_id, CANCELLED, "cancelled by the dispatcher")
         except KeyError:

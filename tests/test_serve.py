@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 import threading
 import time
 import urllib.error
+import urllib.parse
 import urllib.request
 from pathlib import Path
 
@@ -293,3 +296,25 @@ def test_a_service_killed_during_a_delivery_marks_it_and_goes_on_with_the_queue(
         "offboard: the agent has control" in line for line in second_run[:second_run.index(
             next(line for line in second_run if "order 3: flying to" in line))]), second_run  # flown home first
     assert f"order 3: delivered to {ADDRESSES[2]}"[:50] in texts, texts  # the companion's STATUSTEXT, forwarded
+
+
+def test_sigterm_to_the_service_and_its_bridge_during_a_take_off_ends_it_and_every_path_is_answered(tmp_path):
+    """What systemd does to stop a service -- SIGTERM to every process of its group at once -- during a take-off
+    (the embedded bridge's child killed while the service waits on it): the service ends within 10 s (it hung for
+    good when its bridge's stop Event waited on the dead child). Before that, paths that once closed the
+    connection unanswered (an ID past SQLite's integers, non-ASCII digits) are answered 404."""
+    svc = Service("--speed", "1", "--no-noise", out=tmp_path)
+    try:
+        for path in ("/orders/99999999999999999999999", "/orders/\u00b2", "/orders/-1"):
+            status, body = svc.call("GET", urllib.parse.quote(path))
+            assert status == 404 and "error" in body, (path, status, body)
+        assert svc.call("DELETE", "/orders/99999999999999999999999")[0] == 404
+        assert svc.call("POST", "/orders", {"address": ADDRESSES[0]})[0] == 201
+        svc.wait_for(lambda: any("taking off" in line for line in svc.lines), 60.0, "the take-off")
+        started = time.monotonic()
+        os.killpg(svc.proc.pid, signal.SIGTERM)
+        svc.proc.wait(10.0)
+        assert time.monotonic() - started < 10.0
+    finally:
+        svc.stop()
+    assert "agent.serve: stopping" in svc.output(), svc.output()

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import signal
+import time
 from dataclasses import replace
 
 from agent.checkpoint import ModelMeta
@@ -75,6 +76,28 @@ def _bridge_child(config, ready, stop, misses) -> None:
     misses[:] = bridge.lockstep_misses
 
 
+class SharedFlag:
+    """A flag shared with a child process, without a lock: ``set`` never blocks. A multiprocessing ``Event`` can:
+    its ``set`` waits for every process sleeping in ``wait`` to wake, and a child killed there (SIGTERM to the
+    service's process group, as systemd stops it) never does, which left ``agent.serve`` hanging for good."""
+
+    def __init__(self, ctx):
+        self._value = ctx.RawValue("b", 0)
+
+    def set(self) -> None:
+        self._value.value = 1
+
+    def is_set(self) -> bool:
+        return bool(self._value.value)
+
+    def wait(self, timeout_s: float) -> bool:
+        """Whether the flag is set within ``timeout_s`` (polled every 50 ms)."""
+        end = time.monotonic() + timeout_s
+        while not self.is_set() and time.monotonic() < end:
+            time.sleep(min(0.05, max(end - time.monotonic(), 0.0)))
+        return self.is_set()
+
+
 class EmbeddedBridge:
     """``sitl_bridge`` in a child process (its own interpreter, so the agent and the simulator do not
     share a GIL), stopped when the ``with`` block ends."""
@@ -82,14 +105,17 @@ class EmbeddedBridge:
     def __init__(self, config):
         ctx = mp.get_context("spawn")
         self.config = config
-        self._ready, self._stop = ctx.Event(), ctx.Event()
+        self._ready, self._stop = SharedFlag(ctx), SharedFlag(ctx)
         self._misses = ctx.Array("q", config.vehicles, lock=False)
         self.proc = ctx.Process(target=_bridge_child, args=(config, self._ready, self._stop, self._misses),
                                 daemon=True, name="sitl_bridge")
 
     def __enter__(self) -> EmbeddedBridge:
         self.proc.start()
-        if not self._ready.wait(120.0) or not self.proc.is_alive():
+        end = time.monotonic() + 120.0
+        while not self._ready.wait(0.2) and self.proc.is_alive() and time.monotonic() < end:
+            pass
+        if not self._ready.is_set() or not self.proc.is_alive():
             self.__exit__()
             raise LinkError("the embedded sitl_bridge did not start")
         return self

@@ -15,16 +15,18 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 class ServiceProcess:
-    """``python -u -m agent.serve --http 127.0.0.1:0 ARGS`` in the repository's root, stdout and stderr in
-    ``lines``; ``url`` is the service's root (``http://127.0.0.1:PORT``, its orders under ``/orders``) once
-    ``ready`` is set."""
+    """``python -u -m agent.serve --http 127.0.0.1:0 ARGS`` in the repository's root, in a process group of its own
+    (as a service manager starts it: ``os.killpg(proc.pid, ...)`` signals it and its embedded bridge together),
+    stdout and stderr in ``lines``; ``url`` is the service's root (``http://127.0.0.1:PORT``, its orders under
+    ``/orders``) once ``ready`` is set."""
 
     def __init__(self, *args: str):
         self.lines: list[str] = []
         self.url: str | None = None
         self.ready = threading.Event()
         self.proc = subprocess.Popen([sys.executable, "-u", "-m", "agent.serve", "--http", "127.0.0.1:0", *args],
-                                     cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                                     cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     start_new_session=True)
         threading.Thread(target=self._read, daemon=True).start()
 
     def _read(self) -> None:
