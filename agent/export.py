@@ -29,6 +29,9 @@ from sim.config import to_dict
 
 OPSET = 18
 """The ONNX operator set written unless told (ONNX Runtime has run it since 1.14)."""
+PARITY_TOLERANCE = 1e-5
+"""The largest |Q_onnx - Q_torch| an export may have on the probe observations, of each one's Q scale
+(max(1, max_a |Q|)): float32's rounding over the network's sums (docs/RESULTS.md, "On the vehicle")."""
 
 
 def probe_observations(meta, n: int = 64, seed: int = 0) -> dict[str, np.ndarray]:
@@ -43,7 +46,10 @@ def probe_observations(meta, n: int = 64, seed: int = 0) -> dict[str, np.ndarray
 def metadata(model: Path, meta) -> dict[str, str]:
     """The file's ``doorstep.*`` metadata: the model's meta, its run record and where it came from."""
     summary = model.parent / "summary.yaml"
-    run = yaml.safe_load(summary.read_text()) if summary.exists() else None
+    try:
+        run = yaml.safe_load(summary.read_text()) if summary.exists() else None
+    except yaml.YAMLError as err:
+        raise ValueError(f"{summary}: the run record beside the model is not YAML ({err})") from None
     return {"doorstep.format": FORMAT, "doorstep.meta": json.dumps(to_dict(meta)),
             "doorstep.run": json.dumps(run, default=str), "doorstep.source": str(model),
             "doorstep.source_sha256": hashlib.sha256(model.read_bytes()).hexdigest()}
@@ -72,8 +78,10 @@ def export_onnx(model: str | Path, out: str | Path, opset: int = OPSET) -> dict:
     onnx_net, _ = load_onnx(out)
     obs = probe_observations(meta)
     q_torch, q_onnx = net.q_values(obs), onnx_net.q_values(obs)
+    scale = np.maximum(1.0, np.abs(q_torch).max(axis=1, keepdims=True))
     return {"out": str(out), "opset": opset, "bytes": out.stat().st_size, "inputs": names,
             "max_abs_diff": float(np.abs(q_onnx - q_torch).max()),
+            "max_normwise_diff": float((np.abs(q_onnx - q_torch) / scale).max()),
             "same_greedy": bool((q_onnx.argmax(1) == q_torch.argmax(1)).all())}
 
 
@@ -96,6 +104,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {report['out']} ({report['bytes']:,} bytes, opset {report['opset']}, inputs "
           f"{', '.join(report['inputs'])}); on 64 probe observations |Q_onnx - Q_torch| <= "
           f"{report['max_abs_diff']:.2e}, greedy actions {'equal' if report['same_greedy'] else 'DIFFERENT'}")
+    if not report["same_greedy"] or report["max_normwise_diff"] > PARITY_TOLERANCE:
+        Path(report["out"]).unlink(missing_ok=True)
+        print(f"agent.export: the export does not compute the network's Q-values (largest difference "
+              f"{report['max_normwise_diff']:.1e} of the Q scale, tolerance {PARITY_TOLERANCE:g}): removed",
+              file=sys.stderr)
+        return 1
     return 0
 
 

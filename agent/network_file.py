@@ -15,7 +15,11 @@ def load_network(path: str | Path, threads: int = 1) -> tuple[object, ModelMeta]
         from agent.onnx_model import load_onnx
 
         return load_onnx(path, threads)
-    import torch
+    try:
+        import torch
+    except ImportError:
+        raise ValueError(f"{path}: a torch model needs PyTorch, which is not installed here; fly its ONNX export "
+                         f"(python -m agent.export --model {path} --out NAME.onnx, then --model NAME.onnx)") from None
 
     torch.set_num_threads(threads)
     return load_model(path)

@@ -11,8 +11,9 @@ metadata (ONNX ``metadata_props``, read back with ONNX Runtime's ``custom_metada
 - ``doorstep.source`` and ``doorstep.source_sha256``: the torch model file it was exported from.
 
 A file without them, or whose graph's inputs and outputs do not match its own metadata, is refused with an error
-naming the file; ``agent.onnx_model.check_fits`` refuses one whose task does not fit the mission's camera before
-take-off. Nothing here imports torch; ``onnxruntime`` is imported when a file is loaded.
+naming the file, and so is one whose metadata's shapes are not what its task builds from the depth band every
+flight renders (``agent.checkpoint.ModelMeta.check_shapes``): before any link is opened. Nothing here imports
+torch; ``onnxruntime`` is imported when a file is loaded.
 """
 
 from __future__ import annotations
@@ -95,9 +96,12 @@ def check_graph(path: Path, session, meta: ModelMeta) -> None:
 def load_onnx(path: str | Path, threads: int = 1) -> tuple[OnnxQNetwork, ModelMeta]:
     """(network, ``ModelMeta``) of an exported file, its session on ``threads`` threads (intra-op; one inter-op).
     Raises ValueError naming the file if it cannot be read, is not ours or does not match its metadata."""
-    import onnxruntime as ort
-
     path = Path(path)
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        raise ValueError(f"{path}: an ONNX model needs ONNX Runtime, which is not installed here (pip install "
+                         f"onnxruntime, or requirements/companion.txt)") from None
     options = ort.SessionOptions()
     options.intra_op_num_threads, options.inter_op_num_threads = threads, 1
     try:

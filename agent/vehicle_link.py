@@ -367,20 +367,25 @@ class VehicleLink:
 
     def latest_log(self, timeout_s: float = 3.0) -> dict | None:
         """The autopilot's newest flight log as its log list (LOG_REQUEST_LIST) names it: ``id``, ``size_bytes``
-        and ``time_utc`` (seconds); None if it lists none or does not answer within ``timeout_s``."""
+        and ``time_utc`` (seconds) of the entry with the latest time (PX4 lists in its directory's order); of
+        those heard within ``timeout_s`` if the whole list is not; None if it lists none or does not answer."""
         self._log_entries.clear()
-        self.mav.log_request_list_send(self.target_system, self.target_component, 0, 0xFFFF)
+        try:
+            self.mav.log_request_list_send(self.target_system, self.target_component, 0, 0xFFFF)
+        except OSError:
+            return None
 
         def listed():
             entries = self._log_entries
             return bool(entries) and (entries[0].num_logs == 0 or len({e.id for e in entries}) >= entries[0].num_logs)
         try:
             self.until(listed, timeout_s, "the log list")
-        except LinkError:
+        except (LinkError, OSError):
+            pass
+        entries = [e for e in self._log_entries if e.num_logs > 0]
+        if not entries:
             return None
-        newest = max(self._log_entries, key=lambda e: e.id)
-        if newest.num_logs == 0:
-            return None
+        newest = max(entries, key=lambda e: (e.time_utc, e.id))
         return {"id": int(newest.id), "size_bytes": int(newest.size), "time_utc": int(newest.time_utc)}
 
     def upload_fence(self, items: list[FenceItem], timeout_s: float = 5.0) -> None:

@@ -7,10 +7,10 @@
    observation's two best Q-values; beside them each runtime's distance from a float64 evaluation of the same
    weights (what float32 itself costs), and torch's own batch-1 against batch-N difference. Then the same suite
    flown again with the ONNX network: the episodes that end otherwise (outcome, steps, return).
-2. **Decision time** (timed first, in a fresh process) after a frame, one thread, batch 1, on validation worlds
-   (procedural:5000 on), torch and ONNX Runtime interleaved episode by episode, the vehicles flying the same
-   episodes: the network alone, and the whole ``agent.flight.pilot.Pilot.decide`` (observation, navigator,
-   network, shield, setpoint): p50, p99, mean.
+2. **Decision time** (timed first, before the parity section's large batches) after a frame, one thread, batch
+   1, on validation worlds (procedural:5000 on), torch and ONNX Runtime interleaved episode by episode, the
+   vehicles flying the same episodes: the network alone, and the whole ``agent.flight.pilot.Pilot.decide``
+   (observation, navigator, network, shield, setpoint): p50, p99, mean.
 3. **Memory**: a fresh process per runtime (the ONNX one with torch made unimportable) loads the network and flies
    the Pilot through one episode; its resident set after loading and after the flight, and its peak (``VmHWM``;
    ``ru_maxrss`` would carry the bench's own peak across the child's exec).

@@ -35,7 +35,8 @@ KNOWN_COMMANDS = (
     M.MAV_CMD_GET_HOME_POSITION, M.MAV_CMD_MISSION_START, M.MAV_CMD_DO_ORBIT, M.MAV_CMD_INJECT_FAILURE,
     M.MAV_CMD_PREFLIGHT_CALIBRATION, M.MAV_CMD_DO_SET_HOME, M.MAV_CMD_DO_FLIGHTTERMINATION,
     M.MAV_CMD_DO_SET_MISSION_CURRENT, M.MAV_CMD_DO_GRIPPER)
-"""The commands this autopilot acts on; any other is answered UNSUPPORTED."""
+"""The commands this autopilot acts on (DO_GRIPPER only with a gripper, else unanswered, as PX4); any other is
+answered UNSUPPORTED."""
 
 
 class Commands:

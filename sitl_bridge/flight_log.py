@@ -2,7 +2,9 @@
 ``sitl_bridge.ulog_topics``, stamped with vehicle time.
 
 A log runs as ``SDLOG_MODE`` says (PX4's values): 0 from arming to disarming (the default), 1 from boot to the
-first disarming (then as 0), 2 from boot to shutdown, 4 from the first arming to shutdown, -1 none. It is kept as
+first disarming (then as 0), 2 from boot to shutdown, 4 from the first arming to shutdown, -1 none (3, PX4's
+RC switch, never logs here: there is no RC). A write that fails (a full disk, the folder gone) stops logging
+with a STATUSTEXT, as PX4's logger does, and the vehicle flies on. It is kept as
 ``ROOT/log/YYYY-MM-DD/HH_MM_SS.ulg`` (PX4's name when it knows the time: the UTC of the bridge's start plus
 vehicle time), and holds the version information, every parameter, the topics at their intervals, each
 STATUSTEXT the vehicle sends (``L``, at its severity), each command received and its answer
@@ -71,6 +73,8 @@ class FlightLog:
         """The log being written (None between logs)."""
         self.closed: list[Path] = []
         """The logs written to their end, in order."""
+        self.failed: str | None = None
+        """Why logging stopped for good (a write or a folder failed), or None."""
         self._file = None
         self._pending = bytearray()
         self._due_us: dict[str, int] = {}
@@ -85,7 +89,7 @@ class FlightLog:
     # ------------------------------------------------------------------ events (between ticks too)
     def text(self, severity: int, text: str) -> None:
         """A STATUSTEXT the vehicle sends: ``L`` at its MAVLink severity (the syslog level)."""
-        self._pending += ulog.logging(severity, self.ap.now_us, text)
+        self._pending += ulog.logged_text(severity, self.ap.now_us, text)
 
     def command(self, cmd: int, p, source: tuple[int, int], target: tuple[int, int], confirmation: int,
                 result: int | None, progress: int = 0) -> None:
@@ -113,16 +117,30 @@ class FlightLog:
         mode = int(ap.params["SDLOG_MODE"])
         if self._mode != ap.mode:
             self._mode, self._mode_since_us = ap.mode, ap.now_us
-        if self._file is None and self._starts(mode):
-            self._open()
-        self._booted = True
-        self._armed_once |= ap.armed
-        if self._file is not None:
-            self._file.write(bytes(self._pending) + self._samples(control))
-            self._file.flush()
-            if mode in (0, 1) and not ap.armed:
-                self._finish()
+        try:
+            if self._file is None and self.failed is None and self._starts(mode):
+                self._open()
+            self._booted = True
+            self._armed_once |= ap.armed
+            if self._file is not None:
+                self._file.write(bytes(self._pending) + self._samples(control))
+                self._file.flush()
+                if not ap.armed and (mode == 0 or mode == 1 and self._armed_once):
+                    self._finish()
+        except OSError as err:  # a full or vanished disk ends logging, never the flight (PX4's logger stops so)
+            self._fail(err)
         self._pending.clear()
+
+    def _fail(self, err: OSError) -> None:
+        self.failed = f"{self.path or self.root}: {err}"
+        if self._file is not None:
+            try:
+                self._file.close()
+            except OSError:
+                pass
+            self._file = None
+        self.path = None
+        self.ap.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"Logging stopped: {err.strerror or err}"[:200])
 
     def _starts(self, mode: int) -> bool:
         ap = self.ap
@@ -134,9 +152,12 @@ class FlightLog:
 
     def close(self) -> None:
         """The bridge stops: the log being written ends here."""
-        if self._file is not None:
-            self._file.write(bytes(self._pending))
-            self._finish()
+        try:
+            if self._file is not None:
+                self._file.write(bytes(self._pending))
+                self._finish()
+        except OSError as err:
+            self._fail(err)
         self._pending.clear()
 
     def _finish(self) -> None:
@@ -195,8 +216,10 @@ class FlightLog:
                     "battery_status": self._battery, "trajectory_setpoint": lambda: self._trajectory(control),
                     "vehicle_local_position_setpoint": lambda: self._position_setpoint(control)}
         for name, build in builders.items():
-            if now >= self._due_us.get(name, 0):
-                self._due_us[name] = now + TOPIC[name].interval_ms * 1000
+            due = self._due_us.get(name, now)
+            if now >= due:  # on its interval's grid (50 ms on 20 ms ticks: 40 then 60 ms, 50 on average)
+                next_us = due + TOPIC[name].interval_ms * 1000
+                self._due_us[name] = next_us if next_us > now else now + TOPIC[name].interval_ms * 1000
                 sample = build()
                 if sample is not None:
                     out += TOPIC[name].data(MSG_ID[name], {"timestamp": now, **sample})

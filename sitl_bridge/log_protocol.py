@@ -4,8 +4,9 @@ v1.14): the vehicle's flight logs (``sitl_bridge.flight_log``) listed, read, and
 - LOG_REQUEST_LIST (start, end): the list is read afresh when ``start`` is 0 (or none was read yet), oldest first,
   ids from 0; one LOG_ENTRY per log from ``start`` to ``end`` (both clamped to the last id), each with the
   number of logs, the last id sent, the log's size in bytes and its time (the file's modification time, UTC
-  seconds). With no logs (or a bridge keeping none): one LOG_ENTRY of id 0, 0 logs, size 0 -- the empty list
-  MAVSDK reports at once as "no log files".
+  seconds), ``LOG_DATA_PER_TICK`` a tick; a new list request replaces one being answered. With no logs (or a
+  bridge keeping none): one LOG_ENTRY of id 0, 0 logs, size 0 -- the empty list MAVSDK reports at once as "no
+  log files".
 - LOG_REQUEST_DATA (id, ofs, count): ``count`` bytes from ``ofs`` (0xFFFFFFFF: to the end) as LOG_DATA of 90
   bytes, the last one shorter (none after a last full one); an offset at or past the end, or a count of 0, gets
   one LOG_DATA of count 0. A new request replaces the one being sent (a client re-requests its gaps this way);
@@ -49,6 +50,8 @@ class LogProtocol:
         self.listed: list[Path] | None = None
         """The logs as the last LOG_REQUEST_LIST read them (their ids are their indices)."""
         self.transfer: Transfer | None = None
+        self.listing: tuple[object, int, int] | None = None
+        """A LOG_REQUEST_LIST being answered: (link, the next id, the last id)."""
 
     def handlers(self) -> dict:
         return {"LOG_REQUEST_LIST": self.on_log_request_list, "LOG_REQUEST_DATA": self.on_log_request_data,
@@ -71,13 +74,23 @@ class LogProtocol:
             self.vehicle.send(link, link.mav.log_entry_encode(0, 0, 0, 0, 0))
             return
         first, last = min(msg.start, len(logs) - 1), min(msg.end, len(logs) - 1)
-        for i in range(first, last + 1):
+        self.listing = (link, first, last) if first <= last else None  # start past end: nothing, as PX4 v1.15
+        if self.listing is not None:
+            self._send_entries()
+
+    def _send_entries(self) -> None:
+        """The next ``LOG_DATA_PER_TICK`` entries of the list being answered."""
+        link, first, last = self.listing
+        logs = self.listed
+        end = min(first + LOG_DATA_PER_TICK, last + 1)
+        for i in range(first, end):
             try:
                 stat = logs[i].stat()
                 size, mtime = stat.st_size, int(stat.st_mtime)
             except OSError:  # erased meanwhile
                 size, mtime = 0, 0
             self.vehicle.send(link, link.mav.log_entry_encode(i, len(logs), last, mtime, size))
+        self.listing = (link, end, last) if end <= last else None
 
     def on_log_request_data(self, msg, link) -> None:
         if self.listed is None or msg.id >= len(self.listed):
@@ -97,21 +110,26 @@ class LogProtocol:
         self.transfer = None
 
     def on_log_erase(self, msg, link) -> None:
-        self.transfer = None
+        self.transfer = self.listing = None
         self.listed = None
         if self.root is None:
             return
         base = self.root / "log"
-        for entry in base.iterdir() if base.is_dir() else ():
-            if entry.name.startswith("."):
-                continue
-            if entry.is_dir():
-                shutil.rmtree(entry, ignore_errors=True)
-            else:
-                entry.unlink(missing_ok=True)
+        try:
+            for entry in list(base.iterdir()) if base.is_dir() else ():
+                if entry.name.startswith("."):
+                    continue
+                if entry.is_dir():
+                    shutil.rmtree(entry, ignore_errors=True)
+                else:
+                    entry.unlink(missing_ok=True)
+        except OSError:  # what cannot be deleted stays, as on PX4; the vehicle flies on
+            pass
 
     def service(self) -> None:
-        """Send the next chunks of the transfer under way (once per tick)."""
+        """Send the next entries of a list and chunks of the transfer under way (once per tick)."""
+        if self.listing is not None:
+            self._send_entries()
         t = self.transfer
         if t is None:
             return

@@ -73,7 +73,7 @@ def subscription(msg_id: int, name: str, multi_id: int = 0) -> bytes:
     return message("A", struct.pack("<BH", multi_id, msg_id) + name.encode())
 
 
-def logging(level: int, timestamp_us: int, text: str) -> bytes:
+def logged_text(level: int, timestamp_us: int, text: str) -> bytes:
     """``L``: text at syslog ``level`` (0 emergency .. 7 debug), as PX4 logs its STATUSTEXTs."""
     return message("L", struct.pack("<BQ", ord("0") + min(max(int(level), 0), 7), timestamp_us) + text.encode())
 

@@ -21,10 +21,11 @@ GRIPPER_TO_TICKS = 3 * 50 + 25
 
 
 class Station:
-    """A bridge not running, its vehicle 0 answered through its offboard link, whose sends are collected."""
+    """A bridge not running, its vehicle 0 answered through its offboard link, whose sends are collected; closed
+    when the ``with`` block ends."""
 
-    def __init__(self):
-        self.bridge = Bridge(loopback_config(noise=False, params={"PD_GRIPPER_EN": 1}))
+    def __init__(self, gripper: bool = True):
+        self.bridge = Bridge(loopback_config(noise=False, params={"PD_GRIPPER_EN": int(gripper)}))
         self.ap = self.bridge.autopilots[0]
         self.link, gcs = self.bridge.links[0]
         self.sent: list = []
@@ -53,6 +54,12 @@ class Station:
                     self.bridge.now_us // 1000, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b0000111111000111, 0, 0, 0,
                     0, 0, 0, 0, 0, 0, 0, 0))
             self.bridge.tick()
+
+    def __enter__(self) -> Station:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.bridge.close()
 
     def acks(self, cmd: int, since: int) -> list:
         return [m for m in self.sent[since:] if m.get_type() == "COMMAND_ACK" and m.command == cmd]
@@ -126,7 +133,12 @@ def variants(station: Station) -> list[tuple[int, tuple, bool]]:
 
 @pytest.mark.parametrize("state", ["landed", "armed", "hovering", "offboard", "terminated"])
 def test_every_command_in_every_state_gets_exactly_one_final_ack(state):
-    station = station_in(state)
+    with station_in(state) as station:
+        answered(station, state)
+
+
+def answered(station: Station, state: str) -> None:
+    """Each of ``variants`` in turn: exactly one final answer each, to its sender, and both kinds met."""
     tried = variants(station)
     assert {cmd for cmd, _, _ in tried} >= set(KNOWN_COMMANDS)  # every command the bridge knows
     results = []
@@ -150,7 +162,11 @@ def test_a_repeated_command_is_answered_each_time_it_comes():
     """The command protocol's retries (confirmation 0, 1, 2) of a mode switch: each is answered, as PX4's
     commander answers a command whatever its confirmation (it does not track them); a switch already made is
     ACCEPTED again."""
-    station = station_in("hovering")
+    with station_in("hovering") as station:
+        repeated(station)
+
+
+def repeated(station: Station) -> None:
     station.streaming = True
     station.tick(10)
     for confirmation in range(3):
@@ -164,7 +180,11 @@ def test_a_repeated_command_is_answered_each_time_it_comes():
 def test_offboard_refused_before_setpoints_then_accepted_leaves_nothing_pending():
     """The sequence of the issue: armed, OFFBOARD before any setpoint (TEMPORARILY_REJECTED), take-off, setpoints,
     OFFBOARD again: one answer each time, the second ACCEPTED in the tick it came, and nothing answered later."""
-    station = station_in("armed")
+    with station_in("armed") as station:
+        refused_then_accepted(station)
+
+
+def refused_then_accepted(station: Station) -> None:
     since = len(station.sent)
     station.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MainMode.OFFBOARD)
     assert [a.result for a in station.acks(M.MAV_CMD_DO_SET_MODE, since)] == [M.MAV_RESULT_TEMPORARILY_REJECTED]
@@ -178,3 +198,15 @@ def test_offboard_refused_before_setpoints_then_accepted_leaves_nothing_pending(
     station.tick(500)
     assert [a.result for a in station.acks(M.MAV_CMD_DO_SET_MODE, since)] == [M.MAV_RESULT_ACCEPTED]
     assert station.ap.mode == FlightMode.OFFBOARD
+
+
+def test_do_gripper_without_a_gripper_is_not_answered_as_on_px4():
+    """The one command left unanswered: DO_GRIPPER on a vehicle without a gripper (PD_GRIPPER_EN 0), as PX4's
+    commander leaves it to a payload deliverer that is not started (the client times out)."""
+    with Station(gripper=False) as station:
+        station.tick(5)
+        for action in (M.GRIPPER_ACTION_RELEASE, M.GRIPPER_ACTION_GRAB):
+            since = len(station.sent)
+            station.command(M.MAV_CMD_DO_GRIPPER, 1, action)
+            station.tick(GRIPPER_TO_TICKS)
+            assert station.acks(M.MAV_CMD_DO_GRIPPER, since) == []

@@ -85,9 +85,10 @@ def arm_and_disarm(conn, bridge, times: int) -> None:
 
 
 def test_sdlog_mode_decides_when_logs_start_and_end(tmp_path):
-    """SDLOG_MODE 0: a log per arming, ended by the disarm; 2: one from boot to the bridge's stop; -1: none."""
+    """SDLOG_MODE 0: a log per arming, ended by the disarm; 1: one from boot to the first disarm, then one per
+    arming; 2: one from boot to the bridge's stop; 4: one from the first arming to the stop; -1: none."""
     runs = {}
-    for mode in (0, 2, -1):
+    for mode in (0, 1, 2, 4, -1):
         cfg = loopback_config(speed=20.0, noise=False, log_dir=str(tmp_path / str(mode)),
                               params={"SDLOG_MODE": mode})
         with Bridge(cfg) as bridge:
@@ -101,10 +102,32 @@ def test_sdlog_mode_decides_when_logs_start_and_end(tmp_path):
     for path in files:
         status = ULog(str(path), ["vehicle_status"]).get_dataset("vehicle_status").data
         assert status["arming_state"][0] == 2
-    files, open_then, closed = runs[2]
-    assert len(files) == 1 and open_then == files[0] and closed == files
-    assert ULog(str(files[0])).start_timestamp < 100_000  # from boot
+    files, open_then, closed = runs[1]
+    assert len(files) == 2 and open_then is None and closed == files
+    assert ULog(str(files[0])).start_timestamp < 100_000 < ULog(str(files[1])).start_timestamp  # boot, then arming
+    for mode in (2, 4):
+        files, open_then, closed = runs[mode]
+        assert len(files) == 1 and open_then == files[0] and closed == files
+        status = ULog(str(files[0]), ["vehicle_status"]).get_dataset("vehicle_status").data
+        assert (status["arming_state"][0] == 2) == (mode == 4)  # 2 from boot (disarmed), 4 from the arming
+        assert list(status["arming_state"]).count(2) > 0 and status["arming_state"][-1] == 1
+    assert ULog(str(runs[2][0][0])).start_timestamp < 100_000  # from boot
     assert runs[-1][0] == []
+
+
+def test_a_log_folder_that_cannot_be_written_stops_logging_not_the_vehicle(tmp_path):
+    """--log-dir on a path that is a file: the first log cannot be made; the vehicle says so (STATUSTEXT, as PX4's
+    logger when its card fails) and arms, flies and answers on."""
+    (tmp_path / "not_a_folder").write_text("")
+    cfg = loopback_config(speed=20.0, noise=False, log_dir=str(tmp_path / "not_a_folder"))
+    texts: list[str] = []
+    with Bridge(cfg, log=texts.append) as bridge:
+        conn = connect(cfg.offboard_port)
+        arm_and_disarm(conn, bridge, 2)
+        logger = bridge.autopilots[0].flight_log
+        assert logger.failed is not None and "not_a_folder" in logger.failed
+        assert bridge.is_alive() and command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert sum("Logging stopped" in t for t in texts) == 1, texts  # said once; no log tried again
 
 
 def _entries(conn, start=0, end=0xFFFF):
@@ -152,13 +175,19 @@ def test_the_log_protocol_lists_reads_in_chunks_ends_and_erases_as_px4_does(tmp_
         chunks = _data(conn, 0, 0, TO_THE_END)
         assert [c.ofs for c in chunks] == list(range(0, len(data), CHUNK_BYTES))
         assert b"".join(bytes(c.data[:c.count]) for c in chunks) == data
-        assert chunks[-1].count == len(data) % CHUNK_BYTES or CHUNK_BYTES
+        assert chunks[-1].count == (len(data) % CHUNK_BYTES or CHUNK_BYTES)
         gap = _data(conn, 0, 900, 200)
         assert [(c.ofs, c.count) for c in gap] == [(900, 90), (990, 90), (1080, 20)]
         assert bytes(gap[1].data[:90]) == data[990:1080]
         (past,) = _data(conn, 0, len(data) + 5, 100)
         assert (past.ofs, past.count) == (len(data) + 5, 0)
         assert _data(conn, 7, 0, 100, timeout_s=1.0) == []
+        (none,) = _data(conn, 0, 180, 0)  # a count of 0: one empty chunk
+        assert (none.ofs, none.count) == (180, 0)
+        assert _data(conn, 0xFFFF, 0xFFFFFFFF, 0xFFFFFFFF, timeout_s=1.0) == []
+        drain(conn)
+        conn.mav.log_request_list_send(1, 1, 1, 0)  # start past end: nothing (as PX4 v1.15; v1.14 looped)
+        assert conn.recv_match(type="LOG_ENTRY", blocking=True, timeout=1.0) is None
         conn.mav.log_request_data_send(1, 1, 1, 0, TO_THE_END)
         conn.mav.log_request_end_send(1, 1)
         time.sleep(0.5)

@@ -179,9 +179,9 @@ def test_the_same_flight_over_mavlink_in_lockstep_with_either_model(tmp_path):
 
 
 #: third-party top-level modules a companion flight may import (requirements/companion.txt; numba brings llvmlite,
-#: gymnasium its farama_notifications, cloudpickle and typing_extensions, pymavlink fastcrc)
+#: gymnasium its farama_notifications, cloudpickle and typing_extensions, pymavlink fastcrc, pyserial serial)
 COMPANION_MODULES = {"numpy", "numba", "llvmlite", "gymnasium", "farama_notifications", "cloudpickle",
-                     "typing_extensions", "yaml", "pymavlink", "fastcrc", "onnxruntime"}
+                     "typing_extensions", "yaml", "pymavlink", "fastcrc", "onnxruntime", "serial"}
 
 FLY_AND_LIST_MODULES = """
 import json, runpy, sys
@@ -221,7 +221,7 @@ def test_the_companion_requirements_are_the_projects_own_and_name_no_torch(repo_
              .splitlines()]
     companion = {Requirement(line).name for line in lines if line}
     assert "torch" not in companion and "onnxruntime" in companion
-    assert companion - {"onnxruntime"} <= project
+    assert companion - {"onnxruntime", "pyserial"} <= project  # the runtime, and pymavlink's serial links
 
 
 def test_agent_evaluate_runs_the_export_and_writes_beside_the_torch_models_results(tmp_path, capsys):
@@ -232,3 +232,12 @@ def test_agent_evaluate_runs_the_export_and_writes_beside_the_torch_models_resul
     torch_run, onnx_run = (json.loads((tmp_path / f"eval_last_D2{s}.json").read_text()) for s in ("", "_onnx"))
     for key in ("outcome_per_episode", "steps_per_episode", "returns"):
         assert torch_run[key] == onnx_run[key]
+
+
+def test_a_torch_model_where_torch_is_not_installed_is_refused_naming_the_export(tmp_path, repo_root):
+    env = environ_without_torch(tmp_path / "blocker")
+    done = subprocess.run([sys.executable, "-m", "agent.fly", "--mission", "missions/D1.yaml", "--out",
+                           str(tmp_path / "fly")], env=env, cwd=repo_root, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert "last.pt: a torch model needs PyTorch" in done.stderr and "agent.export" in done.stderr
+    assert not (tmp_path / "fly").exists()

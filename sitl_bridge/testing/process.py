@@ -62,7 +62,7 @@ class ServeProcess:
 
     def __init__(self, *args: str, env: dict[str, str | None] | None = None):
         self.lines: list[str] = []
-        self._own_logs = "--log-dir" not in args
+        self._own_logs = not any(a == "--log-dir" or a.startswith("--log-dir=") for a in args)
         self.log_dir = Path(tempfile.mkdtemp(prefix="sitl_bridge_logs_")) if self._own_logs else None
         if self._own_logs:
             args = (*args, "--log-dir", str(self.log_dir))
