@@ -73,6 +73,7 @@ from agent.orders import (
     parse_order,
 )
 from agent.shield import add_flag, shield_for
+from agent.tokens import authorized, is_loopback, read_token
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
 from sim.config import ConfigError
 from sim.geodesy import MapProjection
@@ -359,6 +360,8 @@ class _ApiHandler(BaseHTTPRequestHandler):
 
     server_version = "doorstep-agent-serve/1"
     service: Service
+    token: str | None = None
+    """The bearer token every request must carry (``agent.tokens``), or None."""
 
     def log_message(self, fmt, *args) -> None:  # quiet: the service logs what matters
         pass
@@ -389,11 +392,27 @@ class _ApiHandler(BaseHTTPRequestHandler):
         close the connection unanswered."""
         self._replied = False
         try:
+            if not authorized(self.headers.get("Authorization"), self.token):
+                return self._refuse()
             handle()
         except Exception as e:  # the last line of defence of every request
             self.service.log(f"HTTP {self.command} {self.path[:200]}: {type(e).__name__}: {e}")
             if not self._replied:
                 self._error(500, f"internal error: {type(e).__name__}: {e}")
+
+    def _refuse(self) -> None:
+        """401 with the scheme to use; the request changes nothing (a body it sent is left unread)."""
+        data = (json.dumps({"error": "this service needs its token: Authorization: Bearer TOKEN", "field": None},
+                           indent=1) + "\n").encode()
+        self._replied = True
+        self.send_response(HTTPStatus.UNAUTHORIZED)
+        self.send_header("WWW-Authenticate", 'Bearer realm="agent.serve"')
+        self.send_header("Content-Type", "application/json")
+        self.send_header("Content-Length", str(len(data)))
+        self.send_header("Connection", "close")
+        self.end_headers()
+        self.wfile.write(data)
+        self.close_connection = True
 
     def do_GET(self) -> None:
         self._answered(self._get)
@@ -456,14 +475,16 @@ class _ApiHandler(BaseHTTPRequestHandler):
         return self._send(200, order.as_json())
 
     def do_PUT(self) -> None:
-        self._error(HTTPStatus.METHOD_NOT_ALLOWED, "PUT is not supported (POST /orders, DELETE /orders/ID)")
+        self._answered(lambda: self._error(HTTPStatus.METHOD_NOT_ALLOWED,
+                                           "PUT is not supported (POST /orders, DELETE /orders/ID)"))
 
     do_PATCH = do_PUT
 
 
-def handler_for(service: Service):
-    """The request handler class of ``service``'s HTTP API (JSON in and out): ``_ApiHandler`` bound to it."""
-    return type("Handler", (_ApiHandler,), {"service": service})
+def handler_for(service: Service, token: str | None = None):
+    """The request handler class of ``service``'s HTTP API (JSON in and out): ``_ApiHandler`` bound to it, asking
+    every request for ``token`` where given."""
+    return type("Handler", (_ApiHandler,), {"service": service, "token": token})
 
 
 def parse_http(text: str) -> tuple[str, int]:
@@ -517,6 +538,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         host, port, speed, base = _settings(args)
+        token = read_token(args.token_file) if args.token_file else None
     except (ValueError, ConfigError) as e:
         print(f"agent.serve: {e}", file=sys.stderr)
         return 2
@@ -542,7 +564,7 @@ def main(argv: list[str] | None = None) -> int:
         service = Service(base, book, net, meta, out, connect, camera, config, vehicle_logs=(
                               out / VEHICLE_LOGS if bridge is not None else None),
                           log=lambda text: print(text, flush=True))
-        return _serve(service, host, port, out)
+        return _serve(service, host, port, out, token)
     except KeyboardInterrupt:
         print("agent.serve: stopping (an order in the air stays 'flying' until the next start marks it)", flush=True)
         return 0
@@ -570,7 +592,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="the pad's global position (default the mission's home)")
     p.add_argument("--model", default=None, help="network file, .pt or its ONNX export .onnx (flown by ONNX Runtime, "
                                                 "without torch; default: the shipped generalist)")
-    p.add_argument("--http", default="127.0.0.1:8080", help="where the orders API listens (port 0: any free port)")
+    p.add_argument("--http", default="127.0.0.1:8080", help="where the orders API listens (port 0: any free port); "
+                                                             "an address other than loopback needs --token-file")
+    p.add_argument("--token-file", default=None, metavar="PATH",
+                   help="a file whose first line is the token every request must carry (Authorization: Bearer "
+                        "TOKEN; 16 characters at least); without it the API is open, on loopback only")
     p.add_argument("--out", default=None, help="folder for orders.sqlite and the flight records (default runs/serve)")
     p.add_argument("--speed", default="1", help="embedded bridge: sim-time factor or 'max' (default 1)")
     p.add_argument("--seed", type=int, default=0, help="embedded bridge: seed of the start jitter and noise")
@@ -584,6 +610,9 @@ def _settings(args: argparse.Namespace) -> tuple[str, int, float, Mission]:
     """The flags checked: (HTTP host, port, the embedded bridge's sim-time factor (inf: as fast as it goes), the
     service's base mission). Raises ValueError or ConfigError for a bad one."""
     host, port = parse_http(args.http)
+    if args.token_file is None and not is_loopback(host):
+        raise ValueError(f"--http {args.http}: serving beyond loopback needs --token-file (anyone who can reach it "
+                         f"could send the vehicle anywhere)")
     speed = math.inf if args.speed in ("max", "inf") else float(args.speed)
     base = service_mission(args.mission, args.world, args.home)
     return host, port, speed, base
@@ -608,14 +637,14 @@ def _embedded_link(bridge: EmbeddedBridge, args: argparse.Namespace, speed: floa
     return connect, camera, config
 
 
-def _serve(service: Service, host: str, port: int, out: Path) -> int:
+def _serve(service: Service, host: str, port: int, out: Path, token: str | None = None) -> int:
     """The orders API on ``host:port`` and the deliveries, each on a thread of its own, until the deliveries stop
     (a halted queue: 1, else 0; Ctrl-C and SIGTERM raise KeyboardInterrupt)."""
-    server = ThreadingHTTPServer((host, port), handler_for(service))
+    server = ThreadingHTTPServer((host, port), handler_for(service, token))
     server.daemon_threads = True
     threading.Thread(target=server.serve_forever, daemon=True, name="http").start()
-    print(f"orders: http://{host}:{server.server_address[1]}/orders (records and orders.sqlite in {out})",
-          flush=True)
+    print(f"orders: http://{host}:{server.server_address[1]}/orders (records and orders.sqlite in {out}"
+          f"{'; every request needs the token' if token else ''})", flush=True)
     worker = threading.Thread(target=service.run, daemon=True, name="deliveries")
     worker.start()
     while worker.is_alive():

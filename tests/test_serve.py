@@ -79,10 +79,11 @@ class Service(ServiceProcess):
         super().__init__("--out", str(out), *args)
         assert self.ready.wait(120.0), self.output()
 
-    def call(self, method: str, path: str, body=None, raw: bytes | None = None) -> tuple[int, dict]:
+    def call(self, method: str, path: str, body=None, raw: bytes | None = None,
+             token: str | None = None) -> tuple[int, dict]:
         data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
-        req = urllib.request.Request(self.url + path, data=data, method=method,
-                                     headers={"Content-Type": "application/json"})
+        headers = {"Content-Type": "application/json", **({"Authorization": f"Bearer {token}"} if token else {})}
+        req = urllib.request.Request(self.url + path, data=data, method=method, headers=headers)
         try:
             with urllib.request.urlopen(req, timeout=10) as r:
                 return r.status, json.loads(r.read())
@@ -318,3 +319,30 @@ def test_sigterm_to_the_service_and_its_bridge_during_a_take_off_ends_it_and_eve
     finally:
         svc.stop()
     assert "agent.serve: stopping" in svc.output(), svc.output()
+
+
+def test_with_a_token_a_request_without_it_gets_401_and_changes_nothing(tmp_path):
+    """--token-file: every request without the token, or with another, is answered 401 (WWW-Authenticate: Bearer)
+    and queues or cancels nothing; with it, the API answers. Serving beyond loopback without a token, or with a
+    token file that holds none, is refused at the start, naming the flag or the file."""
+    token = "doorstep-" + "k" * 24
+    (tmp_path / "token").write_text(token + "\n")
+    svc = Service("--token-file", str(tmp_path / "token"), "--speed", "max", "--no-noise", out=tmp_path / "svc")
+    try:
+        for method, path, body in (("GET", "/orders", None), ("GET", "/status", None),
+                                   ("POST", "/orders", {"address": ADDRESSES[0]}), ("DELETE", "/orders/1", None),
+                                   ("PUT", "/orders/1", None)):
+            for given in (None, "doorstep-" + "x" * 24):
+                status, answer = svc.call(method, path, body, token=given)
+                assert status == 401 and "token" in answer["error"], (method, path, given, status, answer)
+        assert svc.call("GET", "/orders", token=token) == (200, {"orders": []})  # nothing was queued
+        status, order = svc.call("POST", "/orders", {"address": ADDRESSES[0]}, token=token)
+        assert status == 201 and order["state"] == QUEUED
+    finally:
+        svc.stop()
+    (tmp_path / "short").write_text("abc\n")
+    for flags, expected in ((("--http", "0.0.0.0:0"), "needs --token-file"),
+                            (("--token-file", str(tmp_path / "short")), "short: expected a token of at least 16")):
+        bad = subprocess.run([sys.executable, "-m", "agent.serve", *flags, "--out", str(tmp_path / "bad")], cwd=ROOT,
+                             capture_output=True, text=True, timeout=120)
+        assert bad.returncode == 2 and expected in bad.stderr, (flags, bad.stderr)
