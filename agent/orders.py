@@ -216,11 +216,15 @@ class OrderBook:
                 "updated_utc = ? WHERE id = ?", (state, reason, record, _utc(), order_id))
             return self._get(order_id)
 
-    def recover(self) -> list[Order]:
-        """At start: every order left ``flying`` by a service that stopped is marked failed, with what is known
-        (its record says how far it got). Returns them."""
+    def recover(self, reason: str = "the service stopped during this flight (killed or crashed) and the "
+                                     "autopilot's failsafe took the vehicle; its record has what was flown"
+                ) -> list[Order]:
+        """Every order left ``flying`` marked failed with ``reason`` (what is known; its record says how far it
+        got): at start, those of a service that was killed; at a stop, the one in the air. Returns them."""
         lost = self.list(FLYING)
         for o in lost:
-            self.move(o.id, FAILED, "the service stopped during this flight (killed or crashed) and the "
-                                    "autopilot's failsafe took the vehicle; its record has what was flown")
+            try:
+                self.move(o.id, FAILED, reason)
+            except StateError:  # its flight ended meanwhile (the deliveries' thread moved it first)
+                pass
         return [self.get(o.id) for o in lost]

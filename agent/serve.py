@@ -82,6 +82,9 @@ from sim.mission_loader import resolve_mission
 from sitl_bridge.px4 import VELOCITY_XY_Z_YAW_RATE_MASK, FlightMode
 from sitl_bridge.server import speed_label
 
+STOPPED_IN_FLIGHT = ("the service was stopped (SIGTERM or Ctrl-C) during this flight; the autopilot's failsafe "
+                     "took the vehicle (offboard lost: hold, then land, as PX4 does); its record has what was flown")
+"""Why an order in the air when the service is told to stop is marked failed then, not at the next start."""
 MAX_ORDER_ID = 2**63 - 1
 """The largest order ID SQLite can hold (a larger one in a path is no order: it was an OverflowError that closed
 the connection unanswered)."""
@@ -566,7 +569,9 @@ def main(argv: list[str] | None = None) -> int:
                           log=lambda text: print(text, flush=True))
         return _serve(service, host, port, out, token)
     except KeyboardInterrupt:
-        print("agent.serve: stopping (an order in the air stays 'flying' until the next start marks it)", flush=True)
+        lost = book.recover(STOPPED_IN_FLIGHT)
+        said = "".join(f"; order {o.id}, in the air, marked {o.state}" for o in lost)
+        print(f"agent.serve: stopping{said}", flush=True)
         return 0
     finally:
         if bridge is not None:

@@ -302,7 +302,8 @@ def test_a_service_killed_during_a_delivery_marks_it_and_goes_on_with_the_queue(
 def test_sigterm_to_the_service_and_its_bridge_during_a_take_off_ends_it_and_every_path_is_answered(tmp_path):
     """What systemd does to stop a service -- SIGTERM to every process of its group at once -- during a take-off
     (the embedded bridge's child killed while the service waits on it): the service ends within 10 s (it hung for
-    good when its bridge's stop Event waited on the dead child). Before that, paths that once closed the
+    good when its bridge's stop Event waited on the dead child), the order in the air marked failed with why
+    (it stayed 'flying' until the next start). Before that, paths that once closed the
     connection unanswered (an ID past SQLite's integers, non-ASCII digits) are answered 404."""
     svc = Service("--speed", "1", "--no-noise", out=tmp_path)
     try:
@@ -318,7 +319,11 @@ def test_sigterm_to_the_service_and_its_bridge_during_a_take_off_ends_it_and_eve
         assert time.monotonic() - started < 10.0
     finally:
         svc.stop()
-    assert "agent.serve: stopping" in svc.output(), svc.output()
+    assert "agent.serve: stopping; order 1, in the air, marked failed" in svc.output(), svc.output()
+    book = OrderBook(tmp_path / "orders.sqlite")
+    (order,) = book.list()
+    assert order.state == FAILED and "stopped (SIGTERM or Ctrl-C)" in order.reason, order
+    book.close()
 
 
 def test_with_a_token_a_request_without_it_gets_401_and_changes_nothing(tmp_path):
