@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 from agent.checkpoint import atomic_write, load_model
-from agent.onnx_model import FORMAT, INPUT_IMAGE, INPUT_SCALARS, OUTPUT_Q, load_onnx
+from agent.onnx_model import FORMAT, INPUT_IMAGE, INPUT_SCALARS, OUTPUT_Q, load_onnx, scaled_difference
 from sim.config import to_dict
 
 OPSET = 18
@@ -78,10 +78,9 @@ def export_onnx(model: str | Path, out: str | Path, opset: int = OPSET) -> dict:
     onnx_net, _ = load_onnx(out)
     obs = probe_observations(meta)
     q_torch, q_onnx = net.q_values(obs), onnx_net.q_values(obs)
-    scale = np.maximum(1.0, np.abs(q_torch).max(axis=1, keepdims=True))
     return {"out": str(out), "opset": opset, "bytes": out.stat().st_size, "inputs": names,
             "max_abs_diff": float(np.abs(q_onnx - q_torch).max()),
-            "max_normwise_diff": float((np.abs(q_onnx - q_torch) / scale).max()),
+            "max_normwise_diff": float(scaled_difference(q_onnx, q_torch).max()),
             "same_greedy": bool((q_onnx.argmax(1) == q_torch.argmax(1)).all())}
 
 

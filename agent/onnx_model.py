@@ -53,6 +53,12 @@ class OnnxQNetwork:
         return self.session.run([OUTPUT_Q], feed)[0]
 
 
+def scaled_difference(q: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """|q - reference| (N, A) over each observation's Q scale, max(1, max_a |reference|): what float32's rounding
+    over a network's sums moves, whatever the Q-values' magnitude (the parity the export and its tests hold)."""
+    return np.abs(q - reference) / np.maximum(1.0, np.abs(reference).max(axis=1, keepdims=True))
+
+
 def read_metadata(path: Path, custom: dict[str, str]) -> tuple[ModelMeta, dict | None]:
     """``ModelMeta`` and run record from a file's custom metadata; ValueError naming the file and the key."""
     if custom.get("doorstep.format") != FORMAT:

@@ -369,13 +369,13 @@ class _ApiHandler(BaseHTTPRequestHandler):
     def log_message(self, fmt, *args) -> None:  # quiet: the service logs what matters
         pass
 
-    def _send(self, status: int, body: dict) -> None:
-        """Reply ``status`` with ``body`` as indented JSON."""
+    def _send(self, status: int, body: dict, headers: tuple[tuple[str, str], ...] = ()) -> None:
+        """Reply ``status`` with ``body`` as indented JSON (and ``headers`` besides)."""
         data = (json.dumps(body, indent=1) + "\n").encode()
         self._replied = True
         self.send_response(status)
-        self.send_header("Content-Type", "application/json")
-        self.send_header("Content-Length", str(len(data)))
+        for name, value in (("Content-Type", "application/json"), ("Content-Length", str(len(data))), *headers):
+            self.send_header(name, value)
         self.end_headers()
         self.wfile.write(data)
 
@@ -404,17 +404,11 @@ class _ApiHandler(BaseHTTPRequestHandler):
                 self._error(500, f"internal error: {type(e).__name__}: {e}")
 
     def _refuse(self) -> None:
-        """401 with the scheme to use; the request changes nothing (a body it sent is left unread)."""
-        data = (json.dumps({"error": "this service needs its token: Authorization: Bearer TOKEN", "field": None},
-                           indent=1) + "\n").encode()
-        self._replied = True
-        self.send_response(HTTPStatus.UNAUTHORIZED)
-        self.send_header("WWW-Authenticate", 'Bearer realm="agent.serve"')
-        self.send_header("Content-Type", "application/json")
-        self.send_header("Content-Length", str(len(data)))
-        self.send_header("Connection", "close")
-        self.end_headers()
-        self.wfile.write(data)
+        """401 with the scheme to use; the request changes nothing (a body it sent is left unread, so the
+        connection closes)."""
+        self._send(HTTPStatus.UNAUTHORIZED, {"error": "this service needs its token: Authorization: Bearer TOKEN",
+                                             "field": None},
+                   (("WWW-Authenticate", 'Bearer realm="agent.serve"'), ("Connection", "close")))
         self.close_connection = True
 
     def do_GET(self) -> None:

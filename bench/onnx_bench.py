@@ -42,17 +42,6 @@ ONNX_MODEL = REPO_ROOT / "models" / "generalist" / "last.onnx"
 HELD_OUT, VALIDATION = "procedural:10000-10049", "procedural:5000-5049"
 
 
-class Recorded:
-    """A network that keeps every observation it is asked about (``agent.policy``'s interface)."""
-
-    def __init__(self, net):
-        self.net, self.seen = net, []
-
-    def q_values(self, obs):
-        self.seen.append({k: v.copy() for k, v in obs.items()})
-        return self.net.q_values(obs)
-
-
 def suite_tasks(worlds: str, episodes: int):
     from agent import suite
     from sim.mission_loader import resolve_mission
@@ -85,20 +74,21 @@ def parity(torch_net, onnx_net, meta, episodes: int) -> dict:
     """Section 1 of the module docstring."""
     from agent.evaluation import evaluate
     from agent.navigator import Navigation
+    from agent.onnx_model import scaled_difference
     from agent.shield import CollisionPrevention
+    from agent.testing.recorded import RecordedNetwork
     tasks = suite_tasks(HELD_OUT, episodes)
-    recorder = Recorded(torch_net)
+    recorder = RecordedNetwork(torch_net)
     flown = {"torch": evaluate(recorder, meta, tasks, seed=0, prevention=CollisionPrevention(),
                                navigation=Navigation())}
     flown["onnx"] = evaluate(onnx_net, meta, tasks, seed=0, prevention=CollisionPrevention(), navigation=Navigation())
-    obs = {k: np.concatenate([o[k] for o in recorder.seen]) for k in recorder.seen[0]}
+    obs = recorder.batch()
     q_t, q_o, q_64 = one_by_one(torch_net, obs), one_by_one(onnx_net, obs), float64_q(torch_net, obs)
-    scale = np.maximum(1.0, np.abs(q_t).max(axis=1, keepdims=True))
     top2 = np.sort(q_t, axis=1)[:, -2:]
     keys = ("outcome_per_episode", "steps_per_episode", "returns")
     differ = [i for i in range(len(tasks)) if any(flown["torch"][k][i] != flown["onnx"][k][i] for k in keys)]
     return {"observations": int(q_t.shape[0]), "episodes": len(tasks), "suite": f"{HELD_OUT} x 4, draw 0",
-            "max_abs_dq": float(np.abs(q_o - q_t).max()), "max_normwise_dq": float((np.abs(q_o - q_t) / scale).max()),
+            "max_abs_dq": float(np.abs(q_o - q_t).max()), "max_normwise_dq": float(scaled_difference(q_o, q_t).max()),
             "max_abs_q": float(np.abs(q_t).max()), "same_greedy": int((q_o.argmax(1) == q_t.argmax(1)).sum()),
             "min_top2_gap": float((top2[:, 1] - top2[:, 0]).min()),
             "torch_vs_float64": float(np.abs(q_t - q_64).max()), "onnx_vs_float64": float(np.abs(q_o - q_64).max()),

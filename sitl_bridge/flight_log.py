@@ -238,7 +238,7 @@ class FlightLog:
         ap = self.ap
         pos, vel, acc = ap.pos, ap.vel, ap.state.acc_ned[ap.index]
         valid = bool(ap.failures.global_position_valid)
-        h_acc, v_acc = ap.gnss.accuracy_m if ap.gnss is not None else (0.0, 0.0)
+        h_acc, v_acc = ap.telemetry.gnss_accuracy_m()
         return {"timestamp_sample": ap.now_us, "ref_lat": ap.projection.lat0_deg, "ref_lon": ap.projection.lon0_deg,
                 "x": pos[0], "y": pos[1], "z": pos[2], "vx": vel[0], "vy": vel[1], "vz": vel[2], "z_deriv": vel[2],
                 "ax": acc[0], "ay": acc[1], "az": acc[2], "heading": ap.yaw, "ref_alt": ap.origin_alt_amsl_m,
@@ -255,7 +255,7 @@ class FlightLog:
         pos = ap.pos
         lat, lon = ap.projection.reproject(float(pos[0]), float(pos[1]))
         alt = ap.origin_alt_amsl_m - float(pos[2])
-        h_acc, v_acc = ap.gnss.accuracy_m if ap.gnss is not None else (0.0, 0.0)
+        h_acc, v_acc = ap.telemetry.gnss_accuracy_m()
         return {"timestamp_sample": ap.now_us, "lat": lat, "lon": lon, "alt": alt, "alt_ellipsoid": alt,
                 "eph": h_acc, "epv": v_acc}
 

@@ -184,6 +184,11 @@ class Telemetry:
         return mav.global_position_int_encode(self._time_boot_ms, lat, lon, alt, rel,
                                               *(round(float(x) * 100.0) for x in vel), hdg)
 
+    def gnss_accuracy_m(self) -> tuple[float, float]:
+        """The receiver's one-sigma horizontal and vertical accuracy, m (0, unknown: the exact receiver)."""
+        gnss = self.vehicle.gnss
+        return gnss.accuracy_m if gnss is not None else (0.0, 0.0)
+
     def gnss_fix(self) -> tuple[int, np.ndarray | None, float, float]:
         """What the GNSS receiver reports now: (GPS_FIX_TYPE, its position local NED m (None without a fix),
         horizontal and vertical accuracy m (0: unknown, the exact receiver))."""
@@ -192,7 +197,7 @@ class Telemetry:
             return M.GPS_FIX_TYPE_NO_FIX, None, 0.0, 0.0
         if not v.failures.gps_fix:  # as PX4 sends it a second after the last sample
             return M.GPS_FIX_TYPE_NO_GPS, None, 0.0, 0.0
-        h_acc, v_acc = v.gnss.accuracy_m if v.gnss is not None else (0.0, 0.0)
+        h_acc, v_acc = self.gnss_accuracy_m()
         return M.GPS_FIX_TYPE_3D_FIX, v.true_pos + v.gnss.raw_error_ned if v.gnss is not None else v.pos, h_acc, v_acc
 
     def gps_raw_int(self, mav):

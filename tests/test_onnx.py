@@ -22,9 +22,10 @@ from agent.flight.delivery import fly
 from agent.fly import main as fly_main
 from agent.navigator import Navigation
 from agent.network_file import load_network
-from agent.onnx_model import FORMAT, OnnxQNetwork
+from agent.onnx_model import FORMAT, OnnxQNetwork, scaled_difference
 from agent.shield import CollisionPrevention
 from agent.testing.no_torch import environ_without_torch
+from agent.testing.recorded import RecordedNetwork
 from sim.mission_loader import resolve_mission
 
 SHIPPED_ONNX = SHIPPED_MODEL.with_suffix(".onnx")
@@ -32,22 +33,10 @@ CNN_MODEL = SHIPPED_MODEL.parents[1] / "cnn" / "best.pt"
 """A network with no scalars: the image is its only input."""
 
 
-class Recorded:
-    """The torch network, keeping every observation it is shown (``agent.policy``'s interface)."""
-
-    def __init__(self, net):
-        self.net, self.seen = net, []
-
-    def q_values(self, obs):
-        self.seen.append({k: v.copy() for k, v in obs.items()})
-        return self.net.q_values(obs)
-
-
 def assert_same_q(q_onnx: np.ndarray, q_torch: np.ndarray) -> None:
     """Within 1e-5 of each observation's Q scale (max(1, max_a |Q|)): float32's own rounding over the network's
     sums (docs/RESULTS.md, "On the vehicle"); the same greedy action, the first of equal values."""
-    scale = np.maximum(1.0, np.abs(q_torch).max(axis=1, keepdims=True))
-    assert (np.abs(q_onnx - q_torch) <= 1e-5 * scale).all(), np.abs(q_onnx - q_torch).max()
+    assert (scaled_difference(q_onnx, q_torch) <= 1e-5).all(), np.abs(q_onnx - q_torch).max()
     np.testing.assert_array_equal(q_onnx.argmax(axis=1), q_torch.argmax(axis=1))
 
 
@@ -68,12 +57,12 @@ def test_onnx_q_values_match_torch_on_observations_of_suite_episodes_and_the_epi
     onnx_net, _ = load_network(SHIPPED_ONNX)
     tasks = suite.suite_tasks(resolve_mission("missions/D1.yaml"), suite.parse_worlds("procedural:5000-5001", "t"),
                               4, 0, suite.DEFAULT_DISTANCE_M)
-    recorder = Recorded(torch_net)
+    recorder = RecordedNetwork(torch_net)
     flown = [evaluate(net, meta, tasks, seed=0, prevention=CollisionPrevention(), navigation=Navigation())
              for net in (recorder, onnx_net)]
     for key in ("outcome_per_episode", "steps_per_episode", "returns"):
         assert flown[0][key] == flown[1][key]
-    obs = {k: np.concatenate([o[k] for o in recorder.seen]) for k in recorder.seen[0]}
+    obs = recorder.batch()
     assert len(obs["image"]) > 200
     assert_same_q(onnx_net.q_values(obs), torch_net.q_values(obs))
     one = [{k: v[i:i + 1] for k, v in obs.items()} for i in range(0, len(obs["image"]), 7)]

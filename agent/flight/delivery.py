@@ -43,19 +43,18 @@ def deliver(mission, net, meta: ModelMeta, connect: str | None = None, camera: s
     out = Path(out) if out else None
     if out:
         out.mkdir(parents=True, exist_ok=True)
-    bridge = None
+    bridge = logs = None
     if connect is None:
-        logs = str(out / VEHICLE_LOGS) if out else None  # the vehicle's ULog files, in the record
+        logs = out / VEHICLE_LOGS if out else None  # the vehicle's ULog files, in the record
         bridge = EmbeddedBridge(bridge_config(m, speed, seed, noise, dynamics=dynamics, camera_stream=not virtual,
-                                              log_dir=logs))
+                                              log_dir=str(logs) if logs else None))
         bridge.__enter__()
         connect, camera = bridge.connect_url, camera or bridge.camera_url
         config = embedded_settle(config, noise)
         log(f"embedded sitl_bridge: {connect}, camera {camera}, speed {speed_label(speed)}, lockstep")
     world = load_mission_world(m)
     try:
-        result = _fly_over_link(m, net, meta, connect, camera, virtual, out, config, log, world, plot,
-                                out / VEHICLE_LOGS if bridge is not None and out else None)
+        result = _fly_over_link(m, net, meta, connect, camera, virtual, out, config, log, world, plot, logs)
     finally:
         if bridge is not None:
             bridge.__exit__()
