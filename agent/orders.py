@@ -204,6 +204,13 @@ class OrderBook:
             rows = self._db.execute(f"SELECT {', '.join(COLUMNS)} FROM orders {where} ORDER BY id", args).fetchall()
         return [self._row(r) for r in rows]
 
+    def latest(self, n: int) -> list[Order]:
+        """The ``n`` newest orders, oldest first."""
+        with self._lock:
+            rows = self._db.execute(f"SELECT {', '.join(COLUMNS)} FROM orders ORDER BY id DESC LIMIT ?",
+                                    (n,)).fetchall()
+        return [self._row(r) for r in reversed(rows)]
+
     def counts(self) -> dict[str, int]:
         """How many orders are in each state (the states with none left out)."""
         with self._lock:

@@ -43,8 +43,14 @@ order goes to the nearest idle vehicle whose pack holds the trip, once its corri
 the air; ``GET /status`` lists the vehicles and the closest any two have come, and the bridge writes what it saw
 (collisions, the closest approach) to ``OUT/bridge_stats.json`` when it stops.
 
-The HTTP side is the standard library's ``http.server``: four routes of JSON on loopback for one
-dispatcher need no framework, and nothing more to install.
+``GET /`` is the page (``agent.page``): the world's map drawn in the browser from ``GET /map``, every vehicle live on
+it (where it is, its heading, mode, battery, order and path so far) from the server-sent events of ``GET /events``,
+the orders and their states, and a form to order to an address::
+
+    python -m agent.serve --vehicles 4     # then open http://127.0.0.1:8080/
+
+The HTTP side is the standard library's ``http.server``: a few routes of JSON and one event stream on loopback for
+one dispatcher need no framework, and nothing more to install.
 """
 
 from __future__ import annotations
@@ -70,6 +76,7 @@ from agent.flight.embedded import EMBEDDED_SETTLE_M, EMBEDDED_SETTLE_QUIET_M, Em
 from agent.flight.flight import battery_reading
 from agent.flight.link import origin_offset_ned
 from agent.flight.records import recorded_flight
+from agent.live import MAX_STREAMS, LiveMap
 from agent.navigator import add_flag as add_navigation_flag
 from agent.navigator import navigation_for
 from agent.orders import (
@@ -84,6 +91,7 @@ from agent.orders import (
     StateError,
     parse_order,
 )
+from agent.page import PAGE_HEADERS, page_file, stream
 from agent.shield import add_flag, shield_for
 from agent.tokens import authorized, is_loopback, read_token
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
@@ -320,7 +328,7 @@ class Service:
         self.log(result.line(mission.name))
         return result
 
-    def _reported_charge(self) -> tuple[float, float]:
+    def reported_charge(self) -> tuple[float, float]:
         """(remaining 0..1, NaN unknown; current A, negative charging) as SYS_STATUS says."""
         sys_status = self.link.telemetry.sys_status if self.link is not None else None
         if sys_status is None:
@@ -331,7 +339,7 @@ class Service:
 
     def charge_check(self, order: Order):
         """Whether the pack holds ``order``'s trip from this vehicle's pad and back (``agent.energy_check``)."""
-        reported, current_a = self._reported_charge()
+        reported, current_a = self.reported_charge()
         return check_charge(reported, self.from_pad_m((order.north_m, order.east_m)), self.base.cruise_alt_m,
                             self.px4_battery, current_a)
 
@@ -339,7 +347,7 @@ class Service:
         """Whether the pack holds the delivery's energy there and back above PX4's reserve (``agent.energy_check``,
         by SYS_STATUS's remaining charge; unknown: yes). If not, the order waits in the queue and the vehicle on its
         pad (charging, where the pad has a charger), said once."""
-        check, reported = self.charge_check(order), self._reported_charge()[0]
+        check, reported = self.charge_check(order), self.reported_charge()[0]
         waited = self.battery is not None and self.battery["order"] == order.id and not self.battery["ok"]
         self.battery = {"order": order.id, "ok": check.ok, "need_wh": round(check.need_wh, 1),
                         "have_wh": None if math.isinf(check.have_wh) else round(check.have_wh, 1),
@@ -451,6 +459,8 @@ class _ApiHandler(BaseHTTPRequestHandler):
 
     server_version = "doorstep-agent-serve/1"
     service: Service
+    live: LiveMap
+    """What the page shows (``agent.live``)."""
     token: str | None = None
     """The bearer token every request must carry (``agent.tokens``), or None."""
 
@@ -459,10 +469,13 @@ class _ApiHandler(BaseHTTPRequestHandler):
 
     def _send(self, status: int, body: dict, headers: tuple[tuple[str, str], ...] = ()) -> None:
         """Reply ``status`` with ``body`` as indented JSON (and ``headers`` besides)."""
-        data = (json.dumps(body, indent=1) + "\n").encode()
+        self._send_bytes(status, (json.dumps(body, indent=1) + "\n").encode(), "application/json", headers)
+
+    def _send_bytes(self, status: int, data: bytes, content_type: str,
+                    headers: tuple[tuple[str, str], ...] = ()) -> None:
         self._replied = True
         self.send_response(status)
-        for name, value in (("Content-Type", "application/json"), ("Content-Length", str(len(data))), *headers):
+        for name, value in (("Content-Type", content_type), ("Content-Length", str(len(data))), *headers):
             self.send_header(name, value)
         self.end_headers()
         self.wfile.write(data)
@@ -483,7 +496,8 @@ class _ApiHandler(BaseHTTPRequestHandler):
         close the connection unanswered."""
         self._replied = False
         try:
-            if not authorized(self.headers.get("Authorization"), self.token):
+            public = self.command == "GET" and page_file(self.path) is not None  # the page's own files: no data
+            if not public and not authorized(self.headers.get("Authorization"), self.token):
                 return self._refuse()
             handle()
         except Exception as e:  # the last line of defence of every request
@@ -509,19 +523,47 @@ class _ApiHandler(BaseHTTPRequestHandler):
         self._answered(self._delete)
 
     def _get(self) -> None:
-        """``/orders`` (every order), ``/orders/ID`` (one) or ``/status`` (the vehicle and the queue)."""
+        """``/orders`` (every order), ``/orders/ID`` (one), ``/status`` (the vehicles and the queue), the page
+        (``/``, ``agent.page``), its map (``/map``) and its event stream (``/events``)."""
         path = self.path.rstrip("/")
         if path == "/orders":
             return self._send(200, {"orders": [o.as_json() for o in self.service.book.list()]})
         if path == "/status":
             return self._send(200, self.service.status())
+        page = page_file(self.path)
+        if page is not None:
+            return self._send_bytes(200, *page, PAGE_HEADERS)
+        if path == "/map":
+            return self._send(200, self.live.map())
+        if path == "/events":
+            return self._events()
         order_id = self._order_id()
         if order_id is None:
-            return self._error(404, f"no such resource {self.path!r} (GET /orders, /orders/ID, /status)")
+            return self._error(404, f"no such resource {self.path!r} (GET /, /orders, /orders/ID, /status, /map, "
+                                    f"/events)")
         order = self.service.book.get(order_id) if order_id <= MAX_ORDER_ID else None
         if order is None:
             return self._error(404, f"no order {order_id}")
         return self._send(200, order.as_json())
+
+    def _events(self) -> None:
+        """The live state as server-sent events until the client goes or the service stops (``agent.page.stream``);
+        503 when ``agent.live.MAX_STREAMS`` pages watch already."""
+        if not self.live.open_stream():
+            return self._error(503, f"{MAX_STREAMS} pages are watching already; try again later",)
+        try:
+            self._replied = True
+            self.send_response(200)
+            for name, value in (("Content-Type", "text/event-stream"), ("Cache-Control", "no-store"),
+                                ("X-Accel-Buffering", "no")):
+                self.send_header(name, value)
+            self.end_headers()
+            stream(self.wfile, self.live)
+        except (BrokenPipeError, ConnectionResetError):
+            pass  # the page went away
+        finally:
+            self.live.close_stream()
+            self.close_connection = True
 
     def _post(self) -> None:
         """``/orders``: a new order (201), or the one its key placed already (200)."""
@@ -566,10 +608,10 @@ class _ApiHandler(BaseHTTPRequestHandler):
     do_PATCH = do_PUT
 
 
-def handler_for(service: Service, token: str | None = None):
-    """The request handler class of ``service``'s HTTP API (JSON in and out): ``_ApiHandler`` bound to it, asking
-    every request for ``token`` where given."""
-    return type("Handler", (_ApiHandler,), {"service": service, "token": token})
+def handler_for(service: Service, live: LiveMap, token: str | None = None):
+    """The request handler class of ``service``'s HTTP API (JSON in and out) and page (``live``'s): ``_ApiHandler``
+    bound to them, asking every request but the page's own files for ``token`` where given."""
+    return type("Handler", (_ApiHandler,), {"service": service, "live": live, "token": token})
 
 
 def parse_http(text: str) -> tuple[str, int]:
@@ -744,19 +786,26 @@ def _serve(service, host: str, port: int, out: Path, token: str | None = None, w
     ``workers`` (default: the service), each on a thread of its own, until they stop (a halted queue: 1, else 0;
     Ctrl-C and SIGTERM raise KeyboardInterrupt)."""
     workers = [service] if workers is None else workers
-    server = ThreadingHTTPServer((host, port), handler_for(service, token))
+    live = LiveMap(workers, service.book, fleet=None if service in workers else service)
+    server = ThreadingHTTPServer((host, port), handler_for(service, live, token))
     server.daemon_threads = True
     threading.Thread(target=server.serve_forever, daemon=True, name="http").start()
-    print(f"orders: http://{host}:{server.server_address[1]}/orders (records and orders.sqlite in {out}"
+    url = f"http://{host}:{server.server_address[1]}"
+    print(f"orders: {url}/orders (records and orders.sqlite in {out}"
           f"{'; every request needs the token' if token else ''})", flush=True)
+    print(f"page: {url}/ (the live map{'; give it the token: /#token=TOKEN' if token else ''})", flush=True)
     threads = [threading.Thread(target=w.run, daemon=True, name=f"deliveries {i}") for i, w in enumerate(workers)]
     for t in threads:
         t.start()
-    while any(t.is_alive() for t in threads):
-        threads[0].join(0.2)
-        watch = getattr(service, "watch", None)
-        if watch is not None:
-            watch()
+    threading.Thread(target=live.run, daemon=True, name="live map").start()
+    try:
+        while any(t.is_alive() for t in threads):
+            threads[0].join(0.2)
+            watch = getattr(service, "watch", None)
+            if watch is not None:
+                watch()
+    finally:
+        live.closed.set()  # every page's stream ends
     return 1 if any(w.halted for w in workers) else 0
 
 

@@ -79,30 +79,6 @@ class Service(ServiceProcess):
         super().__init__("--out", str(out), *args)
         assert self.ready.wait(120.0), self.output()
 
-    def call(self, method: str, path: str, body=None, raw: bytes | None = None,
-             token: str | None = None) -> tuple[int, dict]:
-        data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
-        headers = {"Content-Type": "application/json", **({"Authorization": f"Bearer {token}"} if token else {})}
-        req = urllib.request.Request(self.url + path, data=data, method=method, headers=headers)
-        try:
-            with urllib.request.urlopen(req, timeout=10) as r:
-                return r.status, json.loads(r.read())
-        except urllib.error.HTTPError as e:
-            return e.code, json.loads(e.read())
-
-    def wait_for(self, cond, timeout_s: float, what: str):
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            got = cond()
-            if got:
-                return got
-            assert self.proc.poll() is None, f"agent.serve exited with {self.proc.returncode}:\n{self.output()}"
-            time.sleep(0.2)
-        raise AssertionError(f"timed out waiting for {what}:\n{self.output()}")
-
-    def orders(self) -> list[dict]:
-        return self.call("GET", "/orders")[1]["orders"]
-
 
 DROPS = ("land", "gripper", "land")
 """How the three orders are left: the second by the embedded vehicle's gripper, from the air."""

@@ -3,9 +3,13 @@ when it prints the URL of its orders, stopped with SIGINT as Ctrl-C stops it (te
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import threading
+import time
+import urllib.error
+import urllib.request
 from pathlib import Path
 
 from sitl_bridge.testing.process import stop_process
@@ -39,6 +43,35 @@ class ServiceProcess:
     def output(self, last: int = 80) -> str:
         """The last ``last`` lines of its output."""
         return "\n".join(self.lines[-last:])
+
+    def call(self, method: str, path: str, body=None, raw: bytes | None = None,
+             token: str | None = None) -> tuple[int, dict]:
+        """(HTTP status, JSON answer) of ``method path`` with ``body`` as JSON (or the bytes ``raw``), with the bearer
+        ``token`` if given."""
+        data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
+        headers = {"Content-Type": "application/json", **({"Authorization": f"Bearer {token}"} if token else {})}
+        req = urllib.request.Request(self.url + path, data=data, method=method, headers=headers)
+        try:
+            with urllib.request.urlopen(req, timeout=10) as r:
+                return r.status, json.loads(r.read())
+        except urllib.error.HTTPError as e:
+            return e.code, json.loads(e.read())
+
+    def orders(self) -> list[dict]:
+        """Every order (``GET /orders``)."""
+        return self.call("GET", "/orders")[1]["orders"]
+
+    def wait_for(self, cond, timeout_s: float, what: str):
+        """``cond()``'s first true value, asked every 0.2 s; AssertionError (with the service's output) if it exits
+        or ``timeout_s`` pass first."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            got = cond()
+            if got:
+                return got
+            assert self.proc.poll() is None, f"agent.serve exited with {self.proc.returncode}:\n{self.output()}"
+            time.sleep(0.2)
+        raise AssertionError(f"timed out waiting for {what}:\n{self.output()}")
 
     def stop(self, grace_s: float = 30.0) -> int:
         """SIGINT, then SIGKILL if it has not stopped in ``grace_s``; its exit status."""
