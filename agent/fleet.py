@@ -10,8 +10,16 @@ PX4's reserve (``agent.energy_check``) -- and whose corridor keeps apart from ev
   corridor comes within ``CORRIDOR_SEPARATION_M`` of the corridor of a vehicle that is flying or returning. The
   pads are ``sim.pads.PAD_SPACING_M`` apart, so vehicles whose trips lead away from each other fly at once, and
   two whose trips cross take turns.
-- **tactical**: each vehicle is in the others' depth cameras (``sitl_bridge --shared-airspace``), which the agent,
-  its shield and its navigator read as any other obstacle.
+- **tactical**: while the agents fly, the dispatcher keeps them apart as they go (``advise``, asked at each of a
+  vehicle's decisions): a vehicle that comes within ``CONFLICT_M`` of one that has the right of way gives way -- it
+  holds where it is, climbing ``GIVE_WAY_CLIMB_M`` where the air above it is clear, until the other is
+  ``RELEASE_M`` away, then comes down to the cruise altitude and its agent flies on. The right of way: a vehicle
+  that cannot give way (taking off, landing, flying to a point on the autopilot's own guidance) before one whose
+  agent flies; between two agents, the trip dispatched first. A vehicle on the ground does not take off while
+  another is in the air within ``TAKEOFF_CLEAR_M`` (``clear_for_take_off``): the air over a pad is its own
+  vehicle's while it climbs.
+- and each vehicle is in the others' depth cameras (``sitl_bridge --shared-airspace``), which the agent, its shield
+  and its navigator read as any other obstacle.
 
 ``closest_m`` keeps the closest two vehicles came, by their telemetry (LOCAL_POSITION_NED, one frame for all), as
 a dispatcher sees its fleet.
@@ -21,6 +29,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 import numpy as np
 
@@ -29,6 +38,17 @@ from sim.vehicle_bodies import closest_pair
 
 CORRIDOR_SEPARATION_M = 10.0
 """Two trips whose corridors (pad to point) come nearer than this are not flown at once."""
+CONFLICT_M = 12.0
+"""A vehicle gives way to one with the right of way that comes this near, horizontally, metres: two agents at 3 m/s
+closing head on need 2 s (a decision and the climb) to be apart by height."""
+RELEASE_M = 15.0
+"""A vehicle giving way flies on once the other is this far, horizontally, metres."""
+GIVE_WAY_CLIMB_M = 3.5
+"""A vehicle giving way climbs this much above the cruise altitude where the air above it is clear (of the world's
+objects by ``CLIMB_CLEARANCE_M``, and under the fence's ceiling by as much): 3.5 m apart in height at least."""
+CLIMB_CLEARANCE_M = 1.0
+TAKEOFF_CLEAR_M = 12.0
+"""A vehicle on the ground takes off only with no other vehicle in the air this near, horizontally, metres."""
 
 
 def segment_distance_m(a0, a1, b0, b1) -> float:
@@ -57,6 +77,8 @@ class Fleet:
         self._lock = threading.Lock()
         self.closest_m = math.inf
         """The closest any two vehicles have come, centre to centre, by their telemetry, metres."""
+        self.gave_way = 0
+        """Times a vehicle gave way to another (``advise``)."""
 
     def add(self, service) -> None:
         service.fleet = self
@@ -101,9 +123,52 @@ class Fleet:
                 mine = self.corridor(me, order)
                 if any(self.apart_m(mine, other) < CORRIDOR_SEPARATION_M for other in busy):
                     continue
-                me.flying = order
+                me.flying, me.trip_started = order, time.monotonic()
                 return order
         return None
+
+    # ------------------------------------------------------------------ tactical separation (the vehicles' threads)
+    @staticmethod
+    def right_of_way(service) -> tuple:
+        """Sorts first what goes first: a vehicle whose agent is not flying it (it cannot give way), then the trip
+        dispatched first."""
+        return (1 if service.agent_flying else 0, service.trip_started, service.vehicle)
+
+    def advise(self, me, pos_ned: np.ndarray) -> float | None:
+        """What ``me``'s agent does at this decision (``agent.flight.Flight.traffic``): None, fly on; or the altitude
+        above home to hold at while a vehicle with the right of way passes (``give_way_alt_m``)."""
+        mine = self.right_of_way(me)
+        others = []
+        for o in self.services:
+            pos = None if o is me else o.in_the_air()
+            if pos is None:
+                continue
+            near_m = RELEASE_M if me.giving_way_to == o.vehicle else CONFLICT_M
+            if math.hypot(pos[0] - pos_ned[0], pos[1] - pos_ned[1]) < near_m and self.right_of_way(o) < mine:
+                others.append((o.vehicle, pos))
+        if not others:
+            if me.giving_way_to is not None:
+                self.log(f"vehicle {me.vehicle} flies on")
+            me.giving_way_to = None
+            return None
+        nearest = min(others, key=lambda vp: float(np.linalg.norm(vp[1] - pos_ned)))
+        if me.giving_way_to != nearest[0]:
+            self.log(f"vehicle {me.vehicle} gives way to vehicle {nearest[0]} "
+                     f"({float(np.linalg.norm(nearest[1] - pos_ned)):.1f} m)")
+            self.gave_way += 1
+        me.giving_way_to = nearest[0]
+        return give_way_alt_m(me.world, me.base, pos_ned, [p for _, p in others])
+
+    def clear_for_take_off(self, me) -> bool:
+        """Whether ``me``, on the ground, may take off: no other vehicle in the air within ``TAKEOFF_CLEAR_M``."""
+        here = me.where_ned()
+        if here is None:
+            return True
+        for o in self.services:
+            pos = None if o is me else o.in_the_air()
+            if pos is not None and math.hypot(pos[0] - here[0], pos[1] - here[1]) < TAKEOFF_CLEAR_M:
+                return False
+        return True
 
     # ------------------------------------------------------------------ orders in (the HTTP API's threads)
     def submit(self, body) -> tuple[Order, bool]:
@@ -128,4 +193,24 @@ class Fleet:
         vehicles = [s.status() for s in self.services]
         return {"vehicles": vehicles, "orders": self.book.counts(),
                 "closest_approach_m": None if math.isinf(self.closest_m) else round(self.closest_m, 2),
+                "gave_way": self.gave_way,
                 "halted": next((v["halted"] for v in vehicles if v["halted"]), None)}
+
+
+def give_way_alt_m(world, mission, pos_ned: np.ndarray, others: list[np.ndarray]) -> float:
+    """The altitude above home at which a vehicle at ``pos_ned`` holds to let ``others`` (positions, NED) by: the
+    cruise altitude plus ``GIVE_WAY_CLIMB_M`` if the column up to it is clear of ``world``'s objects and under the
+    fence's ceiling, and that is farther from the others than where it is; else where it is. Pure."""
+    from sim.geometry import segment_clearance
+    here_m = float(-pos_ned[2])
+    up_m = mission.cruise_alt_m + GIVE_WAY_CLIMB_M
+    if up_m > mission.geofence.alt_max_m - CLIMB_CLEARANCE_M:
+        return here_m
+    top = np.array([pos_ned[0], pos_ned[1], -up_m])
+    clear_m, _ = segment_clearance(world.kind, world.params, np.asarray(pos_ned, float), top, 0.1)
+    if clear_m <= CLIMB_CLEARANCE_M:
+        return here_m
+
+    def apart(p) -> float:
+        return min(float(np.linalg.norm(o - p)) for o in others)
+    return up_m if apart(top) > apart(np.asarray(pos_ned, float)) else here_m

@@ -51,7 +51,7 @@ class Trail:
 def vehicle_view(service) -> dict:
     """What the page shows of one vehicle (its ``Service``): where it is in the mission frame (metres; altitude above
     home), its heading (degrees from north), the autopilot's mode and arming, its battery as reported, its state, its
-    order and its pad."""
+    order, its pad and the vehicle it gives way to (``agent.fleet``), if any."""
     tel = service.link.telemetry if service.link is not None else None
     pos = service.where_ned()
     remaining, _ = service.reported_charge()
@@ -66,6 +66,7 @@ def vehicle_view(service) -> dict:
         "mode": None if tel is None or tel.heartbeat is None else mode_name(tel.mode),
         "armed": None if tel is None or tel.heartbeat is None else tel.armed,
         "battery_pct": None if math.isnan(remaining) else round(remaining * 100),
+        "giving_way_to": service.giving_way_to,
     }
 
 

@@ -112,6 +112,8 @@ MAX_BODY_BYTES = 65536
 HOME_TIMEOUT_S = 300.0
 """Wall seconds allowed for a vehicle in the air at the service's start (or after a failure) to land."""
 STATUSTEXT_MAX_CHARS = 50
+AIRBORNE_M = 0.5
+"""A vehicle armed and this far above home or more is in the air (a fleet's others give way to it, or it to them)."""
 LANDING_DRIFT_M = 1.0
 """The vehicle is on the pad within the mission's goal radius (where the agent lands) plus this, metres."""
 
@@ -166,6 +168,12 @@ class Service:
         queue's oldest itself."""
         self.flying: Order | None = None
         """The order this vehicle was given and flies (its corridor keeps the fleet's others away)."""
+        self.trip_started = 0.0
+        """When the fleet gave it its order (monotonic seconds): the trip dispatched first has the right of way."""
+        self.giving_way_to: int | None = None
+        """The vehicle it holds for now (``agent.fleet.Fleet.advise``), or None."""
+        self.agent_flying = False
+        """Its agent flies it now (offboard): it can give way to another vehicle."""
         self.vehicle_logs = vehicle_logs
         self.connect_url, self.camera_url, self.config, self.log = connect, camera, config, log
         self.world = load_mission_world(base)
@@ -205,7 +213,7 @@ class Service:
                 "east_m": None if pos is None else round(pos[1], 2),
                 "from_pad_m": None if pos is None else round(self.from_pad_m(pos), 2),
                 "battery": self.battery, "mission": self.base.name, "world": self.base.world,
-                "index": self.vehicle, "pad": [self.pad.north_m, self.pad.east_m]}
+                "index": self.vehicle, "pad": [self.pad.north_m, self.pad.east_m], "giving_way_to": self.giving_way_to}
 
     # ------------------------------------------------------------------ the worker
     def run(self) -> None:
@@ -320,10 +328,40 @@ class Service:
             return None
         return np.array([local.x, local.y, local.z]) + self.offset_ned
 
+    def in_the_air(self) -> np.ndarray | None:
+        """The vehicle's position (mission frame NED, metres) if it is armed and ``AIRBORNE_M`` up or more, else
+        None."""
+        pos = self.where_ned()
+        if pos is None or not self.link.telemetry.armed or -pos[2] < AIRBORNE_M:
+            return None
+        return pos
+
+    def _traffic(self, pos_ned) -> float | None:
+        """The flight's question at each decision (``agent.flight.Flight.traffic``), put to the fleet."""
+        self.agent_flying = pos_ned is not None
+        if pos_ned is None:
+            self.giving_way_to = None
+            return None
+        return self.fleet.advise(self, pos_ned)
+
+    def _wait_for_clear_air(self) -> None:
+        """In a fleet, on the ground: wait (answering the camera, charging) until no other vehicle is in the air
+        near enough to meet this one's climb (``agent.fleet.Fleet.clear_for_take_off``), ``HOME_TIMEOUT_S`` at most."""
+        if self.fleet is None or self.link.telemetry.armed:
+            return
+        end, said = time.monotonic() + HOME_TIMEOUT_S, False
+        while not self.fleet.clear_for_take_off(self) and not self.stop.is_set() and time.monotonic() < end:
+            if not said:
+                self.log("waiting for the air above to clear before taking off")
+                said = True
+            self._idle(0.2)
+
     def _fly(self, mission: Mission, out: Path, depart_ne=None, drop: str = "land", land_failed: bool = True):
         config = replace(self.config, drop=drop, land_failed=land_failed)
+        self._wait_for_clear_air()
         result = recorded_flight(mission, self.net, self.meta, self.link, self.camera, out, config, log=self.log,
-                                 world=self.world, depart_ne=depart_ne, vehicle_logs=self.vehicle_logs)
+                                 world=self.world, depart_ne=depart_ne, vehicle_logs=self.vehicle_logs,
+                                 traffic=None if self.fleet is None else self._traffic)
         self._attach_idle()
         self.log(result.line(mission.name))
         return result
@@ -656,6 +694,16 @@ def service_mission(mission: str, world: str | None = None, home: str | None = N
     return base if home is None else replace(base, home=parse_home(home))
 
 
+def service_pads(base: Mission, vehicles: int) -> tuple[tuple[float, float], ...]:
+    """The pads (north, east metres) of a simulated fleet of ``vehicles`` based on ``base``: its start, and the others
+    on the world's streets (``sim.pads.fleet_pads``) 3 m inside the fence at least."""
+    from sim.pads import fleet_pads
+    from sim.world_loader import load_mission_world
+    f = base.geofence
+    return fleet_pads(load_mission_world(base), (base.start.north_m, base.start.east_m), vehicles, base.cruise_alt_m,
+                      bounds_ne=(f.north_min_m + 3, f.east_min_m + 3, f.north_max_m - 3, f.east_max_m - 3))
+
+
 def _interrupt(signum, frame) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: a second one must not break the stopping
     raise KeyboardInterrupt  # SIGTERM stops the service as Ctrl-C does
@@ -814,12 +862,7 @@ def _serve_fleet(args, base: Mission, book: OrderBook, net, meta, out: Path, con
     """``--vehicles N``: the embedded bridge's N vehicles in one airspace on N pads, a companion (``Service``) for
     each, one dispatcher (``agent.fleet.Fleet``) behind the orders API, until the deliveries stop."""
     from agent.fleet import Fleet
-    from sim.pads import fleet_pads
-    from sim.world_loader import load_mission_world
-    f = base.geofence
-    pads = fleet_pads(load_mission_world(base), (base.start.north_m, base.start.east_m), args.vehicles,
-                      base.cruise_alt_m, bounds_ne=(f.north_min_m + 3, f.east_min_m + 3, f.north_max_m - 3,
-                                                    f.east_max_m - 3))
+    pads = service_pads(base, args.vehicles)
     cfg = replace(bridge_config(base, speed, args.seed, args.noise, vehicles=args.vehicles,
                                 log_dir=str(out / VEHICLE_LOGS), battery_charge=args.battery_charge),
                   shared_airspace=True, pads=pads)

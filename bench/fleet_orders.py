@@ -7,12 +7,16 @@ order has ended (returned, failed) or a queue halts. The sim time is the bridge'
 when it stops), so the rate does not depend on how fast this machine ran it.
 
     python bench/fleet_orders.py --vehicles 4 --orders 40 --out results/fleet/orders_4.json
+    python bench/fleet_orders.py --world town:3 --vehicles 4 --orders 40 --out results/fleet/orders_town3_4.json
+
+Addresses on a vehicle's pad (which the service refuses) are left out.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import tempfile
 import time
@@ -22,9 +26,9 @@ from pathlib import Path
 from machine import LoadMeter  # bench/machine.py, next to this script
 from record import write_record
 
+from agent.serve import service_mission, service_pads
 from agent.testing.serve_process import ServiceProcess
 from sim.addresses import addresses_of
-from sim.mission_loader import resolve_mission
 from sim.world_loader import load_mission_world
 
 ENDED = ("returned", "failed", "cancelled")
@@ -39,7 +43,8 @@ def call(url: str, method: str = "GET", body=None):
 def run(vehicles: int, names: list[str], args, records: Path) -> dict:
     """One service of ``vehicles`` vehicles flying ``names``: what became of them, and what the bridge saw."""
     flags = ["--mission", args.mission, "--speed", "max", "--seed", str(args.seed), "--out", str(records),
-             "--vehicles", str(vehicles), *([] if args.noise else ["--no-noise"])]
+             "--vehicles", str(vehicles), *([] if args.noise else ["--no-noise"]),
+             *([] if args.world is None else ["--world", args.world])]
     svc = ServiceProcess(*flags)
     t0 = time.monotonic()
     try:
@@ -71,7 +76,12 @@ def run(vehicles: int, names: list[str], args, records: Path) -> dict:
     by_vehicle: dict[str, int] = {}
     for o in orders:
         by_vehicle[str(o["vehicle"])] = by_vehicle.get(str(o["vehicle"]), 0) + 1
+    held = [json.loads(f.read_text()).get("held_for_traffic", 0) for f in records.glob("orders/*/*/result.json")]
+    separation = {"gave_way": sum("gives way to vehicle" in line for line in svc.lines),
+                  "take_off_waits": sum("waiting for the air above to clear" in line for line in svc.lines),
+                  "flights_held": sum(h > 0 for h in held), "steps_held": sum(held)}
     return {"vehicles": vehicles, "orders": len(orders), "states": states, "delivered": delivered,
+            "separation": separation,
             "sim_time_s": round(seen["sim_time_s"], 1), "delivered_per_sim_hour": round(delivered / hours, 1),
             "collisions": seen["collisions"], "drone_collisions": seen["drone_collisions"],
             "closest_approach": seen["closest_approach"], "orders_by_vehicle": by_vehicle,
@@ -83,6 +93,8 @@ def run(vehicles: int, names: list[str], args, records: Path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--mission", default="missions/D1.yaml")
+    p.add_argument("--world", default=None, help="base the service in this world (agent.serve --world: "
+                                                 "town:SEED, procedural:SEED, osm:EXTRACT)")
     p.add_argument("--vehicles", type=int, default=4)
     p.add_argument("--orders", type=int, default=40)
     p.add_argument("--seed", type=int, default=0)
@@ -90,12 +102,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout-s", type=float, default=3600.0, help="wall seconds per run before giving up")
     p.add_argument("--out", default=None, help="JSON record")
     args = p.parse_args(argv)
-    mission = resolve_mission(args.mission)
-    inside = [a.name for a in addresses_of(load_mission_world(mission))
-              if mission.geofence.contains(a.north_m, a.east_m)]
+    mission = service_mission(args.mission, args.world)
+    world = load_mission_world(mission)
+    pads = service_pads(mission, args.vehicles)
+    inside = [a.name for a in addresses_of(world) if mission.geofence.contains(a.north_m, a.east_m)
+              and min(math.hypot(a.north_m - n, a.east_m - e) for n, e in pads) > mission.goal_radius_m]
     names = [inside[i % len(inside)] for i in range(args.orders)]
     meter = LoadMeter()
-    result = {"mission": mission.name, "seed": args.seed, "noise": args.noise, "addresses": names}
+    result = {"mission": mission.name, "world": mission.world, "seed": args.seed, "noise": args.noise,
+              "addresses": names}
     for vehicles in (1, args.vehicles):
         print(f"{vehicles} vehicle(s), {len(names)} orders:", flush=True)
         result[f"{vehicles}_vehicles"] = run(vehicles, names, args, Path(tempfile.mkdtemp(prefix="fleet_orders_")))

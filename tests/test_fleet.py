@@ -4,12 +4,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from agent.energy_check import ChargeCheck
-from agent.fleet import CORRIDOR_SEPARATION_M, Fleet, segment_distance_m
+from agent.fleet import (
+    CONFLICT_M,
+    CORRIDOR_SEPARATION_M,
+    GIVE_WAY_CLIMB_M,
+    RELEASE_M,
+    TAKEOFF_CLEAR_M,
+    Fleet,
+    give_way_alt_m,
+    segment_distance_m,
+)
 from agent.orders import OrderBook, OrderRequest
 from sim.geometry import segment_clearance
 from sim.mission import Start
@@ -113,3 +123,86 @@ def test_pads_are_apart_on_the_streets_and_clear_from_the_ground_up():
         assert column > 1.5
     with pytest.raises(ValueError, match="street room for"):
         fleet_pads(world, (0.0, 0.0), 200, 5.0)
+
+
+# ---------------------------------------------------------------------- tactical separation
+@dataclass(eq=False)
+class Flier:
+    """What the dispatcher's separation reads of a vehicle in the air (``agent.serve.Service``)."""
+
+    vehicle: int
+    pos: tuple | None
+    """Mission frame NED, metres; None: on the ground."""
+    agent_flying: bool = True
+    """Its agent flies it (it can give way)."""
+    trip_started: float = 0.0
+    giving_way_to: int | None = None
+    world: object = None
+    base: object = None
+
+    def in_the_air(self):
+        return None if self.pos is None else np.asarray(self.pos, float)
+
+    def where_ned(self):
+        return np.asarray(self.pos if self.pos is not None else (0.0, 0.0, 0.0), float)
+
+
+def fliers(*vehicles: Flier) -> Fleet:
+    world = load_world("neighborhood")
+    from sim.mission_loader import resolve_mission
+    base = resolve_mission(str(Path(__file__).resolve().parents[1] / "missions" / "D1.yaml"))
+    fleet = Fleet(OrderBook(":memory:"), log=lambda text: None)
+    for v in vehicles:
+        v.world, v.base = world, base
+        fleet.services.append(v)
+    return fleet
+
+
+def test_the_later_trip_gives_way_climbing_where_the_air_above_is_clear_and_flies_on_once_apart():
+    first = Flier(0, (40.0, -15.0, -5.0), trip_started=1.0)  # over Main Street, dispatched first
+    later = Flier(1, (40.0, -5.0, -5.0), trip_started=2.0)  # 10 m east of it
+    fleet = fliers(first, later)
+    assert fleet.advise(first, first.in_the_air()) is None  # the first trip has the right of way
+    alt = fleet.advise(later, later.in_the_air())
+    assert alt == GIVE_WAY_CLIMB_M + 5.0 and later.giving_way_to == 0 and fleet.gave_way == 1
+    later.pos = (40.0, -5.0, -alt)  # up there; the other passes under, then away
+    assert fleet.advise(later, later.in_the_air()) == alt  # where it is already: holds
+    first.pos = (40.0, -5.0 - RELEASE_M + 0.5, -5.0)  # beyond CONFLICT_M, within RELEASE_M: still holds
+    assert fleet.advise(later, later.in_the_air()) == alt and fleet.gave_way == 1
+    first.pos = (40.0, -5.0 - RELEASE_M - 0.5, -5.0)
+    assert fleet.advise(later, later.in_the_air()) is None and later.giving_way_to is None
+    first.pos = None  # landed: in nobody's way
+    assert fleet.advise(later, later.in_the_air()) is None
+
+
+def test_a_vehicle_its_agent_does_not_fly_has_the_right_of_way_and_a_blocked_climb_holds_level():
+    landing = Flier(0, (20.0, -3.0, -3.0), agent_flying=False, trip_started=5.0)  # landing at its pad, the later trip
+    passing = Flier(1, (20.0, -10.0, -5.0), trip_started=1.0)
+    fleet = fliers(landing, passing)
+    assert fleet.advise(passing, passing.in_the_air()) is not None and passing.giving_way_to == 0  # 7 m apart
+    assert fleet.advise(landing, landing.in_the_air()) is None
+    passing.pos = (20.0, -3.0 - CONFLICT_M - 0.5, -5.0)  # farther than CONFLICT_M: it had not given way yet
+    passing.giving_way_to = None
+    assert fleet.advise(passing, passing.in_the_air()) is None
+    # under a tree's canopy the column up is not clear: it holds at its altitude
+    spec = passing.world.spec
+    tree = spec.trees[0]
+    pos = np.array([tree.north_m, tree.east_m, -(tree.canopy_bottom_m - 1.0)])
+    clear_m, _ = segment_clearance(passing.world.kind, passing.world.params, pos,
+                                   pos - [0.0, 0.0, GIVE_WAY_CLIMB_M + 5.0], 0.1)
+    assert clear_m < 1.0
+    assert give_way_alt_m(passing.world, passing.base, pos, [pos + [5.0, 0.0, 0.0]]) == pytest.approx(-pos[2])
+    # the climb would come nearer a vehicle that is up there already: it holds level
+    up = np.array([40.0, -5.0, -5.0])
+    assert give_way_alt_m(passing.world, passing.base, up, [up + [6.0, 0.0, -GIVE_WAY_CLIMB_M]]) == 5.0
+
+
+def test_a_vehicle_takes_off_only_with_no_other_in_the_air_near():
+    on_pad = Flier(0, None)  # on the ground at (0, 0)
+    overhead = Flier(1, (5.0, 0.0, -5.0))
+    fleet = fliers(on_pad, overhead)
+    assert not fleet.clear_for_take_off(on_pad)
+    overhead.pos = (TAKEOFF_CLEAR_M + 1.0, 0.0, -5.0)
+    assert fleet.clear_for_take_off(on_pad)
+    overhead.pos = None
+    assert fleet.clear_for_take_off(on_pad)

@@ -445,3 +445,35 @@ def test_a_failed_flight_can_hold_in_the_air_and_the_next_flight_starts_from_the
     assert home.outcome == "success" and home.landed, home.reason
     assert any("in the air already" in line for line in said) and sum("taking off" in line for line in said) == 1
     assert sum("Armed by external command" in line for line in said) == 1, said  # armed once, for both flights
+
+
+def test_a_flight_holds_for_traffic_up_high_and_comes_back_down_before_its_agent_decides_again():
+    """``Flight(traffic=...)``, as a fleet's dispatcher gives way (``agent.fleet.Fleet.advise``): asked at each
+    decision, a hold at 8.5 m for six of them climbs the vehicle there, deciding nothing and counting no step of the
+    time limit; released, it comes down to the cruise altitude before the agent decides again, and delivers. The
+    traffic is told when the agent's loop ends."""
+    cfg = loopback_config(speed=math.inf, lockstep=True, noise=False)
+    net, meta = load_model(SHIPPED_MODEL)
+    asked = []
+
+    def traffic(pos_ned):
+        asked.append(None if pos_ned is None else np.array(pos_ned))
+        return 8.5 if 3 <= len(asked) <= 8 else None
+    said = []
+    with Bridge(cfg):
+        link = VehicleLink(f"udpin://127.0.0.1:{cfg.offboard_port}")
+        cam = DepthCamera(f"udp://127.0.0.1:{cfg.camera_port}")
+        try:
+            result = Flight(resolve_mission(cfg.mission), net, meta, link, cam,
+                            FlyConfig(settle_alt_m=0.001, settle_speed_mps=0.001), log=said.append,
+                            traffic=traffic).run()
+        finally:
+            link.close()
+            cam.close()
+    assert result.outcome == "success" and result.landed, result.reason
+    assert asked[-1] is None and all(p is not None for p in asked[:-1])
+    alts = [-p[2] for p in asked[:-1]]
+    assert max(alts[2:9]) > 7.5, alts[:12]  # it climbed while it held
+    assert result.held_for_traffic > 6 and "holding for traffic at 8.5 m" in said  # and held on the way down
+    assert all(-d["pos_ned"][2] < 5.0 + 0.5 for d in result.decisions), [d["pos_ned"] for d in result.decisions]
+    assert result.steps == len(result.decisions) == len(asked) - 1 - result.held_for_traffic

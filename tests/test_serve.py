@@ -302,6 +302,32 @@ def test_sigterm_to_the_service_and_its_bridge_during_a_take_off_ends_it_and_eve
     book.close()
 
 
+@pytest.mark.parametrize("to_group", [True, False])
+def test_sigterm_ends_a_fleet_with_one_vehicle_in_the_air_and_one_on_its_pad_within_5_s(tmp_path, to_group):
+    """``--vehicles 2`` at 1x, one vehicle climbing with its order and the other on its pad: SIGTERM (to the process
+    group, as systemd does, or to the main process) ends the fleet within 5 s; the order in the air is marked failed
+    with why, and the bridge's own count is written."""
+    svc = Service("--vehicles", "2", "--speed", "1", "--no-noise", out=tmp_path)
+    try:
+        assert svc.call("POST", "/orders", {"address": ADDRESSES[0]})[0] == 201
+        svc.wait_for(lambda: any(line.endswith("taking off to 5 m") for line in svc.lines), 60.0, "a take-off")
+        svc.wait_for(lambda: sorted(v["armed"] for v in svc.call("GET", "/status")[1]["vehicles"]) == [False, True],
+                     30.0, "one vehicle armed, the other not")
+        started = time.monotonic()
+        os.killpg(svc.proc.pid, signal.SIGTERM) if to_group else svc.proc.send_signal(signal.SIGTERM)
+        svc.proc.wait(10.0)
+        took_s = time.monotonic() - started
+    finally:
+        svc.stop()
+    assert took_s < 5.0, (took_s, svc.output())
+    assert "agent.serve: stopping; order 1, in the air, marked failed" in svc.output(), svc.output()
+    book = OrderBook(tmp_path / "orders.sqlite")
+    (order,) = book.list()
+    book.close()
+    assert order.state == FAILED and "stopped (SIGTERM or Ctrl-C)" in order.reason, order
+    assert "sim_time_s" in json.loads((tmp_path / "bridge_stats.json").read_text())
+
+
 def test_with_a_token_a_request_without_it_gets_401_and_changes_nothing(tmp_path):
     """--token-file: every request without the token, or with another, is answered 401 (WWW-Authenticate: Bearer)
     and queues or cancels nothing; with it, the API answers. Serving beyond loopback without a token, or with a

@@ -75,6 +75,8 @@ class FlightResult:
     without it."""
     held_without_fix: int = 0
     """Steps the agent held the vehicle, deciding nothing, while the GNSS had no fix (``GNSS_LOSS_LIMIT_S``)."""
+    held_for_traffic: int = 0
+    """Steps the agent held the vehicle, deciding nothing, to let another vehicle by (``Flight.traffic``)."""
     holding: bool = False
     """The flight left the vehicle holding in the air, armed and whole (after a gripper drop, or a failure with
     ``FlyConfig.land_failed`` off)."""
@@ -119,4 +121,5 @@ class FlightResult:
                 f"{f', {self.refused} forward steps refused' if self.refused else ''}"
                 f"{f', {self.navigated} decisions toward waypoints' if self.navigated else ''}"
                 f"{f', held {self.held_without_fix} steps without a GNSS fix' if self.held_without_fix else ''}"
+                f"{f', held {self.held_for_traffic} steps for traffic' if self.held_for_traffic else ''}"
                 + (f", {self.lockstep_misses} lockstep frames missed (not repeatable)" if self.lockstep_misses else ""))

@@ -46,6 +46,11 @@ FENCE_NEAR_M = 5.0
 fence (or beyond it) is taken to act on its geofence (PX4's GF_ACTION), not on a failsafe: a predicted
 breach holds the vehicle short of the line, and braking from 5 m/s takes about 4 m."""
 FENCE_ACTIONS = (FlightMode.HOLD, FlightMode.RETURN, FlightMode.LAND)
+TRAFFIC_HOLD_LIMIT_STEPS = 90
+"""A flight holds for traffic (``Flight.traffic``) this many steps in a row at most; then the agent flies on (its
+camera sees the other vehicle as any obstacle)."""
+TRAFFIC_ALT_TOLERANCE_M = 0.3
+"""After a hold for traffic, the agent decides again once within this of the cruise altitude, metres."""
 
 
 def battery_reading(sys_status) -> dict:
@@ -66,12 +71,18 @@ class Flight:
 
     def __init__(self, mission: Mission, net, meta: ModelMeta, link: VehicleLink, camera: DepthCamera | VirtualCamera,
                  config: FlyConfig = FlyConfig(), log=print, flight_log=None,
-                 depart_ne: tuple[float, float] | None = None, world=None):
+                 depart_ne: tuple[float, float] | None = None, world=None, traffic=None):
         """``depart_ne``: a point (north, east, mission frame) to fly to at the cruise altitude after the take-off,
         by DO_REPOSITION, before the agent takes control: the end of a known-clear way out of a tight spot, such
         as an address's approach from its street (``Address.street_ne``) for a vehicle leaving a delivery.
         ``world``: the mission's world (``sim.world_loader.load_mission_world``), to choose the way down at the end
-        (``way_down``); without it the vehicle flies over the point and lands there."""
+        (``way_down``); without it the vehicle flies over the point and lands there. ``traffic``: a fleet's
+        separation, asked at each of the agent's decisions, ``traffic(pos_ned)`` -> None (decide) or the altitude
+        above home to hold at, deciding nothing, while another vehicle passes; ``traffic(None)`` when the agent's
+        loop ends (the vehicle can no longer give way)."""
+        self.traffic = traffic
+        self.traffic_held = 0
+        """Consecutive steps held for traffic (``TRAFFIC_HOLD_LIMIT_STEPS``)."""
         self.m, self.net, self.meta = mission, net, meta
         self.depart_ne, self.world = depart_ne, world
         self.link, self.camera, self.cfg, self.log = link, camera, config, log
@@ -190,6 +201,8 @@ class Flight:
             self.result.outcome, self.result.reason = "interrupted", "Ctrl-C"
         finally:
             self.in_offboard = False
+            if self.traffic is not None:
+                self.traffic(None)  # the agent's loop is over: from here the vehicle cannot give way
             if self.pilot is not None:
                 self.result.episode_return = self.pilot.episode_return
                 if self.pilot.prevention is not None:
@@ -368,6 +381,9 @@ class Flight:
                 if next_ms is not None and t_ms >= next_ms:
                     tel = link.telemetry  # up to this frame: the bridge holds its clock until we answer
                     pos, yaw = self.mission_pos(tel.local), float(tel.attitude.yaw)
+                    if self._held_for_traffic(pos):
+                        next_ms += step_ms  # a step given to another vehicle: not the agent's, not timed
+                        continue
                     if self.pilot.step_ended(pos):
                         raise FlightEnded("timeout", f"time limit of {m.time_limit_steps} steps")
                     if self.no_fix_since_us is None:
@@ -375,6 +391,31 @@ class Flight:
                     else:
                         self._hold_without_fix()
                     next_ms += step_ms
+
+    def _held_for_traffic(self, pos: np.ndarray) -> bool:
+        """Whether this step holds for traffic (``traffic``): at the altitude it gives, or, after a hold, back down to
+        the cruise altitude before the agent decides again (it was trained there); at most
+        ``TRAFFIC_HOLD_LIMIT_STEPS`` in a row, then the agent goes on (said once)."""
+        if self.traffic is None or self.no_fix_since_us is not None:
+            return False
+        alt_m = self.traffic(pos)
+        if alt_m is None and self.traffic_held and abs(-pos[2] - self.m.cruise_alt_m) > TRAFFIC_ALT_TOLERANCE_M:
+            alt_m = self.m.cruise_alt_m  # released: down to the cruise altitude first
+        if alt_m is None:
+            self.traffic_held = 0
+            return False
+        if self.traffic_held >= TRAFFIC_HOLD_LIMIT_STEPS:
+            if self.traffic_held == TRAFFIC_HOLD_LIMIT_STEPS:
+                self.log(f"held {TRAFFIC_HOLD_LIMIT_STEPS} steps for traffic: the agent goes on")
+                self.traffic_held += 1
+            return False
+        if not self.traffic_held:
+            self.log(f"holding for traffic at {alt_m:.1f} m")
+        self.traffic_held += 1
+        self.result.held_for_traffic += 1
+        self.setpoint = (VELOCITY_XY_Z_YAW_RATE_MASK, -alt_m - float(self.offset_ned[2]), np.zeros(3), 0.0)
+        self.action, self.setpoint_log = None, [0.0, 0.0, 0.0, 0.0]
+        return True
 
     def _hold_without_fix(self) -> None:
         """A step without a GNSS fix (``GNSS_LOSS_LIMIT_S``): no decision; hold where it is, at its altitude (the

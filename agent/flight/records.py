@@ -60,19 +60,20 @@ def named_log(entry: dict | None, root: Path | None) -> dict | None:
 def recorded_flight(m: Mission, net, meta: ModelMeta, link: VehicleLink, cam, out: Path | None,
                     config: FlyConfig = FlyConfig(), log=print, world=None,
                     depart_ne: tuple[float, float] | None = None, plot: bool = True,
-                    vehicle_logs: Path | None = None) -> FlightResult:
+                    vehicle_logs: Path | None = None, traffic=None) -> FlightResult:
     """One ``Flight`` over an open link, recorded in ``out`` (if given): result.json says ``in_flight``
     from the start, flight.jsonl is written a line at a time, and at the end result.json has the outcome,
     the autopilot's log of the flight (``vehicle_log``: its log list's newest entry, and the file under
     ``vehicle_logs``, an embedded bridge's log folder, where given) and, with ``world`` and ``plot``,
-    trajectory.png draws the path over it."""
+    trajectory.png draws the path over it. ``traffic``: as ``Flight``'s."""
     if out is None:
-        return Flight(m, net, meta, link, cam, config, log=log, depart_ne=depart_ne, world=world).run()
+        return Flight(m, net, meta, link, cam, config, log=log, depart_ne=depart_ne, world=world,
+                      traffic=traffic).run()
     out.mkdir(parents=True, exist_ok=True)
     write_started(out, m, link.url)
     with open(out / "flight.jsonl", "w", buffering=1) as flight_log:  # a line at a time: a kill keeps them
         result = Flight(m, net, meta, link, cam, config, log=log, flight_log=flight_log, depart_ne=depart_ne,
-                        world=world).run()
+                        world=world, traffic=traffic).run()
     result.vehicle_log = named_log(link.latest_log(), vehicle_logs)
     write_record(out, m, result, world if plot else None)
     return result

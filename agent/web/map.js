@@ -166,7 +166,9 @@
     vbody.textContent = "";
     for (const v of state.vehicles) {
       showVehicle(v, ordersById);
-      const row = cells(document.createElement("tr"), [swatch(v.index), v.halted ? "halted: " + v.halted : v.state,
+      const doing = v.halted ? "halted: " + v.halted : v.state +
+        (v.giving_way_to === null ? "" : ", giving way to " + v.giving_way_to);
+      const row = cells(document.createElement("tr"), [swatch(v.index), doing,
         fmt(v.mode, "") + (v.armed ? ", armed" : ""), fmt(v.battery_pct, " %"), fmt(v.alt_m, " m"),
         v.order === null ? "-" : String(v.order)]);
       row.dataset.index = v.index;
