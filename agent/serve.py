@@ -41,7 +41,9 @@ depth cameras and collision checks), each on a pad of its own on the world's str
 a companion (``Service``) for each, and one dispatcher (``agent.fleet.Fleet``) behind the same orders API: each
 order goes to the nearest idle vehicle whose pack holds the trip, once its corridor keeps clear of every vehicle in
 the air; ``GET /status`` lists the vehicles and the closest any two have come, and the bridge writes what it saw
-(collisions, the closest approach) to ``OUT/bridge_stats.json`` when it stops.
+(collisions, the closest approach) to ``OUT/bridge_stats.json`` when it stops. Against real autopilots, ``--connect``
+once per vehicle, each with its ``--camera`` in the same order, serves them as a fleet the same way: each vehicle's
+pad is where it stands when its companion's link comes up.
 
 ``GET /`` is the page (``agent.page``): the world's map drawn in the browser from ``GET /map``, every vehicle live on
 it (where it is, its heading, mode, battery, order and path so far) from the server-sent events of ``GET /events``,
@@ -156,13 +158,14 @@ class Service:
 
     def __init__(self, base: Mission, book: OrderBook, net, meta, out: Path, connect: str, camera: str,
                  config: FlyConfig = FlyConfig(), log=print, vehicle_logs: Path | None = None, vehicle: int = 0,
-                 pad: Start | None = None):
+                 pad: Start | None = None, pad_here: bool = False):
         """``vehicle_logs``: the embedded bridge's log folder, whose files the flights' records name. In a fleet
-        (``agent.fleet``): ``vehicle`` the vehicle's index, ``pad`` its pad (default the mission's start)."""
+        (``agent.fleet``): ``vehicle`` the vehicle's index, ``pad`` its pad (default the mission's start), or, with
+        ``pad_here``, where the vehicle stands when its link comes up (a real autopilot on its own pad)."""
         from sim.world_loader import load_mission_world
         base = base if pad is None else replace(base, start=pad)
         self.base, self.book, self.net, self.meta, self.out = base, book, net, meta, Path(out)
-        self.vehicle, self.pad = vehicle, base.start
+        self.vehicle, self.pad, self.pad_here = vehicle, base.start, pad_here
         self.fleet = None
         """The fleet's dispatcher (``agent.fleet.Fleet``) that gives this vehicle its orders; None: it takes the
         queue's oldest itself."""
@@ -271,6 +274,8 @@ class Service:
         self.link.wait_autopilot(self.config.connect_timeout_s)
         self.link.wait_health(self.config.connect_timeout_s)
         self.offset_ned = origin_offset_ned(self.link, self.dispatcher.projection, self.base.home.alt_m)
+        if self.pad_here:
+            self._pad_where_it_stands()
         try:
             self.gripper = self.link.read_param_int("PD_GRIPPER_EN") == 1
         except LinkError as e:
@@ -279,6 +284,16 @@ class Service:
         self.px4_battery = Px4Battery.read(self.link.read_param)
         self.log(f"connected to system {self.link.target_system} on {self.link.url}"
                  f"{', with a gripper' if self.gripper else ''}")
+
+    def _pad_where_it_stands(self) -> None:
+        """The pad is where the vehicle stands now (``pad_here``), in the mission frame: its flights home land there."""
+        self.link.until(lambda: self.link.telemetry.local is not None, self.config.connect_timeout_s,
+                        "the vehicle's local position")
+        north, east = self.where_ne()
+        self.pad = Start(round(north, 2), round(east, 2), self.pad.yaw_deg)
+        self.base = replace(self.base, start=self.pad)
+        self.dispatcher = Dispatcher(self.base, self.world)
+        self.log(f"its pad: where it stands, north {self.pad.north_m:g} m, east {self.pad.east_m:g} m")
 
     def _attach_idle(self) -> None:
         """Between flights: every depth frame answered with "hold where you are" (a lockstep bridge waits for
@@ -732,17 +747,20 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.vehicles > 1:
             return _serve_fleet(args, base, book, net, meta, out, config, speed, host, port, token)
+        if args.connect is not None and len(args.connect) > 1:
+            links = list(zip(args.connect, args.camera))
+            return _serve(*_fleet_of(base, book, net, meta, out, config, links), host, port, out, token)
         if args.connect is None:
             bridge = EmbeddedBridge(bridge_config(base, speed, args.seed, args.noise, log_dir=str(out / VEHICLE_LOGS),
                                                   battery_charge=args.battery_charge),
                                     stats_path=out / "bridge_stats.json").__enter__()
             connect, camera, config = _embedded_link(bridge, args, speed, config)
         else:
-            connect, camera = args.connect, args.camera or "udp://0.0.0.0:5600"
+            connect, camera = args.connect[0], (args.camera or ["udp://0.0.0.0:5600"])[0]
         service = Service(base, book, net, meta, out, connect, camera, config, vehicle_logs=(
                               out / VEHICLE_LOGS if bridge is not None else None),
                           log=lambda text: print(text, flush=True))
-        return _serve(service, host, port, out, token)
+        return _serve(service, None, host, port, out, token)
     except KeyboardInterrupt:
         lost = book.recover(STOPPED_IN_FLIGHT)
         said = "".join(f"; order {o.id}, in the air, marked {o.state}" for o in lost)
@@ -758,9 +776,13 @@ def _parser() -> argparse.ArgumentParser:
     """The command line's flags (the module docstring its description)."""
     p = argparse.ArgumentParser(prog="python -m agent.serve", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--connect", default=None,
-                   help="autopilot MAVLink URL, e.g. udpin://0.0.0.0:14540; default: an embedded sitl_bridge")
-    p.add_argument("--camera", default=None, help="depth stream URL (default: the bridge's, udp://0.0.0.0:5600)")
+    p.add_argument("--connect", default=None, action="append", metavar="URL",
+                   help="autopilot MAVLink URL, e.g. udpin://0.0.0.0:14540; default: an embedded sitl_bridge. Given "
+                        "again, a fleet of real autopilots: a companion per URL, each vehicle's pad where it stands "
+                        "when its link comes up, one dispatcher")
+    p.add_argument("--camera", default=None, action="append", metavar="URL",
+                   help="depth stream URL (default: the bridge's, udp://0.0.0.0:5600); with several --connect, one "
+                        "--camera for each, in the same order")
     p.add_argument("--mission", default="missions/D1.yaml",
                    help="the service's world, home, home pad (its start), fence and cruise altitude "
                         "(default %(default)s)")
@@ -803,7 +825,16 @@ def _settings(args: argparse.Namespace) -> tuple[str, int, float, Mission]:
     if not 1 <= args.vehicles <= 16:
         raise ValueError(f"--vehicles {args.vehicles}: expected 1 to 16")
     if args.vehicles > 1 and args.connect is not None:
-        raise ValueError("--vehicles is a simulated fleet (an embedded bridge): it cannot be given with --connect")
+        raise ValueError("--vehicles is a simulated fleet (an embedded bridge): it cannot be given with --connect (a "
+                         "fleet of real autopilots is one --connect per vehicle)")
+    connects, cameras = len(args.connect or ()), len(args.camera or ())
+    if connects > 16:
+        raise ValueError(f"--connect given {connects} times: at most 16 vehicles")
+    if connects > 1 and cameras != connects:
+        raise ValueError(f"--connect given {connects} times and --camera {cameras}: a fleet of real autopilots needs "
+                         f"one --camera per --connect, in the same order")
+    if connects <= 1 and cameras > 1:
+        raise ValueError(f"--camera given {cameras} times for one vehicle")
     if not 0.0 <= args.battery_charge <= 1.0:
         raise ValueError(f"--battery-charge {args.battery_charge}: expected a fraction of full in [0, 1]")
     base = service_mission(args.mission, args.world, args.home)
@@ -829,9 +860,9 @@ def _embedded_link(bridge: EmbeddedBridge, args: argparse.Namespace, speed: floa
     return connect, camera, config
 
 
-def _serve(service, host: str, port: int, out: Path, token: str | None = None, workers=None) -> int:
+def _serve(service, workers, host: str, port: int, out: Path, token: str | None = None) -> int:
     """The orders API of ``service`` (a ``Service``, or a ``Fleet``) on ``host:port`` and the deliveries of each of
-    ``workers`` (default: the service), each on a thread of its own, until they stop (a halted queue: 1, else 0;
+    ``workers`` (None: the service), each on a thread of its own, until they stop (a halted queue: 1, else 0;
     Ctrl-C and SIGTERM raise KeyboardInterrupt)."""
     workers = [service] if workers is None else workers
     live = LiveMap(workers, service.book, fleet=None if service in workers else service)
@@ -861,26 +892,36 @@ def _serve_fleet(args, base: Mission, book: OrderBook, net, meta, out: Path, con
                  host: str, port: int, token: str | None) -> int:
     """``--vehicles N``: the embedded bridge's N vehicles in one airspace on N pads, a companion (``Service``) for
     each, one dispatcher (``agent.fleet.Fleet``) behind the orders API, until the deliveries stop."""
-    from agent.fleet import Fleet
     pads = service_pads(base, args.vehicles)
     cfg = replace(bridge_config(base, speed, args.seed, args.noise, vehicles=args.vehicles,
                                 log_dir=str(out / VEHICLE_LOGS), battery_charge=args.battery_charge),
                   shared_airspace=True, pads=pads)
-    fleet = Fleet(book, log=lambda text: print(text, flush=True))
     with EmbeddedBridge(cfg, stats_path=out / "bridge_stats.json"):
         settle = EMBEDDED_SETTLE_M if args.noise else EMBEDDED_SETTLE_QUIET_M
         config = replace(config, settle_alt_m=settle, settle_speed_mps=settle)
         print(f"embedded sitl_bridge: {args.vehicles} vehicles in one airspace, pads "
               f"{', '.join(f'({n:g}, {e:g})' for n, e in pads)}, speed {speed_label(speed)}, lockstep", flush=True)
-        for i, (north, east) in enumerate(pads):
-            fleet.add(Service(base, book, net, meta, out, f"udpin://127.0.0.1:{cfg.offboard_port + i}",
-                              f"udp://127.0.0.1:{cfg.camera_port + i}", config,
-                              log=lambda text, i=i: print(f"[vehicle {i}] {text}", flush=True),
-                              vehicle_logs=out / VEHICLE_LOGS / str(i), vehicle=i,
-                              pad=Start(north, east, base.start.yaw_deg)))
-        for o in book.recover():
-            print(f"order {o.id}: failed (the service stopped during its flight)", flush=True)
-        return _serve(fleet, host, port, out, token, workers=fleet.services)
+        links = [(f"udpin://127.0.0.1:{cfg.offboard_port + i}", f"udp://127.0.0.1:{cfg.camera_port + i}")
+                 for i in range(args.vehicles)]
+        return _serve(*_fleet_of(base, book, net, meta, out, config, links, pads), host, port, out, token)
+
+
+def _fleet_of(base: Mission, book: OrderBook, net, meta, out: Path, config: FlyConfig, links: list[tuple[str, str]],
+              pads=None):
+    """(the dispatcher, ``agent.fleet.Fleet``, and its companions) of one vehicle per (MAVLink URL, camera URL) of
+    ``links``, on ``pads`` (north, east; None: each where its vehicle stands when its link comes up, as real
+    autopilots on their pads), the book's order lost in the air marked."""
+    from agent.fleet import Fleet
+    fleet = Fleet(book, log=lambda text: print(text, flush=True))
+    for i, (connect, camera) in enumerate(links):
+        pad = None if pads is None else Start(pads[i][0], pads[i][1], base.start.yaw_deg)
+        fleet.add(Service(base, book, net, meta, out, connect, camera, config,
+                          log=lambda text, i=i: print(f"[vehicle {i}] {text}", flush=True),
+                          vehicle_logs=None if pads is None else out / VEHICLE_LOGS / str(i), vehicle=i, pad=pad,
+                          pad_here=pads is None))
+    for o in book.recover():
+        print(f"order {o.id}: failed (the service stopped during its flight)", flush=True)
+    return fleet, fleet.services
 
 
 if __name__ == "__main__":

@@ -403,3 +403,38 @@ def test_a_fleet_of_two_delivers_four_orders_apart_and_both_vehicles_fly(tmp_pat
     assert seen["collisions"] == [] and seen["drone_collisions"] == 0, seen["collisions"]
     assert seen["closest_approach"]["distance_m"] >= 3.0, seen["closest_approach"]
     assert {p.name for p in (tmp_path / "vehicle").iterdir()} == {"0", "1"}  # each vehicle's ULogs
+
+
+def test_a_fleet_of_real_autopilots_one_companion_per_connect_delivers_from_the_pads_they_stand_on(tmp_path):
+    """``--connect`` and ``--camera`` once per vehicle against ``sitl_bridge serve --vehicles 2 --shared-airspace``
+    (autopilots that run on their own, as PX4s do; lockstep, at 4x: its clock runs on after 1 s without an answer,
+    which a loaded machine must not reach): each companion takes its vehicle's pad where it stands, one
+    dispatcher gives the two orders, both vehicles fly and every order comes back returned. A --camera missing for
+    one of the links is refused at the start, naming the flags."""
+    from sitl_bridge.testing.process import ServeProcess, serve_ports
+
+    off, gcs, cam = serve_ports()
+    with ServeProcess("--vehicles", "2", "--shared-airspace", "--pad", "0,0", "--pad", "20,-3", "--speed", "4",
+                      "--lockstep", "--no-noise", "--offboard-port", str(off), "--gcs-port", str(gcs),
+                      "--camera-port", str(cam)) as bridge:
+        assert bridge.ready.wait(60.0), bridge.output()
+        links = [flag for i in range(2) for flag in ("--connect", f"udpin://127.0.0.1:{off + i}",
+                                                     "--camera", f"udp://127.0.0.1:{cam + i}")]
+        svc = Service(*links, out=tmp_path)
+        try:
+            svc.wait_for(lambda: all(v["vehicle"] == "idle" for v in svc.call("GET", "/status")[1]["vehicles"]),
+                         60.0, "both companions connected")
+            status = svc.call("GET", "/status")[1]
+            pads = [v["pad"] for v in status["vehicles"]]
+            assert [[round(c) for c in p] for p in pads] == [[0, 0], [20, -3]], pads
+            for address in ("4 Main Street", "2 West Street"):
+                assert svc.call("POST", "/orders", {"address": address})[0] == 201
+            svc.wait_for(lambda: all(o["state"] in (RETURNED, FAILED) for o in svc.orders()), 300.0, "both orders")
+            orders = svc.orders()
+        finally:
+            assert svc.stop() == 0, svc.output()
+    assert [o["state"] for o in orders] == [RETURNED, RETURNED], (orders, svc.output())
+    assert {o["vehicle"] for o in orders} == {0, 1}, orders
+    bad = subprocess.run([sys.executable, "-m", "agent.serve", *links[:6], "--out", str(tmp_path / "bad")], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "one --camera per --connect" in bad.stderr, bad.stderr
