@@ -123,9 +123,14 @@ class Fleet:
                 mine = self.corridor(me, order)
                 if any(self.apart_m(mine, other) < CORRIDOR_SEPARATION_M for other in busy):
                     continue
-                me.flying, me.trip_started = order, time.monotonic()
-                return order
+                return self.hand_over(me, order)
         return None
+
+    def hand_over(self, me, order: Order) -> Order | None:
+        """Give ``order`` to ``me`` (under the dispatcher's lock): marked as its own until its trip ends; None if it
+        cannot be given."""
+        me.flying, me.trip_started = order, time.monotonic()
+        return order
 
     # ------------------------------------------------------------------ tactical separation (the vehicles' threads)
     @staticmethod

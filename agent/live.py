@@ -71,7 +71,9 @@ def vehicle_view(service) -> dict:
 
 
 class LiveMap:
-    """The live view of ``services`` (each a ``Service``: its vehicle, link and pad) over ``book``; ``fleet`` (an
+    """The live view of ``services`` (each a ``Service``: its vehicle, link and pad; or a dispatcher's view of a
+    companion in another process, ``agent.companions.RemoteVehicle``; each's ``view()`` is ``vehicle_view``'s) over
+    ``book``; ``fleet`` (an
     ``agent.fleet.Fleet``, or None) gives the closest approach."""
 
     def __init__(self, services, book, fleet=None):
@@ -99,7 +101,7 @@ class LiveMap:
 
     def snapshot(self) -> dict:
         """The vehicles (each with its path), the newest orders, the counts by state and the closest approach."""
-        vehicles = [vehicle_view(s) for s in self.services]
+        vehicles = [s.view() for s in self.services]
         with self._lock:
             for v, trail in zip(vehicles, self.trails):
                 v["path"], v["path_order"] = list(trail.points), trail.order
@@ -111,17 +113,16 @@ class LiveMap:
                 "closest_approach_m": closest}
 
     def map(self) -> dict:
-        """The world's map (``sim.map_view.map_of``: its streets, buildings, addresses and fence) and the pads, made
-        once."""
+        """The world's map (``sim.map_view.map_of``: its streets, buildings, addresses and fence, made once) and the
+        vehicles' pads (as they are now: a real autopilot's is where it stood when its link came up)."""
+        first = self.services[0]
         if self._map is None:
             from sim.addresses import addresses_of
-            first = self.services[0]
             view = map_of(first.world, addresses_of(first.world), first.base.geofence)
-            view["pads"] = [{"index": s.vehicle, "north_m": s.pad.north_m, "east_m": s.pad.east_m,
-                             "radius_m": first.base.goal_radius_m} for s in self.services]
             view["mission"] = first.base.name
             self._map = view
-        return self._map
+        return {**self._map, "pads": [{"index": s.vehicle, "north_m": s.pad.north_m, "east_m": s.pad.east_m,
+                                       "radius_m": first.base.goal_radius_m} for s in self.services]}
 
     def open_stream(self) -> bool:
         """Count a page that starts watching; False (and not counted) if ``MAX_STREAMS`` watch already."""

@@ -10,6 +10,12 @@ is the same order, never a second delivery). ``parse_order`` checks the request'
     queued -> flying -> delivered -> returned
                      -> failed
     queued -> cancelled
+    queued -> assigned -> flying ...
+                       -> queued (given back)
+
+``assigned`` is a dispatcher's, whose companions run in processes of their own (``agent.companions``): the order
+is given to a vehicle (written before the companion hears of it), and becomes ``flying`` when its companion
+takes off with it, or goes back to the queue if the companion never had it.
 
 ``OrderBook`` is one SQLite file in WAL mode with full synchronisation: a state written is on disk when the
 call returns, so a service killed with SIGKILL finds every order as it last said it was; ``recover`` marks an
@@ -25,11 +31,11 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-QUEUED, FLYING, DELIVERED, FAILED, RETURNED, CANCELLED = (
-    "queued", "flying", "delivered", "failed", "returned", "cancelled")
-STATES = (QUEUED, FLYING, DELIVERED, FAILED, RETURNED, CANCELLED)
-NEXT_STATES = {QUEUED: (FLYING, CANCELLED), FLYING: (DELIVERED, FAILED), DELIVERED: (RETURNED,),
-               FAILED: (), RETURNED: (), CANCELLED: ()}
+QUEUED, ASSIGNED, FLYING, DELIVERED, FAILED, RETURNED, CANCELLED = (
+    "queued", "assigned", "flying", "delivered", "failed", "returned", "cancelled")
+STATES = (QUEUED, ASSIGNED, FLYING, DELIVERED, FAILED, RETURNED, CANCELLED)
+NEXT_STATES = {QUEUED: (ASSIGNED, FLYING, CANCELLED), ASSIGNED: (FLYING, QUEUED, FAILED), FLYING: (DELIVERED, FAILED),
+               DELIVERED: (RETURNED,), FAILED: (), RETURNED: (), CANCELLED: ()}
 """The transitions an order may make."""
 DROPS = ("land", "gripper")
 """How a parcel is left: ``land`` at the address and disarm, or release it from the ``gripper`` over it."""

@@ -43,7 +43,9 @@ order goes to the nearest idle vehicle whose pack holds the trip, once its corri
 the air; ``GET /status`` lists the vehicles and the closest any two have come, and the bridge writes what it saw
 (collisions, the closest approach) to ``OUT/bridge_stats.json`` when it stops. Against real autopilots, ``--connect``
 once per vehicle, each with its ``--camera`` in the same order, serves them as a fleet the same way: each vehicle's
-pad is where it stands when its companion's link comes up.
+pad is where it stands when its companion's link comes up. ``--dispatcher URL --vehicle I`` makes this process one
+vehicle's companion in a fleet whose dispatcher runs apart (``python -m agent.dispatch``; ``agent.companion``): its
+orders come from there, it has no orders API of its own, and its pad is saved in ``OUT/pad_I.json``.
 
 ``GET /`` is the page (``agent.page``): the world's map drawn in the browser from ``GET /map``, every vehicle live on
 it (where it is, its heading, mode, battery, order and path so far) from the server-sent events of ``GET /events``,
@@ -51,38 +53,33 @@ the orders and their states, and a form to order to an address::
 
     python -m agent.serve --vehicles 4     # then open http://127.0.0.1:8080/
 
-The HTTP side is the standard library's ``http.server``: a few routes of JSON and one event stream on loopback for
-one dispatcher need no framework, and nothing more to install.
+The HTTP side is ``agent.api``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import signal
 import sys
 import threading
 import time
 from dataclasses import replace
-from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
+from agent.api import serve_api
 from agent.energy_check import Px4Battery, check_charge
 from agent.flight.config import REPO, SHIPPED_MODEL, VEHICLE_LOGS, FlyConfig
 from agent.flight.embedded import EMBEDDED_SETTLE_M, EMBEDDED_SETTLE_QUIET_M, EmbeddedBridge, bridge_config
 from agent.flight.flight import battery_reading
 from agent.flight.link import origin_offset_ned
 from agent.flight.records import recorded_flight
-from agent.live import MAX_STREAMS, LiveMap
 from agent.navigator import add_flag as add_navigation_flag
 from agent.navigator import navigation_for
 from agent.orders import (
-    CANCELLED,
     DELIVERED,
     FAILED,
     FLYING,
@@ -93,9 +90,8 @@ from agent.orders import (
     StateError,
     parse_order,
 )
-from agent.page import PAGE_HEADERS, page_file, stream
 from agent.shield import add_flag, shield_for
-from agent.tokens import authorized, is_loopback, read_token
+from agent.tokens import is_loopback, read_token
 from agent.vehicle_link import CommandRefused, DepthCamera, LinkError, VehicleLink
 from sim.config import ConfigError
 from sim.geodesy import MapProjection
@@ -107,10 +103,6 @@ from sitl_bridge.server import speed_label
 STOPPED_IN_FLIGHT = ("the service was stopped (SIGTERM or Ctrl-C) during this flight; the autopilot's failsafe "
                      "took the vehicle (offboard lost: hold, then land, as PX4 does); its record has what was flown")
 """Why an order in the air when the service is told to stop is marked failed then, not at the next start."""
-MAX_ORDER_ID = 2**63 - 1
-"""The largest order ID SQLite can hold (a larger one in a path is no order: it was an OverflowError that closed
-the connection unanswered)."""
-MAX_BODY_BYTES = 65536
 HOME_TIMEOUT_S = 300.0
 """Wall seconds allowed for a vehicle in the air at the service's start (or after a failure) to land."""
 STATUSTEXT_MAX_CHARS = 50
@@ -151,6 +143,25 @@ class Dispatcher:
         if math.hypot(north - pad.north_m, east - pad.east_m) <= self.base.goal_radius_m:
             raise OrderError(field, f"{what} is on the home pad (within {self.base.goal_radius_m:g} m)", 422)
         return round(north, 3), round(east, 3), name
+
+
+def submit_order(book: OrderBook, dispatcher: Dispatcher, gripper: bool | None, body) -> tuple[Order, bool]:
+    """``POST /orders``'s body checked (``agent.orders.parse_order``; a gripper drop for a vehicle with ``gripper``
+    False refused), placed (``Dispatcher.place``) and queued in ``book``: (the order, whether it is new)."""
+    request = parse_order(body)
+    if request.drop == "gripper" and gripper is False:
+        raise OrderError("drop", "this vehicle has no gripper (its PD_GRIPPER_EN is not 1)", 422)
+    north, east, name = dispatcher.place(request)
+    return book.submit(replace(request, address=name), north, east)
+
+
+def way_out_of(world, order: Order) -> tuple[float, float] | None:
+    """Where a vehicle that delivered ``order`` in ``world`` first flies after its take-off: for an address, the end
+    of its approach on the street (known clear; the agent was trained from starts on streets, not at doors)."""
+    if order.address is None:
+        return None
+    from sim.addresses import address_named
+    return address_named(world, order.address).street_ne
 
 
 class Service:
@@ -200,23 +211,25 @@ class Service:
 
     # ------------------------------------------------------------------ the dispatcher's side (HTTP threads)
     def submit(self, body) -> tuple[Order, bool]:
-        request = parse_order(body)
-        if request.drop == "gripper" and self.gripper is False:
-            raise OrderError("drop", "this vehicle has no gripper (its PD_GRIPPER_EN is not 1)", 422)
-        north, east, name = self.dispatcher.place(request)
-        return self.book.submit(replace(request, address=name), north, east)
+        return submit_order(self.book, self.dispatcher, self.gripper, body)
 
     def status(self) -> dict:
         counts = self.book.counts()
         tel = self.link.telemetry if self.link is not None else None
-        pos = self.where_ne() if tel is not None else None
+        pos = self.where_ned() if tel is not None else None
         return {"vehicle": self.state, "halted": self.halted, "order": self.current, "orders": counts,
                 "armed": None if tel is None or tel.heartbeat is None else tel.armed, "gripper": self.gripper,
-                "north_m": None if pos is None else round(pos[0], 2),
-                "east_m": None if pos is None else round(pos[1], 2),
+                "north_m": None if pos is None else round(float(pos[0]), 2),
+                "east_m": None if pos is None else round(float(pos[1]), 2),
+                "alt_m": None if pos is None else round(float(-pos[2]), 2),
                 "from_pad_m": None if pos is None else round(self.from_pad_m(pos), 2),
                 "battery": self.battery, "mission": self.base.name, "world": self.base.world,
                 "index": self.vehicle, "pad": [self.pad.north_m, self.pad.east_m], "giving_way_to": self.giving_way_to}
+
+    def view(self) -> dict:
+        """What the page shows of this vehicle (``agent.live.vehicle_view``)."""
+        from agent.live import vehicle_view
+        return vehicle_view(self)
 
     # ------------------------------------------------------------------ the worker
     def run(self) -> None:
@@ -286,14 +299,35 @@ class Service:
                  f"{', with a gripper' if self.gripper else ''}")
 
     def _pad_where_it_stands(self) -> None:
-        """The pad is where the vehicle stands now (``pad_here``), in the mission frame: its flights home land there."""
-        self.link.until(lambda: self.link.telemetry.local is not None, self.config.connect_timeout_s,
-                        "the vehicle's local position")
-        north, east = self.where_ne()
-        self.pad = Start(round(north, 2), round(east, 2), self.pad.yaw_deg)
+        """The pad (``pad_here``), in the mission frame, where its flights home land: as saved in ``OUT/pad_I.json`` at
+        this companion's first start; else where the vehicle stands, or, if it is in the air (a companion started
+        while its vehicle flies), the autopilot's home (HOME_POSITION: where it armed); saved there (atomically)."""
+        import json
+
+        from agent.checkpoint import atomic_write
+        saved, tel = self.out / f"pad{self._suffix}.json", self.link.telemetry
+        try:
+            north, east = (float(x) for x in json.loads(saved.read_text())["pad_ne_m"])
+            how = f"as {saved} says"
+        except FileNotFoundError:
+            north = None
+        except (ValueError, KeyError, TypeError) as e:
+            self.log(f"{saved}: pad_ne_m: expected [north, east] metres ({type(e).__name__}: {e}); taken anew")
+            north = None
+        if north is None:
+            self.link.until(lambda: tel.local is not None, self.config.connect_timeout_s, "the local position")
+            north, east = self.where_ne()
+            how = "where it stands"
+            if tel.armed and -self.where_ned()[2] >= AIRBORNE_M:
+                self.link.request_message(M.MAVLINK_MSG_ID_HOME_POSITION)
+                self.link.until(lambda: tel.home is not None, self.config.connect_timeout_s, "HOME_POSITION")
+                north, east, how = tel.home.x + self.offset_ned[0], tel.home.y + self.offset_ned[1], "its home"
+            atomic_write(saved, lambda tmp: tmp.write_text(json.dumps({"pad_ne_m": [round(north, 2),
+                                                                                   round(east, 2)]}) + "\n"))
+        self.pad = Start(round(float(north), 2), round(float(east), 2), self.pad.yaw_deg)
         self.base = replace(self.base, start=self.pad)
         self.dispatcher = Dispatcher(self.base, self.world)
-        self.log(f"its pad: where it stands, north {self.pad.north_m:g} m, east {self.pad.east_m:g} m")
+        self.log(f"its pad: {how}, north {self.pad.north_m:g} m, east {self.pad.east_m:g} m")
 
     def _attach_idle(self) -> None:
         """Between flights: every depth frame answered with "hold where you are" (a lockstep bridge waits for
@@ -470,10 +504,7 @@ class Service:
     def way_out(self, order: Order) -> tuple[float, float] | None:
         """Where a vehicle that delivered ``order`` first flies after its take-off: for an address, the end of
         its approach on the street (known clear; the agent was trained from starts on streets, not at doors)."""
-        if order.address is None:
-            return None
-        from sim.addresses import address_named
-        return address_named(self.world, order.address).street_ne
+        return way_out_of(self.world, order)
 
     def _come_home(self, out: Path, depart_ne=None, from_the_air: bool = False) -> bool:
         """Bring the vehicle to the pad, landed and disarmed: wait for a vehicle in the air to land (or land
@@ -504,167 +535,6 @@ class Service:
             return False
         self.state = "idle"
         return True
-
-
-# ---------------------------------------------------------------------- HTTP
-class _ApiHandler(BaseHTTPRequestHandler):
-    """The HTTP API's request handler (JSON in and out) for the class attribute ``service`` (``handler_for``)."""
-
-    server_version = "doorstep-agent-serve/1"
-    service: Service
-    live: LiveMap
-    """What the page shows (``agent.live``)."""
-    token: str | None = None
-    """The bearer token every request must carry (``agent.tokens``), or None."""
-
-    def log_message(self, fmt, *args) -> None:  # quiet: the service logs what matters
-        pass
-
-    def _send(self, status: int, body: dict, headers: tuple[tuple[str, str], ...] = ()) -> None:
-        """Reply ``status`` with ``body`` as indented JSON (and ``headers`` besides)."""
-        self._send_bytes(status, (json.dumps(body, indent=1) + "\n").encode(), "application/json", headers)
-
-    def _send_bytes(self, status: int, data: bytes, content_type: str,
-                    headers: tuple[tuple[str, str], ...] = ()) -> None:
-        self._replied = True
-        self.send_response(status)
-        for name, value in (("Content-Type", content_type), ("Content-Length", str(len(data))), *headers):
-            self.send_header(name, value)
-        self.end_headers()
-        self.wfile.write(data)
-
-    def _error(self, status: int, reason: str, field: str | None = None) -> None:
-        """Reply ``status`` with ``{"error": reason, "field": field}``."""
-        self._send(status, {"error": reason, "field": field})
-
-    def _order_id(self) -> int | None:
-        """The ID of a ``/orders/ID`` path (ASCII digits), else None."""
-        parts = self.path.rstrip("/").split("/")
-        if len(parts) == 3 and parts[1] == "orders" and parts[2].isascii() and parts[2].isdigit():
-            return int(parts[2])
-        return None
-
-    def _answered(self, handle) -> None:
-        """Run ``handle``; an exception it lets out is answered 500 with what it was (and logged), never left to
-        close the connection unanswered."""
-        self._replied = False
-        try:
-            public = self.command == "GET" and page_file(self.path) is not None  # the page's own files: no data
-            if not public and not authorized(self.headers.get("Authorization"), self.token):
-                return self._refuse()
-            handle()
-        except Exception as e:  # the last line of defence of every request
-            self.service.log(f"HTTP {self.command} {self.path[:200]}: {type(e).__name__}: {e}")
-            if not self._replied:
-                self._error(500, f"internal error: {type(e).__name__}: {e}")
-
-    def _refuse(self) -> None:
-        """401 with the scheme to use; the request changes nothing (a body it sent is left unread, so the
-        connection closes)."""
-        self._send(HTTPStatus.UNAUTHORIZED, {"error": "this service needs its token: Authorization: Bearer TOKEN",
-                                             "field": None},
-                   (("WWW-Authenticate", 'Bearer realm="agent.serve"'), ("Connection", "close")))
-        self.close_connection = True
-
-    def do_GET(self) -> None:
-        self._answered(self._get)
-
-    def do_POST(self) -> None:
-        self._answered(self._post)
-
-    def do_DELETE(self) -> None:
-        self._answered(self._delete)
-
-    def _get(self) -> None:
-        """``/orders`` (every order), ``/orders/ID`` (one), ``/status`` (the vehicles and the queue), the page
-        (``/``, ``agent.page``), its map (``/map``) and its event stream (``/events``)."""
-        path = self.path.rstrip("/")
-        if path == "/orders":
-            return self._send(200, {"orders": [o.as_json() for o in self.service.book.list()]})
-        if path == "/status":
-            return self._send(200, self.service.status())
-        page = page_file(self.path)
-        if page is not None:
-            return self._send_bytes(200, *page, PAGE_HEADERS)
-        if path == "/map":
-            return self._send(200, self.live.map())
-        if path == "/events":
-            return self._events()
-        order_id = self._order_id()
-        if order_id is None:
-            return self._error(404, f"no such resource {self.path!r} (GET /, /orders, /orders/ID, /status, /map, "
-                                    f"/events)")
-        order = self.service.book.get(order_id) if order_id <= MAX_ORDER_ID else None
-        if order is None:
-            return self._error(404, f"no order {order_id}")
-        return self._send(200, order.as_json())
-
-    def _events(self) -> None:
-        """The live state as server-sent events until the client goes or the service stops (``agent.page.stream``);
-        503 when ``agent.live.MAX_STREAMS`` pages watch already."""
-        if not self.live.open_stream():
-            return self._error(503, f"{MAX_STREAMS} pages are watching already; try again later",)
-        try:
-            self._replied = True
-            self.send_response(200)
-            for name, value in (("Content-Type", "text/event-stream"), ("Cache-Control", "no-store"),
-                                ("X-Accel-Buffering", "no")):
-                self.send_header(name, value)
-            self.end_headers()
-            stream(self.wfile, self.live)
-        except (BrokenPipeError, ConnectionResetError):
-            pass  # the page went away
-        finally:
-            self.live.close_stream()
-            self.close_connection = True
-
-    def _post(self) -> None:
-        """``/orders``: a new order (201), or the one its key placed already (200)."""
-        if self.path.rstrip("/") != "/orders":
-            return self._error(404, f"no such resource {self.path!r} (POST /orders)")
-        try:
-            length = int(self.headers.get("Content-Length", "0"))
-        except ValueError:
-            return self._error(400, "Content-Length is not a number")
-        if length > MAX_BODY_BYTES:
-            return self._error(413, f"the body is {length} bytes; at most {MAX_BODY_BYTES}")
-        raw = self.rfile.read(length)
-        try:
-            body = json.loads(raw)
-        except (UnicodeDecodeError, json.JSONDecodeError) as e:
-            return self._error(400, f"the body is not JSON: {e}")
-        try:
-            order, new = self.service.submit(body)
-        except OrderError as e:
-            return self._error(e.status, e.reason, e.field)
-        return self._send(201 if new else 200, order.as_json())
-
-    def _delete(self) -> None:
-        """``/orders/ID``: cancel a queued order."""
-        order_id = self._order_id()
-        if order_id is None:
-            return self._error(404, f"no such resource {self.path!r} (DELETE /orders/ID)")
-        if order_id > MAX_ORDER_ID:
-            return self._error(404, f"no order {order_id}")
-        try:
-            order = self.service.book.move(order_id, CANCELLED, "cancelled by the dispatcher")
-        except KeyError:
-            return self._error(404, f"no order {order_id}")
-        except StateError as e:
-            return self._error(409, str(e))
-        return self._send(200, order.as_json())
-
-    def do_PUT(self) -> None:
-        self._answered(lambda: self._error(HTTPStatus.METHOD_NOT_ALLOWED,
-                                           "PUT is not supported (POST /orders, DELETE /orders/ID)"))
-
-    do_PATCH = do_PUT
-
-
-def handler_for(service: Service, live: LiveMap, token: str | None = None):
-    """The request handler class of ``service``'s HTTP API (JSON in and out) and page (``live``'s): ``_ApiHandler``
-    bound to them, asking every request but the page's own files for ``token`` where given."""
-    return type("Handler", (_ApiHandler,), {"service": service, "live": live, "token": token})
 
 
 def parse_http(text: str) -> tuple[str, int]:
@@ -741,15 +611,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f"network: {args.model or SHIPPED_MODEL} ({type(net).__name__})", flush=True)
     out = Path(args.out or REPO / "runs" / "serve")
-    book = OrderBook(out / "orders.sqlite")
     config, bridge = FlyConfig(prevention=shield, navigation=navigation), None
     signal.signal(signal.SIGTERM, _interrupt)
+    if args.dispatcher is not None:
+        return _serve_companion(args, base, net, meta, out, config, token)
+    book = OrderBook(out / "orders.sqlite")
     try:
         if args.vehicles > 1:
             return _serve_fleet(args, base, book, net, meta, out, config, speed, host, port, token)
         if args.connect is not None and len(args.connect) > 1:
             links = list(zip(args.connect, args.camera))
-            return _serve(*_fleet_of(base, book, net, meta, out, config, links), host, port, out, token)
+            return serve_api(*_fleet_of(base, book, net, meta, out, config, links), host, port, out, token)
         if args.connect is None:
             bridge = EmbeddedBridge(bridge_config(base, speed, args.seed, args.noise, log_dir=str(out / VEHICLE_LOGS),
                                                   battery_charge=args.battery_charge),
@@ -760,7 +632,7 @@ def main(argv: list[str] | None = None) -> int:
         service = Service(base, book, net, meta, out, connect, camera, config, vehicle_logs=(
                               out / VEHICLE_LOGS if bridge is not None else None),
                           log=lambda text: print(text, flush=True))
-        return _serve(service, None, host, port, out, token)
+        return serve_api(service, None, host, port, out, token)
     except KeyboardInterrupt:
         lost = book.recover(STOPPED_IN_FLIGHT)
         said = "".join(f"; order {o.id}, in the air, marked {o.state}" for o in lost)
@@ -807,6 +679,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="a simulated fleet: an embedded bridge with this many vehicles in one airspace, each on a pad "
                         "of its own (sim.pads), a companion for each and one dispatcher (agent.fleet) behind the "
                         "one orders API (default 1)")
+    p.add_argument("--dispatcher", default=None, metavar="URL",
+                   help="a companion of a fleet whose dispatcher (python -m agent.dispatch) is at URL "
+                        "(http://HOST:PORT; its token from --token-file): its orders come from there, its vehicle the "
+                        "one of --connect, its pad where it stands; no orders API of its own")
+    p.add_argument("--vehicle", type=int, default=None, metavar="I",
+                   help="with --dispatcher: this vehicle's index in the dispatcher's fleet (0 to its --vehicles - 1)")
     p.add_argument("--battery-charge", type=float, default=1.0, metavar="FRACTION",
                    help="embedded bridge: the pack's charge at the start, of full (default 1; it charges on the pad)")
     add_flag(p)
@@ -835,6 +713,13 @@ def _settings(args: argparse.Namespace) -> tuple[str, int, float, Mission]:
                          f"one --camera per --connect, in the same order")
     if connects <= 1 and cameras > 1:
         raise ValueError(f"--camera given {cameras} times for one vehicle")
+    if args.dispatcher is not None and (connects != 1 or args.vehicles > 1 or args.vehicle is None):
+        raise ValueError("--dispatcher makes this a companion of one vehicle: give it one --connect (and its "
+                         "--camera) and its index in the fleet, --vehicle I")
+    if args.dispatcher is None and args.vehicle is not None:
+        raise ValueError("--vehicle is a companion's index in a dispatcher's fleet: give it with --dispatcher URL")
+    if args.vehicle is not None and not 0 <= args.vehicle < 16:
+        raise ValueError(f"--vehicle {args.vehicle}: expected 0 to 15")
     if not 0.0 <= args.battery_charge <= 1.0:
         raise ValueError(f"--battery-charge {args.battery_charge}: expected a fraction of full in [0, 1]")
     base = service_mission(args.mission, args.world, args.home)
@@ -860,32 +745,33 @@ def _embedded_link(bridge: EmbeddedBridge, args: argparse.Namespace, speed: floa
     return connect, camera, config
 
 
-def _serve(service, workers, host: str, port: int, out: Path, token: str | None = None) -> int:
-    """The orders API of ``service`` (a ``Service``, or a ``Fleet``) on ``host:port`` and the deliveries of each of
-    ``workers`` (None: the service), each on a thread of its own, until they stop (a halted queue: 1, else 0;
-    Ctrl-C and SIGTERM raise KeyboardInterrupt)."""
-    workers = [service] if workers is None else workers
-    live = LiveMap(workers, service.book, fleet=None if service in workers else service)
-    server = ThreadingHTTPServer((host, port), handler_for(service, live, token))
-    server.daemon_threads = True
-    threading.Thread(target=server.serve_forever, daemon=True, name="http").start()
-    url = f"http://{host}:{server.server_address[1]}"
-    print(f"orders: {url}/orders (records and orders.sqlite in {out}"
-          f"{'; every request needs the token' if token else ''})", flush=True)
-    print(f"page: {url}/ (the live map{'; give it the token: /#token=TOKEN' if token else ''})", flush=True)
-    threads = [threading.Thread(target=w.run, daemon=True, name=f"deliveries {i}") for i, w in enumerate(workers)]
-    for t in threads:
-        t.start()
-    threading.Thread(target=live.run, daemon=True, name="live map").start()
+def _serve_companion(args, base: Mission, net, meta, out: Path, config: FlyConfig, token: str | None) -> int:
+    """``--dispatcher URL``: the companion of the vehicle at ``--connect``, its orders from the dispatcher
+    (``agent.companion``), until told to stop (0: an order in the air marked failed first) or refused (1)."""
+    from agent.companion import DispatcherLink
+
+    def log(text: str) -> None:
+        print(text, flush=True)
+    link = DispatcherLink(args.dispatcher, args.vehicle, token, log=log)
+    service = Service(base, link, net, meta, out, args.connect[0], (args.camera or ["udp://0.0.0.0:5600"])[0],
+                      config, log=log, vehicle=args.vehicle, pad_here=True)
+    link.attach(service)
+    print(f"companion of vehicle {args.vehicle}, its dispatcher {args.dispatcher} (records in {out})", flush=True)
+    worker = threading.Thread(target=service.run, daemon=True, name="deliveries")
+    worker.start()
+    threading.Thread(target=link.run, daemon=True, name="reports").start()
     try:
-        while any(t.is_alive() for t in threads):
-            threads[0].join(0.2)
-            watch = getattr(service, "watch", None)
-            if watch is not None:
-                watch()
+        while worker.is_alive() and link.refused is None:
+            worker.join(0.2)
+        return 1 if link.refused or service.halted else 0
+    except KeyboardInterrupt:
+        service.stop.set()
+        lost = link.recover(STOPPED_IN_FLIGHT)
+        said = "".join(f"; order {o.id}, in the air, marked {o.state}" for o in lost)
+        print(f"agent.serve: stopping{said}", flush=True)
+        return 0
     finally:
-        live.closed.set()  # every page's stream ends
-    return 1 if any(w.halted for w in workers) else 0
+        link.stop.set()
 
 
 def _serve_fleet(args, base: Mission, book: OrderBook, net, meta, out: Path, config: FlyConfig, speed: float,
@@ -903,7 +789,7 @@ def _serve_fleet(args, base: Mission, book: OrderBook, net, meta, out: Path, con
               f"{', '.join(f'({n:g}, {e:g})' for n, e in pads)}, speed {speed_label(speed)}, lockstep", flush=True)
         links = [(f"udpin://127.0.0.1:{cfg.offboard_port + i}", f"udp://127.0.0.1:{cfg.camera_port + i}")
                  for i in range(args.vehicles)]
-        return _serve(*_fleet_of(base, book, net, meta, out, config, links, pads), host, port, out, token)
+        return serve_api(*_fleet_of(base, book, net, meta, out, config, links, pads), host, port, out, token)
 
 
 def _fleet_of(base: Mission, book: OrderBook, net, meta, out: Path, config: FlyConfig, links: list[tuple[str, str]],

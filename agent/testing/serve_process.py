@@ -24,11 +24,12 @@ class ServiceProcess:
     stdout and stderr in ``lines``; ``url`` is the service's root (``http://127.0.0.1:PORT``, its orders under
     ``/orders``) once ``ready`` is set."""
 
-    def __init__(self, *args: str):
+    def __init__(self, *args: str, module: str = "agent.serve"):
+        """``module``: ``agent.serve``, or ``agent.dispatch`` (a fleet's dispatcher, with the same API)."""
         self.lines: list[str] = []
         self.url: str | None = None
         self.ready = threading.Event()
-        self.proc = subprocess.Popen([sys.executable, "-u", "-m", "agent.serve", "--http", "127.0.0.1:0", *args],
+        self.proc = subprocess.Popen([sys.executable, "-u", "-m", module, "--http", "127.0.0.1:0", *args],
                                      cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                      start_new_session=True)
         threading.Thread(target=self._read, daemon=True).start()
