@@ -25,7 +25,7 @@ import urllib.request
 import uuid
 from dataclasses import asdict, replace
 
-from agent.orders import FLYING, NEXT_STATES, Order, StateError
+from agent.orders import FAILED, FLYING, NEXT_STATES, Order, StateError
 
 REPORT_INTERVAL_S = 0.25
 """How often a companion reports between its questions, wall seconds."""
@@ -132,7 +132,7 @@ class DispatcherLink:
         """The held order, if in the air, marked failed with ``reason`` (a companion told to stop in a flight)."""
         if self.held is None or self.held.state != FLYING:
             return []
-        return [self.move(self.held.id, "failed", reason)]
+        return [self.move(self.held.id, FAILED, reason)]
 
     # ------------------------------------------------------------------ the reports
     @property

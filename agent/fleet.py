@@ -9,7 +9,7 @@ PX4's reserve (``agent.energy_check``) -- and whose corridor keeps apart from ev
   back, by the address's street point (where the agent departs from after a delivery); an order waits while its
   corridor comes within ``CORRIDOR_SEPARATION_M`` of the corridor of a vehicle that is flying or returning. The
   pads are ``sim.pads.PAD_SPACING_M`` apart, so vehicles whose trips lead away from each other fly at once, and
-  two whose trips cross take turns.
+  two whose trips cross take turns. An order whose point a halted vehicle lies beside (``WRECK_CLEAR_M``) waits.
 - **tactical**: while the agents fly, the dispatcher keeps them apart as they go (``advise``, asked at each of a
   vehicle's decisions): a vehicle that comes within ``CONFLICT_M`` of one that has the right of way gives way -- it
   holds where it is, climbing ``GIVE_WAY_CLIMB_M`` where the air above it is clear, until the other is
@@ -23,6 +23,10 @@ PX4's reserve (``agent.energy_check``) -- and whose corridor keeps apart from ev
 
 ``closest_m`` keeps the closest two vehicles came, by their telemetry (LOCAL_POSITION_NED, one frame for all), as
 a dispatcher sees its fleet.
+
+Here the vehicles' companions are threads of the dispatcher's process (``agent.serve --vehicles N``, or one
+``--connect`` per vehicle); ``agent.companions.RemoteFleet`` is the same dispatcher over companions in processes of
+their own that report over HTTP (``agent.dispatch``).
 """
 
 from __future__ import annotations
@@ -49,6 +53,9 @@ objects by ``CLIMB_CLEARANCE_M``, and under the fence's ceiling by as much): 3.5
 CLIMB_CLEARANCE_M = 1.0
 TAKEOFF_CLEAR_M = 12.0
 """A vehicle on the ground takes off only with no other vehicle in the air this near, horizontally, metres."""
+WRECK_CLEAR_M = 5.0
+"""An order waits while a halted vehicle (one its service could not bring home: crashed, or landed where it
+stopped) lies this near its point, horizontally, metres: no vehicle is sent to land beside it."""
 
 
 def segment_distance_m(a0, a1, b0, b1) -> float:
@@ -79,6 +86,7 @@ class Fleet:
         """The closest any two vehicles have come, centre to centre, by their telemetry, metres."""
         self.gave_way = 0
         """Times a vehicle gave way to another (``advise``)."""
+        self._said_wrecked: set[int] = set()
 
     def add(self, service) -> None:
         service.fleet = self
@@ -121,10 +129,22 @@ class Fleet:
                 if self.best_for(order) is not me:
                     continue
                 mine = self.corridor(me, order)
-                if any(self.apart_m(mine, other) < CORRIDOR_SEPARATION_M for other in busy):
+                if any(self.apart_m(mine, other) < CORRIDOR_SEPARATION_M for other in busy) or self._wrecked(order):
                     continue
                 return self.hand_over(me, order)
         return None
+
+    def _wrecked(self, order: Order) -> bool:
+        """Whether a halted vehicle lies within ``WRECK_CLEAR_M`` of the order's point (said once an order)."""
+        for s in self.services:
+            pos = s.where_ned() if s.halted else None
+            if pos is not None and math.hypot(pos[0] - order.north_m, pos[1] - order.east_m) < WRECK_CLEAR_M:
+                if order.id not in self._said_wrecked:
+                    self._said_wrecked.add(order.id)
+                    self.log(f"order {order.id} waits: halted vehicle {s.vehicle} lies "
+                             f"{math.hypot(pos[0] - order.north_m, pos[1] - order.east_m):.1f} m from its point")
+                return True
+        return False
 
     def hand_over(self, me, order: Order) -> Order | None:
         """Give ``order`` to ``me`` (under the dispatcher's lock): marked as its own until its trip ends; None if it

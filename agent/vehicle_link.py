@@ -270,7 +270,31 @@ class VehicleLink:
         def healthy():
             s = self.telemetry.sys_status
             return s is not None and s.onboard_control_sensors_health & need == need and self.telemetry.local
-        self.until(healthy, timeout_s, "a healthy, armable vehicle (SYS_STATUS)")
+        try:
+            self.until(healthy, timeout_s, "a healthy, armable vehicle (SYS_STATUS)")
+        except LinkError as e:
+            raise LinkError(f"{e}: {self.why_unhealthy()}") from None
+
+    def why_unhealthy(self) -> str:
+        """What keeps the vehicle from being armable, as far as its telemetry says: the health bits, the autopilot's
+        system state (EMERGENCY after a crash) and its last STATUSTEXT."""
+        t, said = self.telemetry, []
+        s = t.sys_status
+        if s is None:
+            said.append("no SYS_STATUS")
+        else:
+            said += [f"{name} not healthy" for bit, name in ((M.MAV_SYS_STATUS_SENSOR_GPS, "GPS"),
+                                                             (M.MAV_SYS_STATUS_PREARM_CHECK, "pre-arm check"))
+                     if not s.onboard_control_sensors_health & bit]
+        if t.local is None:
+            said.append("no LOCAL_POSITION_NED")
+        if t.heartbeat is not None:
+            state = M.enums["MAV_STATE"].get(t.heartbeat.system_status)
+            said.append(f"system status {state.name if state else t.heartbeat.system_status}, mode "
+                        f"{mode_name(t.mode)}")
+        if t.statustexts:
+            said.append(f"its last text: {t.statustexts[-1][1]!r}")
+        return "; ".join(said) or "nothing said"
 
     def heartbeat(self) -> None:
         self.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)

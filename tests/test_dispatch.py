@@ -4,10 +4,12 @@ survives the SIGKILL of its dispatcher and of a companion in the air."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import threading
 import time
+import urllib.request
 from http.server import ThreadingHTTPServer
 from pathlib import Path
 
@@ -19,7 +21,7 @@ from agent.companions import NEVER_HAD, SILENT_S, RemoteFleet
 from agent.live import LiveMap
 from agent.orders import ASSIGNED, DELIVERED, FAILED, FLYING, QUEUED, RETURNED, OrderBook, OrderError
 from agent.serve import LANDING_DRIFT_M, service_mission
-from agent.testing.serve_process import ServiceProcess
+from agent.testing.serve_process import ServiceProcess, first_state_event
 from sim.world_loader import load_mission_world
 
 BASE = service_mission("missions/D1.yaml")
@@ -108,6 +110,21 @@ def test_a_silent_companion_is_given_nothing_and_a_bad_report_names_its_field(tm
     assert fleet.companion_report(0, report("a", ask="order"))["order"] is not None  # heard again
 
 
+def test_no_vehicle_is_sent_to_land_beside_a_halted_one(tmp_path):
+    """Vehicle 1 halted where it crashed, 2 m from 9 Main Street (as in an hour's soak): an order there waits, an
+    order elsewhere is given."""
+    fleet, book = fleet_of(tmp_path)
+    said = []
+    fleet.log = said.append
+    there, _ = fleet.services[0].submit({"address": "9 Main Street"})
+    fleet.companion_report(1, report("b", state="halted", halted="the vehicle is not home: crashed",
+                                     position_ned=[86.07, -13.33, 0.0], pad=(20.0, -3.0)))
+    assert fleet.companion_report(0, report("a", ask="order"))["order"] is None
+    assert book.get(there.id).state == QUEUED and any("halted vehicle 1 lies 2.2 m" in s for s in said), said
+    elsewhere, _ = fleet.services[0].submit({"address": "2 West Street"})
+    assert fleet.companion_report(0, report("a", ask="order"))["order"]["id"] == elsewhere.id
+
+
 class _OnThePad:
     """What ``DispatcherLink`` reads of its ``Service``: a vehicle on its pad at (0, 0), idle, its link not yet up."""
 
@@ -160,6 +177,14 @@ def test_a_companion_keeps_its_moves_while_the_dispatcher_is_away_and_a_wrong_to
         assert link.flush()
         assert book.get(order.id).state == DELIVERED and book.get(order.id).record == "/r/1"
         assert link.reachable is True and link.pending == []
+        # the dispatcher's page: the vehicle's pad from its report, the vehicle and its order live
+        url = f"http://127.0.0.1:{port}"
+        req = urllib.request.Request(url + "/map", headers={"Authorization": f"Bearer {token}"})
+        with urllib.request.urlopen(req, timeout=10) as r:
+            assert [(p["north_m"], p["east_m"]) for p in json.loads(r.read())["pads"]] == [(0.0, 0.0)]
+        _, state = first_state_event(url, token)
+        assert state["vehicles"][0]["state"] == "idle" and state["vehicles"][0]["index"] == 0, state
+        assert [(o["id"], o["state"]) for o in state["orders"]] == [(order.id, DELIVERED)], state
         wrong = DispatcherLink(f"http://127.0.0.1:{port}", 0, "not-the-token-at-all", log=said.append)
         wrong.attach(_OnThePad())
         assert wrong.next_for(wrong.service) is None and "401" in wrong.refused
@@ -273,7 +298,7 @@ def test_a_companion_killed_in_the_air_is_settled_when_it_starts_again_and_sigte
     """An order flying; its companion SIGKILLed in the air (the autopilot's failsafe holds and lands it) and started
     again: the dispatcher marks the order failed with what is known, the companion brings its vehicle home; the
     order was flown once. A second order; its companion SIGTERMed in the air ends within 10 s and the order is
-    marked failed in the dispatcher's book."""
+    marked failed in the dispatcher's book; the other, SIGTERMed on its pad, ends within 10 s too."""
     def in_the_air(i: int, out_m: float = 0.0):
         v = fleet.status()["vehicles"][i]
         return (v.get("armed") and (v.get("alt_m") or 0.0) > 3.0 and (v.get("from_pad_m") or 0.0) > out_m
@@ -301,6 +326,8 @@ def test_a_companion_killed_in_the_air_is_settled_when_it_starts_again_and_sigte
     assert fleet.companions[j].proc.returncode == 0, fleet.companions[j].output()
     order = fleet.orders()[second]
     assert order["state"] == FAILED and "stopped (SIGTERM or Ctrl-C)" in order["reason"], order
+    on_its_pad = fleet.companions[1 - j]  # and one on the ground
+    assert _stopped_within(on_its_pad.proc, signal.SIGTERM) < 10.0 and on_its_pad.proc.returncode == 0
 
 
 def test_the_dispatcher_and_a_companion_refuse_what_they_cannot_serve_naming_the_flag(tmp_path):

@@ -477,3 +477,24 @@ def test_a_flight_holds_for_traffic_up_high_and_comes_back_down_before_its_agent
     assert result.held_for_traffic > 6 and "holding for traffic at 8.5 m" in said  # and held on the way down
     assert all(-d["pos_ned"][2] < 5.0 + 0.5 for d in result.decisions), [d["pos_ned"] for d in result.decisions]
     assert result.steps == len(result.decisions) == len(asked) - 1 - result.held_for_traffic
+
+
+def test_a_vehicle_that_never_becomes_armable_is_said_why():
+    """``wait_health`` timing out names what its telemetry says: the health bits that fail, the autopilot's system
+    state and mode, its last STATUSTEXT (a companion started beside a crashed vehicle says so)."""
+    from agent.vehicle_link import LinkError
+    link = VehicleLink("udpin://127.0.0.1:0")
+    try:
+        t = link.telemetry
+        t.sys_status = link.mav.sys_status_encode(0, 0, M.MAV_SYS_STATUS_SENSOR_GPS, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
+        t.heartbeat = link.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4,
+                                                M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(FlightMode.LAND),
+                                                M.MAV_STATE_EMERGENCY, 3)
+        t.statustexts.append((M.MAV_SEVERITY_CRITICAL, "Crash detected"))
+        with pytest.raises(LinkError) as e:
+            link.wait_health(0.2)
+        said = str(e.value)
+        assert "pre-arm check not healthy" in said and "GPS" not in said and "no LOCAL_POSITION_NED" in said, said
+        assert "system status MAV_STATE_EMERGENCY, mode LAND" in said and "'Crash detected'" in said, said
+    finally:
+        link.close()

@@ -19,7 +19,7 @@ from agent.live import MAX_STREAMS, TRAIL_MAX_POINTS, TRAIL_STEP_M, Trail
 from agent.orders import RETURNED
 from agent.page import sse_event
 from agent.testing.browser import artifacts_dir, browser_missing, browser_required, chromium_page
-from agent.testing.serve_process import ServiceProcess
+from agent.testing.serve_process import ServiceProcess, first_state_event
 from sim.addresses import addresses_of
 from sim.map_view import map_of
 from sim.mission_loader import resolve_mission
@@ -78,16 +78,6 @@ class Service(ServiceProcess):
         assert self.ready.wait(120.0), self.output()
 
 
-def _first_event(url: str, token: str | None = None) -> tuple[dict, dict]:
-    """(the response's headers, the first ``state`` event's data) of ``GET /events``."""
-    req = urllib.request.Request(url + "/events", headers={"Authorization": f"Bearer {token}"} if token else {})
-    with urllib.request.urlopen(req, timeout=10) as r:
-        lines = []
-        while not (lines and lines[-1].startswith("data: ")):
-            lines.append(r.readline().decode().rstrip("\n"))
-        return dict(r.headers), json.loads(lines[-1][len("data: "):])
-
-
 def test_the_page_is_served_to_anyone_and_its_data_only_with_the_token_and_the_streams_are_bounded(tmp_path):
     """With ``--token-file``: ``/`` and the page's files answer without the token (they carry no data) and forbid
     loading anything from elsewhere (Content-Security-Policy); ``/map`` and ``/events`` answer 401 without it; with
@@ -109,7 +99,7 @@ def test_the_page_is_served_to_anyone_and_its_data_only_with_the_token_and_the_s
         status, view = svc.call("GET", "/map", token=token)
         assert status == 200 and view["pads"] == [{"index": 0, "north_m": 0.0, "east_m": 0.0, "radius_m": 3.0}]
         svc.wait_for(lambda: svc.call("GET", "/status", token=token)[1]["vehicle"] == "idle", 60.0, "the link")
-        headers, state = _first_event(svc.url, token)
+        headers, state = first_state_event(svc.url, token)
         assert headers["Content-Type"] == "text/event-stream", headers
         (vehicle,) = state["vehicles"]
         assert vehicle["index"] == 0 and vehicle["mode"] is not None and vehicle["armed"] is False, vehicle

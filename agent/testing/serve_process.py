@@ -83,3 +83,13 @@ class ServiceProcess:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+def first_state_event(url: str, token: str | None = None) -> tuple[dict, dict]:
+    """(the response's headers, the first ``state`` event's data) of ``GET URL/events`` (``agent.page``'s stream)."""
+    req = urllib.request.Request(url + "/events", headers={"Authorization": f"Bearer {token}"} if token else {})
+    with urllib.request.urlopen(req, timeout=10) as r:
+        lines: list[str] = []
+        while not (lines and lines[-1].startswith("data: ")):
+            lines.append(r.readline().decode().rstrip("\n"))
+        return dict(r.headers), json.loads(lines[-1][len("data: "):])
