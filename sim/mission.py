@@ -218,26 +218,34 @@ class Gnss:
 
 @dataclass(frozen=True)
 class Traffic:
-    """Moving obstacles (``sim.traffic``): ``cars`` driving along the streets and ``people`` walking their edges,
-    each at a speed drawn within its range, from the vehicle's seed. None by default."""
+    """Moving obstacles (``sim.traffic``): ``cars`` driving along the streets, ``people`` walking their edges and
+    other delivery ``drones`` flying down them at a height within ``drone_alt_m`` (above home), each at a speed
+    drawn within its range, from the vehicle's seed. None by default."""
 
     cars: int = 0
     car_speed_mps: tuple[float, float] = (2.0, 6.0)
     people: int = 0
     walk_speed_mps: tuple[float, float] = (0.8, 1.6)
+    drones: int = 0
+    drone_speed_mps: tuple[float, float] = (1.0, 3.0)
+    drone_alt_m: tuple[float, float] = (4.0, 6.0)
 
     @property
     def active(self) -> bool:
-        return self.cars + self.people > 0
+        return self.cars + self.people + self.drones > 0
 
     def validate(self) -> None:
-        for name in ("cars", "people"):
+        for name in ("cars", "people", "drones"):
             if not 0 <= getattr(self, name) <= 200:
                 raise ConfigError(name, f"must be within [0, 200] (got {getattr(self, name)})")
-        for name in ("car_speed_mps", "walk_speed_mps"):
+        for name in ("car_speed_mps", "walk_speed_mps", "drone_speed_mps"):
             lo, hi = getattr(self, name)
             if not 0.0 <= lo <= hi <= 30.0:
                 raise ConfigError(name, f"expected [min, max] with 0 <= min <= max <= 30 (got {[lo, hi]})")
+        lo, hi = self.drone_alt_m
+        if not 0.5 <= lo <= hi <= 120.0:
+            raise ConfigError("drone_alt_m", f"expected [min, max] metres above home with 0.5 <= min <= max <= 120 "
+                                             f"(got {[lo, hi]})")
 
 
 CAMERA_MODELS = ("raycast", "stereo", "stereo_fit")

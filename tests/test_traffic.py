@@ -9,7 +9,16 @@ import pytest
 from sim.camera import CameraModel, render_depth
 from sim.mission import MissionError, Traffic
 from sim.mission_loader import load_mission
-from sim.traffic import CAR_SIZE_M, place_traffic, plan_traffic, traffic_positions, with_traffic
+from sim.traffic import (
+    CAR,
+    CAR_SIZE_M,
+    DRONE,
+    PERSON,
+    place_traffic,
+    plan_traffic,
+    traffic_positions,
+    with_traffic,
+)
 from sim.world import LABEL_ID
 from sim.world_loader import load_world
 
@@ -96,10 +105,68 @@ def test_in_the_environment_a_drone_low_in_a_lane_meets_a_car_the_same_way_for_t
     assert all(outcome != "collision" for _, outcome in episodes(calm, 11))
 
 
+def test_drones_fly_down_the_streets_at_their_heights_and_leave_the_cars_and_people_where_they_were(tmp_path):
+    """Other delivery drones (``traffic: {drones: N}``): each within a quarter of the street's width of its centre
+    line, at a height within ``drone_alt_m``, at a speed within ``drone_speed_mps``, the same for the same key; a
+    mission's cars and people are where they were without them. The camera at a drone's height, looking down the
+    street from 10 m behind it, sees its body at its range; and the world labels it ``drone`` (what a collision hit)."""
+    _, world = _street(tmp_path)
+    plain = plan_traffic(world, Traffic(cars=2, people=2), key=5)
+    plan = plan_traffic(world, Traffic(cars=2, people=2, drones=6, drone_speed_mps=(1.0, 3.0),
+                                       drone_alt_m=(4.0, 6.0)), key=5)
+    assert len(plan) == 10 and list(plan.mover) == [CAR] * 2 + [PERSON] * 2 + [DRONE] * 6
+    assert np.array_equal(traffic_positions(plan, 12.5)[:4], traffic_positions(plain, 12.5))
+    drones = plan.mover == DRONE
+    track = np.array([traffic_positions(plan, t) for t in np.arange(0.0, 200.0, 0.5)])[:, drones]
+    assert np.all(np.abs(track[..., 1]) <= 2.0 + 1e-9) and np.ptp(track[0, :, 1]) > 0.0  # within the middle half
+    speed = np.linalg.norm(np.diff(track, axis=0), axis=2) / 0.5
+    assert np.all((speed.max(axis=0) <= 3.0 + 1e-6) & (speed.max(axis=0) >= 1.0 - 1e-6))
+    assert np.all((plan.alt_m[drones] >= 4.0) & (plan.alt_m[drones] <= 6.0)) and np.all(plan.alt_m[~drones] == 0.0)
+    moving = with_traffic(world, plan)
+    assert list(moving.label[world.size:]) == [LABEL_ID["car"]] * 2 + [LABEL_ID["person"]] * 2 + [LABEL_ID["drone"]] * 6
+    one = plan_traffic(world, Traffic(drones=1, drone_speed_mps=(2.0, 2.0), drone_alt_m=(5.0, 5.0)), key=9)
+    seen = with_traffic(world, one, 10.0)
+    (north, east), = traffic_positions(one, 10.0)
+    camera = CameraModel()
+    depth = render_depth(seen, np.array([[north + 10.0, east, -5.0]]), np.array([np.pi]), camera)[0]
+    assert float(depth[camera.band_rows // 2, camera.width // 2]) == pytest.approx(10.0 - 0.5, abs=0.1)  # its nose
+    assert float(render_depth(world, np.array([[north + 10.0, east, -5.0]]), np.array([np.pi]), camera)[0][
+        camera.band_rows // 2, camera.width // 2]) > 15.0  # without it: the empty street
+
+
+def test_in_the_environment_a_drone_flown_down_a_street_of_drones_hits_one_and_says_so(tmp_path):
+    """Straight down a street at the cruise altitude among other drones at that height: episodes end in collisions
+    with what the environment names ``drone`` (``collided_with``; a suite counts them apart), the same for the same
+    seed."""
+    from sim.env import DeliveryVecEnv
+    path, _ = _street(tmp_path)
+    mission = tmp_path / "m.yaml"
+    mission.write_text(f"name: lane\nworld: {path.name}\nstart: {{north_m: 5, east_m: 0, yaw_deg: 0}}\n"
+                       "destination: {north_m: 95, east_m: 0}\ncruise_alt_m: 5\ntime_limit_steps: 60\n"
+                       "geofence: {north_min_m: -10, north_max_m: 110, east_min_m: -10, east_max_m: 10, "
+                       "alt_min_m: 0.5, alt_max_m: 12}\ntraffic: {drones: 8, drone_alt_m: [5, 5]}\n")
+
+    def hits(seed):
+        env = DeliveryVecEnv(num_envs=4, mission=str(mission), state="jnn3d", actions="horizontal")
+        env.reset(seed=seed)
+        ends = [None] * 4
+        for step in range(60):
+            _, _, term, trunc, info = env.step(np.ones(4, dtype=np.int64))
+            for i in np.flatnonzero((term | trunc) & np.array([e is None for e in ends])):
+                ends[i] = (step, info["outcome"][i], info["collided_with"][i])
+            if all(e is not None for e in ends):
+                break
+        return ends
+    first = hits(3)
+    assert any(outcome == "collision" and what == "drone" for _, outcome, what in first), first
+    assert hits(3) == first
+
+
 def test_a_traffic_block_is_checked(tmp_path):
     path = tmp_path / "m.yaml"
     for bad, field in (("{cars: -1}", "traffic.cars"), ("{walk_speed_mps: [2, 1]}", "traffic.walk_speed_mps"),
-                       ("{bikes: 2}", "bikes")):
+                       ("{bikes: 2}", "bikes"), ("{drones: 201}", "traffic.drones"),
+                       ("{drone_alt_m: [0, 5]}", "traffic.drone_alt_m")):
         path.write_text(f"name: T\ndestination: {{north_m: 30, east_m: 0}}\ntraffic: {bad}\n")
         with pytest.raises(MissionError, match=field):
             load_mission(path)
