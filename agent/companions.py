@@ -156,10 +156,11 @@ class RemoteVehicle:
             self.pad = Start(report.pad[0], report.pad[1], self.base.start.yaw_deg)
             self.base = replace(self.base, start=self.pad)
             self.dispatcher = Dispatcher(self.base, self.world)
-        held = None if report.holds is None else self.book.get(report.holds)
-        if held is not None and (self.flying is None or self.flying.id != held.id):
+        if report.holds is None:
+            self.flying = None
+        elif self.flying is None or self.flying.id != report.holds:  # the book read once a trip, not each report
+            self.flying = self.book.get(report.holds)
             self.trip_started = time.monotonic()
-        self.flying = held
         self.report, self.heard = report, time.monotonic()
 
     @property

@@ -24,28 +24,20 @@ import sys
 from pathlib import Path
 
 from agent.flight.config import REPO
-from agent.tokens import is_loopback, read_token
+from agent.tokens import read_token
 from sim.config import ConfigError
-
-
-def _interrupt(signum, frame) -> None:
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    raise KeyboardInterrupt
 
 
 def main(argv: list[str] | None = None) -> int:
     from agent.api import serve_api
     from agent.companions import RemoteFleet
     from agent.orders import OrderBook
-    from agent.serve import parse_http, service_mission
+    from agent.serve import parse_http, service_mission, stop_on_sigterm
     from sim.world_loader import load_mission_world
 
     args = _parser().parse_args(argv)
     try:
-        host, port = parse_http(args.http)
-        if args.token_file is None and not is_loopback(host):
-            raise ValueError(f"--http {args.http}: serving beyond loopback needs --token-file (anyone who can reach "
-                             f"it could send the vehicles anywhere)")
+        host, port = parse_http(args.http, args.token_file)
         if not 1 <= args.vehicles <= 16:
             raise ValueError(f"--vehicles {args.vehicles}: expected 1 to 16")
         token = read_token(args.token_file) if args.token_file else None
@@ -56,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out or REPO / "runs" / "dispatch")
     book = OrderBook(out / "orders.sqlite")
     fleet = RemoteFleet(book, base, load_mission_world(base), args.vehicles, log=lambda text: print(text, flush=True))
-    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGTERM, stop_on_sigterm)
     print(f"dispatcher of {args.vehicles} vehicles in {base.name} ({base.world}); their companions report to "
           f"POST /companions/I", flush=True)
     try:

@@ -138,11 +138,11 @@ class Fleet:
         """Whether a halted vehicle lies within ``WRECK_CLEAR_M`` of the order's point (said once an order)."""
         for s in self.services:
             pos = s.where_ned() if s.halted else None
-            if pos is not None and math.hypot(pos[0] - order.north_m, pos[1] - order.east_m) < WRECK_CLEAR_M:
+            away_m = math.inf if pos is None else math.hypot(pos[0] - order.north_m, pos[1] - order.east_m)
+            if away_m < WRECK_CLEAR_M:
                 if order.id not in self._said_wrecked:
                     self._said_wrecked.add(order.id)
-                    self.log(f"order {order.id} waits: halted vehicle {s.vehicle} lies "
-                             f"{math.hypot(pos[0] - order.north_m, pos[1] - order.east_m):.1f} m from its point")
+                    self.log(f"order {order.id} waits: halted vehicle {s.vehicle} lies {away_m:.1f} m from its point")
                 return True
         return False
 

@@ -537,11 +537,17 @@ class Service:
         return True
 
 
-def parse_http(text: str) -> tuple[str, int]:
+def parse_http(text: str, token_file: str | None = None) -> tuple[str, int]:
+    """``--http HOST:PORT`` -> (host, port); ValueError for a bad one, or for an address beyond loopback without
+    ``token_file`` (``--token-file``)."""
     host, sep, port = text.rpartition(":")
     if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
         raise ValueError(f"--http: expected HOST:PORT, e.g. 127.0.0.1:8080 (got {text!r})")
-    return host or "127.0.0.1", int(port)
+    host = host or "127.0.0.1"
+    if token_file is None and not is_loopback(host):
+        raise ValueError(f"--http {text}: serving beyond loopback needs --token-file (anyone who can reach it "
+                         f"could send the vehicles anywhere)")
+    return host, int(port)
 
 
 def parse_home(text: str) -> Home:
@@ -589,9 +595,10 @@ def service_pads(base: Mission, vehicles: int) -> tuple[tuple[float, float], ...
                       bounds_ne=(f.north_min_m + 3, f.east_min_m + 3, f.north_max_m - 3, f.east_max_m - 3))
 
 
-def _interrupt(signum, frame) -> None:
+def stop_on_sigterm(signum, frame) -> None:
+    """The SIGTERM handler of ``agent.serve`` and ``agent.dispatch``: SIGTERM stops them as Ctrl-C does."""
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: a second one must not break the stopping
-    raise KeyboardInterrupt  # SIGTERM stops the service as Ctrl-C does
+    raise KeyboardInterrupt
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -612,7 +619,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"network: {args.model or SHIPPED_MODEL} ({type(net).__name__})", flush=True)
     out = Path(args.out or REPO / "runs" / "serve")
     config, bridge = FlyConfig(prevention=shield, navigation=navigation), None
-    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGTERM, stop_on_sigterm)
     if args.dispatcher is not None:
         return _serve_companion(args, base, net, meta, out, config, token)
     book = OrderBook(out / "orders.sqlite")
@@ -695,10 +702,7 @@ def _parser() -> argparse.ArgumentParser:
 def _settings(args: argparse.Namespace) -> tuple[str, int, float, Mission]:
     """The flags checked: (HTTP host, port, the embedded bridge's sim-time factor (inf: as fast as it goes), the
     service's base mission). Raises ValueError or ConfigError for a bad one."""
-    host, port = parse_http(args.http)
-    if args.token_file is None and not is_loopback(host):
-        raise ValueError(f"--http {args.http}: serving beyond loopback needs --token-file (anyone who can reach it "
-                         f"could send the vehicle anywhere)")
+    host, port = parse_http(args.http, args.token_file)
     speed = math.inf if args.speed in ("max", "inf") else float(args.speed)
     if not 1 <= args.vehicles <= 16:
         raise ValueError(f"--vehicles {args.vehicles}: expected 1 to 16")
