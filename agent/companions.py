@@ -19,7 +19,10 @@ Nothing is flown twice, and nothing is lost, whichever process is killed:
 - a companion's moves are written as they come, in order, and a move sent again (its answer lost) is no second
   move;
 - a companion not heard from for ``SILENT_S`` is given nothing, and stays where it was last seen in the others'
-  separation.
+  separation; one silent for ``WRITE_OFF_S``, longer than a full pack keeps its vehicle in the air, has its orders
+  assigned or flying written off (failed, with what is known: whether it delivered is on the companion), so that
+  a companion that never comes back leaves no order flying in the book (``RemoteFleet.write_off_silent``, which the
+  dispatcher runs every ``WRITE_OFF_EVERY_S``).
 """
 
 from __future__ import annotations
@@ -48,15 +51,26 @@ from agent.orders import (
     StateError,
 )
 from agent.serve import AIRBORNE_M, Dispatcher, submit_order, way_out_of
+from sim.battery import DELIVERY_PACK, stored_wh
+from sim.energy import DELIVERY_QUAD, hover_power_w
 from sim.mission import Mission, Start
 
 SILENT_S = 5.0
 """A companion not heard from for this long, wall seconds, is silent: it is given no order."""
+ENDURANCE_S = stored_wh(DELIVERY_PACK, 0.0, 1.0) / hover_power_w(DELIVERY_QUAD, DELIVERY_QUAD.mass_kg) * 3600.0
+"""The longest the vehicle class stays in the air: a full pack at hover without a parcel (about 1,000 s)."""
+WRITE_OFF_S = 1.5 * ENDURANCE_S
+"""A companion silent this long, wall seconds, has no vehicle in the air any more (half as long again as the
+class's endurance, for a larger pack): its orders assigned or flying are written off."""
+WRITE_OFF_EVERY_S = 10.0
+"""How often the dispatcher looks for companions silent that long."""
 ASKS = (None, "order", "advice", "take_off")
 STAGE = {QUEUED: 0, ASSIGNED: 1, FLYING: 2, DELIVERED: 3, FAILED: 4, CANCELLED: 4, RETURNED: 4}
 """How far along an order is: a move to a stage it has passed is one sent again."""
 LOST_IN_FLIGHT = ("vehicle {i}'s companion stopped during this flight (killed or crashed) and the autopilot's "
                   "failsafe took the vehicle; its record, on the companion, has what was flown")
+WRITTEN_OFF = ("written off: vehicle {i}'s companion silent for {s:.0f} s, longer than a full pack keeps the "
+               "vehicle in the air; whether it was delivered is in the record on the companion")
 NEVER_HAD = "given back: vehicle {i}'s companion never had it (the answer did not reach it)"
 
 
@@ -239,6 +253,7 @@ class RemoteFleet(Fleet):
             self.add(RemoteVehicle(i, base, world, book))
         self._sessions: dict[int, str] = {}
         self._locks = [threading.Lock() for _ in range(vehicles)]
+        self.started = time.monotonic()
 
     def companion_report(self, index: int, body) -> dict:
         """Vehicle ``index``'s report (``POST /companions/I``) taken in; the answer: the moves acknowledged
@@ -267,6 +282,39 @@ class RemoteFleet(Fleet):
             elif report.ask == "take_off":
                 answer["clear"] = self.clear_for_take_off(me)
         return answer
+
+    def write_off_silent(self) -> list[int]:
+        """The orders assigned or flying to vehicles whose companions have been silent ``WRITE_OFF_S`` or more,
+        failed (``WRITTEN_OFF``); returns their ids. A companion never heard from in this dispatcher's life is
+        silent since it started."""
+        written = []
+        for me in self.services:
+            silent_s = min(me.silent_s, time.monotonic() - self.started)
+            if silent_s < WRITE_OFF_S:
+                continue
+            with self._locks[me.vehicle]:
+                for o in self.book.list(ASSIGNED) + self.book.list(FLYING):
+                    if o.vehicle != me.vehicle:
+                        continue
+                    why = WRITTEN_OFF.format(i=me.vehicle, s=silent_s)
+                    try:
+                        self.book.move(o.id, FAILED, why)
+                    except StateError:
+                        continue
+                    self.log(f"order {o.id}: failed ({why})")
+                    written.append(o.id)
+        return written
+
+    def keep_writing_off(self, every_s: float = WRITE_OFF_EVERY_S) -> threading.Thread:
+        """``write_off_silent`` every ``every_s`` in a daemon thread of the dispatcher's (started; returned)."""
+        def loop():
+            while True:
+                time.sleep(every_s)
+                self.write_off_silent()
+
+        thread = threading.Thread(target=loop, name="write-off", daemon=True)
+        thread.start()
+        return thread
 
     def hand_over(self, me, order: Order) -> Order | None:
         """Written ``assigned`` to ``me`` before the answer leaves (under the dispatcher's lock); None if it was

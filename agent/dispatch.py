@@ -49,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     book = OrderBook(out / "orders.sqlite")
     fleet = RemoteFleet(book, base, load_mission_world(base), args.vehicles, log=lambda text: print(text, flush=True))
     signal.signal(signal.SIGTERM, stop_on_sigterm)
+    fleet.keep_writing_off()
     print(f"dispatcher of {args.vehicles} vehicles in {base.name} ({base.world}); their companions report to "
           f"POST /companions/I", flush=True)
     try:

@@ -17,7 +17,7 @@ import pytest
 
 from agent.api import handler_for
 from agent.companion import DispatcherLink
-from agent.companions import NEVER_HAD, SILENT_S, RemoteFleet
+from agent.companions import ENDURANCE_S, NEVER_HAD, SILENT_S, WRITE_OFF_S, RemoteFleet
 from agent.live import LiveMap
 from agent.orders import ASSIGNED, DELIVERED, FAILED, FLYING, QUEUED, RETURNED, OrderBook, OrderError
 from agent.serve import LANDING_DRIFT_M, service_mission
@@ -89,6 +89,34 @@ def test_a_move_sent_again_is_no_second_move_and_a_dispatcher_started_again_goes
         {"order": o.id, "state": RETURNED, "reason": "home"}]))  # the answer to the last report was lost
     assert answer["acked"] == 3 and book.get(o.id).state == RETURNED
     assert said == [], said  # nothing out of order
+
+
+def test_a_companion_silent_for_longer_than_a_pack_lasts_has_its_orders_written_off(tmp_path):
+    """Vehicle 0's companion stops reporting with an order flying and one assigned; vehicle 1's goes on. Before
+    ``WRITE_OFF_S`` nothing moves; after it, both of vehicle 0's orders failed, vehicle 1's untouched. A dispatcher
+    started again counts a companion it never heard from as silent since it started."""
+    assert 900 < ENDURANCE_S < 1100 and WRITE_OFF_S > ENDURANCE_S  # the class's 132 Wh at 477 W of hover
+    fleet, book = fleet_of(tmp_path, 2)
+    a, _ = fleet.services[0].submit({"address": "4 Main Street"})
+    b, _ = fleet.services[0].submit({"address": "2 West Street"})
+    c, _ = fleet.services[0].submit({"address": "6 Main Street"})
+    for o, i in ((a, 0), (c, 1)):
+        book.move(o.id, ASSIGNED, "given", vehicle=i)
+    book.move(a.id, FLYING, "flying")
+    fleet.companion_report(0, report("a", state=f"flying order {a.id}", holds=a.id))
+    fleet.companion_report(1, report("b", ask=None, holds=c.id))
+    book.move(b.id, ASSIGNED, "given", vehicle=0)  # given as the companion fell silent: its answer never heard of
+    fleet.services[0].heard -= WRITE_OFF_S - 60
+    fleet.started -= WRITE_OFF_S + 1
+    assert fleet.write_off_silent() == [] and book.get(a.id).state == FLYING
+    fleet.services[0].heard -= 61
+    assert sorted(fleet.write_off_silent()) == [a.id, b.id]
+    assert {book.get(o.id).state for o in (a, b)} == {FAILED} and "written off" in book.get(a.id).reason
+    assert book.get(c.id).state == ASSIGNED and fleet.write_off_silent() == []
+    again = RemoteFleet(book, BASE, WORLD, 2, log=lambda text: None)  # started again; vehicle 1 not heard from
+    assert again.write_off_silent() == []
+    again.started -= WRITE_OFF_S
+    assert again.write_off_silent() == [c.id] and book.get(c.id).state == FAILED
 
 
 def test_a_silent_companion_is_given_nothing_and_a_bad_report_names_its_field(tmp_path):
