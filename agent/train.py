@@ -34,7 +34,7 @@ import torch
 import yaml
 from tqdm import tqdm
 
-from agent.checkpoint import ModelMeta, atomic_write, save_model
+from agent.checkpoint import ModelMeta, atomic_write, load_model, save_model
 from agent.dqn import ddqn_update, make_optimizer, to_tensors
 from agent.networks import QNetwork, count_parameters
 from agent.policy import epsilon_greedy, linear_epsilon
@@ -43,6 +43,7 @@ from agent.shield import CollisionPrevention, allowed_actions, supports, unsuppo
 from sim.camera import CameraModel
 from sim.config import ConfigError, from_dict, to_dict
 from sim.env import DeliveryVecEnv
+from sim.mission import load_sensors, with_sensors
 from sim.mission_loader import resolve_mission
 from sim.randomise import SensorRandomisation
 from sim.task import TaskSpec, nest_task
@@ -66,10 +67,15 @@ class Validation:
     addresses_per_world: int = 2
     seed: int = 0
     every_steps: int = 10_000
+    sensors: str | None = None
+    """A sensor overlay file (``missions/sensors/*.yaml``, ``sim.mission.load_sensors``) the validation flies with,
+    e.g. other drones for a run that learns among them. None: the run's mission's own sensors."""
 
     def validate(self) -> None:
         from sim.tasks import parse_worlds
         parse_worlds(self.worlds)
+        if self.sensors is not None and not Path(self.sensors).is_file():
+            raise ConfigError("sensors", f"expected a sensor overlay file (got {self.sensors!r}: no such file)")
         for name in ("addresses_per_world", "every_steps"):
             if getattr(self, name) < 1:
                 raise ConfigError(name, f"must be >= 1 (got {getattr(self, name)})")
@@ -93,6 +99,10 @@ class TrainConfig:
     validation: Validation | None = None
     """Not in the paper: ``best.pt`` chosen on worlds outside the pool (``Validation``); needs ``tasks``. None:
     chosen by the training episodes."""
+    init: str | None = None
+    """Not in the paper: start from this model file's weights (``agent.checkpoint``; a fine-tune), the online and the
+    target network both; its task and head must be the run's. None: from the seed's random weights. A resumed
+    run continues from its checkpoint, not from here."""
     seed: int = 0
     total_steps: int = 125_000
     """Environment steps (all vehicles together), one learning step each after ``learning_starts``. A step is
@@ -372,6 +382,8 @@ def _learner(cfg: TrainConfig, env: DeliveryVecEnv, replay_seed):
     torch.manual_seed(cfg.seed)
     obs_space = env.single_observation_space
     online = QNetwork(obs_space, cfg.task.n_actions, dueling=cfg.dueling)
+    if cfg.init is not None:
+        online.load_state_dict(_initial_weights(cfg))
     target = copy.deepcopy(online)
     optimizer = make_optimizer(online, cfg.learning_rate)
     image_shape = obs_space["image"].shape
@@ -381,6 +393,20 @@ def _learner(cfg: TrainConfig, env: DeliveryVecEnv, replay_seed):
                      config=to_dict(cfg),
                      parameters=count_parameters(online))
     return online, target, optimizer, memory, meta
+
+
+def _initial_weights(cfg: TrainConfig) -> dict:
+    """The state dict of the model file ``cfg.init`` (a fine-tune's start); ``ConfigError`` on the field ``init``
+    where the file cannot be read or its network is not the run's (task, head)."""
+    try:
+        net, meta = load_model(cfg.init)
+    except ValueError as err:
+        raise ConfigError("init", str(err)) from None
+    if meta.task != cfg.task or meta.dueling != cfg.dueling:
+        raise ConfigError("init", f"{cfg.init} is a {meta.task.state} network ({meta.task.actions} actions, frame "
+                                  f"stack {meta.task.frame_stack}, dueling {meta.dueling}) with task "
+                                  f"{to_dict(meta.task)}; the run's task is {to_dict(cfg.task)}, dueling {cfg.dueling}")
+    return net.state_dict()
 
 
 def _begin(out: Path, cfg: TrainConfig, resume: bool) -> None:
@@ -422,6 +448,7 @@ class _Validator:
         from sim.tasks import parse_worlds
         v = cfg.validation
         self.out = out
+        rules = with_sensors(rules, load_sensors(v.sensors)) if v.sensors is not None else rules
         self.tasks = suite_tasks(rules, parse_worlds(v.worlds, "validation.worlds"), v.addresses_per_world, v.seed,
                                  cfg.tasks.distance_m, cfg.tasks.fence_margin_m)
         self.seed = v.seed
@@ -569,6 +596,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--validation", metavar="WORLDS", help="choose best.pt on these worlds outside the pool, "
                         "e.g. procedural:5000-5049 (the config's validation.worlds; its other fields from the config "
                         "or their defaults: 2 addresses per world, every 10,000 steps)")
+    parser.add_argument("--init", metavar="MODEL", help="start from this model file's weights (a fine-tune; the "
+                        "config's init)")
     dests = _add_flags(parser, TrainConfig)  # --net (or --state), --frame-stack, --observe-bearing: the task's
     args = parser.parse_args(argv)
     try:
@@ -587,6 +616,8 @@ def main(argv: list[str] | None = None) -> int:
                 node[name] = value
         if args.tasks:
             data["tasks"] = {**(data.get("tasks") or {}), "worlds": args.tasks}
+        if args.init:
+            data["init"] = args.init
         if args.validation:
             data["validation"] = {**(data.get("validation") or {}), "worlds": args.validation}
         cfg = train_config(data)

@@ -7,7 +7,10 @@ seed flies the same tasks with and without randomisation) draws, in this order a
 (so one setting's share does not shift
 the others' draws): whether its camera is the fitted stereo camera (``stereo_fit``, ``sim.stereo_fit``; else
 the exact ``raycast``) and the baseline; whether its GNSS errs, and the noise, bias and outage rate; whether
-it meets traffic, and how many cars and people. The drawn blocks replace the mission's own. The real stereo
+it meets traffic, and how many cars and people; then, only where ``drones`` allows any (so that a block without
+them draws as blocks did before drones were there), how many other drones fly in its streets (in traffic
+episodes; ``sim.traffic``, at the ``Traffic`` defaults' speeds and heights). The drawn blocks replace the
+mission's own. The real stereo
 camera (``stereo``, ``sim.stereo``) is 300 x too slow to train with; the fitted one stands in for it, and
 evaluation uses the real one (``bench/robustness.py``).
 """
@@ -45,6 +48,8 @@ class SensorRandomisation:
     """[min, max] cars (uniform over the integers, both included)."""
     people: tuple[int, int] = (0, 20)
     """[min, max] people."""
+    drones: tuple[int, int] = (0, 0)
+    """[min, max] other drones in an episode with traffic (none by default: then not drawn at all)."""
 
     def __post_init__(self) -> None:
         self.validate()
@@ -55,13 +60,14 @@ class SensorRandomisation:
                 raise ConfigError(name, f"must be within [0, 1] (got {getattr(self, name)})")
         for name, low, high in (("baseline_m", 0.01, 1.0), ("gnss_horizontal_std_m", 0.0, 100.0),
                                 ("gnss_bias_std_m", 0.0, 100.0), ("gnss_outage_rate_per_min", 0.0, 60.0),
-                                ("cars", 0, 200), ("people", 0, 200)):
+                                ("cars", 0, 200), ("people", 0, 200), ("drones", 0, 200)):
             lo, hi = getattr(self, name)
             if not low <= lo <= hi <= high:
                 raise ConfigError(name, f"expected [min, max] with {low} <= min <= max <= {high} (got {[lo, hi]})")
 
     def draw(self, mission: Mission, rng: np.random.Generator) -> Mission:
-        """``mission`` with its camera, GNSS and traffic blocks drawn from ``rng`` (nine draws, always)."""
+        """``mission`` with its camera, GNSS and traffic blocks drawn from ``rng`` (nine draws, always; a tenth, the
+        drones, where ``drones`` allows any)."""
         stereo, baseline = rng.random() < self.stereo_share, rng.uniform(*self.baseline_m)
         erring, noise, bias, rate = (rng.random() < self.gnss_share, rng.uniform(*self.gnss_horizontal_std_m),
                                      rng.uniform(*self.gnss_bias_std_m), rng.uniform(*self.gnss_outage_rate_per_min))
@@ -71,5 +77,6 @@ class SensorRandomisation:
         camera = Camera("stereo_fit", round(float(baseline), 4)) if stereo else Camera()
         gnss = (Gnss(horizontal_std_m=round(float(noise), 4), vertical_std_m=round(float(noise), 4),
                      bias_std_m=round(float(bias), 4), outage_rate_per_min=round(float(rate), 4)) if erring else Gnss())
-        traffic = Traffic(cars=cars, people=people) if busy else Traffic()
+        drones = int(rng.integers(self.drones[0], self.drones[1] + 1)) if self.drones[1] > 0 else 0
+        traffic = Traffic(cars=cars, people=people, drones=drones) if busy else Traffic()
         return dataclasses.replace(mission, camera=camera, gnss=gnss, traffic=traffic)

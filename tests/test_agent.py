@@ -233,6 +233,29 @@ def test_same_seed_same_run(tmp_path, short_mission):
         torch.testing.assert_close(pa, pb)
 
 
+def test_a_fine_tune_starts_from_the_model_it_names_and_refuses_another_network(tmp_path, short_mission):
+    cfg = tiny(short_mission, total_steps=300, learning_starts=100)
+    train(cfg, tmp_path / "a", progress=False)
+    start = tmp_path / "a" / "last.pt"
+    train(replace(cfg, init=str(start), learning_starts=10_000), tmp_path / "b", progress=False)  # nothing learnt
+    a, _ = load_model(start)
+    b, _ = load_model(tmp_path / "b" / "last.pt")
+    train(replace(cfg, learning_starts=10_000), tmp_path / "f", progress=False)  # the seed's own weights
+    fresh, _ = load_model(tmp_path / "f" / "last.pt")
+    for pa, pb in zip(a.parameters(), b.parameters()):
+        torch.testing.assert_close(pa, pb)  # the fine-tune's network is the model it started from
+    assert any(not torch.equal(pa, pf) for pa, pf in zip(a.parameters(), fresh.parameters()))
+    learnt = train(replace(cfg, init=str(start)), tmp_path / "c", progress=False)
+    assert learnt["steps"] == 300
+    c, _ = load_model(tmp_path / "c" / "last.pt")
+    assert any(not torch.equal(pa, pc) for pa, pc in zip(a.parameters(), c.parameters()))  # and it learns on
+    other = replace(cfg, task=TaskSpec(state="jnn2d", frame_stack=2), init=str(start))
+    with pytest.raises(ConfigError, match="init: .*last.pt is a jnn2d network .*frame stack 1"):
+        train(other, tmp_path / "d", progress=False)
+    with pytest.raises(ConfigError, match="init: .*nothing.pt: cannot read the model"):
+        train(replace(cfg, init=str(tmp_path / "nothing.pt")), tmp_path / "e", progress=False)
+
+
 def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, short_mission, repo_root):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "agent.train", "--out", str(out), "--mission", short_mission, "--net", "jnn2d",
@@ -421,6 +444,8 @@ def test_validation_worlds_lie_outside_the_pool_and_need_one():
         TrainConfig(validation=Validation()).validate()
     with pytest.raises(ConfigError, match="every_steps: must be >= 1"):
         train_config({"tasks": {"worlds": "town:0-9"}, "validation": {"every_steps": 0}})
+    with pytest.raises(ConfigError, match="validation.sensors: expected a sensor overlay file .*no such file"):
+        train_config({"tasks": {"worlds": "town:0-9"}, "validation": {"sensors": "missions/sensors/none.yaml"}})
 
 
 def test_every_reader_of_a_runs_config_refuses_a_key_it_does_not_know():

@@ -136,3 +136,25 @@ def test_without_a_randomise_block_the_episodes_are_as_before():
         oa, *_ = a.step(actions)
         ob, *_ = b.step(actions)
     assert [m.name for m in a.missions] == [m.name for m in b.missions] and np.array_equal(oa["image"], ob["image"])
+
+
+def test_other_drones_are_drawn_only_where_a_range_allows_them():
+    """With ``drones`` (0, 0), the default, a draw takes the nine values it always took (the runs before drones
+    draw as they did); with a range, a tenth: the drones of a traffic episode, the other blocks as without."""
+    mission = resolve_mission("missions/D1.yaml")
+    plain, busy = SensorRandomisation(traffic_share=0.6), SensorRandomisation(traffic_share=0.6, drones=(2, 8))
+    rng, same = np.random.default_rng(5), np.random.default_rng(5)
+    plain.draw(mission, rng)
+    same.random(), same.uniform(), same.random(), same.uniform(size=3), same.random(), same.integers(13)
+    same.integers(21)
+    assert rng.random() == same.random()
+    counts = []
+    for seed in range(40):
+        a, b = plain.draw(mission, np.random.default_rng(seed)), busy.draw(mission, np.random.default_rng(seed))
+        assert (a.camera, a.gnss, a.traffic.cars, a.traffic.people) == (b.camera, b.gnss, b.traffic.cars,
+                                                                        b.traffic.people)
+        assert a.traffic.drones == 0 and (2 <= b.traffic.drones <= 8 if b.traffic.active else b.traffic.drones == 0)
+        counts.append(b.traffic.drones)
+    assert len(set(counts) - {0}) >= 4 and 0 in counts
+    with pytest.raises(ConfigError, match=r"drones: expected \[min, max\]"):
+        SensorRandomisation(drones=(3, 1))
