@@ -9,7 +9,8 @@ when it stops), so the rate does not depend on how fast this machine ran it.
     python bench/fleet_orders.py --vehicles 4 --orders 40 --out results/fleet/orders_4.json
     python bench/fleet_orders.py --world town:3 --vehicles 4 --orders 40 --out results/fleet/orders_town3_4.json
 
-Addresses on a vehicle's pad (which the service refuses) are left out.
+Addresses on a vehicle's pad (which the service refuses) are left out. ``--no-baseline`` flies the fleet alone (no
+one-vehicle run), e.g. several seeds with ``--noise`` side by side for the spread of the fleet's own figures.
 """
 
 from __future__ import annotations
@@ -67,7 +68,12 @@ def run(vehicles: int, names: list[str], args, records: Path) -> dict:
             time.sleep(1.0)
     finally:
         svc.stop(60.0)
-    seen = json.loads((records / "bridge_stats.json").read_text())
+    stats = records / "bridge_stats.json"
+    for _ in range(120):  # the embedded bridge writes it as it stops, after the service on a loaded machine
+        if stats.exists():
+            break
+        time.sleep(0.5)
+    seen = json.loads(stats.read_text())
     states: dict[str, int] = {}
     for o in orders:
         states[o["state"]] = states.get(o["state"], 0) + 1
@@ -99,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--orders", type=int, default=40)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--noise", action="store_true", help="the embedded bridge's noise on (default off)")
+    p.add_argument("--baseline", action=argparse.BooleanOptionalAction, default=True,
+                   help="also fly the orders with one vehicle, for the fleet's rate against one's (default on)")
     p.add_argument("--timeout-s", type=float, default=3600.0, help="wall seconds per run before giving up")
     p.add_argument("--out", default=None, help="JSON record")
     args = p.parse_args(argv)
@@ -111,14 +119,16 @@ def main(argv: list[str] | None = None) -> int:
     meter = LoadMeter()
     result = {"mission": mission.name, "world": mission.world, "seed": args.seed, "noise": args.noise,
               "addresses": names}
-    for vehicles in (1, args.vehicles):
+    for vehicles in (1, args.vehicles) if args.baseline else (args.vehicles,):
         print(f"{vehicles} vehicle(s), {len(names)} orders:", flush=True)
         result[f"{vehicles}_vehicles"] = run(vehicles, names, args, Path(tempfile.mkdtemp(prefix="fleet_orders_")))
         print("  " + json.dumps({k: v for k, v in result[f"{vehicles}_vehicles"].items() if k != "failed"}), flush=True)
-    one, fleet = result["1_vehicles"], result[f"{args.vehicles}_vehicles"]
-    result["fleet_over_one"] = round(fleet["delivered_per_sim_hour"] / max(one["delivered_per_sim_hour"], 1e-9), 2)
-    print(f"delivered per sim hour: 1 vehicle {one['delivered_per_sim_hour']}, {args.vehicles} vehicles "
-          f"{fleet['delivered_per_sim_hour']} (x {result['fleet_over_one']})", flush=True)
+    fleet = result[f"{args.vehicles}_vehicles"]
+    if args.baseline:
+        one = result["1_vehicles"]
+        result["fleet_over_one"] = round(fleet["delivered_per_sim_hour"] / max(one["delivered_per_sim_hour"], 1e-9), 2)
+        print(f"delivered per sim hour: 1 vehicle {one['delivered_per_sim_hour']}, {args.vehicles} vehicles "
+              f"{fleet['delivered_per_sim_hour']} (x {result['fleet_over_one']})", flush=True)
     meter.report(result)
     if args.out:
         write_record(args.out, result, indent=1)
