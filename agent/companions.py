@@ -293,9 +293,7 @@ class RemoteFleet(Fleet):
             if silent_s < WRITE_OFF_S:
                 continue
             with self._locks[me.vehicle]:
-                for o in self.book.list(ASSIGNED) + self.book.list(FLYING):
-                    if o.vehicle != me.vehicle:
-                        continue
+                for o in self._given_to(me):
                     why = WRITTEN_OFF.format(i=me.vehicle, s=silent_s)
                     try:
                         self.book.move(o.id, FAILED, why)
@@ -337,10 +335,14 @@ class RemoteFleet(Fleet):
             if STAGE[now] < STAGE[move["state"]]:
                 self.log(f"vehicle {me.vehicle}: {e}")
 
+    def _given_to(self, me: RemoteVehicle) -> list[Order]:
+        """The orders ``me`` was given and has not ended: assigned to it, or flying."""
+        return [o for o in self.book.list(ASSIGNED) + self.book.list(FLYING) if o.vehicle == me.vehicle]
+
     def _settle(self, me: RemoteVehicle, report: Report) -> None:
         """A session's first report: the orders given to ``me`` that its companion does not hold, settled."""
-        for o in self.book.list(ASSIGNED) + self.book.list(FLYING):
-            if o.vehicle != me.vehicle or o.id == report.holds:
+        for o in self._given_to(me):
+            if o.id == report.holds:
                 continue
             state, why = (QUEUED, NEVER_HAD) if o.state == ASSIGNED else (FAILED, LOST_IN_FLIGHT)
             try:

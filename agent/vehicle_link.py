@@ -23,6 +23,8 @@ from sitl_bridge.px4 import decode_custom_mode, mode_name
 
 COMPANION_SYSID = 1
 COMPANION_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER
+ARMABLE_HEALTH = ((M.MAV_SYS_STATUS_SENSOR_GPS, "GPS"), (M.MAV_SYS_STATUS_PREARM_CHECK, "pre-arm check"))
+"""The SYS_STATUS health bits a vehicle needs to be armable (``wait_health``), and their names."""
 
 
 class LinkError(RuntimeError):
@@ -265,7 +267,7 @@ class VehicleLink:
 
     def wait_health(self, timeout_s: float = 30.0) -> None:
         """GPS, position estimate and pre-arm checks healthy (SYS_STATUS), as MAVSDK's is_armable."""
-        need = M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_PREARM_CHECK
+        need = sum(bit for bit, _ in ARMABLE_HEALTH)  # distinct bits
 
         def healthy():
             s = self.telemetry.sys_status
@@ -283,9 +285,8 @@ class VehicleLink:
         if s is None:
             said.append("no SYS_STATUS")
         else:
-            said += [f"{name} not healthy" for bit, name in ((M.MAV_SYS_STATUS_SENSOR_GPS, "GPS"),
-                                                             (M.MAV_SYS_STATUS_PREARM_CHECK, "pre-arm check"))
-                     if not s.onboard_control_sensors_health & bit]
+            health = s.onboard_control_sensors_health
+            said += [f"{name} not healthy" for bit, name in ARMABLE_HEALTH if not health & bit]
         if t.local is None:
             said.append("no LOCAL_POSITION_NED")
         if t.heartbeat is not None:

@@ -23,23 +23,17 @@ import argparse
 import math
 import sys
 from collections import Counter
-from pathlib import Path
 
 import numpy as np
 from record import write_record  # bench/record.py, next to this script
+from suite_batch import add_suite_flags, suite_batch
 
-from agent import suite
-from agent.checkpoint import load_model
 from agent.evaluation import guided
-from agent.navigator import Navigator, navigation_for, steered
+from agent.navigator import steered
 from agent.policy import greedy_actions
 from agent.shield import FORWARD, CollisionPrevention, allowed_actions
 from sim.env import DeliveryVecEnv
-from sim.mission import load_sensors, with_sensors
-from sim.mission_loader import resolve_mission
 from sim.traffic import DRONE, traffic_positions
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 def closing_excess_m(obs: dict, camera, half_width_m: float, half_height_m: float) -> np.ndarray:
@@ -83,16 +77,9 @@ def nearest_drone(env: DeliveryVecEnv, i: int) -> dict | None:
 
 
 def fly(args) -> dict:
-    net, meta = load_model(args.model)
-    base = with_sensors(resolve_mission(args.mission), load_sensors(args.sensors))
-    tasks = suite.suite_tasks(base, suite.parse_worlds(args.suite, "suite"), args.addresses_per_world, args.seed)
+    b = suite_batch(args, navigate=not args.no_navigation)
+    net, meta, tasks, env, obs, info, guides = b.net, b.meta, b.tasks, b.env, b.obs, b.info, b.guides
     n, shield = len(tasks), CollisionPrevention()
-    env = DeliveryVecEnv(num_envs=n, mission=tasks, task=meta.task)
-    obs, info = env.reset(seed=args.seed)
-    navigation = None if args.no_navigation else navigation_for(meta.task, None, base.camera.model)
-    guides = None if navigation is None else [
-        Navigator(env.observer.fence_ned[i], env.judge.goal_ned[i], env.camera, navigation, env.missions[i].world)
-        for i in range(n)]
     done, last = np.zeros(n, dtype=bool), np.full(n, -1)
     history: list[list[dict]] = [[] for _ in range(n)]
     outcomes, hits, refused = [None] * n, [], 0
@@ -124,7 +111,7 @@ def fly(args) -> dict:
         env.retire(done)
     counts = Counter(outcomes)
     return {"model": args.model, "suite": args.suite, "addresses_per_world": args.addresses_per_world,
-            "seed": args.seed, "sensors": args.sensors, "navigation": navigation is not None,
+            "seed": args.seed, "sensors": args.sensors, "navigation": guides is not None,
             "closing_m": args.closing_m, "closing_half_width_m": args.closing_half_width_m,
             "episodes": n, "success_rate": counts["success"] / n, "outcomes": dict(counts),
             "drone_collisions": len(hits), "closing_refusals": refused, "collisions": hits}
@@ -132,12 +119,7 @@ def fly(args) -> dict:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--suite", required=True, help="FAMILY:A-B (validation worlds: this looks into failures)")
-    p.add_argument("--addresses-per-world", type=int, default=4)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--mission", default="missions/D1.yaml", help="the rules (default %(default)s)")
-    p.add_argument("--sensors", default="missions/sensors/drones.yaml")
-    p.add_argument("--model", default=str(REPO / "models/generalist/last.pt"))
+    add_suite_flags(p, sensors="missions/sensors/drones.yaml")
     p.add_argument("--no-navigation", action="store_true", help="the network and its shield alone")
     p.add_argument("--closing-m", type=float, default=None, help="the closing test (module docstring), metres")
     p.add_argument("--closing-half-width-m", type=float, default=1.5)

@@ -19,22 +19,15 @@ from __future__ import annotations
 import argparse
 import sys
 from collections import Counter
-from pathlib import Path
 
 import numpy as np
 from record import write_record  # bench/record.py, next to this script
+from suite_batch import add_suite_flags, suite_batch
 
-from agent import suite
-from agent.checkpoint import load_model
 from agent.evaluation import guided
-from agent.navigator import Navigator, navigation_for, steered
+from agent.navigator import steered
 from agent.policy import greedy_actions
 from agent.shield import FORWARD, CollisionPrevention, allowed_actions
-from sim.env import DeliveryVecEnv
-from sim.mission import load_sensors, with_sensors
-from sim.mission_loader import resolve_mission
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 def committed(allowed: np.ndarray, last: np.ndarray) -> np.ndarray:
@@ -49,15 +42,9 @@ def committed(allowed: np.ndarray, last: np.ndarray) -> np.ndarray:
 
 
 def fly(args) -> dict:
-    net, meta = load_model(args.model)
-    base = with_sensors(resolve_mission(args.mission), load_sensors(args.sensors) if args.sensors else None)
-    tasks = suite.suite_tasks(base, suite.parse_worlds(args.suite, "suite"), args.addresses_per_world, args.seed)
+    b = suite_batch(args)
+    net, meta, tasks, env, obs, info, guides = b.net, b.meta, b.tasks, b.env, b.obs, b.info, b.guides
     n, shield = len(tasks), CollisionPrevention()
-    env = DeliveryVecEnv(num_envs=n, mission=tasks, task=meta.task)
-    obs, info = env.reset(seed=args.seed)
-    navigation = navigation_for(meta.task, None, base.camera.model)
-    guides = [Navigator(env.observer.fence_ned[i], env.judge.goal_ned[i], env.camera, navigation, env.missions[i].world)
-              for i in range(n)]
     done, last = np.zeros(n, dtype=bool), np.full(n, -1)
     closest, engaged = np.full(n, np.inf), np.full(n, -1)
     refused, forward, decisions = np.zeros(n, dtype=int), np.zeros(n, dtype=int), 0
@@ -99,12 +86,7 @@ def fly(args) -> dict:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--suite", required=True, help="FAMILY:A-B (validation worlds)")
-    p.add_argument("--addresses-per-world", type=int, default=4)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--mission", default="missions/D1.yaml", help="the rules (default %(default)s)")
-    p.add_argument("--sensors", default=None, help="a sensor overlay, e.g. missions/sensors/street.yaml")
-    p.add_argument("--model", default=str(REPO / "models/generalist/last.pt"))
+    add_suite_flags(p, sensors=None)
     p.add_argument("--commit-turns", action="store_true", help="the rule tried and not kept (module docstring)")
     p.add_argument("--out", default=None, help="JSON record")
     args = p.parse_args()
